@@ -1,0 +1,1 @@
+"""Command-line front end of esiac_sym (installed as the package ``esiac_cli``)."""

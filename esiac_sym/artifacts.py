@@ -1,0 +1,87 @@
+"""Writing output folders atomically: build in a temporary sibling, then swap it in.
+
+A failure (or SIGINT) at any point leaves the previous folder as it was; the
+swap itself is two ``os.rename`` calls on one file system.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from typing import Callable, Mapping, Union
+
+from .errors import CodegenError
+
+__all__ = ["write_folder", "dumps_json"]
+
+
+def dumps_json(obj) -> str:
+    """Deterministic JSON: sorted keys, 2-space indent, trailing newline."""
+    return json.dumps(obj, indent=2, sort_keys=True, allow_nan=True) + "\n"
+
+
+def _check_target(target: str) -> str:
+    target = os.path.abspath(target)
+    parent = os.path.dirname(target)
+    if os.path.exists(target) and not os.path.isdir(target):
+        raise CodegenError(f"{target}: exists and is not a folder; will not replace it")
+    probe = parent
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    if not os.path.isdir(probe):
+        raise CodegenError(f"{probe}: is a file where a folder of the output path should be")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise CodegenError(f"{probe}: output folder is not writable")
+    return target
+
+
+def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Callable[[str], None]]) -> str:
+    """Replace folder ``target`` by one holding ``files`` (name -> content), atomically.
+
+    ``files`` may also be a callable that fills a given temporary folder.
+    Returns the absolute target path.
+
+    Raises
+    ------
+    CodegenError
+        If the target is a file, its parent is not writable, or writing fails.
+    """
+    target = _check_target(target)
+    parent = os.path.dirname(target)
+    try:
+        os.makedirs(parent, exist_ok=True)
+    except OSError as exc:
+        raise CodegenError(f"{parent}: cannot create output folder: {exc.strerror}") from None
+    base = os.path.basename(target)
+    tmp = tempfile.mkdtemp(prefix=f".{base}.tmp-", dir=parent)
+    old = None
+    try:
+        if callable(files):
+            files(tmp)
+        else:
+            for rel, content in sorted(files.items()):
+                path = os.path.join(tmp, rel)
+                os.makedirs(os.path.dirname(path), exist_ok=True)
+                mode = "wb" if isinstance(content, bytes) else "w"
+                with open(path, mode, **({} if mode == "wb" else {"encoding": "utf-8", "newline": "\n"})) as fh:
+                    fh.write(content)
+        os.chmod(tmp, 0o755)
+        if os.path.isdir(target):
+            old = tempfile.mkdtemp(prefix=f".{base}.old-", dir=parent)
+            os.rmdir(old)
+            os.rename(target, old)
+        os.rename(tmp, target)
+        tmp = None
+    except OSError as exc:
+        if old is not None and not os.path.exists(target):
+            os.rename(old, target)
+            old = None
+        raise CodegenError(f"{target}: writing the output failed: {exc.strerror or exc}") from None
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    return target

@@ -1,0 +1,108 @@
+"""Step 4c: the learning cost ``J`` of eqs. ``cost`` and ``cost_gen``.
+
+``J = int_0^{t_f} F(z(t)) dt`` over one cycle. :class:`QuadraticCost` is the
+paper's eq. ``cost``, ``Q1 int |q - q_d|^2 + Q2 int |q' - q_d'|^2``,
+generalized: ``weights[k]`` weighs the k-th derivative of every tracking
+error (``weights = (Q1, Q2)`` for the manipulator). :class:`CustomCost` takes
+any ``F(z)``. The paper needs ``F(0) = 0`` and ``F(z) > 0`` for ``z != 0``;
+both are checked (the latter at 200 seeded random ``z`` and on each unit
+vector).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence, Tuple
+
+import casadi as ca
+import numpy as np
+
+from .errors import DesignError
+
+__all__ = ["QuadraticCost", "CustomCost", "CostSpec", "CostModel", "build_cost"]
+
+
+@dataclass(frozen=True)
+class QuadraticCost:
+    """``F(z) = sum_i sum_k weights[k] (e_i^(k))^2``; default weight 1 on every derivative."""
+
+    weights: Sequence[float] = ()
+
+
+@dataclass(frozen=True)
+class CustomCost:
+    """``F(z)``: a callable taking the SX tracking-error vector ``z`` and returning a scalar SX."""
+
+    F: Callable[[ca.SX], ca.SX]
+    description: str = "custom F(z)"
+
+
+CostSpec = (QuadraticCost, CustomCost)
+
+
+@dataclass(frozen=True)
+class CostModel:
+    """``F`` as a function of ``z`` (``F(z) -> F``) and the cycle length ``t_f``."""
+
+    F: ca.Function = field(repr=False)
+    description: str
+    weights: Tuple[float, ...]
+    t_f: float
+
+    def to_dict(self) -> dict:
+        return {"F": self.description, "weights": list(self.weights), "t_f": self.t_f}
+
+
+def build_cost(spec, relative_degree: Sequence[int], t_f: float) -> CostModel:
+    """Build ``F(z)`` for the error vector ``z = [z^1, ..., z^m]`` and check it.
+
+    Raises
+    ------
+    DesignError
+        Negative or non-finite weights, an ``F`` that is not a scalar of ``z``,
+        not zero at zero, or not positive away from zero.
+    """
+    rd = tuple(relative_degree)
+    n = sum(rd)
+    z = ca.SX.sym("z", n)
+    if spec is None:
+        spec = QuadraticCost()
+    if isinstance(spec, QuadraticCost):
+        rmax = max(rd)
+        w = tuple(float(v) for v in spec.weights) if len(spec.weights) else (1.0,) * rmax
+        if not all(np.isfinite(w)) or any(v < 0 for v in w):
+            raise DesignError(f"cost weights must be finite and non-negative, got {list(spec.weights)}")
+        terms, off = [], 0
+        for r in rd:
+            for k in range(r):
+                if k < len(w) and w[k] != 0:
+                    terms.append(w[k] * z[off + k] ** 2)
+            off += r
+        F = ca.sum1(ca.vertcat(*terms)) if terms else ca.SX(0)
+        desc = " + ".join(f"{v:g} |e^({k})|^2" for k, v in enumerate(w))
+        weights = w
+    elif isinstance(spec, CustomCost):
+        try:
+            F = spec.F(z)
+        except Exception as exc:  # noqa: BLE001 - user code
+            raise DesignError(f"cost F(z) raised {type(exc).__name__}: {exc}") from None
+        if not isinstance(F, ca.SX) or F.numel() != 1:
+            raise DesignError("cost F(z) must return a scalar casadi.SX expression of z")
+        desc, weights = spec.description, ()
+    else:
+        raise DesignError(f"cost must be QuadraticCost or CustomCost, got {type(spec).__name__}")
+    fn = ca.Function("F", [z], [F], ["z"], ["F"], {"allow_free": True})
+    if fn.has_free():
+        raise DesignError("cost F(z) uses symbols other than z")
+    if abs(float(fn(np.zeros(n)))) > 1e-12:
+        raise DesignError(f"cost F(0) = {float(fn(np.zeros(n))):g}; the paper needs F(0) = 0")
+    rng = np.random.default_rng(1)
+    probes = np.hstack([np.eye(n), rng.standard_normal((n, 200))])
+    vals = np.array(fn.map(probes.shape[1])(probes)).ravel()
+    if not np.all(vals > 0):
+        j = int(np.flatnonzero(~(vals > 0))[0])
+        raise DesignError(
+            f"cost F(z) is not positive at z = {np.round(probes[:, j], 4).tolist()} (F = {vals[j]:g}); "
+            "the paper needs F(z) > 0 for z != 0 (give a positive weight to every derivative order)"
+        )
+    return CostModel(F=fn, description=desc, weights=weights, t_f=float(t_f))

@@ -1,0 +1,227 @@
+"""Step 3a: the feedback gains ``K^i_1 .. K^i_{r_i}`` of eq. ``feedback``.
+
+Three ways to choose them, one spec class each:
+
+* :class:`ExplicitGains` -- the numbers themselves (the paper's example uses all ones);
+* :class:`PoleGains` -- desired closed-loop poles per output, placed on the
+  integrator chain with ``control.acker`` (handles repeated poles) or
+  ``control.place`` (refuses a pole repeated more often than rank B = 1);
+* :class:`LQRGains` -- ``control.lqr`` on each integrator chain (the default,
+  with ``Q = I`` and ``R = 1``).
+
+Whatever the source, each polynomial of eq. ``error``,
+``s^r + K_r s^(r-1) + ... + K_1``, is checked Hurwitz. ``control`` is imported
+only inside the functions that need it (it costs over a second).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from .errors import DesignError
+
+__all__ = ["ExplicitGains", "PoleGains", "LQRGains", "Gains", "GainSpec", "design_gains", "chain_matrices",
+           "hurwitz_roots"]
+
+
+@dataclass(frozen=True)
+class ExplicitGains:
+    """Gains given directly: ``K[i] = (K^i_1, ..., K^i_{r_i})`` for output i.
+
+    ``K^i_1`` multiplies the tracking error ``e_i``, ``K^i_{r_i}`` its
+    ``(r_i - 1)``-th derivative (eq. ``feedback``).
+    """
+
+    K: Sequence[Sequence[float]]
+
+
+@dataclass(frozen=True)
+class PoleGains:
+    """Gains placing the roots of each eq. ``error`` polynomial at ``poles[i]`` (r_i each).
+
+    ``method`` is ``"acker"`` (default, any multiplicity) or ``"place"``.
+    Complex poles must come in conjugate pairs and lie in the open left half plane.
+    """
+
+    poles: Sequence[Sequence[complex]]
+    method: str = "acker"
+
+
+@dataclass(frozen=True)
+class LQRGains:
+    """Gains from ``control.lqr`` on each integrator chain ``e^(r_i) = v_i``.
+
+    ``Q`` is a weight per output (an r_i x r_i matrix or r_i diagonal entries),
+    default identity; ``R`` a positive scalar per output or for all, default 1.
+    """
+
+    Q: Optional[Sequence] = None
+    R: Union[float, Sequence[float]] = 1.0
+
+
+GainSpec = Union[ExplicitGains, PoleGains, LQRGains]
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Chosen gains with the roots of each error polynomial."""
+
+    K: Tuple[Tuple[float, ...], ...]
+    roots: Tuple[Tuple[complex, ...], ...]
+    method: str
+
+    def to_dict(self) -> dict:
+        return {
+            "method": self.method,
+            "K": [list(k) for k in self.K],
+            "roots": [[{"re": float(np.real(r)), "im": float(np.imag(r))} for r in rs] for rs in self.roots],
+        }
+
+
+def chain_matrices(r: int) -> Tuple[np.ndarray, np.ndarray]:
+    """The integrator chain of length r: ``A0`` (shift) and ``B0 = e_r``."""
+    A0 = np.eye(r, k=1)
+    B0 = np.zeros((r, 1))
+    B0[-1, 0] = 1.0
+    return A0, B0
+
+
+def hurwitz_roots(K: Sequence[float]) -> np.ndarray:
+    """Roots of ``s^r + K_r s^(r-1) + ... + K_1`` for ``K = (K_1, ..., K_r)``."""
+    return np.roots(np.concatenate([[1.0], np.asarray(K, dtype=float)[::-1]]))
+
+
+def _check_hurwitz(K: Sequence[float], output: str) -> Tuple[complex, ...]:
+    roots = hurwitz_roots(K)
+    if not np.all(np.real(roots) < 0):
+        bad = roots[np.real(roots) >= 0][0]
+        poly = " + ".join(
+            [f"s^{len(K)}"] + [f"{k:g}" + (f" s^{j}" if j else "") for j, k in reversed(list(enumerate(K)))]
+        )
+        raise DesignError(
+            f"output {output}: gains K = {list(K)} give a non-Hurwitz error polynomial {poly} "
+            f"(root {bad:.4g} has real part >= 0)"
+        )
+    return tuple(complex(r) for r in sorted(roots, key=lambda z: (z.real, z.imag)))
+
+
+def _per_output(values, relative_degree, what: str):
+    if values is None or isinstance(values, (str, bytes)):
+        raise DesignError(f"{what} must be a list with one entry per output")
+    values = list(values)
+    if len(values) != len(relative_degree):
+        raise DesignError(f"{what} has {len(values)} entries but there are m = {len(relative_degree)} outputs")
+    return values
+
+
+def _explicit(spec: ExplicitGains, rd, names):
+    K = []
+    for i, (k, r) in enumerate(zip(_per_output(spec.K, rd, "gains K"), rd)):
+        try:
+            arr = np.asarray(k, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise DesignError(f"output {names[i]}: gains must be numbers, got {k!r}") from None
+        if arr.size != r:
+            raise DesignError(f"output {names[i]}: needs r = {r} gains K_1..K_{r}, got {arr.size}")
+        if not np.all(np.isfinite(arr)):
+            raise DesignError(f"output {names[i]}: gains must be finite, got {list(arr)}")
+        K.append(arr)
+    return K
+
+
+def _poles(spec: PoleGains, rd, names):
+    if spec.method not in ("acker", "place"):
+        raise DesignError(f"pole placement method must be 'acker' or 'place', got {spec.method!r}")
+    import control
+
+    K = []
+    for i, (poles, r) in enumerate(zip(_per_output(spec.poles, rd, "poles"), rd)):
+        try:
+            pl = np.asarray(poles, dtype=complex).ravel()
+        except (TypeError, ValueError):
+            raise DesignError(f"output {names[i]}: poles must be numbers, got {poles!r}") from None
+        if pl.size != r:
+            raise DesignError(f"output {names[i]}: needs r = {r} poles, got {pl.size}")
+        if not np.all(np.isfinite(pl)):
+            raise DesignError(f"output {names[i]}: poles must be finite")
+        if np.any(pl.real >= 0):
+            bad = pl[pl.real >= 0][0]
+            raise DesignError(f"output {names[i]}: pole {bad:.4g} is not in the open left half plane")
+        if not np.allclose(np.sort_complex(pl), np.sort_complex(pl.conj()), rtol=1e-12, atol=1e-12):
+            raise DesignError(f"output {names[i]}: complex poles must come in conjugate pairs, got {list(pl)}")
+        A0, B0 = chain_matrices(r)
+        if spec.method == "place":
+            _, counts = np.unique(np.round(pl, 10), return_counts=True)
+            if counts.max() > 1:
+                raise DesignError(
+                    f"output {names[i]}: control.place cannot place a pole more often than rank B = 1 "
+                    f"(poles {list(pl)}); use method='acker'"
+                )
+            k = np.asarray(control.place(A0, B0, pl), dtype=float).ravel()
+        else:
+            k = np.asarray(control.acker(A0, B0, pl), dtype=float).ravel()
+        K.append(k)
+    return K
+
+
+def _lqr(spec: LQRGains, rd, names):
+    import control
+
+    Qs = [None] * len(rd) if spec.Q is None else _per_output(spec.Q, rd, "LQR Q")
+    Rs = [spec.R] * len(rd) if np.ndim(spec.R) == 0 else _per_output(spec.R, rd, "LQR R")
+    K = []
+    for i, r in enumerate(rd):
+        A0, B0 = chain_matrices(r)
+        Q = np.eye(r) if Qs[i] is None else np.asarray(Qs[i], dtype=float)
+        if Q.ndim == 1:
+            Q = np.diag(Q)
+        if Q.shape != (r, r) or not np.all(np.isfinite(Q)):
+            raise DesignError(f"output {names[i]}: LQR Q must be {r} x {r} (or {r} diagonal entries) and finite")
+        if not np.allclose(Q, Q.T) or np.linalg.eigvalsh(0.5 * (Q + Q.T)).min() < 0:
+            raise DesignError(f"output {names[i]}: LQR Q must be symmetric positive semidefinite")
+        R = float(Rs[i])
+        if not R > 0 or not np.isfinite(R):
+            raise DesignError(f"output {names[i]}: LQR R must be a positive number, got {Rs[i]!r}")
+        try:
+            k, _, _ = control.lqr(A0, B0, Q, np.array([[R]]))
+        except Exception as exc:  # noqa: BLE001 - python-control raises several types
+            raise DesignError(f"output {names[i]}: LQR failed: {exc}") from None
+        K.append(np.asarray(k, dtype=float).ravel())
+    return K
+
+
+def design_gains(relative_degree: Sequence[int], spec: Optional[GainSpec] = None,
+                 output_names: Optional[Sequence[str]] = None) -> Gains:
+    """Gains per output for eq. ``feedback``, each error polynomial (eq. ``error``) Hurwitz.
+
+    Parameters
+    ----------
+    relative_degree : sequence of int
+        ``(r_1, ..., r_m)``.
+    spec : ExplicitGains, PoleGains or LQRGains, optional
+        Default ``LQRGains()``.
+    output_names : sequence of str, optional
+        For messages.
+
+    Raises
+    ------
+    DesignError
+        Wrong sizes, non-finite values, poles not in the open left half plane,
+        repeated poles with ``place``, or a non-Hurwitz polynomial.
+    """
+    rd = tuple(int(r) for r in relative_degree)
+    names = tuple(output_names) if output_names else tuple(f"y{i + 1}" for i in range(len(rd)))
+    spec = LQRGains() if spec is None else spec
+    if isinstance(spec, ExplicitGains):
+        K, method = _explicit(spec, rd, names), "explicit"
+    elif isinstance(spec, PoleGains):
+        K, method = _poles(spec, rd, names), f"poles ({spec.method})"
+    elif isinstance(spec, LQRGains):
+        K, method = _lqr(spec, rd, names), "lqr"
+    else:
+        raise DesignError(f"gains must be ExplicitGains, PoleGains or LQRGains, got {type(spec).__name__}")
+    roots = tuple(_check_hurwitz(k, names[i]) for i, k in enumerate(K))
+    return Gains(K=tuple(tuple(float(v) for v in k) for k in K), roots=roots, method=method)

@@ -1,0 +1,351 @@
+"""Step 2: input-output linearization by Lie derivatives (eqs. ``linear``, ``linear_c``).
+
+For each output ``h_i`` the relative degree ``r_i`` is the smallest ``k + 1``
+with ``L_g L_f^k h_i`` not identically zero. The paper's Assumption 2 needs
+it *well defined at every point of X*; Sec. 3 needs the decoupling matrix
+``A[i, j] = L_{g_j} L_f^{r_i - 1} h_i`` nonsingular on X and ``sum r_i = n``.
+
+How the assumptions are decided (the numbers are :class:`LinearizationOptions`):
+
+* "identically zero": the expression is structurally zero after CasADi's
+  simplification, or it is below ``zero_tol`` (absolute) at every sample;
+* "vanishes somewhere": the smallest sampled norm is below ``zero_tol`` times
+  the largest, or a bounded local minimization of ``||L_g L_f^k h_i||^2``
+  started from the five smallest samples reaches that level;
+* "A singular somewhere": the sampled inverse condition number
+  ``sigma_min / sigma_max`` of ``A`` (refined the same way) is below
+  ``rank_tol``.
+
+Samples: the centre of the box, its corners (all of them up to n = 10, else
+1024 drawn at random), a regular grid (as fine as ``grid_points`` allows, at
+least 3 per axis) and ``random_points`` uniform points from a fixed seed, so
+the decision is deterministic.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from dataclasses import dataclass, field
+from typing import List, Optional, Tuple
+
+import casadi as ca
+import numpy as np
+
+from .errors import LinearizationError
+from .model import System
+
+__all__ = ["Linearization", "LinearizationOptions", "AssumptionChecks", "linearize", "sample_domain"]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LinearizationOptions:
+    """Tolerances and sampling of the assumption checks (see the module docstring)."""
+
+    zero_tol: float = 1e-9
+    rank_tol: float = 1e-9
+    random_points: int = 1000
+    grid_points: int = 4096
+    max_corners: int = 1024
+    seed: int = 0
+    refine: bool = True
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class AssumptionChecks:
+    """What was checked on the domain and what was found."""
+
+    n_samples: int
+    zero_tests: Tuple[Tuple[str, ...], ...]
+    min_sigma: float
+    worst_condition: float
+    worst_condition_point: Tuple[float, ...]
+    options: LinearizationOptions
+
+    def to_dict(self) -> dict:
+        return {
+            "n_samples": self.n_samples,
+            "relative_degree_tests": [list(t) for t in self.zero_tests],
+            "decoupling_min_singular_value": self.min_sigma,
+            "decoupling_worst_condition_number": self.worst_condition,
+            "decoupling_worst_condition_point": list(self.worst_condition_point),
+            "options": self.options.to_dict(),
+        }
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """Result of :func:`linearize`.
+
+    Attributes
+    ----------
+    relative_degree : tuple of int
+        The vector relative degree ``(r_1, ..., r_m)``.
+    A : casadi.Function
+        ``x -> m x p`` decoupling matrix, ``A[i, j] = L_{g_j} L_f^{r_i-1} h_i``.
+    b : casadi.Function
+        ``x -> m``, ``b[i] = L_f^{r_i} h_i``.
+    xi : casadi.Function
+        ``x -> sum(r_i)``, the normal-form coordinates
+        ``[h_1, L_f h_1, ..., L_f^{r_1-1} h_1, h_2, ..., L_f^{r_m-1} h_m]``.
+    internal_dynamics_dim : int
+        ``n - sum(r_i)``; nonzero only with ``allow_internal_dynamics=True``.
+    lie : tuple of tuple of casadi.SX
+        ``lie[i][k] = L_f^k h_i`` for ``k = 0 .. r_i`` (symbolic, in ``system.x``).
+    A_expr, b_expr, xi_expr : casadi.SX
+        The symbolic expressions behind the three functions.
+    checks : AssumptionChecks
+        How the assumptions were decided.
+    """
+
+    system: System
+    relative_degree: Tuple[int, ...]
+    A: ca.Function
+    b: ca.Function
+    xi: ca.Function
+    internal_dynamics_dim: int
+    lie: Tuple[Tuple[ca.SX, ...], ...] = field(repr=False)
+    A_expr: ca.SX = field(repr=False)
+    b_expr: ca.SX = field(repr=False)
+    xi_expr: ca.SX = field(repr=False)
+    checks: AssumptionChecks = field(repr=False)
+
+    def to_dict(self) -> dict:
+        return {
+            "relative_degree": list(self.relative_degree),
+            "internal_dynamics_dim": self.internal_dynamics_dim,
+            "linearizable": self.internal_dynamics_dim == 0,
+            "checks": self.checks.to_dict(),
+        }
+
+
+def sample_domain(lower, upper, options: LinearizationOptions = LinearizationOptions()) -> np.ndarray:
+    """Deterministic sample points of the box ``[lower, upper]``, one per column (n x N)."""
+    lo = np.asarray(lower, dtype=float)
+    up = np.asarray(upper, dtype=float)
+    n = lo.size
+    rng = np.random.default_rng(options.seed)
+    pts = [0.5 * (lo + up)]
+    if n <= 10 and 2 ** n <= options.max_corners:
+        corners = np.array(list(itertools.product((0.0, 1.0), repeat=n)))
+    else:
+        corners = rng.integers(0, 2, size=(options.max_corners, n)).astype(float)
+    pts.extend(lo + c * (up - lo) for c in corners)
+    k = int(np.floor(options.grid_points ** (1.0 / n) + 1e-9))
+    if k >= 3:
+        axes = [np.linspace(lo[i], up[i], k) for i in range(n)]
+        pts.extend(np.array(p) for p in itertools.product(*axes))
+    elif 3 ** n <= 8 * options.grid_points:
+        axes = [np.linspace(lo[i], up[i], 3) for i in range(n)]
+        pts.extend(np.array(p) for p in itertools.product(*axes))
+    pts.extend(lo + rng.random((options.random_points, n)) * (up - lo))
+    X = np.unique(np.round(np.array(pts), 15), axis=0)
+    return X.T
+
+
+def _lie(expr: ca.SX, x: ca.SX, field_: ca.SX) -> ca.SX:
+    """Lie derivative ``L_field expr = (d expr / dx) field`` (a row per expr entry)."""
+    return ca.mtimes(ca.jacobian(expr, x), field_)
+
+
+def _eval_columns(fn: ca.Function, X: np.ndarray) -> np.ndarray:
+    """Evaluate an x -> matrix function at each column of X; returns N x numel."""
+    out = fn.map(X.shape[1])(X)
+    arr = np.array(out, dtype=float)
+    rows = fn.size1_out(0) * fn.size2_out(0)
+    # map stacks the outputs horizontally: (size1, size2 * N)
+    return arr.reshape(fn.size1_out(0), X.shape[1], fn.size2_out(0)).transpose(1, 2, 0).reshape(X.shape[1], rows)
+
+
+def _refine_min(objective, grad, starts: List[np.ndarray], lo, up, iters: int = 200) -> Tuple[float, np.ndarray]:
+    """Bounded local minimization of ``objective`` from each start; best value and point."""
+    from scipy.optimize import minimize
+
+    best_v, best_x = np.inf, starts[0]
+    for x0 in starts:
+        try:
+            res = minimize(objective, x0, jac=grad, method="L-BFGS-B", bounds=list(zip(lo, up)),
+                           options={"maxiter": iters, "ftol": 1e-300, "gtol": 1e-300})
+            v, xv = float(res.fun), np.asarray(res.x)
+        except (ValueError, FloatingPointError):
+            continue
+        if np.isfinite(v) and v < best_v:
+            best_v, best_x = v, xv
+    return best_v, best_x
+
+
+def _fmt(point) -> str:
+    return "[" + ", ".join(f"{v:.6g}" for v in point) + "]"
+
+
+def _output_degree(system: System, i: int, X: np.ndarray, opts: LinearizationOptions):
+    """Relative degree of output i, its Lie derivatives up to r_i, and how each test was decided."""
+    x, f, g = system.x, system.f, system.g
+    name = system.output_names[i]
+    lo, up = np.array(system.domain[0]), np.array(system.domain[1])
+    phi = system.h[i]
+    chain = [phi]
+    decided = []
+    for k in range(system.n):
+        row = ca.simplify(_lie(phi, x, g))
+        label = f"L_g L_f^{k} h" if k else "L_g h"
+        if row.nnz() == 0 or row.is_zero():
+            decided.append(f"{name}: {label} == 0 (symbolic)")
+            phi = ca.simplify(_lie(phi, x, f))
+            chain.append(phi)
+            continue
+        fn = ca.Function("row", [x], [row])
+        norms = np.linalg.norm(_eval_columns(fn, X), axis=1)
+        if not np.all(np.isfinite(norms)):
+            j = int(np.flatnonzero(~np.isfinite(norms))[0])
+            raise LinearizationError(
+                f"output {name}: {label} is not finite at x={_fmt(X[:, j])} (is f, g or h singular on the domain?)"
+            )
+        scale = float(norms.max())
+        if scale <= opts.zero_tol:
+            decided.append(f"{name}: {label} == 0 (numerical, max {scale:.2e} over {X.shape[1]} samples)")
+            phi = ca.simplify(_lie(phi, x, f))
+            chain.append(phi)
+            continue
+        j = int(np.argmin(norms))
+        vmin, where = float(norms[j]), X[:, j]
+        if opts.refine and vmin > opts.zero_tol * scale:
+            sq = ca.sumsqr(row)
+            obj = ca.Function("obj", [x], [sq, ca.gradient(sq, x)])
+            starts = [X[:, jj] for jj in np.argsort(norms)[:5]]
+            v, xv = _refine_min(lambda z: float(obj(z)[0]), lambda z: np.array(obj(z)[1]).ravel(), starts, lo, up)
+            if np.sqrt(max(v, 0.0)) < vmin:
+                vmin, where = float(np.sqrt(max(v, 0.0))), xv
+        if vmin <= opts.zero_tol * scale:
+            raise LinearizationError(
+                f"output {name}: relative degree not well defined on the domain: {label} vanishes at "
+                f"x={_fmt(where)} but not everywhere (max norm {scale:.3g})"
+            )
+        decided.append(f"{name}: {label} != 0 on the domain (min norm {vmin:.3g} over samples and local search)")
+        chain.append(ca.simplify(_lie(phi, x, f)))
+        return k + 1, tuple(chain), tuple(decided)
+    raise LinearizationError(
+        f"output {name}: no relative degree: L_g L_f^k h vanishes identically for k = 0..{system.n - 1}"
+        " (the input does not reach this output)"
+    )
+
+
+def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: LinearizationOptions):
+    x = system.x
+    lo, up = np.array(system.domain[0]), np.array(system.domain[1])
+    m, p = A.shape
+    fn = ca.Function("A", [x], [A])
+    vals = _eval_columns(fn, X)  # rows: A flattened column-major
+    mats = vals.reshape(-1, p, m).transpose(0, 2, 1)
+    sv = np.linalg.svd(mats, compute_uv=False)
+    if not np.all(np.isfinite(sv)):
+        j = int(np.flatnonzero(~np.all(np.isfinite(sv), axis=1))[0])
+        raise LinearizationError(f"decoupling matrix A is not finite at x={_fmt(X[:, j])}")
+    inv_cond = sv[:, -1] / np.maximum(sv[:, 0], np.finfo(float).tiny)
+    j = int(np.argmin(inv_cond))
+    worst, where = float(inv_cond[j]), X[:, j]
+    if opts.refine and worst > opts.rank_tol:
+        def obj(z):
+            s = np.linalg.svd(np.array(fn(z), dtype=float), compute_uv=False)
+            return float(s[-1] / max(s[0], np.finfo(float).tiny))
+
+        starts = [X[:, jj] for jj in np.argsort(inv_cond)[:3]]
+        v, xv = _refine_min(obj, None, starts, lo, up, iters=100)
+        if v < worst:
+            worst, where = v, xv
+    cond = np.inf if worst == 0 else 1.0 / worst
+    if worst <= opts.rank_tol:
+        raise LinearizationError(
+            f"decoupling matrix A has rank < m = {m} on the domain: sigma_min/sigma_max = {worst:.3g} "
+            f"<= rank_tol {opts.rank_tol:g} at x={_fmt(where)} (worst condition number {cond:.3g})"
+        )
+    return float(sv[:, -1].min()), cond, tuple(float(v) for v in where)
+
+
+def linearize(system: System, allow_internal_dynamics: bool = False,
+              options: Optional[LinearizationOptions] = None) -> Linearization:
+    """Vector relative degree, decoupling matrix ``A``, ``b`` and normal-form coordinates.
+
+    Implements eqs. ``linear`` and ``linear_c`` of the paper and checks
+    Assumption 2 on the domain (see the module docstring for how).
+
+    Parameters
+    ----------
+    system : System
+        The model.
+    allow_internal_dynamics : bool
+        Accept ``sum(r_i) < n``; the dimension is then reported in
+        ``internal_dynamics_dim`` (the paper's design then only holds if the
+        zero dynamics are stable, which is not checked).
+    options : LinearizationOptions, optional
+        Tolerances and sampling.
+
+    Returns
+    -------
+    Linearization
+
+    Raises
+    ------
+    LinearizationError
+        Relative degree not well defined on the domain, decoupling matrix of
+        rank < m somewhere, or internal dynamics when not allowed; the message
+        names the output and a point of the domain where it fails.
+
+    Examples
+    --------
+    >>> import casadi as ca, esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> s = es.System(name="di", x=x, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, 1), h=x[0],
+    ...               domain=([-1, -1], [1, 1]))
+    >>> es.linearize(s).relative_degree
+    (2,)
+    """
+    opts = options or LinearizationOptions()
+    if not isinstance(system, System):
+        raise TypeError(f"linearize() needs an esiac_sym.System, got {type(system).__name__}")
+    X = sample_domain(system.domain[0], system.domain[1], opts)
+    degrees, chains, tests = [], [], []
+    for i in range(system.m):
+        r, chain, decided = _output_degree(system, i, X, opts)
+        degrees.append(r)
+        chains.append(chain)
+        tests.append(decided)
+        _log.info("output %s: relative degree %d", system.output_names[i], r)
+    total = sum(degrees)
+    internal = system.n - total
+    if internal > 0 and not allow_internal_dynamics:
+        raise LinearizationError(
+            f"relative degree {tuple(degrees)} sums to {total} < n = {system.n}: internal dynamics of dimension "
+            f"{internal} (not fully linearizable; pass allow_internal_dynamics=True to accept)"
+        )
+    x = system.x
+    A = ca.vertcat(*[ca.simplify(_lie(chains[i][-2], x, system.g)) for i in range(system.m)])
+    b = ca.vertcat(*[chains[i][-1] for i in range(system.m)])
+    xi = ca.vertcat(*[e for i in range(system.m) for e in chains[i][:-1]])
+    min_sigma, cond, where = _check_decoupling(system, A, X, opts)
+    checks = AssumptionChecks(
+        n_samples=X.shape[1],
+        zero_tests=tuple(tests),
+        min_sigma=min_sigma,
+        worst_condition=cond,
+        worst_condition_point=where,
+        options=opts,
+    )
+    return Linearization(
+        system=system,
+        relative_degree=tuple(degrees),
+        A=ca.Function("A", [x], [A], ["x"], ["A"]),
+        b=ca.Function("b", [x], [b], ["x"], ["b"]),
+        xi=ca.Function("xi", [x], [xi], ["x"], ["xi"]),
+        internal_dynamics_dim=internal,
+        lie=tuple(chains),
+        A_expr=A,
+        b_expr=b,
+        xi_expr=xi,
+        checks=checks,
+    )

@@ -1,0 +1,298 @@
+"""Step 4b: the multiparametric extremum-seeking (MES) estimators of the paper.
+
+Four variants, one spec class each; ``i`` runs over the estimated parameters:
+
+* :class:`ContinuousMES` -- eq. ``mes``:
+  ``x_i' = a_i sin(w_i t + pi/2) J``, ``D^_i = x_i + a_i sin(w_i t - pi/2)``;
+* :class:`ContinuousMESGen` -- eq. ``esa_gen``:
+  ``D^_i' = a_i sqrt(w_i) cos(w_i t) - k_i sqrt(w_i) sin(w_i t) J``;
+* :class:`DiscreteMES` -- eq. ``esa`` of the state-dependent example (Sec. 5.2),
+  the discrete version of eq. ``mes`` with step ``t_f``:
+  ``x_i(k+1) = x_i(k) + a_i t_f sin(w_i t_f k + pi/2) J(k)``,
+  ``D^_i(k+1) = x_i(k+1) + a_i sin(w_i t_f k - pi/2)``;
+* :class:`DiscreteMESGen` -- the discrete eq. ``esa_gen`` of the time-varying example (Sec. 5.4):
+  ``D^_i(k+1) = D^_i(k) + t_f (a_i sqrt(w_i) cos(w_i t_f k) - k_i sqrt(w_i) sin(w_i t_f k) J(k))``.
+
+``J(k)`` is the cost of cycle ``k``, run with ``D^(k)``. The paper starts
+``x_i`` and ``D^_i`` at zero ("zero initial conditions"); both are parameters
+(``x0``, ``delta0``). With ``x0 = 0`` the continuous eq. ``mes`` gives
+``D^(0) = -a``, whereas Sec. 5.2 says ``D^`` starts at zero: the discrete
+variant uses ``delta0`` (default 0) for the first cycle.
+
+Checked (errors otherwise): positive finite amplitudes, gains and ``t_f``;
+the frequency conditions of the lemmas, ``w_i != w_j`` and ``w_i + w_j != w_k``
+(``i = j`` included); and, for the discrete variants, the same conditions on
+the *sampled* frequencies ``w_i t_f mod 2 pi`` folded into ``[0, pi]`` (two
+different ``w`` that alias to one sampled frequency cannot be told apart by
+the demodulation), which must also not be 0 (a constant dither). Disable the
+aliasing check with ``check_aliasing=False``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Sequence, Tuple, Union
+
+import casadi as ca
+import numpy as np
+
+from .errors import DesignError
+
+__all__ = ["ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "MESSpec", "MESModel",
+           "build_mes", "check_frequencies"]
+
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class ContinuousMES:
+    """Eq. ``mes``: dither amplitudes ``a``, frequencies ``omega`` [rad/s]; ``x0`` initial state (0)."""
+
+    a: Sequence[float]
+    omega: Sequence[float]
+    x0: Optional[Sequence[float]] = None
+    t_f: Optional[float] = None
+
+    variant = "mes"
+    equation = "eq. mes"
+    kind = "continuous"
+
+
+@dataclass(frozen=True)
+class ContinuousMESGen:
+    """Eq. ``esa_gen``: amplitudes ``a``, gains ``k``, frequencies ``omega``; ``delta0`` initial estimate (0)."""
+
+    a: Sequence[float]
+    k: Sequence[float]
+    omega: Sequence[float]
+    delta0: Optional[Sequence[float]] = None
+    t_f: Optional[float] = None
+
+    variant = "esa_gen"
+    equation = "eq. esa_gen"
+    kind = "continuous"
+
+
+@dataclass(frozen=True)
+class DiscreteMES:
+    """Eq. ``esa`` (Sec. 5.2, Table 2): amplitudes ``a``, frequencies ``omega``, cycle time ``t_f``."""
+
+    a: Sequence[float]
+    omega: Sequence[float]
+    t_f: float
+    x0: Optional[Sequence[float]] = None
+    delta0: Optional[Sequence[float]] = None
+    check_aliasing: bool = True
+
+    variant = "esa"
+    equation = "eq. esa (Sec. 5.2)"
+    kind = "discrete"
+
+
+@dataclass(frozen=True)
+class DiscreteMESGen:
+    """Discrete eq. ``esa_gen`` (Sec. 5.4, Table 3): ``alpha``, ``kappa``, ``omega``, ``t_f``."""
+
+    alpha: Sequence[float]
+    kappa: Sequence[float]
+    omega: Sequence[float]
+    t_f: float
+    delta0: Optional[Sequence[float]] = None
+    check_aliasing: bool = True
+
+    variant = "esa_gen_discrete"
+    equation = "discrete eq. esa_gen (Sec. 5.4)"
+    kind = "discrete"
+
+
+MESSpec = Union[ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen]
+
+
+@dataclass(frozen=True)
+class MESModel:
+    """A built MES estimator.
+
+    Discrete variants: ``step(k, J, state) -> (state_next, delta_hat)``, where
+    ``delta_hat`` is the estimate for cycle ``k + 1``. Continuous variants:
+    ``rhs(t, state, J) -> dstate`` and ``output(t, state) -> delta_hat``.
+    """
+
+    variant: str
+    equation: str
+    kind: str
+    n_params: int
+    params: Tuple[Tuple[str, Tuple[float, ...]], ...]
+    t_f: Optional[float]
+    initial_state: Tuple[float, ...]
+    initial_delta_hat: Tuple[float, ...]
+    step: Optional[ca.Function] = field(default=None, repr=False)
+    rhs: Optional[ca.Function] = field(default=None, repr=False)
+    output: Optional[ca.Function] = field(default=None, repr=False)
+
+    def param(self, name: str) -> Tuple[float, ...]:
+        return dict(self.params)[name]
+
+    def to_dict(self) -> dict:
+        return {
+            "variant": self.variant,
+            "equation": self.equation,
+            "kind": self.kind,
+            "n_params": self.n_params,
+            **{k: list(v) for k, v in self.params},
+            "t_f": self.t_f,
+            "initial_state": list(self.initial_state),
+            "initial_delta_hat": list(self.initial_delta_hat),
+        }
+
+
+def _vector(values, n: int, what: str, positive: bool = True) -> Tuple[float, ...]:
+    if values is None or isinstance(values, (str, bytes)):
+        raise DesignError(f"MES {what} must be a list of {n} numbers")
+    try:
+        arr = np.asarray(values, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise DesignError(f"MES {what} must be numbers, got {values!r}") from None
+    if arr.size != n:
+        raise DesignError(f"MES {what} has {arr.size} entries but delta_hat has {n} (one per estimated parameter)")
+    if not np.all(np.isfinite(arr)):
+        raise DesignError(f"MES {what} must be finite, got {list(arr)}")
+    if positive and np.any(arr <= 0):
+        j = int(np.flatnonzero(arr <= 0)[0])
+        raise DesignError(f"MES {what}_{j + 1} = {arr[j]:g} must be positive")
+    return tuple(float(v) for v in arr)
+
+
+def check_frequencies(omega: Sequence[float], t_f: Optional[float] = None, aliasing: bool = True,
+                      gen: bool = False) -> None:
+    """Raise DesignError unless ``w_i != w_j`` and ``w_i + w_j != w_k`` (and, sampled, the same)."""
+    w = np.asarray(omega, dtype=float)
+    tol = 1e-9 * max(1.0, float(np.max(np.abs(w))))
+    n = w.size
+    for i in range(n):
+        for j in range(i + 1, n):
+            if abs(w[i] - w[j]) <= tol:
+                raise DesignError(
+                    f"MES frequencies omega_{i + 1} = omega_{j + 1} = {w[i]:g}; the lemma needs omega_i != omega_j"
+                )
+    for i in range(n):
+        for j in range(i, n):
+            for k in range(n):
+                if abs(w[i] + w[j] - w[k]) <= tol:
+                    raise DesignError(
+                        f"MES frequencies omega_{i + 1} + omega_{j + 1} = omega_{k + 1} "
+                        f"({w[i]:g} + {w[j]:g} = {w[k]:g}); the lemma needs omega_i + omega_j != omega_k"
+                    )
+    if t_f is None or not aliasing:
+        return
+    theta = np.mod(w * t_f, _TWO_PI)
+    folded = np.minimum(theta, _TWO_PI - theta)
+    atol = 1e-9 * max(1.0, float(np.max(w)) * t_f)
+    for i in range(n):
+        if folded[i] <= atol or (gen and abs(folded[i] - math.pi) <= atol):
+            raise DesignError(
+                f"MES omega_{i + 1} t_f = {w[i] * t_f:g} rad is a multiple of {'pi' if gen else '2 pi'}: the "
+                f"sampled dither is constant (sampled once per cycle of t_f = {t_f:g}); "
+                "change omega or pass check_aliasing=False"
+            )
+    for i in range(n):
+        for j in range(i + 1, n):
+            if abs(folded[i] - folded[j]) <= atol:
+                raise DesignError(
+                    f"MES omega_{i + 1} = {w[i]:g} and omega_{j + 1} = {w[j]:g} alias to the same sampled frequency "
+                    f"{folded[i]:.6g} rad/iteration at t_f = {t_f:g}; change omega or pass check_aliasing=False"
+                )
+    for i in range(n):
+        for j in range(i, n):
+            for k in range(n):
+                s = np.mod(theta[i] + theta[j], _TWO_PI)
+                for target in (theta[k], _TWO_PI - theta[k]):
+                    d = abs(s - target)
+                    if min(d, _TWO_PI - d) <= atol:
+                        raise DesignError(
+                            f"MES sampled frequencies (omega t_f mod 2 pi, t_f = {t_f:g}) of omega_{i + 1}, "
+                            f"omega_{j + 1} add up to that of omega_{k + 1}; change omega or pass check_aliasing=False"
+                        )
+
+
+def _t_f(value, required: bool) -> Optional[float]:
+    if value is None and not required:
+        return None
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
+        raise DesignError(f"MES t_f (cycle time) must be a positive number, got {value!r}")
+    return float(value)
+
+
+def build_mes(spec: MESSpec, n_params: int) -> MESModel:
+    """Check an MES spec against ``n_params`` estimated parameters and build its functions.
+
+    Raises
+    ------
+    DesignError
+        Wrong number of amplitudes/frequencies for ``delta_hat``, non-positive
+        amplitudes, gains or ``t_f``, or violated frequency conditions.
+    """
+    if n_params < 1:
+        raise DesignError("MES needs at least one parameter to estimate (the design has no uncertainty)")
+    n = n_params
+    if isinstance(spec, (DiscreteMES, DiscreteMESGen)):
+        t_f = _t_f(spec.t_f, True)
+    elif isinstance(spec, (ContinuousMES, ContinuousMESGen)):
+        t_f = _t_f(spec.t_f, False)
+    else:
+        raise DesignError(
+            "mes must be ContinuousMES, ContinuousMESGen, DiscreteMES or DiscreteMESGen, "
+            f"got {type(spec).__name__}"
+        )
+    w = _vector(spec.omega, n, "omega")
+    J = ca.SX.sym("J")
+    wv = ca.DM(w)
+    if isinstance(spec, DiscreteMES):
+        a = _vector(spec.a, n, "a")
+        check_frequencies(w, t_f, spec.check_aliasing)
+        x0 = _vector(spec.x0 if spec.x0 is not None else [0.0] * n, n, "x0", positive=False)
+        d0 = _vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False)
+        k = ca.SX.sym("k")
+        xs = ca.SX.sym("state", n)
+        av = ca.DM(a)
+        x_next = xs + av * t_f * ca.sin(wv * t_f * k + math.pi / 2) * J
+        d_next = x_next + av * ca.sin(wv * t_f * k - math.pi / 2)
+        step = ca.Function("mes_step", [k, J, xs], [x_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
+        return MESModel(spec.variant, spec.equation, spec.kind, n, (("a", a), ("omega", w)), t_f, x0, d0, step=step)
+    if isinstance(spec, DiscreteMESGen):
+        al = _vector(spec.alpha, n, "alpha")
+        ka = _vector(spec.kappa, n, "kappa")
+        check_frequencies(w, t_f, spec.check_aliasing, gen=True)
+        d0 = _vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False)
+        k = ca.SX.sym("k")
+        ds = ca.SX.sym("state", n)
+        sw = ca.sqrt(wv)
+        d_next = ds + t_f * (ca.DM(al) * sw * ca.cos(wv * t_f * k) - ca.DM(ka) * sw * ca.sin(wv * t_f * k) * J)
+        step = ca.Function("mes_step", [k, J, ds], [d_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
+        return MESModel(spec.variant, spec.equation, spec.kind, n, (("alpha", al), ("kappa", ka), ("omega", w)),
+                        t_f, d0, d0, step=step)
+    t = ca.SX.sym("t")
+    s = ca.SX.sym("state", n)
+    check_frequencies(w)
+    if isinstance(spec, ContinuousMES):
+        a = _vector(spec.a, n, "a")
+        x0 = _vector(spec.x0 if spec.x0 is not None else [0.0] * n, n, "x0", positive=False)
+        av = ca.DM(a)
+        rhs = av * ca.sin(wv * t + math.pi / 2) * J
+        out = s + av * ca.sin(wv * t - math.pi / 2)
+        d0 = tuple(float(v) for v in np.asarray(x0) - np.asarray(a))
+        params = (("a", a), ("omega", w))
+    else:
+        a = _vector(spec.a, n, "a")
+        kk = _vector(spec.k, n, "k")
+        x0 = _vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False)
+        sw = ca.sqrt(wv)
+        rhs = ca.DM(a) * sw * ca.cos(wv * t) - ca.DM(kk) * sw * ca.sin(wv * t) * J
+        out = s
+        d0 = x0
+        params = (("a", a), ("k", kk), ("omega", w))
+    return MESModel(
+        spec.variant, spec.equation, spec.kind, n, params, t_f, x0, d0,
+        rhs=ca.Function("mes_rhs", [t, s, J], [rhs], ["t", "state", "J"], ["dstate"]),
+        output=ca.Function("mes_output", [t, s], [out], ["t", "state"], ["delta_hat"]),
+    )

@@ -1,0 +1,344 @@
+"""Step 1 of the pipeline: the user's control-affine model and its model file.
+
+A model is ``xdot = f(x) + g(x) u, y = h(x)`` (eq. ``model`` of the paper with
+``Delta f = 0``), given as CasADi SX expressions of one state vector ``x`` and
+a box ``X = [lower, upper]`` on which the paper's assumptions are checked.
+
+A model file is a Python file defining a module-level ``system`` (a
+:class:`System`) and, optionally, ``design`` (an :class:`esiac_sym.Design`).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import re
+import sys
+from dataclasses import dataclass
+from typing import Any, Optional, Sequence, Tuple
+
+import casadi as ca
+import numpy as np
+
+from .errors import ModelError
+
+__all__ = ["System", "ModelFile", "load_model", "load_model_file", "C_KEYWORDS", "check_c_identifier"]
+
+#: Keywords of C89 to C23 and names the generated code reserves for itself.
+C_KEYWORDS = frozenset(
+    """auto break case char const continue default do double else enum extern float for goto if
+    inline int long register restrict return short signed sizeof static struct switch typedef union
+    unsigned void volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic _Generic
+    _Noreturn _Static_assert _Thread_local bool true false nullptr constexpr typeof typeof_unqual
+    alignas alignof static_assert thread_local _BitInt _Decimal32 _Decimal64 _Decimal128
+    main casadi NULL""".split()
+)
+_C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+#: Longest model name: generated symbols add up to 22 characters to it and C99
+#: guarantees 63 significant characters in identifiers.
+MAX_NAME_LENGTH = 40
+
+
+def check_c_identifier(name: Any, what: str = "name") -> str:
+    """Return ``name`` if it can prefix every generated C symbol, else raise ModelError."""
+    if not isinstance(name, str):
+        raise ModelError(f"{what} must be a string, got {type(name).__name__}")
+    if not _C_IDENT.match(name):
+        raise ModelError(f"{what} {name!r} is not a valid C identifier (letters, digits and '_', not starting with a digit)")
+    if name in C_KEYWORDS or name.lower().startswith("casadi"):
+        raise ModelError(f"{what} {name!r} is a C keyword or a name reserved by the generated code")
+    if name.startswith("__") or (name.startswith("_") and name[1:2].isupper()) or name.startswith("_"):
+        raise ModelError(f"{what} {name!r} starts with '_', which C reserves for the implementation")
+    if len(name) > MAX_NAME_LENGTH:
+        raise ModelError(f"{what} {name!r} is longer than {MAX_NAME_LENGTH} characters")
+    return name
+
+
+def _as_sx(value: Any, quantity: str) -> ca.SX:
+    """Convert ``value`` to SX, refusing MX and non-numeric input with a clear message."""
+    if isinstance(value, ca.MX):
+        raise ModelError(
+            f"{quantity} is a casadi.MX expression; esiac_sym needs SX (build the model from ca.SX.sym)"
+        )
+    if isinstance(value, ca.SX):
+        return value
+    try:
+        if isinstance(value, ca.DM):
+            return ca.SX(value)
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelError(f"{quantity} must be a casadi.SX expression, got {type(value).__name__}") from None
+    if arr.ndim > 2:
+        raise ModelError(f"{quantity} must be a matrix, got an array with {arr.ndim} dimensions")
+    return ca.SX(ca.DM(np.atleast_1d(arr) if arr.ndim < 2 else arr))
+
+
+def _non_finite_constants(fn: ca.Function) -> list:
+    """Non-finite constants appearing in the algorithm of an SX function."""
+    bad = []
+    for k in range(fn.n_instructions()):
+        if fn.instruction_id(k) == ca.OP_CONST:
+            c = fn.instruction_constant(k)
+            if not math.isfinite(c):
+                bad.append(c)
+    return bad
+
+
+def check_expression(expr: ca.SX, x: ca.SX, quantity: str) -> None:
+    """Check that ``expr`` depends on no symbol but ``x`` and holds no NaN/Inf constant."""
+    fn = ca.Function("check", [x], [expr], {"allow_free": True})
+    if fn.has_free():
+        names = sorted({s.name() for s in fn.free_sx()})
+        raise ModelError(
+            f"{quantity} uses symbol(s) {', '.join(names)} that are not elements of the state x"
+        )
+    bad = _non_finite_constants(fn)
+    if bad:
+        raise ModelError(f"{quantity} contains a non-finite constant ({bad[0]!r})")
+
+
+def _names(value: Optional[Sequence[str]], count: int, what: str, default_prefix: str) -> Tuple[str, ...]:
+    if value is None:
+        return tuple(f"{default_prefix}{i + 1}" for i in range(count))
+    if isinstance(value, str):
+        raise ModelError(f"{what} must be a list of strings, got a single string")
+    names = tuple(value)
+    if len(names) != count:
+        raise ModelError(f"{what} has {len(names)} entries but there are {count}")
+    for s in names:
+        if not isinstance(s, str) or not s:
+            raise ModelError(f"{what} must hold non-empty strings, got {s!r}")
+    if len(set(names)) != len(names):
+        raise ModelError(f"{what} holds duplicate names")
+    return names
+
+
+@dataclass(frozen=True)
+class System:
+    """A control-affine system ``xdot = f(x) + g(x) u``, ``y = h(x)`` on a box domain.
+
+    Parameters
+    ----------
+    name : str
+        Model name; prefixes every generated C symbol, so it must be a C
+        identifier that is not a keyword (at most 40 characters).
+    x : casadi.SX
+        n x 1 vector of pure symbols, the state.
+    f : casadi.SX
+        n x 1 drift vector field, a function of ``x`` only.
+    g : casadi.SX
+        n x p input matrix, a function of ``x`` only.
+    h : casadi.SX
+        m x 1 output map, a function of ``x`` only, with ``p >= m``.
+    domain : (sequence of float, sequence of float)
+        ``(lower, upper)``, n finite floats each with ``lower < upper``: the
+        bounded set X of Assumption 1 on which relative degree and the
+        decoupling matrix are checked.
+    state_names, input_names, output_names : sequence of str, optional
+        Names used in messages, reports and C comments.
+
+    Raises
+    ------
+    ModelError
+        On any malformed field, with a message naming the quantity.
+    """
+
+    name: str
+    x: ca.SX
+    f: ca.SX
+    g: ca.SX
+    h: ca.SX
+    domain: Tuple[Tuple[float, ...], Tuple[float, ...]]
+    state_names: Optional[Tuple[str, ...]] = None
+    input_names: Optional[Tuple[str, ...]] = None
+    output_names: Optional[Tuple[str, ...]] = None
+
+    def __post_init__(self) -> None:
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 - frozen dataclass
+        check_c_identifier(self.name, "model name")
+        if isinstance(self.x, ca.MX):
+            raise ModelError("x is a casadi.MX symbol; esiac_sym needs SX (use ca.SX.sym)")
+        if not isinstance(self.x, ca.SX):
+            raise ModelError(f"x must be a casadi.SX symbol vector, got {type(self.x).__name__}")
+        x = self.x
+        if x.numel() == 0:
+            raise ModelError("x is empty; the state needs at least one element")
+        if x.size2() != 1:
+            if x.size1() == 1:
+                x = x.T
+            else:
+                raise ModelError(f"x must be a column vector, got {x.size1()}x{x.size2()}")
+        if not x.is_valid_input():
+            raise ModelError("x must consist of distinct pure symbols (as made by ca.SX.sym)")
+        set_("x", x)
+        n = x.size1()
+        f, g, h = (_as_sx(getattr(self, k), k) for k in ("f", "g", "h"))
+        if f.size2() != 1 and f.size1() == 1 and f.size2() == n:
+            f = f.T
+        if f.shape != (n, 1):
+            raise ModelError(f"f must be n x 1 = {n} x 1 (n = len(x)), got {f.size1()} x {f.size2()}")
+        if g.size1() != n:
+            raise ModelError(f"g must have n = {n} rows (n = len(x)), got {g.size1()} x {g.size2()}")
+        if g.size2() == 0:
+            raise ModelError("g has no columns; the system needs at least one input")
+        if h.numel() == 0:
+            raise ModelError("h is empty; the system needs at least one output")
+        if h.size2() != 1:
+            raise ModelError(f"h must be a column (m x 1), got {h.size1()} x {h.size2()}")
+        m, p = h.size1(), g.size2()
+        if p < m:
+            raise ModelError(f"g has p = {p} columns but h has m = {m} rows; the method needs p >= m")
+        for quantity, expr in (("f", f), ("g", g), ("h", h)):
+            check_expression(expr, x, quantity)
+        set_("f", f)
+        set_("g", g)
+        set_("h", h)
+        set_("domain", self._check_domain(self.domain, n))
+        set_("state_names", _names(self.state_names, n, "state_names", "x"))
+        set_("input_names", _names(self.input_names, p, "input_names", "u"))
+        set_("output_names", _names(self.output_names, m, "output_names", "y"))
+
+    @staticmethod
+    def _check_domain(domain: Any, n: int) -> Tuple[Tuple[float, ...], Tuple[float, ...]]:
+        try:
+            lower, upper = domain
+        except (TypeError, ValueError):
+            raise ModelError("domain must be a pair (lower, upper) of n floats each") from None
+        try:
+            lo = np.asarray(lower, dtype=float).ravel()
+            up = np.asarray(upper, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise ModelError("domain bounds must be numbers") from None
+        for what, arr in (("lower", lo), ("upper", up)):
+            if arr.size != n:
+                raise ModelError(f"domain {what} bound has {arr.size} entries but the state has n = {n}")
+            if not np.all(np.isfinite(arr)):
+                i = int(np.flatnonzero(~np.isfinite(arr))[0])
+                raise ModelError(f"domain {what} bound of state {i + 1} is not finite ({arr[i]}); X must be bounded")
+        bad = np.flatnonzero(lo >= up)
+        if bad.size:
+            i = int(bad[0])
+            raise ModelError(f"domain of state {i + 1}: lower {lo[i]} is not below upper {up[i]}")
+        return tuple(float(v) for v in lo), tuple(float(v) for v in up)
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.x.size1()
+
+    @property
+    def m(self) -> int:
+        """Number of outputs."""
+        return self.h.size1()
+
+    @property
+    def p(self) -> int:
+        """Number of inputs."""
+        return self.g.size2()
+
+    def to_dict(self) -> dict:
+        """JSON-ready description (dimensions, names, domain)."""
+        return {
+            "name": self.name,
+            "n": self.n,
+            "m": self.m,
+            "p": self.p,
+            "state_names": list(self.state_names),
+            "input_names": list(self.input_names),
+            "output_names": list(self.output_names),
+            "domain": {"lower": list(self.domain[0]), "upper": list(self.domain[1])},
+        }
+
+
+@dataclass(frozen=True)
+class ModelFile:
+    """What a model file defines: its ``system`` and its ``design`` (or None)."""
+
+    path: str
+    system: System
+    design: Any = None
+
+
+def _exec_model_file(path: str) -> dict:
+    """Run a model file and return its namespace; every failure is a ModelError."""
+    if not os.path.exists(path):
+        raise ModelError(f"{path}: model file does not exist")
+    if os.path.isdir(path):
+        raise ModelError(f"{path}: is a directory, not a model file")
+    try:
+        with open(path, "rb") as fh:
+            source = fh.read()
+    except OSError as exc:
+        raise ModelError(f"{path}: cannot read model file: {exc.strerror}") from None
+    try:
+        code = compile(source, path, "exec")
+    except SyntaxError as exc:
+        raise ModelError(f"{path}:{exc.lineno}: not a valid Python model file: {exc.msg}") from None
+    except ValueError as exc:  # e.g. null bytes
+        raise ModelError(f"{path}: not a valid Python model file: {exc}") from None
+    mod_name = "esiac_model_" + re.sub(r"\W", "_", os.path.splitext(os.path.basename(path))[0])
+    spec = importlib.util.spec_from_loader(mod_name, loader=None, origin=path)
+    module = importlib.util.module_from_spec(spec)
+    module.__file__ = os.path.abspath(path)
+    model_dir = os.path.dirname(os.path.abspath(path))
+    sys.path.insert(0, model_dir)
+    try:
+        exec(code, module.__dict__)  # noqa: S102 - a model file is Python by contract (README)
+    except ModelError as exc:
+        raise ModelError(f"{path}: {exc}") from exc
+    except Exception as exc:  # noqa: BLE001 - report any failure of user code as a model error
+        from .errors import EsiacError
+
+        if isinstance(exc, EsiacError):
+            raise type(exc)(f"{path}: {exc}") from exc
+        tb = exc.__traceback__
+        line = None
+        while tb is not None:
+            if tb.tb_frame.f_code.co_filename == path:
+                line = tb.tb_lineno
+            tb = tb.tb_next
+        where = f"{path}:{line}" if line else path
+        raise ModelError(f"{where}: model file raised {type(exc).__name__}: {exc}") from exc
+    finally:
+        try:
+            sys.path.remove(model_dir)
+        except ValueError:
+            pass
+    return module.__dict__
+
+
+def load_model_file(path: str) -> ModelFile:
+    """Run a model file once and return its ``system`` and ``design``.
+
+    Parameters
+    ----------
+    path : str
+        Path of a Python file defining a module-level ``system`` (an
+        :class:`System`) and optionally ``design`` (an :class:`esiac_sym.Design`).
+
+    Raises
+    ------
+    ModelError
+        If the file is missing, unreadable, not Python, raises while running,
+        defines no ``system`` or one of the wrong type, or a wrong ``design``.
+    """
+    path = os.fspath(path)
+    ns = _exec_model_file(path)
+    if "system" not in ns:
+        raise ModelError(f"{path}: defines no module-level 'system' (an esiac_sym.System)")
+    system = ns["system"]
+    if not isinstance(system, System):
+        raise ModelError(f"{path}: 'system' must be an esiac_sym.System, got {type(system).__name__}")
+    design = ns.get("design")
+    if design is not None:
+        from .design import Design
+
+        if not isinstance(design, Design):
+            raise ModelError(f"{path}: 'design' must be an esiac_sym.Design, got {type(design).__name__}")
+    return ModelFile(path=path, system=system, design=design)
+
+
+def load_model(path: str) -> System:
+    """Load a model file and return its :class:`System` (see :func:`load_model_file`)."""
+    return load_model_file(path).system

@@ -1,0 +1,380 @@
+"""Step 4a: the nominal controller and the robust ISS controllers of the paper.
+
+``u = u_n + u_r`` (eq. ``full``) with ``u_n = A^{-1} (v_s - b)`` (eq. ``norm``,
+``v_s`` from eq. ``feedback``) and ``u_r`` for the uncertainty at hand:
+
+====================  ===============  ==================================================
+spec                  paper            ``u_r`` (``w = Bt' P z``)
+====================  ===============  ==================================================
+:class:`StateDependent`  Sec. 3, eq. case2  ``-A^{-1} (w ||L||^2 + ||D^|| ||L|| sign(w))``
+:class:`Case1`        Sec. 4, eq. case1  ``-A^{-1} (w + D^)``
+:class:`Case2`        Sec. 4, eq. case2  as Sec. 3, ``Delta(t)`` time-varying
+:class:`Case3`        Sec. 4, eq. case3  ``-A^{-1} (w ||Q||^2 + D^ Q + ||D^|| C1 sign(w) + w C1^2)``
+====================  ===============  ==================================================
+
+Norms: vectors use the Euclidean norm; matrices (``Delta``, ``L``) the
+Frobenius norm. The Frobenius norm bounds the induced 2-norm from above, so
+``||Delta b|| <= ||Delta||_2 ||L|| <= ||Delta||_F ||L||`` and the proofs hold
+unchanged; it is also a plain square root of a sum of squares in C.
+
+``A^{-1}`` is the inverse when p = m and the right inverse ``A' (A A')^{-1}``
+when p > m; it is applied by solving a linear system, never by forming the
+inverse. ``sign`` is the paper's (0 at 0). :class:`BoundaryLayer` replaces it
+by ``tanh(s/eps)`` or ``sat(s/eps)``: no chattering and smooth for adaptive
+integrators, at the price of an ultimate bound: ``dV/dt`` gains at most
+``2 ||D^|| ||L|| m kappa eps`` (Sec. 3, Case 2) or ``2 ||D^|| C1 m kappa eps``
+(Case 3), with ``kappa = max_s (|s| - s phi(s/eps)) / eps`` = 0.2785 (tanh)
+or 0.25 (sat).
+
+The ISS bounds on ``dV/dt`` (eq. ``general``) that the theorems' proofs give:
+``-|z|^2 + |e_D|^2 / 2`` for Sec. 3, Case 1 and Case 2, and (our derivation,
+the paper omits it) ``-|z|^2 + |e_D|^2`` for Case 3 when ``|eta(t)| <= C1``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Tuple, Union
+
+import casadi as ca
+import numpy as np
+
+from .errors import DesignError
+from .lie import Linearization
+from .lyapunov import Certificate
+from .model import check_expression
+from .reference import ReferenceModel
+from .gains import Gains
+from .errors import ModelError
+
+__all__ = [
+    "Sign", "BoundaryLayer", "Switching",
+    "StateDependent", "Case1", "Case2", "Case3", "Uncertainty",
+    "Controller", "build_controller", "structure_matrix", "fro",
+    "KAPPA_TANH", "KAPPA_SAT",
+]
+
+#: ``max_s (|s| - s tanh(s))``, reached at s = 0.6392: the tanh boundary layer's loss per unit eps.
+KAPPA_TANH = 0.27846454276107374
+#: ``max_s (|s| - s sat(s))`` = 1/4 at s = 1/2.
+KAPPA_SAT = 0.25
+
+
+@dataclass(frozen=True)
+class Sign:
+    """The paper's exact ``sign`` (0 at 0): ISS as proved, but chattering."""
+
+    def to_dict(self) -> dict:
+        return {"kind": "sign"}
+
+    @property
+    def kappa_eps(self) -> float:
+        return 0.0
+
+    def apply(self, s: ca.SX) -> ca.SX:
+        return ca.sign(s)
+
+
+@dataclass(frozen=True)
+class BoundaryLayer:
+    """Smooth replacement of ``sign``: ``tanh(s/eps)`` (``kind="tanh"``) or ``sat(s/eps)`` (``"sat"``).
+
+    An improvement over the paper, not the paper's law: see the module docstring
+    for the bound it costs.
+    """
+
+    eps: float
+    kind: str = "tanh"
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("tanh", "sat"):
+            raise DesignError(f"boundary layer kind must be 'tanh' or 'sat', got {self.kind!r}")
+        if not (isinstance(self.eps, (int, float)) and np.isfinite(self.eps) and self.eps > 0):
+            raise DesignError(f"boundary layer eps must be a positive number, got {self.eps!r}")
+
+    @property
+    def kappa_eps(self) -> float:
+        return (KAPPA_TANH if self.kind == "tanh" else KAPPA_SAT) * float(self.eps)
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "eps": float(self.eps), "kappa": self.kappa_eps / float(self.eps)}
+
+    def apply(self, s: ca.SX) -> ca.SX:
+        if self.kind == "tanh":
+            return ca.tanh(s / self.eps)
+        return ca.fmin(1, ca.fmax(-1, s / self.eps))
+
+
+Switching = Union[Sign, BoundaryLayer]
+
+_STRUCTURES = ("diagonal", "full", "scalar")
+
+
+def structure_matrix(structure, theta: ca.SX, m: int) -> ca.SX:
+    """The m x m matrix ``Delta^`` that the parameter vector ``theta`` stands for."""
+    if structure == "diagonal":
+        return ca.diag(theta)
+    if structure == "full":
+        return ca.reshape(theta, m, m).T  # row-major: theta = [D11, D12, ..., Dmm]
+    if structure == "scalar":
+        return theta[0] * ca.SX.eye(m)
+    return structure(theta)
+
+
+def _n_params(structure, m: int, n_params: Optional[int], case: str) -> int:
+    if structure == "diagonal":
+        return m
+    if structure == "full":
+        return m * m
+    if structure == "scalar":
+        return 1
+    if callable(structure):
+        if not isinstance(n_params, int) or n_params < 1:
+            raise DesignError(f"{case}: a custom structure needs n_params, a positive int")
+        theta = ca.SX.sym("theta", n_params)
+        try:
+            D = structure(theta)
+        except Exception as exc:  # noqa: BLE001 - user code
+            raise DesignError(f"{case}: custom structure raised {type(exc).__name__}: {exc}") from None
+        if not isinstance(D, ca.SX) or D.shape != (m, m):
+            raise DesignError(f"{case}: custom structure must return an m x m = {m} x {m} SX matrix")
+        return n_params
+    raise DesignError(f"{case}: structure must be one of {', '.join(_STRUCTURES)} or a callable, got {structure!r}")
+
+
+def fro(M: ca.SX) -> ca.SX:
+    """Frobenius (Euclidean for vectors) norm."""
+    return ca.sqrt(ca.sumsqr(M))
+
+
+@dataclass(frozen=True)
+class StateDependent:
+    """Sec. 3: constant ``Delta`` (m x m), ``||Delta b(xi)|| <= ||Delta|| ||L(xi)||`` (eq. ``upb``).
+
+    ``L`` is a known SX expression of the state ``x`` (any shape; its Frobenius
+    norm is used). ``structure`` says how ``delta_hat`` fills ``Delta^``:
+    ``"diagonal"`` (m parameters), ``"full"`` (m^2, row-major), ``"scalar"``
+    (1, ``Delta = d I``) or a callable ``theta -> m x m SX`` with ``n_params``.
+    The plant's true ``Delta b`` is ``Delta L`` when ``L`` is m x 1.
+    """
+
+    L: ca.SX
+    structure: Union[str, Callable] = "diagonal"
+    n_params: Optional[int] = None
+
+    case = "state_dependent"
+    equation = "Sec. 3, eq. case2"
+
+
+@dataclass(frozen=True)
+class Case1:
+    """Sec. 4 Case 1: ``Delta b = Delta(t)``, an m-vector; ``delta_hat`` has m entries (eq. ``case1``)."""
+
+    case = "case1"
+    equation = "Sec. 4, eq. case1"
+    structure = "vector"
+
+
+@dataclass(frozen=True)
+class Case2(StateDependent):
+    """Sec. 4 Case 2: as :class:`StateDependent` with a time-varying ``Delta(t)`` (eq. ``case2``)."""
+
+    case = "case2"
+    equation = "Sec. 4, eq. case2"
+
+
+@dataclass(frozen=True)
+class Case3:
+    """Sec. 4 Case 3: ``Delta b = Delta(t) (Q(xi) + eta(t))``, ``||eta|| <= C1`` (eqs. ``affine``, ``case3``).
+
+    ``Q`` is a known m x 1 SX expression of ``x``; ``C1 > 0`` the known bound
+    on the unknown ``eta``; ``structure`` as for :class:`StateDependent`.
+    """
+
+    Q: ca.SX
+    C1: float
+    structure: Union[str, Callable] = "diagonal"
+    n_params: Optional[int] = None
+
+    case = "case3"
+    equation = "Sec. 4, eq. case3"
+
+
+Uncertainty = Union[StateDependent, Case1, Case2, Case3]
+
+
+@dataclass(frozen=True)
+class Controller:
+    """The ISS controller as CasADi functions (all of ``x``, ``yd``, ``delta_hat``).
+
+    Functions: ``controller -> u`` (``u_n + u_r``), ``nominal -> u_n``,
+    ``robust -> u_r``, ``error -> z``, ``lyapunov -> V = z' P z``,
+    ``vdot(x, yd, delta_hat, delta_b) -> dV/dt`` along eq. ``general`` for a
+    given true ``Delta b``, and ``iss_bound(x, yd, delta_hat, delta_true)`` ->
+    the bound the proof gives (with the boundary layer's term when used).
+    """
+
+    case: str
+    equation: str
+    n_params: int
+    switching: Switching
+    controller: ca.Function = field(repr=False)
+    nominal: ca.Function = field(repr=False)
+    robust: ca.Function = field(repr=False)
+    error: ca.Function = field(repr=False)
+    lyapunov: ca.Function = field(repr=False)
+    vdot: ca.Function = field(repr=False)
+    iss_bound: ca.Function = field(repr=False)
+    delta_matrix: ca.Function = field(repr=False)
+    structure: str = "vector"
+    bound_text: str = ""
+    extra: Tuple[Tuple[str, float], ...] = ()
+
+    def to_dict(self) -> dict:
+        return {
+            "case": self.case,
+            "equation": self.equation,
+            "n_params": self.n_params,
+            "structure": self.structure if isinstance(self.structure, str) else "custom",
+            "switching": self.switching.to_dict(),
+            "matrix_norm": "Frobenius (Euclidean for vectors)",
+            "iss_bound": self.bound_text,
+            **{k: v for k, v in self.extra},
+        }
+
+
+def _right_solve(A: ca.SX, v: ca.SX) -> ca.SX:
+    """``A^{-1} v`` for square A, ``A' (A A')^{-1} v`` for a wide A, by linear solves."""
+    if A.size1() == A.size2():
+        return ca.solve(A, v)
+    return ca.mtimes(A.T, ca.solve(ca.mtimes(A, A.T), v))
+
+
+def _check_state_expr(expr, x: ca.SX, what: str) -> ca.SX:
+    if isinstance(expr, ca.MX):
+        raise DesignError(f"{what} is a casadi.MX expression; it must be SX in the state x")
+    try:
+        expr = expr if isinstance(expr, ca.SX) else ca.SX(ca.DM(expr))
+    except (TypeError, NotImplementedError, RuntimeError):
+        raise DesignError(f"{what} must be an SX expression of x, got {type(expr).__name__}") from None
+    if expr.numel() == 0:
+        raise DesignError(f"{what} is empty")
+    try:
+        check_expression(expr, x, what)
+    except ModelError as exc:
+        raise DesignError(str(exc)) from None
+    return expr
+
+
+def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: ReferenceModel,
+                     uncertainty: Optional[Uncertainty], switching: Optional[Switching] = None) -> Controller:
+    """Build ``u = u_n + u_r`` for the given uncertainty (or ``u = u_n`` when None).
+
+    Raises
+    ------
+    DesignError
+        Malformed ``L``/``Q``/``C1``/structure, or internal dynamics (the
+        controller needs ``sum r_i = n``).
+    """
+    system = lin.system
+    if lin.internal_dynamics_dim:
+        raise DesignError(
+            f"the ISS controller needs a fully linearizable system; internal dynamics of dimension "
+            f"{lin.internal_dynamics_dim} remain"
+        )
+    switching = Sign() if switching is None else switching
+    if not isinstance(switching, (Sign, BoundaryLayer)):
+        raise DesignError(f"switching must be Sign() or BoundaryLayer(eps), got {type(switching).__name__}")
+    x, m = system.x, system.m
+    rd = lin.relative_degree
+    yd = ca.SX.sym("yd", ref.size)
+    P = ca.DM(cert.P)
+    Bt = ca.DM(cert.Bt)
+    # tracking errors z (eq. before tildA) and v_s (eq. feedback)
+    z_parts, vs_parts, off = [], [], 0
+    for i, r in enumerate(rd):
+        zi = [lin.lie[i][k] - yd[off + k] for k in range(r)]
+        z_parts.extend(zi)
+        vs_parts.append(yd[off + r] - sum(gains.K[i][k] * zi[k] for k in range(r)))
+        off += r + 1
+    z = ca.vertcat(*z_parts)
+    vs = ca.vertcat(*vs_parts)
+    w = ca.mtimes(Bt.T, ca.mtimes(P, z))
+    A, b = lin.A_expr, lin.b_expr
+
+    extra: Tuple[Tuple[str, float], ...] = ()
+    if uncertainty is None:
+        case, equation, structure, n_params = "nominal", "eq. norm", "none", 0
+        theta = ca.SX.sym("delta_hat", 0)
+        rho = ca.SX.zeros(m, 1)
+        D_of = lambda th: ca.SX.zeros(m, 1)  # noqa: E731
+        bound_text = "-|z|^2 (nominal: Delta b = 0)"
+        bound = lambda th, tt: -ca.sumsqr(z)  # noqa: E731 - Delta b = 0 assumed
+    elif isinstance(uncertainty, Case1):
+        case, equation, structure, n_params = uncertainty.case, uncertainty.equation, "vector", m
+        theta = ca.SX.sym("delta_hat", n_params)
+        D_of = lambda th: th  # noqa: E731
+        rho = w + theta
+        bound_text = "-|z|^2 + |e_Delta|^2 / 2"
+        bound = lambda th, tt: -ca.sumsqr(z) + 0.5 * ca.sumsqr(tt - th)  # noqa: E731
+    elif isinstance(uncertainty, (StateDependent, Case3)):
+        case, equation = uncertainty.case, uncertainty.equation
+        structure = uncertainty.structure
+        n_params = _n_params(structure, m, uncertainty.n_params, case)
+        theta = ca.SX.sym("delta_hat", n_params)
+        D_of = lambda th: structure_matrix(structure, th, m)  # noqa: E731
+        Dh = D_of(theta)
+        kap = switching.kappa_eps
+        phi = switching.apply(w)
+        if isinstance(uncertainty, Case3):
+            Q = _check_state_expr(uncertainty.Q, x, "Case 3 Q")
+            if Q.shape != (m, 1):
+                raise DesignError(f"Case 3 Q must be m x 1 = {m} x 1, got {Q.size1()} x {Q.size2()}")
+            C1 = uncertainty.C1
+            if not (isinstance(C1, (int, float)) and np.isfinite(C1) and C1 > 0):
+                raise DesignError(f"Case 3 C1 (bound on |eta|) must be a positive number, got {C1!r}")
+            C1 = float(C1)
+            nQ2 = ca.sumsqr(Q)
+            rho = w * nQ2 + ca.mtimes(Dh, Q) + fro(Dh) * C1 * phi + w * C1 ** 2
+            bound_text = "-|z|^2 + |e_Delta|_F^2" + (" + 2 |D^|_F C1 m kappa eps" if kap else "")
+            bound = lambda th, tt: (-ca.sumsqr(z) + ca.sumsqr(D_of(tt) - D_of(th))  # noqa: E731
+                                    + 2 * fro(D_of(th)) * C1 * m * kap)
+            extra = (("C1", C1),)
+        else:
+            L = _check_state_expr(uncertainty.L, x, f"{case} L")
+            nL = fro(L)
+            rho = w * ca.sumsqr(L) + fro(Dh) * nL * phi
+            bound_text = "-|z|^2 + |e_Delta|_F^2 / 2" + (" + 2 |D^|_F |L| m kappa eps" if kap else "")
+            bound = lambda th, tt: (-ca.sumsqr(z) + 0.5 * ca.sumsqr(D_of(tt) - D_of(th))  # noqa: E731
+                                    + 2 * fro(D_of(th)) * nL * m * kap)
+    else:
+        raise DesignError(
+            f"uncertainty must be StateDependent, Case1, Case2 or Case3, got {type(uncertainty).__name__}"
+        )
+
+    u_n = _right_solve(A, vs - b)
+    u_r = -_right_solve(A, rho)
+    u = _right_solve(A, vs - b - rho)
+    delta_b = ca.SX.sym("delta_b", m)
+    delta_true = ca.SX.sym("delta_true", n_params)
+    delta = ca.mtimes(A, u_r) + delta_b  # eq. delta
+    vdot = -ca.sumsqr(z) + 2 * ca.dot(w, delta)  # eq. general
+    args, names = [x, yd, theta], ["x", "yd", "delta_hat"]
+    mk = lambda nm, ins, inames, out, oname: ca.Function(nm, ins, [out], inames, [oname])  # noqa: E731
+    return Controller(
+        case=case,
+        equation=equation,
+        n_params=n_params,
+        switching=switching,
+        controller=mk("controller", args, names, u, "u"),
+        nominal=mk("nominal", [x, yd], ["x", "yd"], u_n, "u_n"),
+        robust=mk("robust", args, names, u_r, "u_r"),
+        error=mk("error", [x, yd], ["x", "yd"], z, "z"),
+        lyapunov=mk("lyapunov", [x, yd], ["x", "yd"], ca.mtimes(z.T, ca.mtimes(P, z)), "V"),
+        vdot=mk("vdot", args + [delta_b], names + ["delta_b"], vdot, "Vdot"),
+        iss_bound=mk("iss_bound", args + [delta_true], names + ["delta_true"], bound(theta, delta_true), "bound"),
+        delta_matrix=mk("delta_matrix", [theta], ["delta_hat"], D_of(theta), "Delta"),
+        structure=structure if isinstance(structure, str) else "custom",
+        bound_text=bound_text,
+        extra=extra,
+    )

@@ -1,0 +1,71 @@
+"""Human-readable design summary, printed by ``esiac-design``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["format_summary"]
+
+
+def _fmt_vec(values, digits: int = 6) -> str:
+    return "[" + ", ".join(f"{v:.{digits}g}" for v in values) + "]"
+
+
+def _fmt_root(r: complex) -> str:
+    if abs(r.imag) < 1e-12:
+        return f"{r.real:.6g}"
+    return f"{r.real:.6g}{'+' if r.imag >= 0 else '-'}{abs(r.imag):.6g}j"
+
+
+def format_summary(res) -> str:
+    """Summary of a :class:`~esiac_sym.DesignResult`: what was derived, chosen and checked."""
+    s, lin, ch = res.system, res.linearization, res.linearization.checks
+    rd = lin.relative_degree
+    out = [f"model {s.name}: n = {s.n} states, p = {s.p} inputs, m = {s.m} outputs"]
+    out.append("linearization (eqs. linear, linear_c):")
+    fully = "fully linearizable" if lin.internal_dynamics_dim == 0 else \
+        f"internal dynamics of dimension {lin.internal_dynamics_dim}"
+    out.append(f"  relative degree {tuple(rd)}, sum {sum(rd)} (n = {s.n}): {fully}")
+    out.append(f"  assumptions checked at {ch.n_samples} points of X (centre, corners, grid, "
+               f"{ch.options.random_points} seeded random) with local search; zero_tol {ch.options.zero_tol:g}, "
+               f"rank_tol {ch.options.rank_tol:g}")
+    for tests in ch.zero_tests:
+        for t in tests:
+            out.append(f"    {t}")
+    out.append(f"  decoupling matrix A ({s.m} x {s.p}): nonsingular on X; smallest singular value "
+               f"{ch.min_sigma:.4g}, worst condition number {ch.worst_condition:.4g} at x = "
+               f"{_fmt_vec(ch.worst_condition_point, 4)}")
+    if s.p > s.m:
+        out.append("  p > m: the controller uses the right inverse A' (A A')^-1")
+    out.append(f"gains ({res.gains.method}), eq. feedback; roots of each eq. error polynomial:")
+    for name, k, roots in zip(s.output_names, res.gains.K, res.gains.roots):
+        out.append(f"  {name}: K = {_fmt_vec(k)}  roots {', '.join(_fmt_root(r) for r in roots)}")
+    c = res.certificate
+    out.append(f"Lyapunov certificate (eq. lyap, At' P + P At = -I): eig(P) = {_fmt_vec(c.eigenvalues, 5)}, "
+               f"residual {c.residual:.2e}")
+    ctl = res.controller
+    if ctl.case == "nominal":
+        out.append("controller: nominal only (eq. norm), no uncertainty declared")
+    else:
+        sw = ctl.switching.to_dict()
+        sw_txt = "exact sign (paper)" if sw["kind"] == "sign" else f"boundary layer {sw['kind']}(s/{sw['eps']:g})"
+        out.append(f"robust ISS controller: {ctl.case} ({ctl.equation}); delta_hat: {ctl.n_params} parameter(s), "
+                   f"structure {ctl.structure}; {sw_txt}; matrix norm Frobenius")
+        out.append(f"  ISS bound on dV/dt (eq. general): {ctl.bound_text}")
+    m = res.mes
+    if m is None:
+        out.append("MES: none")
+    else:
+        params = ", ".join(f"{k} = {_fmt_vec(v)}" for k, v in m.params)
+        tf = f", t_f = {m.t_f:g}" if m.t_f is not None else ""
+        out.append(f"MES: {m.equation} ({m.kind}); {params}{tf}; frequency conditions checked")
+    out.append(f"cost (eq. cost): J = int_0^{res.cost.t_f:g} F(z) dt, F = {res.cost.description}")
+    r = res.reference
+    if r.kind == "symbolic":
+        out.append(f"reference: symbolic yd(t) = {r.expression}, derivatives by CasADi")
+    else:
+        out.append("reference: supplied at run time")
+    out.append(f"  yd layout ({r.size}): {', '.join(r.layout)}")
+    for d in res.defaults_used:
+        out.append(f"default used: {d}")
+    return "\n".join(out)
