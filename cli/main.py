@@ -39,7 +39,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-write", action="store_true", help="design and print only; write nothing")
     p.add_argument("--json", action="store_true", help="print the design record (JSON) instead of the summary")
     p.add_argument("--allow-internal-dynamics", action="store_true",
-                   help="accept sum(r_i) < n in the linearization (reported; the ISS controller still needs = n)")
+                   help="accept sum(r_i) < n (internal dynamics): reported, their stability not checked")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
     p.add_argument("--debug", action="store_true", help="show the traceback of an error")
     p.add_argument("--version", action="version", version=_version())

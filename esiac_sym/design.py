@@ -69,7 +69,7 @@ class Design:
     scenarios : sequence
         Verification scenarios (used by ``--verify``).
     allow_internal_dynamics : bool
-        Accept ``sum r_i < n`` in the linearization (the controller still needs ``= n``).
+        Accept ``sum r_i < n``; the outputs are still tracked but the zero dynamics are not checked.
     linearization : LinearizationOptions, optional
     """
 

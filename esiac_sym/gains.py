@@ -98,11 +98,11 @@ def _check_hurwitz(K: Sequence[float], output: str) -> Tuple[complex, ...]:
     roots = hurwitz_roots(K)
     if not np.all(np.real(roots) < 0):
         bad = roots[np.real(roots) >= 0][0]
-        poly = " + ".join(
-            [f"s^{len(K)}"] + [f"{k:g}" + (f" s^{j}" if j else "") for j, k in reversed(list(enumerate(K)))]
-        )
+        poly = f"s^{len(K)}"
+        for j, k in reversed(list(enumerate(K))):
+            poly += f" {'-' if k < 0 else '+'} {abs(k):g}" + ("" if j == 0 else " s" if j == 1 else f" s^{j}")
         raise DesignError(
-            f"output {output}: gains K = {list(K)} give a non-Hurwitz error polynomial {poly} "
+            f"output {output}: gains K = {[float(k) for k in K]} give a non-Hurwitz error polynomial {poly} "
             f"(root {bad:.4g} has real part >= 0)"
         )
     return tuple(complex(r) for r in sorted(roots, key=lambda z: (z.real, z.imag)))

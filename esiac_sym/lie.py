@@ -10,11 +10,16 @@ How the assumptions are decided (the numbers are :class:`LinearizationOptions`):
 * "identically zero": the expression is structurally zero after CasADi's
   simplification, or it is below ``zero_tol`` (absolute) at every sample;
 * "vanishes somewhere": the smallest sampled norm is below ``zero_tol`` times
-  the largest, or a bounded local minimization of ``||L_g L_f^k h_i||^2``
-  started from the five smallest samples reaches that level;
-* "A singular somewhere": the sampled inverse condition number
-  ``sigma_min / sigma_max`` of ``A`` (refined the same way) is below
-  ``rank_tol``.
+  the largest, or (single input) the expression changes sign between two
+  samples and bisection finds the zero, or a bounded local minimization of
+  ``||L_g L_f^k h_i||^2`` started from the five smallest samples reaches that
+  level;
+* "A singular somewhere": the inverse condition number ``sigma_min / sigma_max``
+  of ``A`` is below ``rank_tol`` at a sample, at a zero of ``det A`` located by
+  bisection between two samples where it has opposite signs (p = m; the box is
+  connected, so such a zero exists), or at the minimum of the Hadamard ratio
+  ``det(A A') / prod_i |a_i|^2`` found by a bounded local search from the
+  three worst samples.
 
 Samples: the centre of the box, its corners (all of them up to n = 10, else
 1024 drawn at random), a regular grid (as fine as ``grid_points`` allows, at
@@ -214,6 +219,11 @@ def _output_degree(system: System, i: int, X: np.ndarray, opts: LinearizationOpt
             continue
         j = int(np.argmin(norms))
         vmin, where = float(norms[j]), X[:, j]
+        if opts.refine and vmin > opts.zero_tol * scale and system.p == 1:
+            vals = _eval_columns(fn, X)[:, 0]
+            xz = _sign_change_point(vals, X, lambda z: float(fn(z)))
+            if xz is not None:
+                vmin, where = abs(float(fn(xz))), xz
         if opts.refine and vmin > opts.zero_tol * scale:
             sq = ca.sumsqr(row)
             obj = ca.Function("obj", [x], [sq, ca.gradient(sq, x)])
@@ -235,7 +245,44 @@ def _output_degree(system: System, i: int, X: np.ndarray, opts: LinearizationOpt
     )
 
 
+def _bisect_sign_change(fn_scalar, xa: np.ndarray, xb: np.ndarray, iters: int = 80) -> np.ndarray:
+    """A point on the segment [xa, xb] where the continuous ``fn_scalar`` changes sign."""
+    fa = fn_scalar(xa)
+    for _ in range(iters):
+        xm = 0.5 * (xa + xb)
+        fm = fn_scalar(xm)
+        if fm == 0:
+            return xm
+        if np.sign(fm) == np.sign(fa):
+            xa, fa = xm, fm
+        else:
+            xb = xm
+    return 0.5 * (xa + xb)
+
+
+def _sign_change_point(values: np.ndarray, X: np.ndarray, fn_scalar):
+    """If the sampled scalar ``values`` take both signs, a zero on a segment between samples (else None).
+
+    The box is connected, so a continuous function that is positive at one
+    sample and negative at another vanishes somewhere in between.
+    """
+    neg, pos = np.flatnonzero(values < 0), np.flatnonzero(values > 0)
+    if neg.size == 0 or pos.size == 0:
+        return None
+    j = int(neg[np.argmax(values[neg])])  # the negative sample closest to zero
+    d = np.linalg.norm(X[:, pos] - X[:, [j]], axis=0)
+    k = int(pos[np.argmin(d)])
+    return _bisect_sign_change(fn_scalar, X[:, j].copy(), X[:, k].copy())
+
+
+def _inv_cond(M: np.ndarray) -> float:
+    s = np.linalg.svd(M, compute_uv=False)
+    return float(s[-1] / max(s[0], np.finfo(float).tiny))
+
+
 def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: LinearizationOptions):
+    """Rank of A on the domain: sampled inverse condition numbers, a sign change of det A
+    between samples (p = m), and a local search on the Hadamard ratio det(A A') / prod |a_i|^2."""
     x = system.x
     lo, up = np.array(system.domain[0]), np.array(system.domain[1])
     m, p = A.shape
@@ -249,13 +296,20 @@ def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: Linearizati
     inv_cond = sv[:, -1] / np.maximum(sv[:, 0], np.finfo(float).tiny)
     j = int(np.argmin(inv_cond))
     worst, where = float(inv_cond[j]), X[:, j]
+    A_at = lambda z: np.array(fn(z), dtype=float)  # noqa: E731
+    if opts.refine and worst > opts.rank_tol and m == p:
+        xz = _sign_change_point(np.linalg.det(mats), X, lambda z: float(np.linalg.det(A_at(z))))
+        if xz is not None:
+            worst, where = _inv_cond(A_at(xz)), xz
     if opts.refine and worst > opts.rank_tol:
-        def obj(z):
-            s = np.linalg.svd(np.array(fn(z), dtype=float), compute_uv=False)
-            return float(s[-1] / max(s[0], np.finfo(float).tiny))
+        def hadamard(z):
+            M = A_at(z)
+            rows = np.sum(M * M, axis=1)
+            return float(np.linalg.det(M @ M.T) / max(np.prod(rows), np.finfo(float).tiny))
 
         starts = [X[:, jj] for jj in np.argsort(inv_cond)[:3]]
-        v, xv = _refine_min(obj, None, starts, lo, up, iters=100)
+        _, xv = _refine_min(hadamard, None, starts, lo, up, iters=100)
+        v = _inv_cond(A_at(xv))
         if v < worst:
             worst, where = v, xv
     cond = np.inf if worst == 0 else 1.0 / worst

@@ -285,13 +285,9 @@ def _exec_model_file(path: str) -> dict:
     sys.path.insert(0, model_dir)
     try:
         exec(code, module.__dict__)  # noqa: S102 - a model file is Python by contract (README)
-    except ModelError as exc:
-        raise ModelError(f"{path}: {exc}") from exc
     except Exception as exc:  # noqa: BLE001 - report any failure of user code as a model error
         from .errors import EsiacError
 
-        if isinstance(exc, EsiacError):
-            raise type(exc)(f"{path}: {exc}") from exc
         tb = exc.__traceback__
         line = None
         while tb is not None:
@@ -299,6 +295,8 @@ def _exec_model_file(path: str) -> dict:
                 line = tb.tb_lineno
             tb = tb.tb_next
         where = f"{path}:{line}" if line else path
+        if isinstance(exc, EsiacError):
+            raise type(exc)(f"{where}: {exc}") from exc
         raise ModelError(f"{where}: model file raised {type(exc).__name__}: {exc}") from exc
     finally:
         try:

@@ -273,15 +273,15 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
     Raises
     ------
     DesignError
-        Malformed ``L``/``Q``/``C1``/structure, or internal dynamics (the
-        controller needs ``sum r_i = n``).
+        Malformed ``L``/``Q``/``C1``/structure.
+
+    Notes
+    -----
+    With internal dynamics (``sum r_i < n``, only when the linearization
+    allowed it) the controller still tracks the outputs, but nothing checks
+    that the zero dynamics stay bounded: the paper's results assume ``= n``.
     """
     system = lin.system
-    if lin.internal_dynamics_dim:
-        raise DesignError(
-            f"the ISS controller needs a fully linearizable system; internal dynamics of dimension "
-            f"{lin.internal_dynamics_dim} remain"
-        )
     switching = Sign() if switching is None else switching
     if not isinstance(switching, (Sign, BoundaryLayer)):
         raise DesignError(f"switching must be Sign() or BoundaryLayer(eps), got {type(switching).__name__}")

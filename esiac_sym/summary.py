@@ -35,6 +35,9 @@ def format_summary(res) -> str:
     out.append(f"  decoupling matrix A ({s.m} x {s.p}): nonsingular on X; smallest singular value "
                f"{ch.min_sigma:.4g}, worst condition number {ch.worst_condition:.4g} at x = "
                f"{_fmt_vec(ch.worst_condition_point, 4)}")
+    if lin.internal_dynamics_dim:
+        out.append(f"  WARNING: internal dynamics of dimension {lin.internal_dynamics_dim} are not controlled; "
+                   "the paper's results assume sum(r_i) = n and their stability is not checked")
     if s.p > s.m:
         out.append("  p > m: the controller uses the right inverse A' (A A')^-1")
     out.append(f"gains ({res.gains.method}), eq. feedback; roots of each eq. error polynomial:")

@@ -1,0 +1,182 @@
+"""Post-processing of CasADi's C output (helpers of :mod:`esiac_sym.codegen`).
+
+CasADi 3.8's code generator leaves three things that a strict embedded build
+rejects; each is fixed here by a small, checked text transformation:
+
+* ``casadi_real=float`` still prints double literals (``2.5000000000000000e+00``)
+  and calls double math functions (``sin``, ``sqrt``, ``fmax``): with
+  :func:`to_single` every floating literal outside comments and strings gets the
+  shortest decimal that rounds to the same ``float`` plus an ``f`` suffix, and
+  every C99 math call its ``float`` variant (``sinf``, ``sqrtf``, ``fmaxf``), so
+  ``-Wdouble-promotion -Werror`` builds clean;
+* unused parameters (``iw``, ``w``, ``mem``) warn under ``-Wextra``:
+  :func:`silence_unused_parameters` adds ``(void)name;`` before the last
+  ``return`` of the function (after all declarations, valid C89 and C99);
+* a call to a function that C99 lacks (CasADi prints ``erfinv(x)`` verbatim)
+  would only fail at the user's compiler: :func:`check_calls` raises first.
+
+Every transformation works on code only: comments and string literals pass
+through untouched.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Iterable, List, Tuple
+
+import numpy as np
+
+from .errors import CodegenError
+
+__all__ = ["C99_MATH", "split_code", "to_single", "silence_unused_parameters", "check_calls", "make_static"]
+
+#: C99 <math.h> functions on double; each has a float variant with suffix ``f``.
+C99_MATH = frozenset(
+    """acos asin atan atan2 cos sin tan acosh asinh atanh cosh sinh tanh exp exp2 expm1 frexp ilogb
+    ldexp log log10 log1p log2 logb modf scalbn scalbln cbrt fabs hypot pow sqrt erf erfc lgamma tgamma
+    ceil floor nearbyint rint lrint llrint round lround llround trunc fmod remainder remquo copysign nan
+    nextafter fdim fmax fmin fma""".split()
+)
+_C_CALL_KEYWORDS = frozenset("if while for switch return sizeof defined".split())
+
+_SEGMENTS = re.compile(r'/\*.*?\*/|//[^\n]*|"(?:\\.|[^"\\\n])*"|\'(?:\\.|[^\'\\\n])*\'', re.S)
+_FLOAT_LITERAL = re.compile(
+    r"(?<![\w.])((?:\d+\.\d*|\.\d+)(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])"
+)
+_MATH_CALL = re.compile(r"(?<![\w.>])(" + "|".join(sorted(C99_MATH, key=len, reverse=True)) + r")(?=\s*\()")
+_CALL = re.compile(r"(?<![\w.>])([A-Za-z_]\w*)\s*\(")
+_FLT_MAX = float(np.finfo(np.float32).max)
+_FLT_TRUE_MIN = float(np.finfo(np.float32).smallest_subnormal)
+
+
+def split_code(src: str) -> List[Tuple[bool, str]]:
+    """Split C source into ``(is_code, text)`` pieces; comments and literals are not code."""
+    out, pos = [], 0
+    for m in _SEGMENTS.finditer(src):
+        if m.start() > pos:
+            out.append((True, src[pos:m.start()]))
+        out.append((False, m.group(0)))
+        pos = m.end()
+    if pos < len(src):
+        out.append((True, src[pos:]))
+    return out
+
+
+def _map_code(src: str, fn) -> str:
+    return "".join(fn(text) if is_code else text for is_code, text in split_code(src))
+
+
+def _float_literal(match: re.Match) -> str:
+    text = match.group(1)
+    value = float(text)
+    if value != 0.0 and not (_FLT_TRUE_MIN / 2 <= abs(value) <= _FLT_MAX):
+        raise CodegenError(
+            f"constant {text} in the generated code does not fit in single precision "
+            f"(float holds magnitudes {_FLT_TRUE_MIN:.3g} to {_FLT_MAX:.3g}); use real='double'"
+        )
+    return np.format_float_scientific(np.float32(value), unique=True, exp_digits=2) + "f"
+
+
+def to_single(src: str) -> str:
+    """Rewrite double literals and double math calls of ``src`` into their float forms.
+
+    Raises
+    ------
+    CodegenError
+        If a constant overflows or underflows single precision.
+    """
+
+    def code(text: str) -> str:
+        text = _FLOAT_LITERAL.sub(_float_literal, text)
+        return _MATH_CALL.sub(lambda m: m.group(1) + "f", text)
+
+    out = _map_code(src, code)
+    for is_code, text in split_code(out):
+        if is_code and (_FLOAT_LITERAL.search(text) or _MATH_CALL.search(text)):
+            raise CodegenError("internal: a double literal or math call survived the single-precision rewrite")
+    return out
+
+
+def check_calls(src: str, allowed_prefixes: Iterable[str]) -> None:
+    """Raise CodegenError if ``src`` calls a function that is neither C99 math nor its own.
+
+    Preprocessor lines are skipped (their ``NAME(`` are macros).
+    """
+    prefixes = tuple(allowed_prefixes)
+    floats = {name + "f" for name in C99_MATH}
+    for is_code, text in split_code(src):
+        if not is_code:
+            continue
+        for line in text.splitlines():
+            if line.lstrip().startswith("#"):
+                continue
+            for m in _CALL.finditer(line):
+                name = m.group(1)
+                if name in _C_CALL_KEYWORDS or name in C99_MATH or name in floats or name.startswith(prefixes):
+                    continue
+                if name in ("CASADI_PREFIX", "CASADI_CAST"):
+                    continue
+                raise CodegenError(
+                    f"the generated C calls {name}(), which is neither a C99 math function nor defined "
+                    "in the generated file; the model uses an operation CasADi cannot emit as portable C"
+                )
+
+
+_DEFINITION = re.compile(r"^(?!#)[A-Za-z_][\w \t\*]*?\b([A-Za-z_]\w*)\(([^()]*)\)\s*\{\s*$")
+
+
+def _param_names(params: str) -> List[str]:
+    names = []
+    for p in params.split(","):
+        p = p.strip()
+        if not p or p == "void":
+            continue
+        idents = re.findall(r"[A-Za-z_]\w*", p)
+        if idents:
+            names.append(idents[-1])
+    return names
+
+
+def silence_unused_parameters(src: str) -> str:
+    """Add ``(void)p;`` for every parameter ``p`` that a multi-line function definition never uses."""
+    lines = src.split("\n")
+    out: List[str] = []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        m = _DEFINITION.match(line)
+        if not m:
+            out.append(line)
+            i += 1
+            continue
+        end = i + 1
+        while end < len(lines) and lines[end] != "}":
+            end += 1
+        if end == len(lines):
+            raise CodegenError(f"internal: no end of the function {m.group(1)} in the generated code")
+        body = lines[i + 1:end]
+        body_code = _map_code("\n".join(body), lambda t: t)
+        unused = [p for p in _param_names(m.group(2)) if not re.search(rf"\b{re.escape(p)}\b", body_code)]
+        if unused:
+            casts = "  " + " ".join(f"(void){p};" for p in unused)
+            if body and re.match(r"^\s*return\b", body[-1]):
+                body = body[:-1] + [casts, body[-1]]
+            else:
+                body = body + [casts]
+        out.append(line)
+        out.extend(body)
+        out.append("}")
+        i = end + 1
+    return "\n".join(out)
+
+
+def make_static(src: str, names: Iterable[str]) -> str:
+    """Give internal linkage to the definitions of ``names`` that lack ``static`` (defensive).
+
+    CasADi's ``static_aux`` option already makes its helpers static; this
+    covers versions or helpers it misses.
+    """
+    for name in names:
+        src = re.sub(rf"^(?!static )((?:const )?(?:casadi_real|casadi_int|int|void)\*? ?\*?\s*{re.escape(name)}\()",
+                     r"static \1", src, flags=re.M)
+    return src

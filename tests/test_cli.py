@@ -1,0 +1,106 @@
+"""The real `esiac-design` command, in a subprocess."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+BIN = os.path.join(os.path.dirname(sys.executable), "esiac-design")
+
+
+def run(*args, cwd=None):
+    cmd = [BIN] if os.path.exists(BIN) else [sys.executable, "-m", "esiac_cli.main"]
+    return subprocess.run(cmd + list(args), capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+@pytest.mark.parametrize("key, name, case", [
+    ("state_dependent", "manipulator_state_dependent", "state_dependent"),
+    ("time_varying", "manipulator_time_varying", "case1"),
+])
+def test_examples_design_and_record(tmp_path, example_files, key, name, case):
+    r = run(example_files[key], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "relative degree (2, 2)" in r.stdout and "eig(P)" in r.stdout
+    rec = json.loads((tmp_path / "generated" / name / "design.json").read_text())
+    assert rec["model"] == name and rec["relative_degree"] == [2, 2]
+    assert rec["robust"]["case"] == case
+    assert rec["gains"]["K"] == [[1.0, 1.0], [1.0, 1.0]]
+    assert rec["lyapunov"]["residual_max_abs"] < 1e-10
+
+
+def test_json_output_and_out_dir(tmp_path, example_files):
+    r = run(example_files["time_varying"], "--out", str(tmp_path / "o"), "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["mes"]["variant"] == "esa_gen_discrete"
+    assert (tmp_path / "o" / "design.json").exists()
+
+
+def _model(tmp_path, body, name="m.py"):
+    p = tmp_path / name
+    p.write_text("import casadi as ca\nimport esiac_sym as es\nx = ca.SX.sym('x', 2)\n" + body)
+    return str(p)
+
+
+@pytest.mark.parametrize("body, pattern", [
+    ("system = es.System(name='m', x=x, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, 1), h=x[0] + ca.SX.sym('k'),"
+     " domain=([-1, -1], [1, 1]))\n", r"m\.py:\d+: h uses symbol\(s\) k"),
+    ("system = es.System(name='m', x=x, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, x[0]), h=x[0],"
+     " domain=([-1, -1], [1, 1]))\n", r"m\.py: output y1: relative degree not well defined"),
+    ("system = es.System(name='m', x=x, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, 1), h=x[0],"
+     " domain=([-1, -1], [1, 1]))\ndesign = es.Design(gains=es.ExplicitGains([[1, -1]]))\n",
+     r"m\.py: output y1: gains K = \[1.0, -1.0\] give a non-Hurwitz"),
+    ("system = 5\n", r"m\.py: 'system' must be an esiac_sym.System"),
+    ("def (:\n", r"m\.py:4: not a valid Python model file"),
+])
+def test_errors_are_one_line_exit_1(tmp_path, body, pattern):
+    import re
+
+    out = tmp_path / "generated" / "m"
+    out.mkdir(parents=True)
+    (out / "keep.txt").write_text("previous run")
+    r = run(_model(tmp_path, body), cwd=tmp_path)
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("esiac-design: error: "), r.stderr
+    assert re.search(pattern, lines[0]), lines[0]
+    assert "Traceback" not in r.stderr
+    assert (out / "keep.txt").read_text() == "previous run" and sorted(os.listdir(out)) == ["keep.txt"]
+
+
+def test_debug_shows_traceback(tmp_path):
+    r = run(_model(tmp_path, "system = 5\n"), "--debug", cwd=tmp_path)
+    assert r.returncode == 1 and "Traceback" in r.stderr
+
+
+@pytest.mark.parametrize("args", [["--bogus"], []])
+def test_usage_errors_exit_2(args, tmp_path):
+    r = run(*args, cwd=tmp_path)
+    assert r.returncode == 2
+
+
+def test_missing_file_and_directory_exit_2(tmp_path):
+    r = run(str(tmp_path / "none.py"), cwd=tmp_path)
+    assert r.returncode == 2 and "does not exist" in r.stderr
+    r = run(str(tmp_path), cwd=tmp_path)
+    assert r.returncode == 2 and "is a directory" in r.stderr
+
+
+def test_help_documents_every_option():
+    r = run("--help")
+    assert r.returncode == 0
+    for opt in ("--out", "--no-write", "--json", "--allow-internal-dynamics", "--verbose", "--debug", "--version"):
+        assert opt in r.stdout
+    assert "exit codes" in r.stdout
+
+
+def test_internal_dynamics_flag(tmp_path):
+    body = ("system = es.System(name='zd', x=x, f=ca.vertcat(0, -x[1] + x[0]), g=ca.vertcat(1, 0), h=x[0],"
+            " domain=([-1, -1], [1, 1]))\n")
+    path = _model(tmp_path, body)
+    r = run(path, "--no-write", cwd=tmp_path)
+    assert r.returncode == 1 and "internal dynamics of dimension 1" in r.stderr
+    r = run(path, "--no-write", "--allow-internal-dynamics", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "internal dynamics of dimension 1" in r.stdout
