@@ -120,6 +120,11 @@ class Linearization:
     xi_expr: ca.SX = field(repr=False)
     checks: AssumptionChecks = field(repr=False)
 
+    @property
+    def internal_dynamics(self) -> int:
+        """Alias of ``internal_dynamics_dim``."""
+        return self.internal_dynamics_dim
+
     def to_dict(self) -> dict:
         return {
             "relative_degree": list(self.relative_degree),
@@ -198,7 +203,7 @@ def _output_degree(system: System, i: int, X: np.ndarray, opts: LinearizationOpt
     decided = []
     for k in range(system.n):
         row = ca.simplify(_lie(phi, x, g))
-        label = f"L_g L_f^{k} h" if k else "L_g h"
+        label = "L_g h" if k == 0 else "L_g L_f h" if k == 1 else f"L_g L_f^{k} h"
         if row.nnz() == 0 or row.is_zero():
             decided.append(f"{name}: {label} == 0 (symbolic)")
             phi = ca.simplify(_lie(phi, x, f))
@@ -314,9 +319,13 @@ def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: Linearizati
             worst, where = v, xv
     cond = np.inf if worst == 0 else 1.0 / worst
     if worst <= opts.rank_tol:
+        # outputs whose rows of A are linearly dependent there: the support of a left null vector
+        u_left = np.linalg.svd(A_at(where))[0][:, -1]
+        names = [system.output_names[i] for i in np.flatnonzero(np.abs(u_left) > 1e-6)]
         raise LinearizationError(
             f"decoupling matrix A has rank < m = {m} on the domain: sigma_min/sigma_max = {worst:.3g} "
-            f"<= rank_tol {opts.rank_tol:g} at x={_fmt(where)} (worst condition number {cond:.3g})"
+            f"<= rank_tol {opts.rank_tol:g} at x={_fmt(where)}, rows of outputs {', '.join(names)} "
+            f"dependent (worst condition number {cond:.3g})"
         )
     return float(sv[:, -1].min()), cond, tuple(float(v) for v in where)
 
@@ -373,8 +382,9 @@ def linearize(system: System, allow_internal_dynamics: bool = False,
     total = sum(degrees)
     internal = system.n - total
     if internal > 0 and not allow_internal_dynamics:
+        each = ", ".join(f"{nm}: {r}" for nm, r in zip(system.output_names, degrees))
         raise LinearizationError(
-            f"relative degree {tuple(degrees)} sums to {total} < n = {system.n}: internal dynamics of dimension "
+            f"relative degree {tuple(degrees)} ({each}) sums to {total} < n = {system.n}: internal dynamics of dimension "
             f"{internal} (not fully linearizable; pass allow_internal_dynamics=True to accept)"
         )
     x = system.x

@@ -63,6 +63,10 @@ def _as_sx(value: Any, quantity: str) -> ca.SX:
         )
     if isinstance(value, ca.SX):
         return value
+    if isinstance(value, (list, tuple)) and any(isinstance(v, (ca.SX, ca.MX, list, tuple)) for v in value):
+        rows = [ca.horzcat(*[_as_sx(e, quantity) for e in v]) if isinstance(v, (list, tuple)) else _as_sx(v, quantity)
+                for v in value]
+        return ca.vertcat(*rows)
     try:
         if isinstance(value, ca.DM):
             return ca.SX(value)

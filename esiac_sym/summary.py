@@ -51,7 +51,12 @@ def format_summary(res) -> str:
         out.append("controller: nominal only (eq. norm), no uncertainty declared")
     else:
         sw = ctl.switching.to_dict()
-        sw_txt = "exact sign (paper)" if sw["kind"] == "sign" else f"boundary layer {sw['kind']}(s/{sw['eps']:g})"
+        if ctl.case == "case1":
+            sw_txt = "no switching term"
+        elif sw["kind"] == "sign":
+            sw_txt = "exact sign (paper; 0 at 0)"
+        else:
+            sw_txt = f"boundary layer {sw['kind']}(s/{sw['eps']:g}) (not the paper's law: see ISS bound)"
         out.append(f"robust ISS controller: {ctl.case} ({ctl.equation}); delta_hat: {ctl.n_params} parameter(s), "
                    f"structure {ctl.structure}; {sw_txt}; matrix norm Frobenius")
         out.append(f"  ISS bound on dV/dt (eq. general): {ctl.bound_text}")

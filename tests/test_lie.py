@@ -81,7 +81,7 @@ def test_decoupling_singular_everywhere():
     x = ca.SX.sym("x", 2)
     g = ca.vertcat(ca.horzcat(1, 1), ca.horzcat(2, 2))
     s = es.System(name="sing", x=x, f=ca.SX.zeros(2, 1), g=g, h=x, domain=([-1, -1], [1, 1]))
-    with pytest.raises(es.LinearizationError, match=r"decoupling matrix A has rank < m = 2.*worst condition number"):
+    with pytest.raises(es.LinearizationError, match=r"decoupling matrix A has rank < m = 2.*rows of outputs y1, y2 dependent.*worst condition number"):
         es.linearize(s)
 
 
@@ -102,7 +102,7 @@ def test_internal_dynamics_refused_then_reported():
     x = ca.SX.sym("x", 2)
     s = es.System(name="zd", x=x, f=ca.vertcat(0, -x[1] + x[0]), g=ca.vertcat(1, 0), h=x[0],
                   domain=([-1, -1], [1, 1]))
-    with pytest.raises(es.LinearizationError, match=r"sums to 1 < n = 2: internal dynamics of dimension 1"):
+    with pytest.raises(es.LinearizationError, match=r"\(y1: 1\) sums to 1 < n = 2: internal dynamics of dimension 1"):
         es.linearize(s)
     lin = es.linearize(s, allow_internal_dynamics=True)
     assert lin.relative_degree == (1,)

@@ -82,3 +82,9 @@ def test_load_examples(example_files):
         mf = es.load_model_file(path)
         assert isinstance(mf.system, es.System) and isinstance(mf.design, es.Design)
         assert es.load_model(path).name == mf.system.name
+
+
+def test_lists_of_expressions_are_accepted():
+    x = ca.SX.sym("x", 2)
+    s = es.System(name="lists", x=x, f=[x[1], -x[0]], g=[[0], [1]], h=x[0], domain=([-1, -1], [1, 1]))
+    assert s.f.shape == (2, 1) and s.g.shape == (2, 1)
