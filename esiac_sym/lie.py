@@ -172,18 +172,33 @@ def _eval_columns(fn: ca.Function, X: np.ndarray) -> np.ndarray:
     return arr.reshape(fn.size1_out(0), X.shape[1], fn.size2_out(0)).transpose(1, 2, 0).reshape(X.shape[1], rows)
 
 
-def _refine_min(objective, grad, starts: List[np.ndarray], lo, up, iters: int = 200) -> Tuple[float, np.ndarray]:
-    """Bounded local minimization of ``objective`` from each start; best value and point."""
+def _refine_min(objective, grad, starts: List[np.ndarray], lo, up, iters: int = 200,
+                polish_below: float = 1e-6) -> Tuple[float, np.ndarray]:
+    """Bounded local minimization of ``objective`` from each start; best value and point.
+
+    A quick L-BFGS-B pass with default tolerances from every start; the best
+    result is polished with tolerances at the floating-point floor only when it
+    came below ``polish_below`` (a candidate zero), which keeps the common case
+    (a function far from zero) cheap.
+    """
     from scipy.optimize import minimize
+
+    bounds = list(zip(lo, up))
+
+    def run(x0, opts):
+        try:
+            res = minimize(objective, x0, jac=grad, method="L-BFGS-B", bounds=bounds, options=opts)
+            return float(res.fun), np.asarray(res.x)
+        except (ValueError, FloatingPointError):
+            return np.inf, x0
 
     best_v, best_x = np.inf, starts[0]
     for x0 in starts:
-        try:
-            res = minimize(objective, x0, jac=grad, method="L-BFGS-B", bounds=list(zip(lo, up)),
-                           options={"maxiter": iters, "ftol": 1e-300, "gtol": 1e-300})
-            v, xv = float(res.fun), np.asarray(res.x)
-        except (ValueError, FloatingPointError):
-            continue
+        v, xv = run(x0, {"maxiter": 50})
+        if np.isfinite(v) and v < best_v:
+            best_v, best_x = v, xv
+    if best_v < polish_below:
+        v, xv = run(best_x, {"maxiter": iters, "ftol": 1e-300, "gtol": 1e-300})
         if np.isfinite(v) and v < best_v:
             best_v, best_x = v, xv
     return best_v, best_x
@@ -233,7 +248,8 @@ def _output_degree(system: System, i: int, X: np.ndarray, opts: LinearizationOpt
             sq = ca.sumsqr(row)
             obj = ca.Function("obj", [x], [sq, ca.gradient(sq, x)])
             starts = [X[:, jj] for jj in np.argsort(norms)[:5]]
-            v, xv = _refine_min(lambda z: float(obj(z)[0]), lambda z: np.array(obj(z)[1]).ravel(), starts, lo, up)
+            v, xv = _refine_min(lambda z: float(obj(z)[0]), lambda z: np.array(obj(z)[1]).ravel(), starts, lo, up,
+                                polish_below=1e-6 * scale ** 2)
             if np.sqrt(max(v, 0.0)) < vmin:
                 vmin, where = float(np.sqrt(max(v, 0.0))), xv
         if vmin <= opts.zero_tol * scale:
@@ -313,7 +329,7 @@ def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: Linearizati
             return float(np.linalg.det(M @ M.T) / max(np.prod(rows), np.finfo(float).tiny))
 
         starts = [X[:, jj] for jj in np.argsort(inv_cond)[:3]]
-        _, xv = _refine_min(hadamard, None, starts, lo, up, iters=100)
+        _, xv = _refine_min(hadamard, None, starts, lo, up, iters=100, polish_below=1e-6)
         v = _inv_cond(A_at(xv))
         if v < worst:
             worst, where = v, xv
