@@ -37,6 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("model", help="model file (Python) defining `system` and optionally `design`")
     p.add_argument("--out", metavar="DIR", help="output folder (default: generated/<model name>)")
     p.add_argument("--no-write", action="store_true", help="design and print only; write nothing")
+    p.add_argument("--force", action="store_true",
+                   help="replace the output folder even if it holds foreign files or another model's output")
     p.add_argument("--json", action="store_true", help="print the design record (JSON) instead of the summary")
     p.add_argument("--allow-internal-dynamics", action="store_true",
                    help="accept sum(r_i) < n (internal dynamics): reported, their stability not checked")
@@ -75,7 +77,7 @@ def main(argv=None) -> int:
         from esiac_sym.runner import run_model_file
 
         run = run_model_file(args.model, out=args.out, write=not args.no_write,
-                             allow_internal_dynamics=args.allow_internal_dynamics)
+                             allow_internal_dynamics=args.allow_internal_dynamics, force=args.force)
     except KeyboardInterrupt:
         if args.debug:
             raise

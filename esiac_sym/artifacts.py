@@ -10,11 +10,11 @@ import json
 import os
 import shutil
 import tempfile
-from typing import Callable, Mapping, Union
+from typing import Callable, Mapping, Optional, Union
 
 from .errors import CodegenError
 
-__all__ = ["write_folder", "dumps_json"]
+__all__ = ["write_folder", "dumps_json", "MARKER"]
 
 
 def dumps_json(obj) -> str:
@@ -22,11 +22,39 @@ def dumps_json(obj) -> str:
     return json.dumps(obj, indent=2, sort_keys=True, allow_nan=True) + "\n"
 
 
-def _check_target(target: str) -> str:
+#: The file that marks a folder as esiac_sym output (and names its model).
+MARKER = "design.json"
+
+
+def _owner(target: str):
+    """The model whose output ``target`` holds, "" for an empty folder, None for a foreign one."""
+    entries = [e for e in os.listdir(target) if not e.startswith(".")]
+    if not entries:
+        return ""
+    try:
+        with open(os.path.join(target, MARKER), encoding="utf-8") as fh:
+            return str(json.load(fh).get("model", ""))
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def _check_target(target: str, model: Optional[str] = None, force: bool = False) -> str:
     target = os.path.abspath(target)
     parent = os.path.dirname(target)
     if os.path.exists(target) and not os.path.isdir(target):
         raise CodegenError(f"{target}: exists and is not a folder; will not replace it")
+    if os.path.isdir(target) and model is not None and not force:
+        owner = _owner(target)
+        if owner is None:
+            raise CodegenError(
+                f"{target}: output folder holds files that esiac_sym did not write (no {MARKER}); "
+                "refusing to replace it (choose another --out, or --force)"
+            )
+        if owner and owner != model:
+            raise CodegenError(
+                f"{target}: output folder holds the output of model {owner!r}, not {model!r}; "
+                "refusing to replace it (choose another --out, or --force)"
+            )
     probe = parent
     while not os.path.exists(probe):
         probe = os.path.dirname(probe)
@@ -37,18 +65,22 @@ def _check_target(target: str) -> str:
     return target
 
 
-def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Callable[[str], None]]) -> str:
+def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Callable[[str], None]],
+                 model: Optional[str] = None, force: bool = False) -> str:
     """Replace folder ``target`` by one holding ``files`` (name -> content), atomically.
 
     ``files`` may also be a callable that fills a given temporary folder.
-    Returns the absolute target path.
+    With ``model`` given, an existing non-empty target is replaced only if it
+    holds that model's earlier output (its ``design.json`` says so), unless
+    ``force``. Returns the absolute target path.
 
     Raises
     ------
     CodegenError
-        If the target is a file, its parent is not writable, or writing fails.
+        If the target is a file, holds foreign files or another model's output,
+        its parent is not writable, or writing fails.
     """
-    target = _check_target(target)
+    target = _check_target(target, model, force)
     parent = os.path.dirname(target)
     try:
         os.makedirs(parent, exist_ok=True)

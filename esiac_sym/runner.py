@@ -30,10 +30,12 @@ def default_output_dir(name: str) -> str:
 
 
 def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
-                   allow_internal_dynamics: Optional[bool] = None) -> RunResult:
+                   allow_internal_dynamics: Optional[bool] = None, force: bool = False) -> RunResult:
     """Load ``path``, design, and write ``design.json`` into ``out`` (default ``generated/<name>``).
 
-    The folder is replaced atomically; on any error nothing is written.
+    The folder is replaced atomically; on any error nothing is written. A
+    folder that holds foreign files or another model's output is not replaced
+    unless ``force``.
     """
     mf = load_model_file(path)
     spec = mf.design
@@ -49,6 +51,6 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
         target = out or default_output_dir(mf.system.name)
         record = result.to_dict()
         record["model_file"] = os.path.basename(path)
-        target = write_folder(target, {"design.json": dumps_json(record)})
+        target = write_folder(target, {"design.json": dumps_json(record)}, model=mf.system.name, force=force)
         _log.info("wrote %s", target)
     return RunResult(result=result, output_dir=target)

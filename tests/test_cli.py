@@ -90,7 +90,7 @@ def test_missing_file_and_directory_exit_2(tmp_path):
 def test_help_documents_every_option():
     r = run("--help")
     assert r.returncode == 0
-    for opt in ("--out", "--no-write", "--json", "--allow-internal-dynamics", "--verbose", "--debug", "--version"):
+    for opt in ("--out", "--no-write", "--force", "--json", "--allow-internal-dynamics", "--verbose", "--debug", "--version"):
         assert opt in r.stdout
     assert "exit codes" in r.stdout
 
@@ -104,3 +104,28 @@ def test_internal_dynamics_flag(tmp_path):
     r = run(path, "--no-write", "--allow-internal-dynamics", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "internal dynamics of dimension 1" in r.stdout
+
+
+def test_output_folder_of_another_model_or_foreign_files_is_kept(tmp_path, example_files):
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("precious")
+    r = run(example_files["time_varying"], "--out", str(foreign))
+    assert r.returncode == 1 and "did not write" in r.stderr
+    assert (foreign / "notes.txt").read_text() == "precious"
+    other = tmp_path / "other"
+    assert run(example_files["state_dependent"], "--out", str(other)).returncode == 0
+    before = (other / "design.json").read_bytes()
+    r = run(example_files["time_varying"], "--out", str(other))
+    assert r.returncode == 1 and "'manipulator_state_dependent', not 'manipulator_time_varying'" in r.stderr
+    assert (other / "design.json").read_bytes() == before
+    assert run(example_files["time_varying"], "--out", str(other), "--force").returncode == 0
+    # the same model replaces its own output
+    assert run(example_files["time_varying"], "--out", str(other)).returncode == 0
+
+
+def test_out_is_a_file(tmp_path, example_files):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    r = run(example_files["time_varying"], "--out", str(f))
+    assert r.returncode == 1 and "is not a folder" in r.stderr and f.read_text() == "x"
