@@ -278,7 +278,8 @@ def _exec_model_file(path: str) -> dict:
     try:
         code = compile(source, path, "exec")
     except SyntaxError as exc:
-        raise ModelError(f"{path}:{exc.lineno}: not a valid Python model file: {exc.msg}") from None
+        where = f"{path}:{exc.lineno}" if exc.lineno else path
+        raise ModelError(f"{where}: not a valid Python model file: {exc.msg}") from None
     except ValueError as exc:  # e.g. null bytes
         raise ModelError(f"{path}: not a valid Python model file: {exc}") from None
     mod_name = "esiac_model_" + re.sub(r"\W", "_", os.path.splitext(os.path.basename(path))[0])
