@@ -1,0 +1,532 @@
+"""The hand-written parts of a generated C folder (helpers of :mod:`esiac_sym.codegen`).
+
+Header, ``<symbol>_eval`` wrappers, example program, Makefile, CMakeLists.txt
+and README, rendered from plain Python strings (no template engine): each
+function here returns one file's text and depends only on its
+:class:`Context`, so the output is deterministic.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import Dict, List, Tuple
+
+import numpy as np
+
+__all__ = ["Context", "wrappers", "header", "example", "example_inputs", "replay_example", "makefile", "cmake",
+           "readme", "format_number"]
+
+_CASADI_SUFFIXES = ("checkout", "release", "incref", "decref", "n_in", "n_out", "default_in", "name_in",
+                    "name_out", "sparsity_in", "sparsity_out", "work", "work_bytes", "SZ_ARG", "SZ_RES",
+                    "SZ_IW", "SZ_W")
+#: Measured costs fed to the MES in the example, and the Euler step of the continuous MES.
+_EXAMPLE_J = (1.0, 0.75, 0.5)
+_EXAMPLE_TIMES = (0.0, 0.5, 1.0)
+_EXAMPLE_H = 0.01
+
+
+@dataclass(frozen=True)
+class Context:
+    """What the file builders need: names, functions, work sizes, versions, the design."""
+
+    name: str
+    real: str
+    funcs: tuple
+    work: Dict[str, Dict[str, int]]
+    registers: Dict[int, int]
+    tool_version: str
+    casadi_version: str
+    result: object = field(repr=False)
+    uses_sign: bool = False
+
+    @property
+    def rt(self) -> str:
+        return f"{self.name}_real"
+
+    def by_role(self, role: str):
+        for g in self.funcs:
+            if g.role == role:
+                return g
+        return None
+
+
+def _comment(text: str) -> str:
+    return str(text).replace("*/", "* /").replace("/*", "/ *")
+
+
+def format_number(value: float, real: str) -> str:
+    """A C literal of ``value`` in the build's type (shortest round-trip digits)."""
+    if real == "float":
+        return np.format_float_scientific(np.float32(value), unique=True, exp_digits=2) + "f"
+    return repr(float(value)) if np.isfinite(value) else "0.0"
+
+
+def _c_array(values, real: str) -> str:
+    vals = [format_number(v, real) for v in values] or [format_number(0.0, real)]
+    return "{" + ", ".join(vals) + "}"
+
+
+def _params(ctx: Context, g) -> List[str]:
+    out = []
+    for n, s, _ in g.inputs:
+        out.append(f"{ctx.rt} {n}" if s == 1 else (f"const {ctx.rt}* {n}" if s == 0 else f"const {ctx.rt} {n}[{s}]"))
+    for n, s, _ in g.outputs:
+        out.append(f"{ctx.rt}* {n}" if s <= 1 else f"{ctx.rt} {n}[{s}]")
+    return out
+
+
+def _eval_signature(ctx: Context, g) -> str:
+    return f"int {g.symbol}_eval({', '.join(_params(ctx, g))})"
+
+
+def wrappers(name: str, funcs) -> str:
+    """C definitions of ``<symbol>_eval``: plain arrays in, the CasADi entry point called with stack work arrays."""
+    rt = f"{name}_real"
+    parts = ["\n/* Plain-array wrappers (esiac_sym): work arrays on the stack, no heap, re-entrant. */\n"]
+    ctx = Context(name=name, real="", funcs=funcs, work={}, registers={}, tool_version="", casadi_version="",
+                  result=None)
+    for g in funcs:
+        s = g.symbol
+        body = [
+            f"{_eval_signature(ctx, g)} {{",
+            f"  const {rt}* arg[{s}_SZ_ARG];",
+            f"  {rt}* res[{s}_SZ_RES];",
+            f"  {name}_int iw[{s}_SZ_IW > 0 ? {s}_SZ_IW : 1];",
+            f"  {rt} w[{s}_SZ_W > 0 ? {s}_SZ_W : 1];",
+        ]
+        for i, (n, sz, _) in enumerate(g.inputs):
+            body.append(f"  arg[{i}] = {'&' if sz == 1 else ''}{n};")
+        for i, (n, _, _) in enumerate(g.outputs):
+            body.append(f"  res[{i}] = {n};")
+        body.append(f"  return {s}(arg, res, iw, w, 0);")
+        body.append("}\n")
+        parts.append("\n".join(body))
+    return "\n".join(parts)
+
+
+def _group_declarations(ctx: Context, decls: str) -> Tuple[Dict[str, List[str]], List[str]]:
+    groups: Dict[str, List[str]] = {g.symbol: [] for g in ctx.funcs}
+    rest: List[str] = []
+    for line in decls.splitlines():
+        m = re.search(r"\b(" + re.escape(ctx.name) + r"_\w+?)(?:\(|_SZ_\w+ )", line)
+        ident = m.group(1) if m else ""
+        sym = None
+        for g in ctx.funcs:
+            if ident == g.symbol or any(ident == f"{g.symbol}_{suf}" for suf in _CASADI_SUFFIXES):
+                sym = g.symbol
+        (groups[sym] if sym else rest).append(line)
+    return groups, [line for line in rest if line.strip()]
+
+
+def _sizes(ctx: Context) -> List[Tuple[str, int, str]]:
+    r = ctx.result
+    out = [("NX", r.system.n, "states x"), ("NU", r.system.p, "control inputs u"),
+           ("NY", r.system.m, "outputs y"), ("NYD", r.reference.size, "entries of the stacked reference yd"),
+           ("NDELTA", r.controller.n_params, "entries of delta_hat")]
+    if r.mes is not None:
+        out.append(("NMES", len(r.mes.initial_state), "entries of the MES state"))
+    return out
+
+
+def header(ctx: Context, decls: str) -> str:
+    """The public header ``<name>.h``."""
+    n, rt = ctx.name, ctx.rt
+    groups, rest = _group_declarations(ctx, decls)
+    ctype = "float" if ctx.real == "float" else "double"
+    lines = [
+        f"/* {n}.h: C interface of the ESIAC design of model {n}.",
+        " *",
+        f" * Generated by esiac_sym {ctx.tool_version} with CasADi {ctx.casadi_version}, "
+        f"{'single' if ctx.real == 'float' else 'double'} precision.",
+        " * Do not edit: regenerate with esiac-design. See README.md for how to call.",
+        " *",
+        f" * Every argument is a dense array of {rt}, in the order listed; [n] is its length.",
+        " * Units are those of the model file. No heap, no global state: all functions are re-entrant.",
+        " */",
+        f"#ifndef {n}_H_INCLUDED",
+        f"#define {n}_H_INCLUDED",
+        "",
+        "#ifdef __cplusplus",
+        'extern "C" {',
+        "#endif",
+        "",
+        f"/* Scalar type of every argument and result. */",
+        f"typedef {ctype} {rt};",
+        "/* Integer type of CasADi's work sizes and sparsity patterns. */",
+        f"typedef long long int {n}_int;",
+        "",
+        f"/* 1 if {rt} is float. */",
+        f"#define {n}_REAL_IS_FLOAT {1 if ctx.real == 'float' else 0}",
+        "",
+    ]
+    for key, value, what in _sizes(ctx):
+        lines.append(f"#define {n}_{key} {value} /* {_comment(what)} */")
+    lines.append("")
+    for g in ctx.funcs:
+        w = ctx.work[g.symbol]
+        lines += ["/* " + "-" * 74, f" * {g.symbol} (role {g.role}): {_comment(g.summary)}", " *"]
+        width = max(len(f"{a}[{s}]") for a, s, _ in g.inputs + g.outputs)
+        for kind, items, arr in (("inputs ", g.inputs, "arg"), ("outputs", g.outputs, "res")):
+            for i, (a, s, doc) in enumerate(items):
+                lead = kind if i == 0 else " " * 7
+                lines.append(f" *   {lead}  {arr}[{i}]  {f'{a}[{s}]':<{width}}  {_comment(doc)}")
+        lines += [
+            f" *   work     sz_arg {w['sz_arg']}, sz_res {w['sz_res']}, sz_iw {w['sz_iw']}, sz_w {w['sz_w']}"
+            " (lengths of arg, res, iw, w)",
+            " *   returns  0 on success. A NULL arg[i] reads as zeros; a NULL res[i] is not written.",
+            " */",
+        ]
+        lines += groups[g.symbol]
+        lines += [f"/* {g.symbol} with plain arrays (scalars by value); work arrays on the stack. */",
+                  _eval_signature(ctx, g) + ";", ""]
+    lines += ["/* CasADi version and type sizes this file was generated for. */"] + rest + [
+        "",
+        "#ifdef __cplusplus",
+        '} /* extern "C" */',
+        "#endif",
+        "",
+        f"#endif /* {n}_H_INCLUDED */",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def example_inputs(ctx: Context) -> Dict[str, object]:
+    """The fixed inputs of ``example_<name>``: state, reference (when not generated), estimates."""
+    r = ctx.result
+    lo, hi = (np.asarray(b, dtype=float) for b in r.system.domain)
+    coef = np.array([0.05 * (i % 8 + 1) * (-1) ** i for i in range(r.system.n)])
+    x = lo + (hi - lo) * (0.5 + coef)
+    x = np.array([float(f"{v:.3g}") if lo[i] <= float(f"{v:.3g}") <= hi[i] else v for i, v in enumerate(x)])
+    yd = np.array([0.1 * (j + 1) for j in range(r.reference.size)])
+    mes = r.mes
+    d0 = np.asarray(mes.initial_delta_hat if mes else np.zeros(r.controller.n_params), dtype=float)
+    s0 = np.asarray(mes.initial_state if mes else [], dtype=float)
+    return {"x": x, "yd": yd, "delta_hat": d0, "state": s0}
+
+
+def _cast(v, real):
+    return np.asarray(v, dtype=np.float32).astype(float) if real == "float" else np.asarray(v, dtype=float)
+
+
+def replay_example(ctx: Context) -> List[str]:
+    """The lines ``example_<name>`` prints, computed by CasADi in Python (for the README)."""
+    inp = example_inputs(ctx)
+    real = ctx.real
+    lines: List[str] = []
+    fmt = "%.6g" if real == "float" else "%.10g"
+
+    def call(g, values: Dict[str, np.ndarray]):
+        args = [_cast(values.get(a, np.zeros(s)), real).reshape(-1) for a, s, _ in g.inputs]
+        outs = g.function.call([np.reshape(a, (-1, 1)) if a.size else np.zeros((0, 1)) for a in args])
+        outs = [_cast(np.asarray(o, dtype=float).reshape(-1), real) for o in outs]
+        text = g.symbol + "".join(f" {a}=[{', '.join(fmt % v for v in arg)}]" for (a, _, _), arg in zip(g.inputs, args))
+        text += " ->" + "".join(f" {a}=[{', '.join(fmt % v for v in o)}]" for (a, _, _), o in zip(g.outputs, outs))
+        lines.append(text)
+        return dict(zip([a for a, _, _ in g.outputs], outs))
+
+    ctrl, ref, cost = ctx.by_role("controller"), ctx.by_role("reference"), ctx.by_role("cost_integrand")
+    vals = {"x": inp["x"], "yd": inp["yd"], "delta_hat": inp["delta_hat"]}
+    for t in _EXAMPLE_TIMES:
+        vals["t"] = np.array([t])
+        if ref is not None:
+            vals["yd"] = call(ref, vals)["yd"]
+        call(ctrl, vals)
+        call(cost, vals)
+    state = inp["state"]
+    step, rhs = ctx.by_role("mes_step"), ctx.by_role("mes_rhs")
+    for k, J in enumerate(_EXAMPLE_J):
+        if step is not None:
+            out = call(step, {"k": np.array([float(k)]), "J": np.array([J]), "state": state})
+            state, vals["delta_hat"] = out["state_next"], out["delta_hat"]
+        elif rhs is not None:
+            vals["t"] = _cast([_EXAMPLE_H], real) * k
+            out = call(rhs, {"t": vals["t"], "J": np.array([J]), "state": state})
+            state = _cast(state + _cast(_EXAMPLE_H, real) * out["dstate"], real)
+            vals["delta_hat"] = out["delta_hat"]
+    if step is not None or rhs is not None:
+        call(ctrl, vals)
+    return lines
+
+
+def _variables(ctx: Context) -> Dict[str, int]:
+    sizes: Dict[str, int] = {}
+    for g in ctx.funcs:
+        for a, s, _ in g.inputs + g.outputs:
+            if sizes.setdefault(a, s) != s:
+                from .errors import CodegenError
+
+                raise CodegenError(f"argument {a} has size {sizes[a]} in one generated function and {s} in another")
+    return sizes
+
+
+def example(ctx: Context) -> str:
+    """``example_<name>.c``: a few controller and MES steps on fixed inputs, printed."""
+    n, rt, real = ctx.name, ctx.rt, ctx.real
+    inp = example_inputs(ctx)
+    ctrl, ref, cost = ctx.by_role("controller"), ctx.by_role("reference"), ctx.by_role("cost_integrand")
+    step, rhs = ctx.by_role("mes_step"), ctx.by_role("mes_rhs")
+    has_mes = step is not None or rhs is not None
+    digits = 9 if real == "float" else 17
+    sizes = _variables(ctx)
+    out = [
+        f"/* example_{n}.c: runs {n}'s controller, cost, reference and MES on fixed inputs and prints",
+        " * every call as 'symbol input=[...] ... -> output=[...]' with all digits (README.md lists the",
+        " * values the Python design gives). Generated by esiac_sym; do not edit. */",
+        "#include <stdio.h>",
+        "",
+        f'#include "{n}.h"',
+        "",
+        f"static void print_vector(const char* name, const {rt}* v, int size) {{",
+        "  int i;",
+        '  printf(" %s=[", name);',
+        f'  for (i = 0; i < size; ++i) printf(i ? ", %.{digits}g" : "%.{digits}g", (double)v[i]);',
+        '  printf("]");',
+        "}",
+        "",
+        "int main(void) {",
+    ]
+    if "t" in sizes:
+        out.append(f"  const {rt} times[{len(_EXAMPLE_TIMES)}] = {_c_array(_EXAMPLE_TIMES, real)};")
+    if has_mes:
+        out.append(f"  const {rt} costs[{len(_EXAMPLE_J)}] = {_c_array(_EXAMPLE_J, real)};")
+    if rhs is not None:
+        out.append(f"  const {rt} h = {format_number(_EXAMPLE_H, real)};")
+    for a, s in sorted(sizes.items()):
+        init = inp.get(a, np.zeros(0))
+        if s == 1:
+            out.append(f"  {rt} {a} = {format_number(init[0] if len(init) else 0.0, real)};")
+        else:
+            out.append(f"  {rt} {a}[{max(s, 1)}] = {_c_array(init, real)};")
+    out += [f"  int i, {'j, ' if has_mes else ''}status = 0;", ""]
+
+    def ref_to(a, s):
+        return f"&{a}" if s == 1 else a
+
+    def call(g, indent):
+        args = [a for a, _, _ in g.inputs] + [ref_to(a, s) for a, s, _ in g.outputs]
+        seq = [f"{indent}status |= {g.symbol}_eval({', '.join(args)});", f'{indent}printf("{g.symbol}");']
+        seq += [f'{indent}print_vector("{a}", {ref_to(a, s)}, {s});' for a, s, _ in g.inputs]
+        seq.append(f'{indent}printf(" ->");')
+        seq += [f'{indent}print_vector("{a}", {ref_to(a, s)}, {s});' for a, s, _ in g.outputs]
+        seq.append(f'{indent}printf("\\n");')
+        return seq
+
+    out.append(f"  for (i = 0; i < {len(_EXAMPLE_TIMES)}; ++i) {{")
+    if "t" in sizes:
+        out.append("    t = times[i];")
+    if ref is not None:
+        out += call(ref, "    ")
+    out += call(ctrl, "    ") + call(cost, "    ") + ["  }"]
+    if has_mes:
+        out.append(f"  for (i = 0; i < {len(_EXAMPLE_J)}; ++i) {{")
+        out.append("    J = costs[i];")
+        if step is not None:
+            out.append(f"    k = ({rt})i;")
+            out += call(step, "    ")
+            out.append(f"    for (j = 0; j < {n}_NMES; ++j) state[j] = state_next[j];")
+        else:
+            out.append(f"    t = h * ({rt})i;")
+            out += call(rhs, "    ")
+            out.append(f"    for (j = 0; j < {n}_NMES; ++j) state[j] += h * dstate[j]; /* explicit Euler */")
+        out.append("  }")
+        out += call(ctrl, "  ")
+    out += ["  return status;", "}", ""]
+    return "\n".join(out)
+
+
+def _flags(ctx: Context) -> str:
+    return "-std=c99 -O2 -Wall -Wextra -Wpedantic" + (" -Wdouble-promotion" if ctx.real == "float" else "")
+
+
+def makefile(ctx: Context) -> str:
+    """A POSIX-make Makefile: ``lib<name>.a``, ``example_<name>``, ``run``, ``clean``."""
+    n = ctx.name
+    return f"""# Builds lib{n}.a and example_{n} (generated by esiac_sym; do not edit).
+# Override as usual: make CC=clang CFLAGS="-O3 -mcpu=cortex-m4" AR=arm-none-eabi-ar
+CC ?= cc
+AR ?= ar
+CFLAGS ?= {_flags(ctx)}
+LDLIBS ?= -lm
+
+all: lib{n}.a example_{n}
+
+{n}.o: {n}.c {n}.h
+\t$(CC) $(CPPFLAGS) $(CFLAGS) -c -o {n}.o {n}.c
+
+lib{n}.a: {n}.o
+\t$(AR) rcs lib{n}.a {n}.o
+
+example_{n}: example_{n}.c {n}.h lib{n}.a
+\t$(CC) $(CPPFLAGS) $(CFLAGS) -o example_{n} example_{n}.c lib{n}.a $(LDFLAGS) $(LDLIBS)
+
+run: example_{n}
+\t./example_{n}
+
+clean:
+\trm -f {n}.o lib{n}.a example_{n}
+
+.PHONY: all run clean
+"""
+
+
+def cmake(ctx: Context) -> str:
+    """``CMakeLists.txt``: static library target ``<name>`` and ``example_<name>``."""
+    n = ctx.name
+    warn = _flags(ctx).replace("-std=c99 -O2 ", "")
+    return f"""# Static library {n} and example_{n} (generated by esiac_sym; do not edit).
+# Standalone:   cmake -S . -B build && cmake --build build && ./build/example_{n}
+# In a project: add_subdirectory(path/to/{n}) then target_link_libraries(app PRIVATE {n})
+cmake_minimum_required(VERSION 3.10)
+project({n} LANGUAGES C)
+
+option({n}_BUILD_EXAMPLE "Build example_{n}" ON)
+
+add_library({n} STATIC {n}.c)
+set_target_properties({n} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+target_include_directories({n} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})
+if(NOT MSVC)
+  target_link_libraries({n} PUBLIC m)
+endif()
+if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
+  target_compile_options({n} PRIVATE {warn})
+endif()
+
+if({n}_BUILD_EXAMPLE)
+  add_executable(example_{n} example_{n}.c)
+  set_target_properties(example_{n} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
+  target_link_libraries(example_{n} PRIVATE {n})
+  if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
+    target_compile_options(example_{n} PRIVATE {warn})
+  endif()
+endif()
+"""
+
+
+def _stack_bytes(ctx: Context, g, index: int) -> int:
+    size = 4 if ctx.real == "float" else 8
+    w = ctx.work[g.symbol]
+    regs = ctx.registers.get(index, 0)
+    return regs * size + w["sz_w"] * size + w["sz_iw"] * 8 + (w["sz_arg"] + w["sz_res"]) * 8
+
+
+def readme(ctx: Context) -> str:
+    """``README.md`` of the folder: files, how to call, work arrays, re-entrancy, memory, versions."""
+    n, rt, r = ctx.name, ctx.rt, ctx.result
+    ctype = "float" if ctx.real == "float" else "double"
+    precision = "single precision" if ctype == "float" else "double precision"
+    single_note = " and single precision" if ctype == "float" else ""
+    rows = []
+    for i, g in enumerate(ctx.funcs):
+        ins = ", ".join(f"`{a}[{s}]`" for a, s, _ in g.inputs)
+        outs = ", ".join(f"`{a}[{s}]`" for a, s, _ in g.outputs)
+        rows.append(f"| `{g.symbol}` | {g.role} | {ins} | {outs} | {_stack_bytes(ctx, g, i)} |")
+    ctrl = ctx.by_role("controller")
+    ex_args = ", ".join(a for a, _, _ in ctrl.inputs)
+    assign = " ".join([f"arg[{i}] = {a};" for i, (a, _, _) in enumerate(ctrl.inputs)]
+                      + [f"res[{i}] = {a};" for i, (a, _, _) in enumerate(ctrl.outputs)])
+    expected = "\n".join(replay_example(ctx))
+    sign_note = "This design's code calls no `sign`: the controller is continuous in its inputs." if not \
+        ctx.uses_sign else (
+        "`sign` is CasADi's `x < 0 ? -1 : x > 0 ? 1 : x`: 0 at 0 as in the paper (and -0 at -0), NaN at NaN, so a\n"
+        "NaN in the inputs propagates to `u` instead of being hidden. `sign` is discontinuous: where\n"
+        "`w = Bt' P z` is within rounding of 0, two correct builds (double and float, or two compilers with\n"
+        "different contraction settings) may pick different signs and their `u` differ by the switching term."
+    )
+    single = ""
+    if ctx.real == "float":
+        phase = ""
+        mes = r.mes
+        if mes is not None:
+            w_max = max(dict(mes.params)["omega"])
+            if mes.kind == "discrete":
+                rate, what = w_max * mes.t_f, "`omega_i t_f k`"
+                unit = "cycles"
+            else:
+                rate, what, unit = w_max, "`omega_i t`", "time units"
+            phase = (
+                f"\nThe MES dither phase {what} is formed in single precision, so its absolute error grows like\n"
+                f"`|phase| * 6e-8` rad: here {rate:.4g} rad per {unit[:-1]}, "
+                f"i.e. about {rate * 1000 * 2 ** -24:.2g} rad "
+                f"after 1000 {unit}. A phase error e scales the averaged demodulation by about cos e, negligible\n"
+                "while e is small; for very long runs use a double build of the estimator (it runs once per cycle,\n"
+                "cheap even in software floating point)."
+            )
+        single = f"""
+## Single precision
+
+Every literal carries an `f` suffix and every math call is the `float` variant (`sinf`, `sqrtf`, ...), so
+`-Wdouble-promotion -Werror` builds clean. The results agree with the double design to about 1e-6 of
+the larger of the result and the effect of rounding the inputs to float (esiac_sym's tests require 1e-5).{phase}
+"""
+    return f"""# {n}: generated C for the ESIAC controller and estimator
+
+Generated by esiac_sym {ctx.tool_version} with CasADi {ctx.casadi_version} ({precision}) from the
+design of model `{n}` (case `{r.controller.case}`, {r.controller.equation}). Do not edit: regenerate with
+`esiac-design`. C99, no heap, no global state: every function is re-entrant and thread-safe.
+
+| file | what |
+|---|---|
+| `{n}.h` | the public header: one comment per argument (size, layout) |
+| `{n}.c` | CasADi's generated code, post-processed for strict warnings{single_note} |
+| `example_{n}.c` | a few controller and MES steps on fixed inputs, printed |
+| `Makefile`, `CMakeLists.txt` | build `lib{n}.a` and `example_{n}` |
+| `manifest.json` | per C symbol: role, inputs, outputs (name, size), work sizes |
+
+## Build
+
+    make && ./example_{n}                                   # or: make CC=clang
+    cmake -S . -B build && cmake --build build && ./build/example_{n}
+
+In your project: compile `{n}.c` with your other sources (link `-lm`), or `add_subdirectory` this folder
+and link the target `{n}`. Flags verified by esiac_sym's tests: `{_flags(ctx)} -Werror` with gcc and clang.
+
+## Functions
+
+| symbol | role | inputs | outputs | stack bytes (approx.) |
+|---|---|---|---|---|
+{chr(10).join(rows)}
+
+The easy way: `{ctrl.symbol}_eval({ex_args}, {", ".join(a for a, _, _ in ctrl.outputs)})` with plain arrays ({rt} is `{ctype}`;
+scalars such as `t`, `k`, `J` by value). The layout of every array is in `{n}.h`.
+
+CasADi's calling convention, for drivers that work from `manifest.json`:
+
+```c
+const {rt}* arg[{ctrl.symbol}_SZ_ARG];    /* arg[i]: input i, NULL reads as zeros */
+{rt}* res[{ctrl.symbol}_SZ_RES];          /* res[i]: output i, NULL is not written */
+{n}_int iw[{ctrl.symbol}_SZ_IW + 1];      /* integer work (+1: C has no zero-length arrays) */
+{rt} w[{ctrl.symbol}_SZ_W + 1];           /* real work */
+{assign}
+int status = {ctrl.symbol}(arg, res, iw, w, 0);   /* 0 on success */
+```
+
+`<symbol>_work(&sz_arg, &sz_res, &sz_iw, &sz_w)` gives the same sizes at run time and
+`<symbol>_work_bytes` them in bytes; `_n_in`, `_n_out`, `_name_in`, `_name_out`, `_sparsity_in`,
+`_sparsity_out` describe the arguments (all dense column vectors).
+`_checkout`/`_release` and `_incref`/`_decref` exist for the convention and do nothing: the functions
+keep no state between calls (the `mem` argument is ignored), so any number of threads or interrupt
+levels may call them at once with their own arrays.
+
+## Memory
+
+No heap allocation, no mutable static or global variable. Read-only data are the sparsity patterns
+(`static const`). The stack column above counts the scalar temporaries of each function plus the
+work and pointer arrays of the `_eval` wrapper. Outputs may be written while inputs are still being
+read: never pass an output array that aliases an input (`state` and `state_next` of the MES step must
+be different arrays).
+
+## Semantics
+
+{sign_note}
+{single}
+## Expected output
+
+`example_{n}` prints every call with all digits; the design (CasADi in Python) gives, to
+{"6" if ctype == "float" else "10"} significant digits:
+
+```
+{expected}
+```
+"""

@@ -1,0 +1,363 @@
+"""Step 5: embeddable C for the ISS controller, the MES estimator, the cost and the reference.
+
+:func:`generate` turns a :class:`~esiac_sym.DesignResult` into the files of
+``generated/<name>/`` (a mapping *relative name -> text*, nothing written):
+
+* ``<name>.c``: CasADi's code generator output for the functions below,
+  post-processed (:mod:`esiac_sym._cpost`) to build warning-free under
+  ``-std=c99 -Wall -Wextra -Wpedantic -Werror`` with gcc and clang (and
+  ``-Wdouble-promotion`` for ``real="float"``), plus ``<symbol>_eval`` wrappers
+  that take plain arrays;
+* ``<name>.h``: the one public header, a comment per argument (size, layout);
+* ``Makefile``, ``CMakeLists.txt``: a static library ``lib<name>.a`` and
+  ``example_<name>``; ``example_<name>.c``: a few controller and MES steps on
+  fixed inputs;
+* ``manifest.json``: model, relative degree, gains, ``P`` and, per C symbol,
+  its role, inputs and outputs (name, size) and work sizes;
+* ``README.md``: calling convention, work arrays, re-entrancy, memory, versions.
+
+Roles and the CasADi functions they come from (all read from the design,
+nothing re-derived):
+
+=================  ==========================================  ===================================
+role               C symbol                                    source
+=================  ==========================================  ===================================
+``controller``     ``<name>_controller``                        ``result.controller.controller``, eq. full
+``mes_step``       ``<name>_mes_step``                          ``result.mes.step`` (discrete MES)
+``mes_rhs``        ``<name>_mes_rhs``                           ``result.mes.rhs`` with ``.output`` as
+                                                               a second output ``delta_hat``
+``cost_integrand`` ``<name>_cost_integrand``                    ``result.cost_integrand``, eq. cost
+``reference``      ``<name>_reference``                         ``result.reference.generator``
+=================  ==========================================  ===================================
+
+Every C symbol starts with ``<name>_``: CasADi's own helpers (``casadi_f0``,
+``casadi_sign``, sparsity arrays) expand to ``<name>_casadi_f0`` ... through
+its ``CASADI_PREFIX`` macro (CasADi's default ``<name>_f0`` could meet a public
+``<name>_<role>``) and are ``static`` (``static_aux``), so two models link
+into one program. ``sign`` is CasADi's ``x < 0 ? -1 : x > 0 ? 1 : x``:
+0 at 0 as in the paper (``-0`` at ``-0``) and NaN at NaN, exactly like the
+CasADi evaluation in Python.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import tempfile
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Tuple
+
+import casadi as ca
+
+from . import _cpost
+from .artifacts import dumps_json
+from .errors import CodegenError
+
+__all__ = ["ROLES", "REALS", "CASADI_INT", "GeneratedFunction", "c_functions", "generate", "generate_source"]
+
+_log = logging.getLogger(__name__)
+
+#: Roles of the generated functions, in header order.
+ROLES = ("controller", "reference", "cost_integrand", "mes_step", "mes_rhs")
+#: Accepted values of ``real``.
+REALS = ("double", "float")
+#: C type of CasADi's integer arguments (work sizes, sparsity): CasADi's default.
+CASADI_INT = "long long int"
+
+_CASADI_REAL_BLOCK = "#ifndef casadi_real\n#define casadi_real {real}\n#endif\n"
+_CASADI_INT_BLOCK = "#ifndef casadi_int\n#define casadi_int " + CASADI_INT + "\n#endif\n"
+
+
+@dataclass(frozen=True)
+class GeneratedFunction:
+    """One generated C entry point: its role, symbol, CasADi function and argument docs.
+
+    ``inputs`` and ``outputs`` hold ``(name, size, description)``; ``function``
+    is the design's function renamed to ``symbol`` (same expression graph).
+    """
+
+    role: str
+    symbol: str
+    summary: str
+    inputs: Tuple[Tuple[str, int, str], ...]
+    outputs: Tuple[Tuple[str, int, str], ...]
+    function: ca.Function = field(repr=False)
+
+    def manifest_entry(self, work: Dict[str, int]) -> dict:
+        return {
+            "role": self.role,
+            "inputs": [{"name": n, "size": s} for n, s, _ in self.inputs],
+            "outputs": [{"name": n, "size": s} for n, s, _ in self.outputs],
+            "work": dict(work),
+        }
+
+
+def _renamed(f: ca.Function, symbol: str, extra: Optional[Tuple[ca.Function, List[int], str]] = None) -> ca.Function:
+    """``f`` under the name ``symbol`` (and, optionally, one more output from another function)."""
+    if not f.is_a("SXFunction"):
+        raise CodegenError(f"{f.name()}: expected an SX function from the design, got {f.class_name()}")
+    args = f.sx_in()
+    outs = list(f.call(args))
+    names_out = list(f.name_out())
+    if extra is not None:
+        g, which, oname = extra
+        outs.append(g.call([args[i] for i in which])[0])
+        names_out.append(oname)
+    for i in range(f.n_in()):
+        if not f.sparsity_in(i).is_dense() or f.size2_in(i) > 1:
+            raise CodegenError(f"{f.name()}: input {f.name_in(i)} must be a dense column vector")
+    return ca.Function(symbol, args, outs, list(f.name_in()), names_out)
+
+
+def _layout(names) -> str:
+    return "[" + ", ".join(names) + "]"
+
+
+def _delta_text(result) -> str:
+    c = result.controller
+    names = result.system.output_names
+    if c.case == "case1":
+        return f"estimate of Delta(t), one entry per output {_layout(names)} (eq. case1)"
+    if c.case == "nominal":
+        return "empty (nominal design, no uncertainty): pass NULL"
+    m = len(names)
+    return {
+        "diagonal": f"diagonal of the {m}x{m} estimate Delta^ = diag(delta_hat)",
+        "full": f"the {m}x{m} estimate Delta^ by rows: [D11, D12, ..., D{m}{m}]",
+        "scalar": f"Delta^ = delta_hat[0] * I ({m}x{m})",
+    }.get(c.structure, "parameters of the custom structure Delta^(delta_hat)")
+
+
+def _arg_docs(result, role: str, f: ca.Function, out: bool) -> Tuple[Tuple[str, int, str], ...]:
+    sysm = result.system
+    mes = result.mes
+    ref_layout = _layout(result.reference.layout)
+    init = "" if mes is None else f"; initial value {list(mes.initial_state)}"
+    common = {
+        "x": f"state {_layout(sysm.state_names)}",
+        "yd": f"stacked reference, for each output y_i then its derivatives up to r_i: {ref_layout}",
+        "delta_hat": _delta_text(result),
+        "u": f"control input u = u_n + u_r {_layout(sysm.input_names)}",
+        "t": "time (the model's time unit)",
+        "F": "integrand F(z) of the learning cost J = int_0^t_f F dt (eq. cost); accumulate it over a cycle",
+        "J": "learning cost J of the cycle just finished (eq. cost)" if role == "mes_step"
+        else "current value of the cost signal J (eq. cost)",
+        "k": "iteration (cycle) index k = 0, 1, 2, ... as a real number",
+        "state": f"estimator state ({mes.equation if mes else ''}){init}",
+        "state_next": "estimator state for cycle k + 1",
+        "dstate": "time derivative of the estimator state",
+    }
+    if role == "mes_step":
+        common["delta_hat"] = "estimate for cycle k + 1: the controller's delta_hat during the next cycle"
+    elif role == "mes_rhs":
+        common["delta_hat"] = "current estimate (dither included): the controller's delta_hat at time t"
+    n = f.n_out() if out else f.n_in()
+    docs = []
+    for i in range(n):
+        name = f.name_out(i) if out else f.name_in(i)
+        size = (f.numel_out(i) if out else f.numel_in(i))
+        docs.append((name, int(size), common.get(name, ("output " if out else "input ") + name)))
+    return tuple(docs)
+
+
+def c_functions(result) -> Tuple[GeneratedFunction, ...]:
+    """The functions :func:`generate` emits for ``result``, in header order.
+
+    Parameters
+    ----------
+    result : DesignResult
+
+    Returns
+    -------
+    tuple of GeneratedFunction
+    """
+    name = result.system.name
+    ctrl = result.controller
+    found: List[Tuple[str, ca.Function, str]] = [
+        ("controller", _renamed(ctrl.controller, f"{name}_controller"),
+         f"u = u_n + u_r (eq. full): nominal eq. norm plus the robust term of {ctrl.equation}"),
+    ]
+    if result.reference.generator is not None:
+        found.append(("reference", _renamed(result.reference.generator, f"{name}_reference"),
+                      "the reference y_d(t) and its derivatives, stacked as the controller's yd"))
+    found.append(("cost_integrand", _renamed(result.cost_integrand, f"{name}_cost_integrand"),
+                  "the cost integrand F(z(x, yd)) of J = int_0^t_f F dt (eq. cost)"))
+    mes = result.mes
+    if mes is not None and mes.step is not None:
+        found.append(("mes_step", _renamed(mes.step, f"{name}_mes_step"),
+                      f"one iteration of the MES estimator, {mes.equation}: called once per cycle of t_f = "
+                      f"{mes.t_f:g} with the cost J of the cycle"))
+    if mes is not None and mes.rhs is not None:
+        if mes.output is None:
+            raise CodegenError("the continuous MES has a right-hand side but no output function")
+        found.append(("mes_rhs", _renamed(mes.rhs, f"{name}_mes_rhs", (mes.output, [0, 1], "delta_hat")),
+                      f"right-hand side of the continuous MES estimator, {mes.equation}, and its estimate "
+                      "delta_hat(t, state): integrate dstate on target"))
+    return tuple(
+        GeneratedFunction(role=role, symbol=f.name(), summary=summary, inputs=_arg_docs(result, role, f, False),
+                          outputs=_arg_docs(result, role, f, True), function=f)
+        for role, f, summary in found
+    )
+
+
+def _check_real(real: str) -> str:
+    if real not in REALS:
+        raise CodegenError(f"real must be one of {', '.join(REALS)}, got {real!r}")
+    return real
+
+
+_SZ = re.compile(r"^#define (\w+)_SZ_(ARG|RES|IW|W) (\d+)$", re.M)
+
+
+def generate_source(name: str, functions, real: str = "double") -> Tuple[str, Dict[str, Dict[str, int]], str]:
+    """Run CasADi's code generator on ``functions`` and post-process the C file.
+
+    Parameters
+    ----------
+    name : str
+        Model name: file ``<name>.c``, header ``<name>.h``, prefix ``<name>_``.
+    functions : sequence of casadi.Function
+        SX functions already named ``<name>_<role>``.
+    real : {"double", "float"}
+
+    Returns
+    -------
+    source : str
+        The C file (it includes ``<name>.h``, which must declare ``<name>_real``
+        and ``<name>_int``).
+    work : dict
+        ``symbol -> {"sz_arg", "sz_res", "sz_iw", "sz_w"}`` as CasADi's header states.
+    declarations : str
+        CasADi's declarations of the entry points, in ``<name>_real``/``<name>_int`` types.
+
+    Raises
+    ------
+    CodegenError
+        If CasADi fails, its output is not in the expected form, a constant does
+        not fit in ``float`` or the code calls a function that C99 lacks.
+    """
+    _check_real(real)
+    opts = {"with_header": True, "prefix": name, "casadi_real": real, "casadi_int": CASADI_INT,
+            "static_aux": True, "with_export": True, "verbose": True, "indent": 2}
+    with tempfile.TemporaryDirectory(prefix="esiac_cg_") as tmp:
+        try:
+            cg = ca.CodeGenerator(f"{name}.c", opts)
+            for f in functions:
+                cg.add(f)
+            cg.generate(tmp + os.sep)
+        except RuntimeError as exc:
+            raise CodegenError(f"CasADi code generation failed: {exc}") from None
+        with open(os.path.join(tmp, f"{name}.c"), encoding="utf-8") as fh:
+            src = fh.read()
+        with open(os.path.join(tmp, f"{name}.h"), encoding="utf-8") as fh:
+            hdr = fh.read()
+    if tmp in src or tmp in hdr:
+        raise CodegenError("internal: CasADi's output names the temporary folder")
+    real_block = _CASADI_REAL_BLOCK.format(real=real)
+    for block in (real_block, _CASADI_INT_BLOCK):
+        if src.count(block) != 1 or hdr.count(block) != 1:
+            raise CodegenError(f"CasADi {ca.__version__}: unexpected form of its output (no '{block.splitlines()[1]}')")
+    src = src.replace(real_block, f'#include "{name}.h"\n\n#define casadi_real {name}_real\n', 1)
+    src = src.replace(_CASADI_INT_BLOCK, f"#define casadi_int {name}_int\n", 1)
+    src = src.replace(" *   3) user code: owned by the user\n",
+                      " *   3) user code: owned by the user\n"
+                      f" * Post-processed by esiac_sym{' for single precision' if real == 'float' else ''}: "
+                      "do not edit, regenerate.\n", 1)
+    # CasADi's helpers expand to <name>_<id> (f0, s0, sign, ...), which could meet a public <name>_<role>
+    # symbol; <name>_casadi_<id> cannot (no role starts with "casadi").
+    prefix_line = f"  #define CASADI_PREFIX(ID) {name}_ ## ID\n"
+    if src.count(prefix_line) != 1:
+        raise CodegenError(f"CasADi {ca.__version__}: unexpected form of its output (no CASADI_PREFIX definition)")
+    src = src.replace(prefix_line, f"  #define CASADI_PREFIX(ID) {name}_casadi_ ## ID\n")
+    helpers = re.findall(r"^#define (casadi_\w+) CASADI_PREFIX\(", src, re.M)
+    src = _cpost.make_static(src, helpers)
+    src = _cpost.silence_unused_parameters(src)
+    if real == "float":
+        src = _cpost.to_single(src)
+    _cpost.check_calls(src, ("casadi_", f"{name}_"))
+    work: Dict[str, Dict[str, int]] = {}
+    for sym, kind, value in _SZ.findall(hdr):
+        work.setdefault(sym, {})["sz_" + kind.lower()] = int(value)
+    for f in functions:
+        if set(work.get(f.name(), {})) != {"sz_arg", "sz_res", "sz_iw", "sz_w"}:
+            raise CodegenError(f"CasADi's header gives no work sizes for {f.name()}")
+    start = hdr.index(_CASADI_INT_BLOCK) + len(_CASADI_INT_BLOCK)
+    end = hdr.rindex("#ifdef __cplusplus")
+    decls = hdr[start:end].strip("\n") + "\n"
+    decls = re.sub(r"\bcasadi_real\b", f"{name}_real", decls)
+    decls = re.sub(r"\bcasadi_int\b", f"{name}_int", decls)
+    return src, work, decls
+
+
+def _registers(src: str) -> Dict[int, int]:
+    """Number of scalar locals (``a0, a1, ...``) of each ``casadi_f<i>``: their stack use."""
+    out = {}
+    for m in re.finditer(r"^static int casadi_f(\d+)\([^)]*\) \{\n((?:  casadi_real [^\n]*;\n)*)", src, re.M):
+        out[int(m.group(1))] = sum(len(line.split(",")) for line in m.group(2).splitlines())
+    return out
+
+
+def generate(result, real: str = "double") -> Dict[str, str]:
+    """C code, header, build files, example, manifest and README for ``generated/<name>/``.
+
+    Parameters
+    ----------
+    result : DesignResult
+        The output of :func:`esiac_sym.design`.
+    real : {"double", "float"}
+        Scalar type of the generated code. ``"float"`` rewrites literals and
+        math calls to single precision (see :mod:`esiac_sym._cpost`).
+
+    Returns
+    -------
+    dict of str to str
+        Relative file name -> content, deterministic byte for byte (no
+        timestamps, no absolute paths). Write it with
+        :func:`esiac_sym.artifacts.write_folder`; ``design.json`` is not included.
+
+    Raises
+    ------
+    CodegenError
+        On an invalid ``real`` or any failure of code generation.
+
+    Examples
+    --------
+    >>> files = generate(es.design(mf.system, mf.design))          # doctest: +SKIP
+    >>> write_folder("generated/" + mf.system.name, files)         # doctest: +SKIP
+    """
+    from . import __version__
+    from . import _cfiles
+
+    _check_real(real)
+    name = result.system.name
+    funcs = c_functions(result)
+    src, work, decls = generate_source(name, [g.function for g in funcs], real)
+    regs = _registers(src)
+    src += _cfiles.wrappers(name, funcs)
+    ctx = _cfiles.Context(name=name, real=real, funcs=funcs, work=work, registers=regs,
+                          tool_version=__version__, casadi_version=ca.__version__, result=result,
+                          uses_sign="casadi_sign(" in src)
+    manifest = {
+        "model": name,
+        "relative_degree": [int(r) for r in result.linearization.relative_degree],
+        "gains": result.gains.to_dict(),
+        "P": [[float(v) for v in row] for row in result.certificate.P.tolist()],
+        "real": real,
+        "int": CASADI_INT,
+        "header": f"{name}.h",
+        "sources": [f"{name}.c"],
+        "functions": {g.symbol: g.manifest_entry(work[g.symbol]) for g in funcs},
+        "generator": {"esiac_sym": __version__, "casadi": ca.__version__},
+    }
+    files = {
+        f"{name}.c": src,
+        f"{name}.h": _cfiles.header(ctx, decls),
+        f"example_{name}.c": _cfiles.example(ctx),
+        "Makefile": _cfiles.makefile(ctx),
+        "CMakeLists.txt": _cfiles.cmake(ctx),
+        "manifest.json": dumps_json(manifest),
+        "README.md": _cfiles.readme(ctx),
+    }
+    _log.info("generated C for %s (%s): %s", name, real, ", ".join(g.symbol for g in funcs))
+    return files

@@ -1,0 +1,434 @@
+"""Generated C against the CasADi evaluation of the design (issue 3).
+
+Every generated function is compiled (gcc and clang, strict warnings as
+errors) and evaluated through ctypes at >= 1000 random points of its domain;
+the reference is the design's own CasADi function (``result.controller.controller``,
+``result.mes.step``, ...), not the renamed copy the generator hands to CasADi.
+
+Tolerances:
+
+* double: ``|c - y| <= 1e-12 max(1, |y|)`` per entry (relative, absolute near 0);
+* float: ``|c - y| <= 1e-5 max(1, |y|, sum_j |dy/dv_j| |v_j|)`` per entry: relative
+  to the larger of the value and the first-order effect of rounding the inputs
+  ``v`` (where terms cancel, ``|y|`` alone is no measure of single precision);
+  the MES is checked for k <= 100 cycles (the dither phase ``omega t_f k`` is
+  formed in float, see the generated README).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import esiac_sym as es
+from esiac_sym import _cpost, cbuild, codegen
+from esiac_sym.artifacts import write_folder
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+EXAMPLES = ("manipulator_time_varying", "manipulator_state_dependent")
+CASE3 = "arm_case3"  # runtime reference, Case 3, sat boundary layer, continuous MES: the other code paths
+MODELS = EXAMPLES + (CASE3,)
+COMPILERS = tuple(cc for cc in ("gcc", "clang") if shutil.which(cc))
+N_POINTS = 1000
+C_MATH_RUNTIME = _cpost.C99_MATH | {n + "f" for n in _cpost.C99_MATH} | {"sincos", "sincosf"}
+
+pytestmark = pytest.mark.skipif(not COMPILERS, reason="no C compiler")
+
+
+def _design(name: str):
+    if name in EXAMPLES:
+        mf = es.load_model_file(os.path.join(ROOT, "examples", name + ".py"))
+        return es.design(mf.system, mf.design)
+    arm = es.library.two_link_manipulator(name=name)
+    spec = es.Design(uncertainty=es.Case3(Q=arm.G, C1=0.5), switching=es.BoundaryLayer(0.1, "sat"),
+                     mes=es.ContinuousMES(a=[0.05, 0.04], omega=[7.4, 7.5]),
+                     gains=es.ExplicitGains([[1, 1], [1, 1]]))
+    return es.design(arm.system, spec)
+
+
+@pytest.fixture(scope="module")
+def designs():
+    return {name: _design(name) for name in MODELS}
+
+
+@pytest.fixture(scope="module")
+def folders(designs, tmp_path_factory):
+    base = tmp_path_factory.mktemp("generated")
+    out = {}
+    for name, res in designs.items():
+        for real in codegen.REALS:
+            out[name, real] = write_folder(str(base / real / name), codegen.generate(res, real))
+    return out
+
+
+@pytest.fixture(scope="module")
+def libraries(folders, tmp_path_factory):
+    base = tmp_path_factory.mktemp("lib")
+    cache = {}
+
+    def get(name, real, cc):
+        if (name, real, cc) not in cache:
+            folder = folders[name, real]
+            path = cbuild.build_shared(folder, cc, out_dir=str(base / f"{name}-{real}"))
+            cache[name, real, cc] = cbuild.load_library(path, folder)
+        return cache[name, real, cc]
+
+    return get
+
+
+def _reference(res, role: str) -> ca.Function:
+    """The design's function for ``role`` (the independent reference)."""
+    if role == "controller":
+        return res.controller.controller
+    if role == "reference":
+        return res.reference.generator
+    if role == "cost_integrand":
+        return res.cost_integrand
+    if role == "mes_step":
+        return res.mes.step
+    if role == "mes_rhs":
+        t, s, J = (ca.SX.sym(n, res.mes.rhs.numel_in(i)) for i, n in enumerate(("t", "state", "J")))
+        return ca.Function("rhs", [t, s, J], [res.mes.rhs(t, s, J), res.mes.output(t, s)], ["t", "state", "J"],
+                           ["dstate", "delta_hat"])
+    raise AssertionError(role)
+
+
+def _sample(res, role: str, f: ca.Function, rng, real: str):
+    """N_POINTS random points of each input's domain, as (N, size) arrays."""
+    lo, hi = (np.asarray(b) for b in res.system.domain)
+    out = []
+    for i in range(f.n_in()):
+        name, size = f.name_in(i), f.numel_in(i)
+        if name == "x":
+            v = lo + (hi - lo) * rng.random((N_POINTS, size))
+        elif name == "yd" and res.reference.generator is not None:
+            t = rng.uniform(-5.0, 20.0, (1, N_POINTS))
+            v = np.array(res.reference.generator.map(N_POINTS)(t)).T
+            v[: N_POINTS // 4] += rng.uniform(-1, 1, (N_POINTS // 4, size))  # off the reference, too
+        elif name == "k":
+            v = np.floor(rng.uniform(0, 100 if real == "float" else 1000, (N_POINTS, 1)))
+        elif name == "t":
+            v = rng.uniform(-5.0, 20.0, (N_POINTS, 1)) if role == "reference" else \
+                rng.uniform(0.0, 13.0 if real == "float" else 400.0, (N_POINTS, 1))
+        elif name == "J":
+            v = rng.uniform(0.0, 10.0, (N_POINTS, 1))
+        else:  # yd given at run time, delta_hat, state
+            v = rng.uniform(-5.0, 5.0, (N_POINTS, size))
+        out.append(v.astype(np.float32).astype(float) if real == "float" else v)
+    return out
+
+
+def _evaluate(f: ca.Function, args):
+    outs = f.map(N_POINTS)(*[a.T for a in args])
+    outs = outs if isinstance(outs, (list, tuple)) else [outs]
+    return [np.array(o).T.reshape(N_POINTS, -1) for o in outs]
+
+
+def _input_sensitivity(f: ca.Function, args):
+    """Per output entry ``sum_j |dy/dv_j| |v_j|``: the first-order effect of rounding the inputs."""
+    ins = f.sx_in()
+    rows = []
+    for o in f.call(ins):
+        s = ca.SX.zeros(o.numel(), 1)
+        for a in ins:
+            if a.numel():
+                s += ca.mtimes(ca.fabs(ca.jacobian(o, a)), ca.fabs(a))
+        rows.append(s)
+    # NaN where the function is not differentiable (|delta_hat| at 0): 0 there only tightens the test
+    return [np.nan_to_num(v, nan=0.0) for v in _evaluate(ca.Function("sens", ins, rows), args)]
+
+
+def _roles(folders, name):
+    return [g["role"] for g in cbuild.read_manifest(folders[name, "double"])["functions"].values()]
+
+
+@pytest.mark.parametrize("cc", COMPILERS)
+@pytest.mark.parametrize("name", MODELS)
+def test_double_matches_casadi(designs, libraries, name, cc):
+    res, lib = designs[name], libraries(name, "double", cc)
+    rng = np.random.default_rng(3)
+    assert {f.role for f in lib.functions.values()} >= {"controller", "cost_integrand"}
+    for cf in lib.functions.values():
+        f = _reference(res, cf.role)
+        args = _sample(res, cf.role, f, rng, "double")
+        for y, c in zip(_evaluate(f, args), cf.batch(*args)):
+            err = np.abs(c - y) / np.maximum(1.0, np.abs(y))
+            assert np.all(np.isfinite(y)), cf.symbol
+            assert err.max() <= 1e-12, f"{cf.symbol}: max relative error {err.max():.3g}"
+
+
+@pytest.mark.parametrize("cc", COMPILERS)
+@pytest.mark.parametrize("name", MODELS)
+def test_float_matches_casadi(designs, libraries, name, cc):
+    res, lib = designs[name], libraries(name, "float", cc)
+    rng = np.random.default_rng(4)
+    for cf in lib.functions.values():
+        f = _reference(res, cf.role)
+        args = _sample(res, cf.role, f, rng, "float")
+        for y, c, s in zip(_evaluate(f, args), cf.batch(*args), _input_sensitivity(f, args)):
+            err = np.abs(c - y) / np.maximum(np.maximum(1.0, np.abs(y)), s)
+            assert err.max() <= 1e-5, f"{cf.symbol}: max scaled error {err.max():.3g}"
+            assert np.abs(c - y).max() > 0, f"{cf.symbol}: float output equals double exactly (not a float build?)"
+
+
+def test_float_tolerance_is_not_vacuous(designs, libraries):
+    """Scaled as in the float test, a 1e-4 relative perturbation of the result must fail it."""
+    res, lib = designs["manipulator_time_varying"], libraries("manipulator_time_varying", "float", COMPILERS[0])
+    f = res.controller.controller
+    args = _sample(res, "controller", f, np.random.default_rng(5), "float")
+    y, s = _evaluate(f, args)[0], _input_sensitivity(f, args)[0]
+    c = lib.role("controller").batch(*args)[0] * (1 + 1e-4)
+    assert (np.abs(c - y) / np.maximum(np.maximum(1.0, np.abs(y)), s)).max() > 1e-5
+
+
+@pytest.mark.parametrize("real", codegen.REALS)
+def test_sign_is_zero_at_zero_and_nan_at_nan(designs, libraries, real):
+    """State-dependent controller at zero tracking error: sign(w = 0) = 0, so u = u_n exactly."""
+    res = designs["manipulator_state_dependent"]
+    lib = libraries("manipulator_state_dependent", real, COMPILERS[0])
+    yd = np.array(res.reference.generator(0.7)).ravel()
+    yd = yd.astype(np.float32).astype(float) if real == "float" else yd
+    x = np.array([yd[0], yd[3], yd[1], yd[4]])  # q = y_d, q' = y_d': z = 0, w = 0
+    dh = np.array([-1.0, -3.0])
+    u_c = lib.role("controller")(x, yd, dh)[0]
+    u_n = np.array(res.controller.nominal(x, yd)).ravel()
+    assert np.allclose(u_c, np.array(res.controller.controller(x, yd, dh)).ravel(), rtol=1e-6, atol=0)
+    assert np.allclose(u_c, u_n, rtol=1e-12 if real == "double" else 1e-6, atol=0)
+    x_nan = x.copy()
+    x_nan[2] = np.nan
+    assert np.all(np.isnan(lib.role("controller")(x_nan, yd, dh)[0]))
+
+
+@pytest.mark.parametrize("real", codegen.REALS)
+def test_sign_helper_semantics(tmp_path, real):
+    x = ca.SX.sym("x")
+    f = ca.Function("sgn_sign", [x], [ca.sign(x)], ["x"], ["s"])
+    src, _, decls = codegen.generate_source("sgn", [f], real)
+    ctype = "float" if real == "float" else "double"
+    (tmp_path / "sgn.h").write_text(f"typedef {ctype} sgn_real;\ntypedef long long int sgn_int;\n{decls}")
+    (tmp_path / "sgn.c").write_text(src)
+    so = cbuild.compile_sources([str(tmp_path / "sgn.c")], str(tmp_path / "libsgn.so"), COMPILERS[0],
+                                cbuild.compiler_flags(real), [str(tmp_path)], shared=True)
+    lib = cbuild.CLibrary(so, {"real": real, "int": "long long int", "functions": {
+        "sgn_sign": {"role": "test", "inputs": [{"name": "x", "size": 1}], "outputs": [{"name": "s", "size": 1}]}}})
+    sgn = lambda v: lib.functions["sgn_sign"](v)[0][0]  # noqa: E731
+    assert sgn(0.0) == 0.0 and not np.signbit(sgn(0.0))
+    assert sgn(-0.0) == 0.0
+    assert sgn(1e-30) == 1.0 and sgn(-1e-30) == -1.0
+    assert sgn(np.inf) == 1.0 and sgn(-np.inf) == -1.0
+    assert np.isnan(sgn(np.nan))
+    assert np.isnan(float(ca.sign(ca.DM(np.nan))))  # CasADi in Python agrees
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_manifest_drives_every_function(designs, libraries, folders, name):
+    res = designs[name]
+    man = cbuild.read_manifest(folders[name, "double"])
+    assert man["model"] == name
+    assert man["relative_degree"] == list(res.linearization.relative_degree)
+    assert man["gains"] == res.gains.to_dict()
+    assert np.allclose(man["P"], res.certificate.P, rtol=0, atol=0)
+    roles = {e["role"] for e in man["functions"].values()}
+    expected = {"controller", "cost_integrand"} | ({"reference"} if res.reference.generator is not None else set())
+    expected |= {"mes_step"} if res.mes.kind == "discrete" else {"mes_rhs"}
+    assert roles == expected
+    lib = libraries(name, "double", COMPILERS[0])
+    for sym, entry in man["functions"].items():
+        assert sym.startswith(name + "_")
+        f = _reference(res, entry["role"])
+        assert [(a["name"], a["size"]) for a in entry["inputs"]] == [(f.name_in(i), f.numel_in(i))
+                                                                      for i in range(f.n_in())]
+        assert [a["size"] for a in entry["outputs"]] == [f.numel_out(i) for i in range(f.n_out())]
+        assert lib.functions[sym].work == entry["work"]  # SYMBOL_work agrees with the manifest
+
+
+def test_expected_files_and_determinism(designs, folders):
+    res = designs["manipulator_time_varying"]
+    name = res.name
+    first, second = codegen.generate(res), codegen.generate(_design(name))
+    assert first == second
+    assert sorted(first) == sorted([f"{name}.c", f"{name}.h", f"example_{name}.c", "Makefile", "CMakeLists.txt",
+                                    "manifest.json", "README.md"])
+    for text in first.values():
+        assert ROOT not in text and "/tmp" not in text and os.path.expanduser("~") + "/" not in text
+        assert not re.search(r"\b20\d\d-\d\d-\d\d\b|\d\d:\d\d:\d\d", text)
+    float_files = codegen.generate(res, "float")
+    assert float_files == codegen.generate(res, "float") and float_files[f"{name}.c"] != first[f"{name}.c"]
+
+
+def test_float_source_has_no_double_literal_or_call(folders):
+    for name in MODELS:
+        src = open(os.path.join(folders[name, "float"], f"{name}.c"), encoding="utf-8").read()
+        code = "".join(text for is_code, text in _cpost.split_code(src) if is_code)
+        assert not re.search(r"(?<![\w.])(\d+\.\d*|\.\d+)([eE][+-]?\d+)?(?![\w.])", code)
+        calls = set(re.findall(r"(?<![\w.])([a-z][a-z0-9]*)\s*\(", code))
+        assert not calls & _cpost.C99_MATH, calls & _cpost.C99_MATH
+
+
+@pytest.mark.parametrize("real", codegen.REALS)
+@pytest.mark.parametrize("cc", COMPILERS)
+def test_symbols_prefixed_no_globals_no_heap(folders, tmp_path, cc, real):
+    for name in MODELS:
+        folder = folders[name, real]
+        obj = cbuild.compile_sources([os.path.join(folder, f"{name}.c")], str(tmp_path / f"{name}.o"), cc,
+                                     cbuild.compiler_flags(real), [folder], compile_only=True)
+        out = subprocess.run(["nm", "-P", obj], stdout=subprocess.PIPE, text=True, check=True).stdout
+        header = open(os.path.join(folder, f"{name}.h"), encoding="utf-8").read()
+        public = set(re.findall(rf"\b({name}_\w+)\(", header))
+        for sym, kind in (line.split()[:2] for line in out.splitlines() if line.strip()):
+            if kind == "U":
+                assert sym in C_MATH_RUNTIME or sym.startswith("__"), f"{name} needs {sym} (heap? I/O?)"
+                continue
+            assert kind not in "DdBbCGgSsVv", f"{name}: writable data symbol {sym} ({kind})"
+            assert sym.startswith(name + "_") or sym.startswith("."), f"{name}: symbol {sym} lacks the prefix"
+            if kind.isupper():
+                assert sym in public, f"{name}: global symbol {sym} is not declared in {name}.h"
+
+
+def _parse_example(text):
+    calls = []
+    for line in text.strip().splitlines():
+        sym, _, rest = line.partition(" ")
+        ins, _, outs = rest.partition(" -> ")
+        vec = lambda s: [np.array([float(v) for v in m.group(2).split(",") if v.strip()])  # noqa: E731
+                         for m in re.finditer(r"(\w+)=\[([^\]]*)\]", s)]
+        calls.append((sym, vec(ins), vec(outs)))
+    return calls
+
+
+def _check_example_output(res, man, text, real):
+    calls = _parse_example(text)
+    roles = [man["functions"][sym]["role"] for sym, _, _ in calls]
+    assert roles.count("controller") == 4 and "cost_integrand" in roles
+    for sym, ins, outs in calls:
+        f = _reference(res, man["functions"][sym]["role"])
+        args = [np.reshape(v, (1, -1)) for v in ins]
+        ys = [f(*[ca.DM(v) for v in ins])] if f.n_out() == 1 else f(*[ca.DM(v) for v in ins])
+        sens = _input_sensitivity(f, [np.repeat(a, N_POINTS, axis=0) for a in args])
+        for y, c, s in zip(ys, outs, sens):
+            y = np.array(y).ravel()
+            scale = np.maximum(1.0, np.abs(y)) if real == "double" else np.maximum(np.maximum(1.0, np.abs(y)), s[0])
+            assert np.all(np.abs(c - y) <= (1e-12 if real == "double" else 1e-5) * scale), sym
+
+
+def _strict_cflags(real):
+    return " ".join(cbuild.compiler_flags(real))
+
+
+@pytest.mark.parametrize("real", codegen.REALS)
+@pytest.mark.parametrize("name", EXAMPLES)
+def test_example_builds_with_make_and_cmake(designs, folders, tmp_path, name, real):
+    if not shutil.which("make"):
+        pytest.skip("make not installed")
+    res, src = designs[name], folders[name, real]
+    man = cbuild.read_manifest(src)
+    work = tmp_path / "copy"
+    shutil.copytree(src, work)
+    cc = COMPILERS[-1]
+    subprocess.run(["make", f"CC={cc}", f"CFLAGS={_strict_cflags(real)}"], cwd=work, check=True,
+                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    assert (work / f"lib{name}.a").exists()
+    by_make = subprocess.run([str(work / f"example_{name}")], stdout=subprocess.PIPE, text=True, check=True).stdout
+    _check_example_output(res, man, by_make, real)
+    if not shutil.which("cmake"):
+        pytest.skip("cmake not installed")
+    build = tmp_path / "build"
+    subprocess.run(["cmake", "-S", src, "-B", str(build), f"-DCMAKE_C_COMPILER={COMPILERS[0]}",
+                    "-DCMAKE_C_FLAGS=-Werror", "-DCMAKE_BUILD_TYPE=Release"],
+                   check=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    subprocess.run(["cmake", "--build", str(build)], check=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    by_cmake = subprocess.run([str(build / f"example_{name}")], stdout=subprocess.PIPE, text=True, check=True).stdout
+    _check_example_output(res, man, by_cmake, real)
+    assert len(_parse_example(by_cmake)) == len(_parse_example(by_make))
+    assert sorted(os.listdir(src)) == sorted(os.listdir(folders[name, real]))  # the build wrote nothing there
+
+
+_TWO_MODELS_MAIN = """#include <stdio.h>
+#include "manipulator_time_varying.h"
+#include "manipulator_state_dependent.h"
+int main(void) {
+  const manipulator_time_varying_real x1[4] = {0.1, 0.2, 0.3, 0.4}, yd1[6] = {0.5, 0.25, 0.0, 0.5, 0.25, 0.0};
+  const manipulator_time_varying_real d1[2] = {0.5, -0.5};
+  const manipulator_state_dependent_real x2[4] = {0.1f, 0.2f, 0.3f, 0.45f}; /* w off the switching surface */
+  const manipulator_state_dependent_real yd2[6] = {0.5f, 0.25f, 0.0f, 0.5f, 0.25f, 0.0f}, d2[2] = {-1.0f, -3.0f};
+  manipulator_time_varying_real u1[2];
+  manipulator_state_dependent_real u2[2];
+  int s = manipulator_time_varying_controller_eval(x1, yd1, d1, u1);
+  s |= manipulator_state_dependent_controller_eval(x2, yd2, d2, u2);
+  printf("%.17g %.17g %.9g %.9g\\n", u1[0], u1[1], (double)u2[0], (double)u2[1]);
+  return s;
+}
+"""
+
+
+@pytest.mark.parametrize("cc", COMPILERS)
+def test_two_models_link_into_one_program(designs, folders, tmp_path, cc):
+    """Both manipulators, one double and one float build, in one executable: no clash of symbols or types."""
+    a, b = folders["manipulator_time_varying", "double"], folders["manipulator_state_dependent", "float"]
+    main = tmp_path / "main.c"
+    main.write_text(_TWO_MODELS_MAIN)
+    exe = cbuild.compile_sources([str(main), os.path.join(a, "manipulator_time_varying.c"),
+                                  os.path.join(b, "manipulator_state_dependent.c")], str(tmp_path / "both"), cc,
+                                 cbuild.compiler_flags("float"), [a, b])
+    u = [float(v) for v in subprocess.run([exe], stdout=subprocess.PIPE, text=True, check=True).stdout.split()]
+    f32 = lambda v: np.array(v, dtype=np.float32).astype(float)  # noqa: E731
+    u1 = np.array(designs["manipulator_time_varying"].controller.controller(
+        [0.1, 0.2, 0.3, 0.4], [0.5, 0.25, 0.0, 0.5, 0.25, 0.0], [0.5, -0.5])).ravel()
+    u2 = np.array(designs["manipulator_state_dependent"].controller.controller(
+        f32([0.1, 0.2, 0.3, 0.45]), f32([0.5, 0.25, 0.0, 0.5, 0.25, 0.0]), f32([-1.0, -3.0]))).ravel()
+    assert np.allclose(u[:2], u1, rtol=1e-12, atol=0)
+    assert np.allclose(u[2:], u2, rtol=1e-5, atol=0)
+
+
+@pytest.mark.parametrize("cc", COMPILERS)
+def test_header_alone_compiles_twice_in_c_and_cxx(folders, tmp_path, cc):
+    cxx = {"gcc": "g++", "clang": "clang++"}[cc]
+    for name in EXAMPLES:
+        probe = tmp_path / f"probe_{name}.c"
+        probe.write_text(f'#include "{name}.h"\n#include "{name}.h"\nint main(void) {{ return 0; }}\n')
+        cbuild.compile_sources([str(probe)], str(tmp_path / f"probe_{name}"), cc,
+                               cbuild.compiler_flags("double"), [folders[name, "double"]], libs=())
+        if shutil.which(cxx):
+            cbuild.compile_sources([str(probe)], str(tmp_path / f"probe_{name}_cxx"), cxx,
+                                   ["-x", "c++", "-std=c++11", "-Wall", "-Wextra", "-Wpedantic", "-Werror"],
+                                   [folders[name, "double"]], libs=())
+
+
+def test_to_single_rewrites_code_only():
+    src = ('/* 3.8.2. sin(x) */ a=2.5000000000000000e+00; b=5.; c=.5; d=1e-3; i=arr[2]; s="1.5 cos(";\n'
+           "e=sin(a)+casadi_fmin(a,b)+fmax(a,b)+sqrt(c); f=x.sin; g=1.0000000000000001e-01;\n")
+    out = _cpost.to_single(src)
+    assert out.startswith("/* 3.8.2. sin(x) */ a=2.5e+00f; b=5.e+00f; c=5.e-01f; d=1.e-03f; i=arr[2]; s=\"1.5 cos(\";")
+    assert "e=sinf(a)+casadi_fmin(a,b)+fmaxf(a,b)+sqrtf(c); f=x.sin; g=1.e-01f;" in out
+    with pytest.raises(es.CodegenError, match="does not fit in single precision"):
+        _cpost.to_single("a=1.0000000000000000e+39;")
+    with pytest.raises(es.CodegenError, match="does not fit in single precision"):
+        _cpost.to_single("a=1.0000000000000000e-300;")
+
+
+def test_unportable_call_is_refused():
+    x = ca.SX.sym("x")
+    f = ca.Function("bad_f", [x], [ca.erfinv(x)])
+    with pytest.raises(es.CodegenError, match=r"erfinv\(\)"):
+        codegen.generate_source("bad", [f])
+
+
+def test_bad_real_is_refused(designs):
+    with pytest.raises(es.CodegenError, match="real must be one of double, float"):
+        codegen.generate(designs["manipulator_time_varying"], "half")
+
+
+@pytest.mark.parametrize("name", EXAMPLES)
+def test_committed_generated_folder_is_current(designs, name):
+    folder = os.path.join(ROOT, "generated", name)
+    if not os.path.isdir(folder):
+        pytest.skip(f"generated/{name} not committed yet")
+    for rel, text in codegen.generate(designs[name]).items():
+        with open(os.path.join(folder, rel), encoding="utf-8") as fh:
+            assert fh.read() == text, f"generated/{name}/{rel} is stale: regenerate with esiac-design"
