@@ -20,8 +20,10 @@ Design an extremum-seeking-based indirect adaptive controller (Benosman and Xia)
 from a model file: derive the vector relative degree, b(xi) and A(xi) by Lie
 derivatives and check the assumptions on the domain; choose Hurwitz gains and
 solve At' P + P At = -I; build the nominal and robust ISS controllers and the
-MES estimator; print a design summary and write a JSON design record to
-OUT/design.json (default generated/<model name>/).
+MES estimator; emit self-contained C for the controller, the MES, the cost
+integrand and the reference; print a design summary and write everything,
+with the JSON design record design.json and manifest.json, to OUT (default
+generated/<model name>/), replacing it atomically.
 
 The model file is Python and runs with your rights. It defines `system`
 (an esiac_sym.System) and optionally `design` (an esiac_sym.Design)."""
@@ -36,6 +38,9 @@ def _parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("model", help="model file (Python) defining `system` and optionally `design`")
     p.add_argument("--out", metavar="DIR", help="output folder (default: generated/<model name>)")
+    p.add_argument("--real", choices=("double", "float"), default="double",
+                   help="scalar type of the generated C code (default double)")
+    p.add_argument("--no-codegen", action="store_true", help="write the design record only, no C code")
     p.add_argument("--no-write", action="store_true", help="design and print only; write nothing")
     p.add_argument("--force", action="store_true",
                    help="replace the output folder even if it holds foreign files or another model's output")
@@ -77,7 +82,8 @@ def main(argv=None) -> int:
         from esiac_sym.runner import run_model_file
 
         run = run_model_file(args.model, out=args.out, write=not args.no_write,
-                             allow_internal_dynamics=args.allow_internal_dynamics, force=args.force)
+                             allow_internal_dynamics=args.allow_internal_dynamics, force=args.force,
+                             real=args.real, codegen=not args.no_codegen)
     except KeyboardInterrupt:
         if args.debug:
             raise
@@ -99,7 +105,9 @@ def main(argv=None) -> int:
     else:
         print(run.result.summary())
         if run.output_dir:
-            print(f"wrote {os.path.relpath(run.output_dir)}/design.json")
+            what = "design record" if args.no_codegen else "design record, C code and build files"
+            shown = os.path.relpath(run.output_dir)
+            print(f"wrote {run.output_dir if shown.startswith('..') else shown}/ ({what})")
     return EXIT_OK
 
 

@@ -245,6 +245,9 @@ def replay_example(ctx: Context) -> List[str]:
             out = call(rhs, {"t": vals["t"], "J": np.array([J]), "state": state})
             state = _cast(state + _cast(_EXAMPLE_H, real) * out["dstate"], real)
             vals["delta_hat"] = out["delta_hat"]
+    if step is not None and rhs is not None:  # one call of the continuous law at t = 0
+        vals["t"] = _cast([0.0], real)
+        call(rhs, {"t": vals["t"], "J": np.array([_EXAMPLE_J[-1]]), "state": state})
     if step is not None or rhs is not None:
         call(ctrl, vals)
     return lines
@@ -291,7 +294,7 @@ def example(ctx: Context) -> str:
         out.append(f"  const {rt} times[{len(_EXAMPLE_TIMES)}] = {_c_array(_EXAMPLE_TIMES, real)};")
     if has_mes:
         out.append(f"  const {rt} costs[{len(_EXAMPLE_J)}] = {_c_array(_EXAMPLE_J, real)};")
-    if rhs is not None:
+    if rhs is not None and step is None:  # the example integrates mes_rhs only when there is no mes_step
         out.append(f"  const {rt} h = {format_number(_EXAMPLE_H, real)};")
     for a, s in sorted(sizes.items()):
         init = inp.get(a, np.zeros(0))
@@ -331,6 +334,9 @@ def example(ctx: Context) -> str:
             out += call(rhs, "    ")
             out.append(f"    for (j = 0; j < {n}_NMES; ++j) state[j] += h * dstate[j]; /* explicit Euler */")
         out.append("  }")
+        if step is not None and rhs is not None:  # one call of the continuous law at t = 0
+            out.append(f"  t = {format_number(0.0, real)};")
+            out += call(rhs, "  ")
         out += call(ctrl, "  ")
     out += ["  return status;", "}", ""]
     return "\n".join(out)

@@ -114,8 +114,11 @@ class MESModel:
     """A built MES estimator.
 
     Discrete variants: ``step(k, J, state) -> (state_next, delta_hat)``, where
-    ``delta_hat`` is the estimate for cycle ``k + 1``. Continuous variants:
-    ``rhs(t, state, J) -> dstate`` and ``output(t, state) -> delta_hat``.
+    ``delta_hat`` is the estimate for cycle ``k + 1``. Every variant has
+    ``rhs(t, state, J) -> dstate`` and ``output(t, state) -> delta_hat``: the
+    continuous law itself, or for a discrete variant the continuous law it
+    discretizes (eq. ``mes`` for eq. ``esa``; eq. ``esa_gen`` with ``a = alpha``,
+    ``k = kappa`` for the discrete ``esa_gen``), for users who integrate on target.
     """
 
     variant: str
@@ -258,7 +261,9 @@ def build_mes(spec: MESSpec, n_params: int) -> MESModel:
         x_next = xs + av * t_f * ca.sin(wv * t_f * k + math.pi / 2) * J
         d_next = x_next + av * ca.sin(wv * t_f * k - math.pi / 2)
         step = ca.Function("mes_step", [k, J, xs], [x_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
-        return MESModel(spec.variant, spec.equation, spec.kind, n, (("a", a), ("omega", w)), t_f, x0, d0, step=step)
+        rhs, out = _continuous("mes", a, None, w, n)
+        return MESModel(spec.variant, spec.equation, spec.kind, n, (("a", a), ("omega", w)), t_f, x0, d0,
+                        step=step, rhs=rhs, output=out)
     if isinstance(spec, DiscreteMESGen):
         al = _vector(spec.alpha, n, "alpha")
         ka = _vector(spec.kappa, n, "kappa")
@@ -269,30 +274,38 @@ def build_mes(spec: MESSpec, n_params: int) -> MESModel:
         sw = ca.sqrt(wv)
         d_next = ds + t_f * (ca.DM(al) * sw * ca.cos(wv * t_f * k) - ca.DM(ka) * sw * ca.sin(wv * t_f * k) * J)
         step = ca.Function("mes_step", [k, J, ds], [d_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
+        rhs, out = _continuous("esa_gen", al, ka, w, n)
         return MESModel(spec.variant, spec.equation, spec.kind, n, (("alpha", al), ("kappa", ka), ("omega", w)),
-                        t_f, d0, d0, step=step)
-    t = ca.SX.sym("t")
-    s = ca.SX.sym("state", n)
+                        t_f, d0, d0, step=step, rhs=rhs, output=out)
     check_frequencies(w)
     if isinstance(spec, ContinuousMES):
         a = _vector(spec.a, n, "a")
         x0 = _vector(spec.x0 if spec.x0 is not None else [0.0] * n, n, "x0", positive=False)
-        av = ca.DM(a)
-        rhs = av * ca.sin(wv * t + math.pi / 2) * J
-        out = s + av * ca.sin(wv * t - math.pi / 2)
+        rhs, out = _continuous("mes", a, None, w, n)
         d0 = tuple(float(v) for v in np.asarray(x0) - np.asarray(a))
         params = (("a", a), ("omega", w))
     else:
         a = _vector(spec.a, n, "a")
         kk = _vector(spec.k, n, "k")
         x0 = _vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False)
-        sw = ca.sqrt(wv)
-        rhs = ca.DM(a) * sw * ca.cos(wv * t) - ca.DM(kk) * sw * ca.sin(wv * t) * J
-        out = s
+        rhs, out = _continuous("esa_gen", a, kk, w, n)
         d0 = x0
         params = (("a", a), ("k", kk), ("omega", w))
-    return MESModel(
-        spec.variant, spec.equation, spec.kind, n, params, t_f, x0, d0,
-        rhs=ca.Function("mes_rhs", [t, s, J], [rhs], ["t", "state", "J"], ["dstate"]),
-        output=ca.Function("mes_output", [t, s], [out], ["t", "state"], ["delta_hat"]),
-    )
+    return MESModel(spec.variant, spec.equation, spec.kind, n, params, t_f, x0, d0, rhs=rhs, output=out)
+
+
+def _continuous(variant: str, a, k, w, n: int) -> Tuple[ca.Function, ca.Function]:
+    """``rhs(t, state, J)`` and ``output(t, state)`` of eq. ``mes`` or eq. ``esa_gen``."""
+    t = ca.SX.sym("t")
+    s = ca.SX.sym("state", n)
+    J = ca.SX.sym("J")
+    wv, av = ca.DM(w), ca.DM(a)
+    if variant == "mes":
+        rhs = av * ca.sin(wv * t + math.pi / 2) * J
+        out = s + av * ca.sin(wv * t - math.pi / 2)
+    else:
+        sw = ca.sqrt(wv)
+        rhs = av * sw * ca.cos(wv * t) - ca.DM(k) * sw * ca.sin(wv * t) * J
+        out = s
+    return (ca.Function("mes_rhs", [t, s, J], [rhs], ["t", "state", "J"], ["dstate"]),
+            ca.Function("mes_output", [t, s], [out], ["t", "state"], ["delta_hat"]))

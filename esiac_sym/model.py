@@ -35,9 +35,9 @@ C_KEYWORDS = frozenset(
     main casadi NULL""".split()
 )
 _C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-#: Longest model name: generated symbols add up to 22 characters to it and C99
+#: Longest model name: generated symbols add up to 28 characters to it and C99
 #: guarantees 63 significant characters in identifiers.
-MAX_NAME_LENGTH = 40
+MAX_NAME_LENGTH = 35
 
 
 def check_c_identifier(name: Any, what: str = "name") -> str:
@@ -126,7 +126,7 @@ class System:
     ----------
     name : str
         Model name; prefixes every generated C symbol, so it must be a C
-        identifier that is not a keyword (at most 40 characters).
+        identifier that is not a keyword (at most 35 characters).
     x : casadi.SX
         n x 1 vector of pure symbols, the state.
     f : casadi.SX

@@ -11,7 +11,7 @@ from .artifacts import dumps_json, write_folder
 from .design import DesignResult, design
 from .model import load_model_file
 
-__all__ = ["RunResult", "run_model_file", "default_output_dir"]
+__all__ = ["RunResult", "run_model_file", "output_files", "default_output_dir"]
 
 _log = logging.getLogger(__name__)
 
@@ -29,13 +29,31 @@ def default_output_dir(name: str) -> str:
     return os.path.join("generated", name)
 
 
-def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
-                   allow_internal_dynamics: Optional[bool] = None, force: bool = False) -> RunResult:
-    """Load ``path``, design, and write ``design.json`` into ``out`` (default ``generated/<name>``).
+def output_files(result: DesignResult, model_file: str, real: str = "double", codegen: bool = True) -> dict:
+    """Every file of the output folder, name -> text: ``design.json`` and, with ``codegen``, the C code."""
+    files = {}
+    if codegen:
+        from .codegen import generate
 
-    The folder is replaced atomically; on any error nothing is written. A
-    folder that holds foreign files or another model's output is not replaced
-    unless ``force``.
+        files = generate(result, real)
+        _log.info("generated %d files of C code and build support (%s)", len(files), real)
+    record = result.to_dict()
+    record["model_file"] = model_file
+    files["design.json"] = dumps_json(record)
+    return files
+
+
+def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
+                   allow_internal_dynamics: Optional[bool] = None, force: bool = False,
+                   real: str = "double", codegen: bool = True) -> RunResult:
+    """Load ``path``, design, generate the C code and write the folder ``out``.
+
+    ``out`` defaults to ``generated/<name>``; it receives ``design.json`` (the
+    design record) and, with ``codegen``, the C sources, header, build files,
+    example, ``manifest.json`` and ``README.md`` (:func:`esiac_sym.codegen.generate`,
+    in ``real`` precision). The folder is replaced atomically; on any error
+    nothing is written. A folder that holds foreign files or another model's
+    output is not replaced unless ``force``.
     """
     mf = load_model_file(path)
     spec = mf.design
@@ -48,9 +66,8 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     result = design(mf.system, spec)
     target = None
     if write:
+        files = output_files(result, os.path.basename(path), real=real, codegen=codegen)
         target = out or default_output_dir(mf.system.name)
-        record = result.to_dict()
-        record["model_file"] = os.path.basename(path)
-        target = write_folder(target, {"design.json": dumps_json(record)}, model=mf.system.name, force=force)
+        target = write_folder(target, files, model=mf.system.name, force=force)
         _log.info("wrote %s", target)
     return RunResult(result=result, output_dir=target)

@@ -171,10 +171,13 @@ def test_float_matches_casadi(designs, libraries, name, cc):
     for cf in lib.functions.values():
         f = _reference(res, cf.role)
         args = _sample(res, cf.role, f, rng, "float")
+        deviation = 0.0
         for y, c, s in zip(_evaluate(f, args), cf.batch(*args), _input_sensitivity(f, args)):
             err = np.abs(c - y) / np.maximum(np.maximum(1.0, np.abs(y)), s)
             assert err.max() <= 1e-5, f"{cf.symbol}: max scaled error {err.max():.3g}"
-            assert np.abs(c - y).max() > 0, f"{cf.symbol}: float output equals double exactly (not a float build?)"
+            deviation = max(deviation, np.abs(c - y).max())
+        # some outputs are exact copies of an input (mes_rhs's delta_hat = state); all of them cannot be
+        assert deviation > 0, f"{cf.symbol}: float outputs equal double exactly (not a float build?)"
 
 
 def test_float_tolerance_is_not_vacuous(designs, libraries):
@@ -236,7 +239,7 @@ def test_manifest_drives_every_function(designs, libraries, folders, name):
     assert np.allclose(man["P"], res.certificate.P, rtol=0, atol=0)
     roles = {e["role"] for e in man["functions"].values()}
     expected = {"controller", "cost_integrand"} | ({"reference"} if res.reference.generator is not None else set())
-    expected |= {"mes_step"} if res.mes.kind == "discrete" else {"mes_rhs"}
+    expected |= {"mes_step", "mes_rhs"} if res.mes.kind == "discrete" else {"mes_rhs"}
     assert roles == expected
     lib = libraries(name, "double", COMPILERS[0])
     for sym, entry in man["functions"].items():
@@ -424,11 +427,39 @@ def test_bad_real_is_refused(designs):
         codegen.generate(designs["manipulator_time_varying"], "half")
 
 
+def _committed(rel_path):
+    """A file as committed (git HEAD) when this is a git checkout, else as on disk.
+
+    CI first runs the README's main job, which regenerates generated/ in place;
+    comparing with HEAD keeps this check honest after that.
+    """
+    import subprocess
+
+    try:
+        r = subprocess.run(["git", "-C", ROOT, "show", f"HEAD:{rel_path}"], capture_output=True, timeout=30)
+        if r.returncode == 0:
+            return r.stdout.decode("utf-8")
+        inside = subprocess.run(["git", "-C", ROOT, "rev-parse", "--is-inside-work-tree"], capture_output=True)
+        if inside.returncode == 0:
+            return None  # a git checkout where the file is not committed
+    except (OSError, subprocess.SubprocessError):
+        pass
+    path = os.path.join(ROOT, rel_path)
+    if not os.path.exists(path):
+        return None
+    with open(path, encoding="utf-8") as fh:
+        return fh.read()
+
+
 @pytest.mark.parametrize("name", EXAMPLES)
-def test_committed_generated_folder_is_current(designs, name):
-    folder = os.path.join(ROOT, "generated", name)
-    if not os.path.isdir(folder):
-        pytest.skip(f"generated/{name} not committed yet")
-    for rel, text in codegen.generate(designs[name]).items():
-        with open(os.path.join(folder, rel), encoding="utf-8") as fh:
-            assert fh.read() == text, f"generated/{name}/{rel} is stale: regenerate with esiac-design"
+def test_committed_generated_folder_is_current(name):
+    from esiac_sym.runner import output_files
+
+    path = os.path.join(ROOT, "examples", f"{name}.py")
+    mf = es.load_model_file(path)
+    files = output_files(es.design(mf.system, mf.design), os.path.basename(path))
+    assert "design.json" in files and f"{name}.c" in files
+    for rel, text in files.items():
+        committed = _committed(f"generated/{name}/{rel}")
+        assert committed is not None, f"generated/{name}/{rel} is not committed: run esiac-design examples/{name}.py"
+        assert committed == text, f"generated/{name}/{rel} is stale: regenerate with esiac-design examples/{name}.py"

@@ -93,3 +93,14 @@ def test_bad_mes(spec, msg):
 def test_aliasing_check_can_be_disabled():
     spec = es.DiscreteMES(a=[0.1, 0.1], omega=[1.0, 1.0 + 2 * math.pi / 4], t_f=4, check_aliasing=False)
     assert es.build_mes(spec, 2).n_params == 2
+
+
+def test_discrete_variants_carry_their_continuous_law():
+    d = es.build_mes(es.DiscreteMES(a=[0.05, 0.04], omega=[7.4, 7.5], t_f=4.0), 2)
+    c = es.build_mes(es.ContinuousMES(a=[0.05, 0.04], omega=[7.4, 7.5]), 2)
+    dg = es.build_mes(es.DiscreteMESGen(alpha=[0.01, 0.02], kappa=[0.3, 0.4], omega=[9.9, 9.8], t_f=4.0), 2)
+    cg = es.build_mes(es.ContinuousMESGen(a=[0.01, 0.02], k=[0.3, 0.4], omega=[9.9, 9.8]), 2)
+    for t, J, s in ((0.3, 1.2, [0.1, 0.2]), (2.9, 0.4, [-0.3, 0.5])):
+        for disc, cont in ((d, c), (dg, cg)):
+            np.testing.assert_array_equal(np.array(disc.rhs(t, s, J)), np.array(cont.rhs(t, s, J)))
+            np.testing.assert_array_equal(np.array(disc.output(t, s)), np.array(cont.output(t, s)))

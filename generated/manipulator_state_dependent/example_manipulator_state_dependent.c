@@ -18,6 +18,7 @@ int main(void) {
   manipulator_state_dependent_real F = 0.0;
   manipulator_state_dependent_real J = 0.0;
   manipulator_state_dependent_real delta_hat[2] = {0.0, 0.0};
+  manipulator_state_dependent_real dstate[2] = {0.0};
   manipulator_state_dependent_real k = 0.0;
   manipulator_state_dependent_real state[2] = {0.0, 0.0};
   manipulator_state_dependent_real state_next[2] = {0.0};
@@ -65,6 +66,16 @@ int main(void) {
     printf("\n");
     for (j = 0; j < manipulator_state_dependent_NMES; ++j) state[j] = state_next[j];
   }
+  t = 0.0;
+  status |= manipulator_state_dependent_mes_rhs_eval(t, state, J, dstate, delta_hat);
+  printf("manipulator_state_dependent_mes_rhs");
+  print_vector("t", &t, 1);
+  print_vector("state", state, 2);
+  print_vector("J", &J, 1);
+  printf(" ->");
+  print_vector("dstate", dstate, 2);
+  print_vector("delta_hat", delta_hat, 2);
+  printf("\n");
   status |= manipulator_state_dependent_controller_eval(x, yd, delta_hat, u);
   printf("manipulator_state_dependent_controller");
   print_vector("x", x, 4);

@@ -32,6 +32,7 @@ extern "C" {
 #define casadi_f1 CASADI_PREFIX(f1)
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
+#define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -614,6 +615,124 @@ CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_step_work_bytes(casadi_
   return 0;
 }
 
+/* manipulator_state_dependent_mes_rhs:(t,state[2],J)->(dstate[2],delta_hat[2]) */
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a0, a1, a2, a3, a4, a5, a6, a7;
+  a0=5.0000000000000003e-02;
+  a1=7.4000000000000004e+00;
+  a2=arg[0]? arg[0][0] : 0;
+  a3=(a1*a2);
+  a4=1.5707963267948966e+00;
+  a3=(a3+a4);
+  a3=sin(a3);
+  a3=(a0*a3);
+  a5=arg[2]? arg[2][0] : 0;
+  a3=(a3*a5);
+  if (res[0]!=0) res[0][0]=a3;
+  a3=4.0000000000000001e-02;
+  a6=7.5000000000000000e+00;
+  a7=(a6*a2);
+  a7=(a7+a4);
+  a7=sin(a7);
+  a7=(a3*a7);
+  a7=(a7*a5);
+  if (res[0]!=0) res[0][1]=a7;
+  a7=arg[1]? arg[1][0] : 0;
+  a1=(a1*a2);
+  a1=(a1-a4);
+  a1=sin(a1);
+  a0=(a0*a1);
+  a7=(a7+a0);
+  if (res[1]!=0) res[1][0]=a7;
+  a7=arg[1]? arg[1][1] : 0;
+  a6=(a6*a2);
+  a6=(a6-a4);
+  a6=sin(a6);
+  a3=(a3*a6);
+  a7=(a7+a3);
+  if (res[1]!=0) res[1][1]=a7;
+  (void)iw; (void)w; (void)mem;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f4(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_rhs_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_mes_rhs_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_mes_rhs_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_mes_rhs_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_state_dependent_mes_rhs_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_state_dependent_mes_rhs_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real manipulator_state_dependent_mes_rhs_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_mes_rhs_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "state";
+    case 2: return "J";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_mes_rhs_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "dstate";
+    case 1: return "delta_hat";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_mes_rhs_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s2;
+    case 2: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_mes_rhs_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_rhs_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_rhs_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
 
 #ifdef __cplusplus
 } /* extern "C" */
@@ -665,4 +784,17 @@ int manipulator_state_dependent_mes_step_eval(manipulator_state_dependent_real k
   res[0] = state_next;
   res[1] = delta_hat;
   return manipulator_state_dependent_mes_step(arg, res, iw, w, 0);
+}
+
+int manipulator_state_dependent_mes_rhs_eval(manipulator_state_dependent_real t, const manipulator_state_dependent_real state[2], manipulator_state_dependent_real J, manipulator_state_dependent_real dstate[2], manipulator_state_dependent_real delta_hat[2]) {
+  const manipulator_state_dependent_real* arg[manipulator_state_dependent_mes_rhs_SZ_ARG];
+  manipulator_state_dependent_real* res[manipulator_state_dependent_mes_rhs_SZ_RES];
+  manipulator_state_dependent_int iw[manipulator_state_dependent_mes_rhs_SZ_IW > 0 ? manipulator_state_dependent_mes_rhs_SZ_IW : 1];
+  manipulator_state_dependent_real w[manipulator_state_dependent_mes_rhs_SZ_W > 0 ? manipulator_state_dependent_mes_rhs_SZ_W : 1];
+  arg[0] = &t;
+  arg[1] = state;
+  arg[2] = &J;
+  res[0] = dstate;
+  res[1] = delta_hat;
+  return manipulator_state_dependent_mes_rhs(arg, res, iw, w, 0);
 }

@@ -150,6 +150,38 @@ int manipulator_state_dependent_mes_step_work_bytes(manipulator_state_dependent_
 /* manipulator_state_dependent_mes_step with plain arrays (scalars by value); work arrays on the stack. */
 int manipulator_state_dependent_mes_step_eval(manipulator_state_dependent_real k, manipulator_state_dependent_real J, const manipulator_state_dependent_real state[2], manipulator_state_dependent_real state_next[2], manipulator_state_dependent_real delta_hat[2]);
 
+/* --------------------------------------------------------------------------
+ * manipulator_state_dependent_mes_rhs (role mes_rhs): right-hand side of the continuous MES estimator, eq. esa (Sec. 5.2), and its estimate delta_hat(t, state): integrate dstate on target
+ *
+ *   inputs   arg[0]  t[1]          time (the model's time unit)
+ *            arg[1]  state[2]      estimator state (eq. esa (Sec. 5.2)); initial value [0.0, 0.0]
+ *            arg[2]  J[1]          current value of the cost signal J (eq. cost)
+ *   outputs  res[0]  dstate[2]     time derivative of the estimator state
+ *            res[1]  delta_hat[2]  current estimate (dither included): the controller's delta_hat at time t
+ *   work     sz_arg 3, sz_res 2, sz_iw 0, sz_w 0 (lengths of arg, res, iw, w)
+ *   returns  0 on success. A NULL arg[i] reads as zeros; a NULL res[i] is not written.
+ */
+int manipulator_state_dependent_mes_rhs(const manipulator_state_dependent_real** arg, manipulator_state_dependent_real** res, manipulator_state_dependent_int* iw, manipulator_state_dependent_real* w, int mem);
+int manipulator_state_dependent_mes_rhs_checkout(void);
+void manipulator_state_dependent_mes_rhs_release(int mem);
+void manipulator_state_dependent_mes_rhs_incref(void);
+void manipulator_state_dependent_mes_rhs_decref(void);
+manipulator_state_dependent_int manipulator_state_dependent_mes_rhs_n_in(void);
+manipulator_state_dependent_int manipulator_state_dependent_mes_rhs_n_out(void);
+manipulator_state_dependent_real manipulator_state_dependent_mes_rhs_default_in(manipulator_state_dependent_int i);
+const char* manipulator_state_dependent_mes_rhs_name_in(manipulator_state_dependent_int i);
+const char* manipulator_state_dependent_mes_rhs_name_out(manipulator_state_dependent_int i);
+const manipulator_state_dependent_int* manipulator_state_dependent_mes_rhs_sparsity_in(manipulator_state_dependent_int i);
+const manipulator_state_dependent_int* manipulator_state_dependent_mes_rhs_sparsity_out(manipulator_state_dependent_int i);
+int manipulator_state_dependent_mes_rhs_work(manipulator_state_dependent_int *sz_arg, manipulator_state_dependent_int* sz_res, manipulator_state_dependent_int *sz_iw, manipulator_state_dependent_int *sz_w);
+int manipulator_state_dependent_mes_rhs_work_bytes(manipulator_state_dependent_int *sz_arg, manipulator_state_dependent_int* sz_res, manipulator_state_dependent_int *sz_iw, manipulator_state_dependent_int *sz_w);
+#define manipulator_state_dependent_mes_rhs_SZ_ARG 3
+#define manipulator_state_dependent_mes_rhs_SZ_RES 2
+#define manipulator_state_dependent_mes_rhs_SZ_IW 0
+#define manipulator_state_dependent_mes_rhs_SZ_W 0
+/* manipulator_state_dependent_mes_rhs with plain arrays (scalars by value); work arrays on the stack. */
+int manipulator_state_dependent_mes_rhs_eval(manipulator_state_dependent_real t, const manipulator_state_dependent_real state[2], manipulator_state_dependent_real J, manipulator_state_dependent_real dstate[2], manipulator_state_dependent_real delta_hat[2]);
+
 /* CasADi version and type sizes this file was generated for. */
 void manipulator_state_dependent_casadi_version(int* major, int* minor, int* patch);
 int manipulator_state_dependent_casadi_int_size(void);
