@@ -35,6 +35,9 @@ EXAMPLES = ("manipulator_time_varying", "manipulator_state_dependent")
 CASE3 = "arm_case3"  # runtime reference, Case 3, sat boundary layer, continuous MES: the other code paths
 MODELS = EXAMPLES + (CASE3,)
 COMPILERS = tuple(cc for cc in ("gcc", "clang") if shutil.which(cc))
+# In CI every tool is installed by .ci/run: a missing one is a failure there, not a skip.
+if os.environ.get("CI") and COMPILERS != ("gcc", "clang"):
+    raise RuntimeError("CI needs both gcc and clang (installed by .ci/run)")
 N_POINTS = 1000
 C_MATH_RUNTIME = _cpost.C99_MATH | {n + "f" for n in _cpost.C99_MATH} | {"sincos", "sincosf"}
 
@@ -328,6 +331,7 @@ def _strict_cflags(real):
 @pytest.mark.parametrize("name", EXAMPLES)
 def test_example_builds_with_make_and_cmake(designs, folders, tmp_path, name, real):
     if not shutil.which("make"):
+        assert not os.environ.get("CI"), "CI needs make (installed by .ci/run)"
         pytest.skip("make not installed")
     res, src = designs[name], folders[name, real]
     man = cbuild.read_manifest(src)
@@ -340,6 +344,7 @@ def test_example_builds_with_make_and_cmake(designs, folders, tmp_path, name, re
     by_make = subprocess.run([str(work / f"example_{name}")], stdout=subprocess.PIPE, text=True, check=True).stdout
     _check_example_output(res, man, by_make, real)
     if not shutil.which("cmake"):
+        assert not os.environ.get("CI"), "CI needs cmake (installed by .ci/run)"
         pytest.skip("cmake not installed")
     build = tmp_path / "build"
     subprocess.run(["cmake", "-S", src, "-B", str(build), f"-DCMAKE_C_COMPILER={COMPILERS[0]}",
