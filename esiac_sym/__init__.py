@@ -10,7 +10,7 @@ The pipeline, one module per step: :mod:`~esiac_sym.model` ->
 __version__ = "0.1.0"
 
 from .errors import CodegenError, DesignError, EsiacError, LinearizationError, ModelError, SimulationError
-from .model import ModelFile, System, load_model, load_model_file
+from .model import MechanicalForm, ModelFile, System, load_model, load_model_file
 from .lie import AssumptionChecks, Linearization, LinearizationOptions, linearize, sample_domain
 from .gains import ExplicitGains, Gains, LQRGains, PoleGains, design_gains
 from .lyapunov import Certificate, error_matrices, lyapunov_certificate
@@ -24,7 +24,7 @@ from . import library
 __all__ = [
     "__version__",
     "EsiacError", "ModelError", "LinearizationError", "DesignError", "CodegenError", "SimulationError",
-    "System", "ModelFile", "load_model", "load_model_file",
+    "System", "MechanicalForm", "ModelFile", "load_model", "load_model_file",
     "Linearization", "LinearizationOptions", "AssumptionChecks", "linearize", "sample_domain",
     "ExplicitGains", "PoleGains", "LQRGains", "Gains", "design_gains",
     "Certificate", "error_matrices", "lyapunov_certificate",

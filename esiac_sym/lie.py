@@ -32,7 +32,7 @@ from __future__ import annotations
 import itertools
 import logging
 from dataclasses import dataclass, field
-from typing import List, Optional, Tuple
+from typing import Any, List, Optional, Tuple
 
 import casadi as ca
 import numpy as np
@@ -40,7 +40,7 @@ import numpy as np
 from .errors import LinearizationError
 from .model import System
 
-__all__ = ["Linearization", "LinearizationOptions", "AssumptionChecks", "linearize", "sample_domain"]
+__all__ = ["Linearization", "MechanicalDecoupling", "LinearizationOptions", "AssumptionChecks", "linearize", "sample_domain"]
 
 _log = logging.getLogger(__name__)
 
@@ -84,6 +84,17 @@ class AssumptionChecks:
 
 
 @dataclass(frozen=True)
+class MechanicalDecoupling:
+    """``A = Abar M^{-1}`` and ``b = c + Abar M^{-1} fM`` for a system with a mechanical form."""
+
+    Abar: ca.SX
+    c: ca.SX
+    M: ca.SX
+    fM: ca.SX
+    apply: Any = None  # w -> M w - fM (the form's inverse dynamics, or the product)
+
+
+@dataclass(frozen=True)
 class Linearization:
     """Result of :func:`linearize`.
 
@@ -106,6 +117,9 @@ class Linearization:
         The symbolic expressions behind the three functions.
     checks : AssumptionChecks
         How the assumptions were decided.
+    mechanical : MechanicalDecoupling or None
+        The factors of ``A`` and ``b`` when the system has a mechanical form:
+        the controller then applies ``A^{-1} = M Abar^{-1}`` without inverting ``M``.
     """
 
     system: System
@@ -119,6 +133,7 @@ class Linearization:
     b_expr: ca.SX = field(repr=False)
     xi_expr: ca.SX = field(repr=False)
     checks: AssumptionChecks = field(repr=False)
+    mechanical: Optional[MechanicalDecoupling] = field(default=None, repr=False)
 
     @property
     def internal_dynamics(self) -> int:
@@ -210,7 +225,11 @@ def _fmt(point) -> str:
 
 def _output_degree(system: System, i: int, X: np.ndarray, opts: LinearizationOptions):
     """Relative degree of output i, its Lie derivatives up to r_i, and how each test was decided."""
-    x, f, g = system.x, system.f, system.g
+    x = system.x
+    # with a mechanical form, L_g L_f^k h = (d L_f^k h / dx) gB M^{-1} vanishes exactly when
+    # (d L_f^k h / dx) gB does (M is nonsingular), and then L_f^{k+1} h = (d L_f^k h / dx) f0:
+    # the chain up to L_f^{r-1} h never meets M^{-1}
+    f, g = (system.form.f0, system.form.gB) if system.form is not None else (system.f, system.g)
     name = system.output_names[i]
     lo, up = np.array(system.domain[0]), np.array(system.domain[1])
     phi = system.h[i]
@@ -258,7 +277,6 @@ def _output_degree(system: System, i: int, X: np.ndarray, opts: LinearizationOpt
                 f"x={_fmt(where)} but not everywhere (max norm {scale:.3g})"
             )
         decided.append(f"{name}: {label} != 0 on the domain (min norm {vmin:.3g} over samples and local search)")
-        chain.append(ca.simplify(_lie(phi, x, f)))
         return k + 1, tuple(chain), tuple(decided)
     raise LinearizationError(
         f"output {name}: no relative degree: L_g L_f^k h vanishes identically for k = 0..{system.n - 1}"
@@ -301,7 +319,8 @@ def _inv_cond(M: np.ndarray) -> float:
     return float(s[-1] / max(s[0], np.finfo(float).tiny))
 
 
-def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: LinearizationOptions):
+def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: LinearizationOptions,
+                      what: str = "decoupling matrix A", rows: Optional[Tuple[str, ...]] = None):
     """Rank of A on the domain: sampled inverse condition numbers, a sign change of det A
     between samples (p = m), and a local search on the Hadamard ratio det(A A') / prod |a_i|^2."""
     x = system.x
@@ -313,7 +332,7 @@ def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: Linearizati
     sv = np.linalg.svd(mats, compute_uv=False)
     if not np.all(np.isfinite(sv)):
         j = int(np.flatnonzero(~np.all(np.isfinite(sv), axis=1))[0])
-        raise LinearizationError(f"decoupling matrix A is not finite at x={_fmt(X[:, j])}")
+        raise LinearizationError(f"{what} is not finite at x={_fmt(X[:, j])}")
     inv_cond = sv[:, -1] / np.maximum(sv[:, 0], np.finfo(float).tiny)
     j = int(np.argmin(inv_cond))
     worst, where = float(inv_cond[j]), X[:, j]
@@ -337,11 +356,13 @@ def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: Linearizati
     if worst <= opts.rank_tol:
         # outputs whose rows of A are linearly dependent there: the support of a left null vector
         u_left = np.linalg.svd(A_at(where))[0][:, -1]
-        names = [system.output_names[i] for i in np.flatnonzero(np.abs(u_left) > 1e-6)]
+        rows = rows or tuple(f"outputs {nm}" for nm in system.output_names)
+        names = [rows[i].split(" ", 1)[1] for i in np.flatnonzero(np.abs(u_left) > 1e-6)]
         raise LinearizationError(
-            f"decoupling matrix A has rank < m = {m} on the domain: sigma_min/sigma_max = {worst:.3g} "
-            f"<= rank_tol {opts.rank_tol:g} at x={_fmt(where)}, rows of outputs {', '.join(names)} "
-            f"dependent (worst condition number {cond:.3g})"
+            f"{what} has rank < {'p' if rows[0].startswith('inputs') else 'm'} = {m} on the domain: "
+            f"sigma_min/sigma_max = {worst:.3g} "
+            f"<= rank_tol {opts.rank_tol:g} at x={_fmt(where)}, rows of {rows[0].split(' ', 1)[0]} "
+            f"{', '.join(names)} dependent (worst condition number {cond:.3g})"
         )
     return float(sv[:, -1].min()), cond, tuple(float(v) for v in where)
 
@@ -403,11 +424,26 @@ def linearize(system: System, allow_internal_dynamics: bool = False,
             f"relative degree {tuple(degrees)} ({each}) sums to {total} < n = {system.n}: internal dynamics of dimension "
             f"{internal} (not fully linearizable; pass allow_internal_dynamics=True to accept)"
         )
-    x = system.x
-    A = ca.vertcat(*[ca.simplify(_lie(chains[i][-2], x, system.g)) for i in range(system.m)])
-    b = ca.vertcat(*[chains[i][-1] for i in range(system.m)])
-    xi = ca.vertcat(*[e for i in range(system.m) for e in chains[i][:-1]])
-    min_sigma, cond, where = _check_decoupling(system, A, X, opts)
+    x, form = system.x, system.form
+    xi = ca.vertcat(*[e for i in range(system.m) for e in chains[i]])
+    last = [chains[i][-1] for i in range(system.m)]  # L_f^{r_i - 1} h_i
+    mech = None
+    if form is None:
+        A = ca.vertcat(*[ca.simplify(_lie(phi, x, system.g)) for phi in last])
+        b = ca.vertcat(*[ca.simplify(_lie(phi, x, system.f)) for phi in last])
+        min_sigma, cond, where = _check_decoupling(system, A, X, opts)
+    else:
+        # A = Abar M^{-1}, b = c + Abar M^{-1} fM with Abar = d(last)/dx gB, c = d(last)/dx f0
+        Abar = ca.vertcat(*[ca.simplify(_lie(phi, x, form.gB)) for phi in last])
+        c = ca.vertcat(*[ca.simplify(_lie(phi, x, form.f0)) for phi in last])
+        _check_decoupling(system, form.M, X, opts, what="matrix M of the mechanical form",
+                          rows=tuple(f"inputs {nm}" for nm in system.input_names))
+        min_sigma, cond, where = _check_decoupling(system, Abar, X, opts,
+                                                   what="decoupling matrix A = Abar M^-1 (Abar)")
+        A = ca.solve(form.M.T, Abar.T).T
+        b = c + ca.mtimes(A, form.fM)
+        mech = MechanicalDecoupling(Abar=Abar, c=c, M=form.M, fM=form.fM, apply=form.apply)
+    chains = [chains[i] + (b[i],) for i in range(system.m)]
     checks = AssumptionChecks(
         n_samples=X.shape[1],
         zero_tests=tuple(tests),
@@ -428,4 +464,5 @@ def linearize(system: System, allow_internal_dynamics: bool = False,
         b_expr=b,
         xi_expr=xi,
         checks=checks,
+        mechanical=mech,
     )

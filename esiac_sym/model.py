@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import ModelError
 
-__all__ = ["System", "ModelFile", "load_model", "load_model_file", "C_KEYWORDS", "check_c_identifier"]
+__all__ = ["System", "MechanicalForm", "ModelFile", "load_model", "load_model_file", "C_KEYWORDS", "check_c_identifier"]
 
 #: Keywords of C89 to C23 and names the generated code reserves for itself.
 C_KEYWORDS = frozenset(
@@ -119,6 +119,36 @@ def _names(value: Optional[Sequence[str]], count: int, what: str, default_prefix
 
 
 @dataclass(frozen=True)
+class MechanicalForm:
+    """The factors of a system whose input enters through an inverse matrix.
+
+    ``f = f0 + gB M^{-1} fM`` and ``g = gB M^{-1}`` with ``M(x)`` p x p and
+    nonsingular on the domain: the form of mechanical systems
+    ``H(q) q'' + C q' + G = tau`` (``f0 = [q'; 0]``, ``gB = [0; I]``, ``M = H``,
+    ``fM = -(C q' + G)``). Knowing it, :func:`esiac_sym.linearize` never
+    differentiates through ``M^{-1}`` and the controller applies
+    ``A^{-1} = M Abar^{-1}`` without inverting ``M`` (see
+    :meth:`System.mechanical`).
+    """
+
+    f0: ca.SX
+    gB: ca.SX
+    M: ca.SX
+    fM: ca.SX
+    inverse_dynamics: Optional[Any] = None
+
+    def apply(self, w: ca.SX) -> ca.SX:
+        """``M w - fM``: by the inverse dynamics when given (e.g. recursive Newton-Euler), else by product."""
+        if self.inverse_dynamics is not None:
+            return self.inverse_dynamics(w)
+        return ca.mtimes(self.M, w) - self.fM
+
+    def to_dict(self) -> dict:
+        return {"kind": "mechanical", "M": f"{self.M.size1()} x {self.M.size2()}",
+                "inverse_dynamics": self.inverse_dynamics is not None}
+
+
+@dataclass(frozen=True)
 class System:
     """A control-affine system ``xdot = f(x) + g(x) u``, ``y = h(x)`` on a box domain.
 
@@ -157,6 +187,7 @@ class System:
     state_names: Optional[Tuple[str, ...]] = None
     input_names: Optional[Tuple[str, ...]] = None
     output_names: Optional[Tuple[str, ...]] = None
+    form: Optional[MechanicalForm] = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 - frozen dataclass
@@ -202,6 +233,75 @@ class System:
         set_("state_names", _names(self.state_names, n, "state_names", "x"))
         set_("input_names", _names(self.input_names, p, "input_names", "u"))
         set_("output_names", _names(self.output_names, m, "output_names", "y"))
+        if self.form is not None:
+            set_("form", self._check_form(self.form, x, f, g, self.domain))
+
+    @staticmethod
+    def _check_form(form: Any, x: ca.SX, f: ca.SX, g: ca.SX, domain) -> MechanicalForm:
+        if not isinstance(form, MechanicalForm):
+            raise ModelError(f"form must be an esiac_sym.MechanicalForm, got {type(form).__name__}")
+        n, p = g.shape
+        parts = {k: _as_sx(getattr(form, k), f"form.{k}") for k in ("f0", "gB", "M", "fM")}
+        idyn = form.inverse_dynamics
+        for k, shape in (("f0", (n, 1)), ("gB", (n, p)), ("M", (p, p)), ("fM", (p, 1))):
+            if parts[k].shape != shape:
+                raise ModelError(f"form.{k} must be {shape[0]} x {shape[1]}, got {parts[k].size1()} x {parts[k].size2()}")
+            check_expression(parts[k], x, f"form.{k}")
+        # f and g must be what the factors say: compare at a few points
+        fn = ca.Function("form_check", [x], [f - parts["f0"] - ca.mtimes(parts["gB"], ca.solve(parts["M"], parts["fM"])),
+                                             ca.mtimes(g, parts["M"]) - parts["gB"]])
+        rng = np.random.default_rng(0)
+        for _ in range(5):
+            v = rng.uniform(domain[0], domain[1])
+            df, dg = (np.abs(np.array(a, dtype=float)).max() for a in fn(v))
+            if not (df <= 1e-8 * (1 + np.abs(np.array(ca.Function("f", [x], [f])(v))).max()) and dg <= 1e-8):
+                raise ModelError("form does not match f and g: f != f0 + gB M^-1 fM or g != gB M^-1 "
+                                 "(build the system with System.mechanical)")
+        if idyn is not None:
+            if not callable(idyn):
+                raise ModelError("form.inverse_dynamics must be a callable w -> M w - fM")
+            w = ca.SX.sym("w", p)
+            try:
+                tau = idyn(w)
+            except Exception as exc:  # noqa: BLE001 - user code
+                raise ModelError(f"form.inverse_dynamics raised {type(exc).__name__}: {exc}") from None
+            if not isinstance(tau, ca.SX) or tau.shape != (p, 1):
+                raise ModelError(f"form.inverse_dynamics must return a {p} x 1 SX expression")
+            chk = ca.Function("idyn_check", [x, w], [tau - (ca.mtimes(parts["M"], w) - parts["fM"])])
+            for _ in range(5):
+                v, wv = rng.uniform(domain[0], domain[1]), rng.standard_normal(p)
+                if np.abs(np.array(chk(v, wv), dtype=float)).max() > 1e-8 * (1 + np.abs(wv).max()) * 1e3:
+                    raise ModelError("form.inverse_dynamics(w) differs from M w - fM")
+        return MechanicalForm(**parts, inverse_dynamics=idyn)
+
+    @classmethod
+    def mechanical(cls, name: str, x: ca.SX, f0, gB, M, fM, h, domain, inverse_dynamics=None,
+                   **names) -> "System":
+        """A system ``xdot = f0 + gB M^{-1} (fM + u)``, ``y = h``: f and g are built, the form kept.
+
+        Parameters
+        ----------
+        f0 : n x 1, gB : n x p, M : p x p (nonsingular on the domain), fM : p x 1
+            SX expressions of ``x``. For ``H(q) q'' + C(q, q') q' + G(q) = tau``
+            with ``x = [q; q']``: ``f0 = [q'; 0]``, ``gB = [0; I]``, ``M = H``,
+            ``fM = -(C q' + G)``.
+        inverse_dynamics : callable, optional
+            ``w -> M w - fM`` as an SX expression (e.g. recursive Newton-Euler,
+            O(n) instead of forming ``M``); checked against ``M w - fM``. The
+            controller then evaluates ``u`` through it.
+        name, x, h, domain, state_names, input_names, output_names
+            As for :class:`System`.
+        """
+        parts = [_as_sx(v, k) for v, k in ((f0, "f0"), (gB, "gB"), (M, "M"), (fM, "fM"))]
+        f0_, gB_, M_, fM_ = parts
+        if M_.size1() != M_.size2() or fM_.shape != (M_.size1(), 1) or gB_.size2() != M_.size1():
+            raise ModelError(f"mechanical form: M must be p x p, fM p x 1 and gB n x p; got M {M_.size1()} x "
+                             f"{M_.size2()}, fM {fM_.size1()} x {fM_.size2()}, gB {gB_.size1()} x {gB_.size2()}")
+        p = M_.size1()
+        f = f0_ + ca.mtimes(gB_, ca.solve(M_, fM_))
+        g = ca.mtimes(gB_, ca.solve(M_, ca.SX.eye(p)))
+        return cls(name=name, x=x, f=f, g=g, h=h, domain=domain,
+                   form=MechanicalForm(f0=f0_, gB=gB_, M=M_, fM=fM_, inverse_dynamics=inverse_dynamics), **names)
 
     @staticmethod
     def _check_domain(domain: Any, n: int) -> Tuple[Tuple[float, ...], Tuple[float, ...]]:
@@ -252,6 +352,7 @@ class System:
             "input_names": list(self.input_names),
             "output_names": list(self.output_names),
             "domain": {"lower": list(self.domain[0]), "upper": list(self.domain[1])},
+            "form": None if self.form is None else self.form.to_dict(),
         }
 
 

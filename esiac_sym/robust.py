@@ -19,7 +19,10 @@ unchanged; it is also a plain square root of a sum of squares in C.
 
 ``A^{-1}`` is the inverse when p = m and the right inverse ``A' (A A')^{-1}``
 when p > m; it is applied by solving a linear system, never by forming the
-inverse. ``sign`` is the paper's (0 at 0). :class:`BoundaryLayer` replaces it
+inverse. For a system with a mechanical form (``g = gB M^{-1}``, see
+:meth:`esiac_sym.System.mechanical`) and p = m it is ``M Abar^{-1}``: the
+manipulator's law becomes the computed-torque form ``u = H (v_s - rho) + C q' + G``
+with no inverse of ``H`` anywhere. ``sign`` is the paper's (0 at 0). :class:`BoundaryLayer` replaces it
 by ``tanh(s/eps)`` or ``sat(s/eps)``: no chattering and smooth for adaptive
 integrators, at the price of an ultimate bound: ``dV/dt`` gains at most
 ``2 ||D^|| ||L|| m kappa eps`` (Sec. 3, Case 2) or ``2 ||D^|| C1 m kappa eps``
@@ -352,12 +355,19 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
             f"uncertainty must be StateDependent, Case1, Case2 or Case3, got {type(uncertainty).__name__}"
         )
 
-    u_n = _right_solve(A, vs - b)
-    u_r = -_right_solve(A, rho)
-    u = _right_solve(A, vs - b - rho)
+    mech = lin.mechanical
+    if mech is not None and system.p == m:
+        # A^{-1} v = M Abar^{-1} v and b = c + A fM: u = M Abar^{-1} (v_s - c - rho) - fM, no M^{-1}
+        u_n = mech.apply(ca.solve(mech.Abar, vs - mech.c))
+        u_r = -ca.mtimes(mech.M, ca.solve(mech.Abar, rho))
+        u = mech.apply(ca.solve(mech.Abar, vs - mech.c - rho))
+    else:
+        u_n = _right_solve(A, vs - b)
+        u_r = -_right_solve(A, rho)
+        u = _right_solve(A, vs - b - rho)
     delta_b = ca.SX.sym("delta_b", m)
     delta_true = ca.SX.sym("delta_true", n_params)
-    delta = ca.mtimes(A, u_r) + delta_b  # eq. delta
+    delta = delta_b - rho  # eq. delta, with A u_r = -A A^{-1} rho = -rho (A A^+ = I when p > m)
     vdot = -ca.sumsqr(z) + 2 * ca.dot(w, delta)  # eq. general
     args, names = [x, yd, theta], ["x", "yd", "delta_hat"]
     mk = lambda nm, ins, inames, out, oname: ca.Function(nm, ins, [out], inames, [oname])  # noqa: E731

@@ -36,3 +36,31 @@ def test_christoffel_skew_symmetry(n):
         np.testing.assert_allclose(S, -S.T, atol=1e-10)
     lin = es.linearize(arm.system)
     assert lin.relative_degree == (2,) * n
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_coriolis_vector_identity(n):
+    """f uses C q' = H' q' - d(q' H q')/dq / 2: it must equal the Christoffel matrix C times q'."""
+    arm = es.library.planar_manipulator(n)
+    x = arm.system.x
+    q, dq = x[:n], x[n:]
+    F = ca.Function("F", [x], [arm.system.f[n:], -ca.solve(arm.H, ca.mtimes(arm.C, dq) + arm.G)])
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        a, b = F(rng.uniform(-2, 2, 2 * n))
+        np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5])
+def test_newton_euler_equals_lagrange(n):
+    """The O(n) recursive Newton-Euler inverse dynamics equals H w + C q' + G from the Lagrangian."""
+    arm = es.library.planar_manipulator(n, masses=np.linspace(1, 3, n), lengths=np.linspace(0.4, 1.2, n),
+                                        com=np.linspace(0.1, 0.5, n), inertias=np.linspace(0.05, 0.2, n))
+    x = arm.system.x
+    w = ca.SX.sym("w", n)
+    F = ca.Function("F", [x, w], [arm.system.form.inverse_dynamics(w),
+                                  ca.mtimes(arm.H, w) + ca.mtimes(arm.C, x[n:]) + arm.G])
+    rng = np.random.default_rng(2)
+    for _ in range(30):
+        a, b = F(rng.uniform(-3, 3, 2 * n), rng.standard_normal(n))
+        np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-11, atol=1e-10)

@@ -132,3 +132,49 @@ def test_samples_are_deterministic_and_cover_corners():
     np.testing.assert_array_equal(X1, X2)
     for corner in ([-1, -2], [-1, 2], [1, -2], [1, 2], [0, 0]):
         assert np.any(np.all(np.isclose(X1.T, corner), axis=1))
+
+
+def _generic_copy(system):
+    """The same system without its mechanical form."""
+    return es.System(name=system.name, x=system.x, f=system.f, g=system.g, h=system.h, domain=system.domain)
+
+
+@pytest.mark.parametrize("n_links", [2, 3])
+def test_mechanical_form_matches_the_generic_derivation(n_links):
+    arm = es.library.planar_manipulator(n_links, masses=np.linspace(1, 2, n_links))
+    mech, gen = arm.system, _generic_copy(arm.system)
+    spec = es.Design(uncertainty=es.Case3(Q=mech.x[:n_links], C1=0.5), mes=None)
+    rm, rg = es.design(mech, spec), es.design(gen, spec)
+    assert rm.linearization.mechanical is not None and rg.linearization.mechanical is None
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        v = random_points(mech, 1, seed=int(rng.integers(1 << 30)))[0]
+        yd = rng.standard_normal(rm.reference.size)
+        dh = rng.standard_normal(rm.controller.n_params)
+        np.testing.assert_allclose(np.array(rm.linearization.A(v)), np.array(rg.linearization.A(v)), rtol=1e-10,
+                                   atol=1e-12)
+        np.testing.assert_allclose(np.array(rm.linearization.b(v)), np.array(rg.linearization.b(v)), rtol=1e-9,
+                                   atol=1e-10)
+        np.testing.assert_allclose(np.array(rm.controller.controller(v, yd, dh)),
+                                   np.array(rg.controller.controller(v, yd, dh)), rtol=1e-9, atol=1e-9)
+    # the law never inverts M: the generic derivation divides (inverting H), the mechanical one does not
+    divisions = [sum(1 for k in range(F.n_instructions()) if F.instruction_id(k) == ca.OP_DIV)
+                 for F in (rm.controller.controller, rg.controller.controller)]
+    assert divisions[0] == 0 < divisions[1]
+    assert rm.controller.controller.n_instructions() < rg.controller.controller.n_instructions()
+
+
+def test_mechanical_form_singular_M_and_mismatch():
+    x = ca.SX.sym("x", 2)
+    M = ca.SX(1) * x[0]  # vanishes at x1 = 0
+    s = es.System.mechanical(name="mm", x=x, f0=ca.vertcat(x[1], 0), gB=ca.vertcat(0, 1), M=M, fM=ca.SX(0),
+                             h=x[0], domain=([0.5, -1], [1, 1]))
+    assert es.linearize(s).relative_degree == (2,)
+    s = es.System.mechanical(name="mm", x=x, f0=ca.vertcat(x[1], 0), gB=ca.vertcat(0, 1), M=M + 0.0, fM=ca.SX(0),
+                             h=x[0], domain=([-1, -1], [1, 1]))
+    with pytest.raises(es.LinearizationError, match=r"matrix M of the mechanical form (has rank|is not finite)"):
+        es.linearize(s)
+    form = es.MechanicalForm(f0=ca.vertcat(x[1], 0), gB=ca.vertcat(0, 1), M=ca.SX(2), fM=ca.SX(0))
+    with pytest.raises(es.ModelError, match=r"form does not match f and g"):
+        es.System(name="mm", x=x, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, 1), h=x[0], domain=([-1, -1], [1, 1]),
+                  form=form)

@@ -2,7 +2,8 @@
 
 ``H(q) q'' + C(q, q') q' + G(q) = tau``, written control-affine with
 ``x = [q1, q2, q1', q2']``: ``f = [q'; -H^{-1} (C q' + G)]``, ``g = [0; H^{-1}]``,
-``y = q``.
+``y = q``, built with :meth:`~esiac_sym.System.mechanical` (``M = H``), so the
+controller is the inverse-free computed-torque form.
 
 The paper's ``G_1`` uses ``l_2 cos(q1 + q2)`` where Spong's textbook (and the
 potential energy of the arm) has ``l_c2``: ``gravity="paper"`` (default)
@@ -90,12 +91,12 @@ def two_link_manipulator(name: str = "manipulator", params: ManipulatorParams = 
     G1 = p.m1 * p.lc1 * p.g * ca.cos(q[0]) + p.m2 * p.g * (l_g1 * ca.cos(q[0] + q[1]) + p.l1 * ca.cos(q[0]))
     G2 = p.m2 * p.lc2 * p.g * ca.cos(q[0] + q[1])
     G = ca.vertcat(G1, G2)
-    Hinv = ca.inv(H)
-    f = ca.vertcat(dq, -ca.mtimes(Hinv, ca.mtimes(C, dq) + G))
-    g = ca.vertcat(ca.SX.zeros(2, 2), Hinv)
     if domain is None:
         domain = ([-np.pi, -np.pi, -10.0, -10.0], [np.pi, np.pi, 10.0, 10.0])
-    system = System(name=name, x=x, f=f, g=g, h=q, domain=domain,
-                    state_names=["q1", "q2", "dq1", "dq2"], input_names=["tau1", "tau2"],
-                    output_names=["q1", "q2"])
+    # f = [q'; -H^-1 (C q' + G)], g = [0; H^-1], kept in mechanical form (M = H)
+    system = System.mechanical(name=name, x=x, f0=ca.vertcat(dq, 0, 0),
+                               gB=ca.vertcat(ca.SX.zeros(2, 2), ca.SX.eye(2)), M=H,
+                               fM=-(ca.mtimes(C, dq) + G), h=q, domain=domain,
+                               state_names=["q1", "q2", "dq1", "dq2"], input_names=["tau1", "tau2"],
+                               output_names=["q1", "q2"])
     return TwoLinkManipulator(system=system, q=q, dq=dq, H=H, C=C, G=G, params=p, gravity=gravity)

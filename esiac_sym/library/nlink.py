@@ -13,8 +13,12 @@ inertias ``I_i`` about the centre of mass:
 
 For n = 2 this is the textbook arm, i.e. :func:`two_link_manipulator` with
 ``gravity="spong"``. The state is ``x = [q; q']``, the input the joint torques,
-the output ``y = q``; ``H^{-1}`` enters ``f`` and ``g`` through CasADi's
-symbolic linear solve, whose cost grows as n^3.
+the output ``y = q``. The system is built with
+:meth:`~esiac_sym.System.mechanical` (``M = H``): ``H^{-1}`` enters ``f`` and
+``g`` through CasADi's symbolic linear solve (cost ~ n^3) for simulation, but
+the linearization and the controller never use it: ``u = H (v - rho) + C q' + G``
+is evaluated by recursive Newton-Euler (O(n) operations, one sin/cos pair per
+link), given to the form as its inverse dynamics.
 """
 
 from __future__ import annotations
@@ -52,6 +56,41 @@ def _param(value, n: int, what: str, default: float) -> np.ndarray:
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise ModelError(f"planar manipulator: {what} must be finite and non-negative, got {arr.tolist()}")
     return arr
+
+
+def _cross(a, b):
+    """z-component of the planar cross product."""
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def _rnea(q: ca.SX, dq: ca.SX, ddq: ca.SX, m, lv, lc, inertia, g: float) -> ca.SX:
+    """Planar recursive Newton-Euler: ``tau = H(q) ddq + C(q, dq) dq + G(q)`` in O(n) operations.
+
+    Gravity enters as an upward acceleration ``g`` of the base; one sin/cos pair per
+    link angle ``theta_i = q_1 + ... + q_i``.
+    """
+    n = q.size1()
+    theta, omega, alpha = 0, 0, 0
+    a = [ca.SX(0), ca.SX(g)]
+    r, rc, F, al = [], [], [], []
+    for i in range(n):
+        theta, omega, alpha = theta + q[i], omega + dq[i], alpha + ddq[i]
+        c, s = ca.cos(theta), ca.sin(theta)
+        ri, rci = (lv[i] * c, lv[i] * s), (lc[i] * c, lc[i] * s)
+        w2 = omega * omega
+        ac = (a[0] - alpha * rci[1] - w2 * rci[0], a[1] + alpha * rci[0] - w2 * rci[1])
+        a = [a[0] - alpha * ri[1] - w2 * ri[0], a[1] + alpha * ri[0] - w2 * ri[1]]
+        r.append(ri)
+        rc.append(rci)
+        F.append((m[i] * ac[0], m[i] * ac[1]))
+        al.append(alpha)
+    f_next, n_next = (ca.SX(0), ca.SX(0)), ca.SX(0)
+    tau = [None] * n
+    for i in reversed(range(n)):
+        n_i = n_next + _cross(rc[i], F[i]) + _cross(r[i], f_next) + inertia[i] * al[i]
+        f_next = (f_next[0] + F[i][0], f_next[1] + F[i][1])
+        tau[i] = n_next = n_i
+    return ca.vertcat(*tau)
 
 
 def planar_manipulator(n: int, masses: Optional[Sequence[float]] = None, lengths: Optional[Sequence[float]] = None,
@@ -102,10 +141,15 @@ def planar_manipulator(n: int, masses: Optional[Sequence[float]] = None, lengths
         for j in range(n):
             C[k, j] = sum(0.5 * (dH[j][k, i] + dH[i][k, j] - dH[j][i, k]) * dq[i] for i in range(n))
     G = ca.gradient(P, q)
-    f = ca.vertcat(dq, -ca.solve(H, ca.mtimes(C, dq) + G))
-    gmat = ca.vertcat(ca.SX.zeros(n, n), ca.solve(H, ca.SX.eye(n)))
-    system = System(
-        name=name or f"arm{n}", x=x, f=f, g=gmat, h=q,
+    # C q' through the identity C q' = H' q' - (1/2) d(q' H q')/dq: the same vector as C times q'
+    # at a fraction of the operations (the Christoffel sums are O(n^3) terms each)
+    Cdq = ca.mtimes(ca.jtimes(H, q, dq), dq) - 0.5 * ca.gradient(ca.mtimes([dq.T, H, dq]), q)
+    def inverse_dynamics(w: ca.SX) -> ca.SX:
+        return _rnea(q, dq, w, m, lv, lc, inertia, g)
+
+    system = System.mechanical(
+        name=name or f"arm{n}", x=x, f0=ca.vertcat(dq, ca.SX.zeros(n, 1)),
+        gB=ca.vertcat(ca.SX.zeros(n, n), ca.SX.eye(n)), M=H, fM=-(Cdq + G), h=q, inverse_dynamics=inverse_dynamics,
         domain=([-q_max] * n + [-dq_max] * n, [q_max] * n + [dq_max] * n),
         state_names=[f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)],
         input_names=[f"tau{i + 1}" for i in range(n)], output_names=[f"q{i + 1}" for i in range(n)],
