@@ -30,6 +30,15 @@ role               C symbol                                    source
 ``reference``      ``<name>_reference``                         ``result.reference.generator``
 =================  ==========================================  ===================================
 
+Before generation each function's graph is simplified
+(:func:`esiac_sym._trig.simplify_trig`, ``optimize=False`` to skip): ``sin``
+and ``cos`` of sums of state entries (the manipulator's ``cos(q1 + q2)``) are
+rebuilt from ``sin``/``cos`` of the single entries by the angle-sum formulas
+when that needs fewer distinct angles, and common subexpressions are merged
+(CasADi's SX graphs repeat them). gcc then computes each angle with one
+``sincos`` call. Results agree with the design's CasADi evaluation to rounding
+(a few ulp where an angle sum was rewritten, bit for bit elsewhere).
+
 Every C symbol starts with ``<name>_``: CasADi's own helpers (``casadi_f0``,
 ``casadi_sign``, sparsity arrays) expand to ``<name>_casadi_f0`` ... through
 its ``CASADI_PREFIX`` macro (CasADi's default ``<name>_f0`` could meet a public
@@ -50,7 +59,7 @@ from typing import Dict, List, Optional, Tuple
 
 import casadi as ca
 
-from . import _cpost
+from . import _cpost, _trig
 from .artifacts import dumps_json
 from .errors import CodegenError
 
@@ -74,7 +83,8 @@ class GeneratedFunction:
     """One generated C entry point: its role, symbol, CasADi function and argument docs.
 
     ``inputs`` and ``outputs`` hold ``(name, size, description)``; ``function``
-    is the design's function renamed to ``symbol`` (same expression graph).
+    is the design's function renamed to ``symbol`` (simplified as the module
+    docstring says, unless ``optimize=False``).
     """
 
     role: str
@@ -93,8 +103,13 @@ class GeneratedFunction:
         }
 
 
-def _renamed(f: ca.Function, symbol: str, extra: Optional[Tuple[ca.Function, List[int], str]] = None) -> ca.Function:
-    """``f`` under the name ``symbol`` (and, optionally, one more output from another function)."""
+def _renamed(f: ca.Function, symbol: str, extra: Optional[Tuple[ca.Function, List[int], str]] = None,
+             optimize: bool = True) -> ca.Function:
+    """``f`` under the name ``symbol`` (and, optionally, one more output from another function).
+
+    With ``optimize``, sines and cosines of angle sums are rewritten and common
+    subexpressions merged (:func:`esiac_sym._trig.simplify_trig`).
+    """
     if not f.is_a("SXFunction"):
         raise CodegenError(f"{f.name()}: expected an SX function from the design, got {f.class_name()}")
     args = f.sx_in()
@@ -107,7 +122,8 @@ def _renamed(f: ca.Function, symbol: str, extra: Optional[Tuple[ca.Function, Lis
     for i in range(f.n_in()):
         if not f.sparsity_in(i).is_dense() or f.size2_in(i) > 1:
             raise CodegenError(f"{f.name()}: input {f.name_in(i)} must be a dense column vector")
-    return ca.Function(symbol, args, outs, list(f.name_in()), names_out)
+    g = ca.Function(symbol, args, outs, list(f.name_in()), names_out)
+    return _trig.simplify_trig(g) if optimize else g
 
 
 def _layout(names) -> str:
@@ -161,12 +177,17 @@ def _arg_docs(result, role: str, f: ca.Function, out: bool) -> Tuple[Tuple[str, 
     return tuple(docs)
 
 
-def c_functions(result) -> Tuple[GeneratedFunction, ...]:
+def c_functions(result, optimize: bool = True) -> Tuple[GeneratedFunction, ...]:
     """The functions :func:`generate` emits for ``result``, in header order.
 
     Parameters
     ----------
     result : DesignResult
+    optimize : bool
+        Rewrite ``sin``/``cos`` of angle sums by the angle-sum formulas and
+        merge common subexpressions before generation
+        (:func:`esiac_sym._trig.simplify_trig`); False hands CasADi the
+        design's graphs as they are.
 
     Returns
     -------
@@ -175,23 +196,23 @@ def c_functions(result) -> Tuple[GeneratedFunction, ...]:
     name = result.system.name
     ctrl = result.controller
     found: List[Tuple[str, ca.Function, str]] = [
-        ("controller", _renamed(ctrl.controller, f"{name}_controller"),
+        ("controller", _renamed(ctrl.controller, f"{name}_controller", optimize=optimize),
          f"u = u_n + u_r (eq. full): nominal eq. norm plus the robust term of {ctrl.equation}"),
     ]
     if result.reference.generator is not None:
-        found.append(("reference", _renamed(result.reference.generator, f"{name}_reference"),
+        found.append(("reference", _renamed(result.reference.generator, f"{name}_reference", optimize=optimize),
                       "the reference y_d(t) and its derivatives, stacked as the controller's yd"))
-    found.append(("cost_integrand", _renamed(result.cost_integrand, f"{name}_cost_integrand"),
+    found.append(("cost_integrand", _renamed(result.cost_integrand, f"{name}_cost_integrand", optimize=optimize),
                   "the cost integrand F(z(x, yd)) of J = int_0^t_f F dt (eq. cost)"))
     mes = result.mes
     if mes is not None and mes.step is not None:
-        found.append(("mes_step", _renamed(mes.step, f"{name}_mes_step"),
+        found.append(("mes_step", _renamed(mes.step, f"{name}_mes_step", optimize=optimize),
                       f"one iteration of the MES estimator, {mes.equation}: called once per cycle of t_f = "
                       f"{mes.t_f:g} with the cost J of the cycle"))
     if mes is not None and mes.rhs is not None:
         if mes.output is None:
             raise CodegenError("the continuous MES has a right-hand side but no output function")
-        found.append(("mes_rhs", _renamed(mes.rhs, f"{name}_mes_rhs", (mes.output, [0, 1], "delta_hat")),
+        found.append(("mes_rhs", _renamed(mes.rhs, f"{name}_mes_rhs", (mes.output, [0, 1], "delta_hat"), optimize),
                       f"right-hand side of the continuous MES estimator, {mes.equation}, and its estimate "
                       "delta_hat(t, state): integrate dstate on target"))
     return tuple(
@@ -298,7 +319,7 @@ def _registers(src: str) -> Dict[int, int]:
     return out
 
 
-def generate(result, real: str = "double") -> Dict[str, str]:
+def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, str]:
     """C code, header, build files, example, manifest and README for ``generated/<name>/``.
 
     Parameters
@@ -308,6 +329,11 @@ def generate(result, real: str = "double") -> Dict[str, str]:
     real : {"double", "float"}
         Scalar type of the generated code. ``"float"`` rewrites literals and
         math calls to single precision (see :mod:`esiac_sym._cpost`).
+    optimize : bool
+        Simplify the trigonometric terms and merge common subexpressions
+        first (see :func:`c_functions`). The results then agree with the
+        design's CasADi evaluation to rounding (well within 1e-12 relative,
+        1e-12 absolute near zero), no longer bit for bit.
 
     Returns
     -------
@@ -331,7 +357,7 @@ def generate(result, real: str = "double") -> Dict[str, str]:
 
     _check_real(real)
     name = result.system.name
-    funcs = c_functions(result)
+    funcs = c_functions(result, optimize)
     src, work, decls = generate_source(name, [g.function for g in funcs], real)
     regs = _registers(src)
     src += _cfiles.wrappers(name, funcs)

@@ -7,7 +7,10 @@ the reference is the design's own CasADi function (``result.controller.controlle
 
 Tolerances:
 
-* double: ``|c - y| <= 1e-12 max(1, |y|)`` per entry (relative, absolute near 0);
+* double: ``|c - y| <= 1e-12 max(1, |y|)`` per entry (relative, absolute near 0).
+  Not bit for bit: the generator rewrites ``sin``/``cos`` of angle sums by the
+  angle-sum formulas (:mod:`esiac_sym._trig`), which changes their rounding
+  (by about 1e-16); everything else evaluates exactly as CasADi does;
 * float: ``|c - y| <= 1e-5 max(1, |y|, sum_j |dy/dv_j| |v_j|)`` per entry: relative
   to the larger of the value and the first-order effect of rounding the inputs
   ``v`` (where terms cancel, ``|y|`` alone is no measure of single precision);
@@ -27,7 +30,7 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym import _cpost, cbuild, codegen
+from esiac_sym import _cpost, _trig, cbuild, codegen
 from esiac_sym.artifacts import write_folder
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -181,6 +184,15 @@ def test_float_matches_casadi(designs, libraries, name, cc):
             deviation = max(deviation, np.abs(c - y).max())
         # some outputs are exact copies of an input (mes_rhs's delta_hat = state); all of them cannot be
         assert deviation > 0, f"{cf.symbol}: float outputs equal double exactly (not a float build?)"
+
+
+def test_angle_sums_are_simplified(designs):
+    """The two-link controller needs sin/cos of q1 and q2 only (cos(q1 + q2) by the angle-sum formula)."""
+    res = designs["manipulator_time_varying"]
+    ctrl = {g.role: g for g in codegen.c_functions(res)}["controller"].function
+    plain = {g.role: g for g in codegen.c_functions(res, optimize=False)}["controller"].function
+    assert _trig.trig_angles(ctrl) == 2 < _trig.trig_angles(plain)
+    assert _trig.trig_angles(plain) == _trig.trig_angles(res.controller.controller)
 
 
 def test_float_tolerance_is_not_vacuous(designs, libraries):
