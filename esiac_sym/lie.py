@@ -71,9 +71,11 @@ class AssumptionChecks:
     worst_condition: float
     worst_condition_point: Tuple[float, ...]
     options: LinearizationOptions
+    extra: Tuple[Tuple[str, float], ...] = ()
 
     def to_dict(self) -> dict:
         return {
+            **dict(self.extra),
             "n_samples": self.n_samples,
             "relative_degree_tests": [list(t) for t in self.zero_tests],
             "decoupling_min_singular_value": self.min_sigma,
@@ -319,6 +321,19 @@ def _inv_cond(M: np.ndarray) -> float:
     return float(s[-1] / max(s[0], np.finfo(float).tiny))
 
 
+def _sampled_conditioning(system: System, Abar: ca.SX, M: ca.SX, X: np.ndarray):
+    """Smallest singular value and worst condition number of ``A = Abar M^{-1}`` over the samples."""
+    m, p = Abar.shape
+    vals = _eval_columns(ca.Function("AM", [system.x], [ca.horzcat(Abar.T, M)]), X)
+    both = vals.reshape(-1, m + p, p).transpose(0, 2, 1)  # per sample: [Abar' M] stacked, p x (m + p)
+    Abar_t, Mv = both[:, :, :m], both[:, :, m:]
+    A = np.linalg.solve(np.transpose(Mv, (0, 2, 1)), Abar_t).transpose(0, 2, 1)  # (M' \ Abar')' = Abar M^-1
+    sv = np.linalg.svd(A, compute_uv=False)
+    inv = sv[:, -1] / sv[:, 0]
+    j = int(np.argmin(inv))
+    return float(sv[:, -1].min()), float(1.0 / inv[j]), tuple(float(v) for v in X[:, j])
+
+
 def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: LinearizationOptions,
                       what: str = "decoupling matrix A", rows: Optional[Tuple[str, ...]] = None):
     """Rank of A on the domain: sampled inverse condition numbers, a sign change of det A
@@ -425,6 +440,7 @@ def linearize(system: System, allow_internal_dynamics: bool = False,
             f"{internal} (not fully linearizable; pass allow_internal_dynamics=True to accept)"
         )
     x, form = system.x, system.form
+    extra_checks = {}
     xi = ca.vertcat(*[e for i in range(system.m) for e in chains[i]])
     last = [chains[i][-1] for i in range(system.m)]  # L_f^{r_i - 1} h_i
     mech = None
@@ -436,11 +452,13 @@ def linearize(system: System, allow_internal_dynamics: bool = False,
         # A = Abar M^{-1}, b = c + Abar M^{-1} fM with Abar = d(last)/dx gB, c = d(last)/dx f0
         Abar = ca.vertcat(*[ca.simplify(_lie(phi, x, form.gB)) for phi in last])
         c = ca.vertcat(*[ca.simplify(_lie(phi, x, form.f0)) for phi in last])
-        _check_decoupling(system, form.M, X, opts, what="matrix M of the mechanical form",
-                          rows=tuple(f"inputs {nm}" for nm in system.input_names))
-        min_sigma, cond, where = _check_decoupling(system, Abar, X, opts,
-                                                   what="decoupling matrix A = Abar M^-1 (Abar)")
+        _, m_cond, _ = _check_decoupling(system, form.M, X, opts, what="matrix M of the mechanical form",
+                                         rows=tuple(f"inputs {nm}" for nm in system.input_names))
+        _check_decoupling(system, Abar, X, opts, what="decoupling matrix A = Abar M^-1 (Abar)")
         A = ca.solve(form.M.T, Abar.T).T
+        # what the summary reports is A itself, sampled numerically (A = Abar M^-1 per point)
+        min_sigma, cond, where = _sampled_conditioning(system, Abar, form.M, X)
+        extra_checks = {"M_worst_condition_number": m_cond}
         b = c + ca.mtimes(A, form.fM)
         mech = MechanicalDecoupling(Abar=Abar, c=c, M=form.M, fM=form.fM, apply=form.apply)
     chains = [chains[i] + (b[i],) for i in range(system.m)]
@@ -451,6 +469,7 @@ def linearize(system: System, allow_internal_dynamics: bool = False,
         worst_condition=cond,
         worst_condition_point=where,
         options=opts,
+        extra=tuple(sorted(extra_checks.items())),
     )
     return Linearization(
         system=system,

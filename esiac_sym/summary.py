@@ -38,6 +38,12 @@ def format_summary(res) -> str:
     if lin.internal_dynamics_dim:
         out.append(f"  WARNING: internal dynamics of dimension {lin.internal_dynamics_dim} are not controlled; "
                    "the paper's results assume sum(r_i) = n and their stability is not checked")
+    extra = dict(ch.extra)
+    if s.form is not None:
+        how = "recursive inverse dynamics" if s.form.inverse_dynamics is not None else "A^-1 = M Abar^-1"
+        out.append(f"  mechanical form: M nonsingular on X (worst condition number "
+                   f"{extra.get('M_worst_condition_number', float('nan')):.4g}); the controller never inverts M "
+                   f"({how})")
     if s.p > s.m:
         out.append("  p > m: the controller uses the right inverse A' (A A')^-1")
     out.append(f"gains ({res.gains.method}), eq. feedback; roots of each eq. error polynomial:")

@@ -178,3 +178,11 @@ def test_mechanical_form_singular_M_and_mismatch():
     with pytest.raises(es.ModelError, match=r"form does not match f and g"):
         es.System(name="mm", x=x, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, 1), h=x[0], domain=([-1, -1], [1, 1]),
                   form=form)
+
+
+def test_mechanical_form_reports_the_conditioning_of_A_itself():
+    arm = es.library.two_link_manipulator()
+    gen = _generic_copy(arm.system)
+    lm, lg = es.linearize(arm.system), es.linearize(gen)
+    assert lm.checks.worst_condition == pytest.approx(lg.checks.worst_condition, rel=1e-9)
+    assert lm.checks.min_sigma == pytest.approx(lg.checks.min_sigma, rel=1e-9)
