@@ -8,12 +8,37 @@ L = G; MES: eq. esa with Table 2; cost eq. cost with Q1 = Q2 = 5; gains K = 1.
 import casadi as ca
 
 import esiac_sym as es
+from esiac_sym import scenario as sc  # verification scenarios (es.Scenario, ... once exported)
 
 arm = es.library.two_link_manipulator(name="manipulator_state_dependent")
 system = arm.system
 
 t = ca.SX.sym("t")
 q_d = 1 / (1 + ca.exp(-t))  # Sec. 5: q_id(t) = 1 / (1 + exp(-t)), i = 1, 2
+
+# Verification scenarios (esiac-design --verify). The true Delta = diag(-1, -3) (Sec. 5.2), Delta b = Delta G(q).
+# The paper does not state x0: every cycle starts on the reference (z(0) = 0), so J measures only the uncertainty;
+# "at_rest" shows the other common choice. Claims are Sec. 5.2's, checked literally; the neighbourhood of
+# (-1, -3) is taken as 20 % of |Delta| = 3.16, i.e. 0.63.
+CLAIMS = [
+    sc.Claim("J starts at an initial value around 6", sc.InitialCost(6.0, rtol=0.25), source="Sec. 5.2, Fig. 2"),
+    sc.Claim("J decreases below 0.5 within 100 iterations", sc.CostBelow(0.5, within=100), source="Sec. 5.2, Fig. 2"),
+    sc.Claim("the estimates converge to a neighbourhood of the true (-1, -3)", sc.EstimateError(0.63, window=10),
+             source="Sec. 5.2, Fig. 3"),
+]
+CRITERIA = [sc.ISSMargin(), sc.CostBounded(1.5), sc.CostDecrease(1.0, window=10)]
+SCENARIOS = [
+    sc.Scenario("paper", delta=(-1.0, -3.0), x0="reference", iterations=100, criteria=CRITERIA, claims=CLAIMS,
+                description="Table 2 and eq. robot_case2 as stated, the exact sign of eq. case2 (integrated with "
+                            "fixed-step RK4 below the stability limit of the |G|^2 gain); x0 on the reference."),
+    sc.Scenario("at_rest", kind="sensitivity", delta=(-1.0, -3.0), x0=(0.0, 0.0, 0.0, 0.0), iterations=100,
+                criteria=CRITERIA, claims=CLAIMS,
+                description="As `paper` but every cycle starts at rest at q = 0 (the paper does not state x0)."),
+    sc.Scenario("boundary_layer", kind="improvement", delta=(-1.0, -3.0), x0="reference", iterations=100,
+                variant={"switching": es.BoundaryLayer(1e-3)}, criteria=CRITERIA,
+                description="Not the paper's law: sign replaced by tanh(s / 1e-3) (no chattering, smooth, so the "
+                            "adaptive BDF integrates it); the ISS bound gains the layer's term."),
+]
 
 design = es.Design(
     reference=es.Reference.symbolic(t, ca.vertcat(q_d, q_d)),
@@ -22,4 +47,5 @@ design = es.Design(
     switching=es.Sign(),  # the paper's exact sign
     mes=es.DiscreteMES(a=[0.05, 0.04], omega=[7.4, 7.5], t_f=4.0),  # Table 2
     cost=es.QuadraticCost(weights=(5.0, 5.0)),  # Table 2: Q1 = Q2 = 5
+    scenarios=SCENARIOS,
 )

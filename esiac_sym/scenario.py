@@ -1,0 +1,445 @@
+"""Verification scenarios: the true plant, the learning run and its pass/fail criteria.
+
+A model file lists scenarios in ``es.Design(scenarios=[...])``; ``--verify``
+simulates each (:mod:`esiac_sym.simulate`), checks it (:mod:`esiac_sym.verify`)
+and reports it (:mod:`esiac_sym.report`).
+
+The plant of a scenario is eq. ``model`` with its *true* uncertainty:
+
+* ``delta``: the true parameter vector, same layout as ``delta_hat`` (a
+  constant, or a callable ``t -> SX`` for ``Delta(t)`` such as eq.
+  ``time-varying``). It is what ``e_Delta = Delta - Delta^`` of the ISS bound is
+  measured against, and it fixes the default ``Delta b``: ``Delta(t)`` for
+  Case 1 (eq. ``case1``), ``Delta(t) L(x)`` for the state-dependent cases with
+  an m x 1 ``L`` (eq. ``robot_case2``: ``Delta b = diag(D1, D2) G(q)``),
+  ``Delta(t) (Q(x) + eta(t))`` for Case 3 (eq. ``affine``, needs ``eta``);
+* ``delta_b``: any other ``Delta b``, a callable ``(x, t) -> SX`` m-vector in
+  the linearized coordinates of eq. ``model_un``;
+* ``delta_f``: the uncertainty in state coordinates, ``(x, t) -> SX`` n-vector,
+  instead of the matched ``Delta f = g(x) A(x)^+ Delta b`` used otherwise
+  (exactly ``[0; Delta b]`` for the manipulator, where ``g = [0; H^-1]`` and
+  ``A = H^-1``).
+
+Time: each learning iteration ``k`` runs the tracking task over ``tau in [0, t_f]``
+from ``x0`` (the reference restarts each cycle). ``Delta(t)`` sees global time
+``t = k t_f + tau`` (``time="global"``, default: eq. ``time-varying`` varies over
+hundreds of seconds, far longer than one cycle, so the paper's "track Delta(t)
+within 100 iterations" needs it), or per-cycle time ``tau`` (``time="cycle"``).
+
+The initial state: the paper says only "x0 is a given initial condition"
+(eq. ``model``). The default ``x0="reference"`` starts every cycle on the
+reference, ``xi(x0) = [y_d(0), ..., y_d^(r-1)(0)]`` (``z(0) = 0``), so ``J``
+measures only the effect of the uncertainty; give a vector for any other
+choice and say why in ``description``.
+
+Criteria decide pass/fail (``--verify`` exits non-zero on a failure); claims
+are statements of the paper, evaluated the same way and reported beside the
+measured value, never turned into pass/fail.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from .errors import DesignError
+
+__all__ = [
+    "Scenario", "IntegratorSpec", "METHODS",
+    "Criterion", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease", "CostBounded", "EstimateError",
+    "TrackingErrorBelow", "Claim", "CheckResult",
+]
+
+#: Integration methods (see :class:`IntegratorSpec`).
+METHODS = ("auto", "cvodes", "rk4", "rk45", "rosenbrock", "collocation")
+_TIME = ("global", "cycle")
+_KINDS = ("faithful", "sensitivity", "improvement")
+
+
+@dataclass(frozen=True)
+class IntegratorSpec:
+    """How a cycle is integrated (``casadi.integrator``), and the limits that stop a stalled run.
+
+    Parameters
+    ----------
+    method : {"auto", "cvodes", "rk4", "rk45", "rosenbrock", "collocation"}
+        ``"cvodes"``: adaptive BDF with Newton (stiff, smooth loops).
+        ``"rk4"``: classical RK4 with a fixed step (CasADi ``erk``); the only
+        choice that steps through the exact ``sign`` of eq. ``case2``, which
+        has no derivative for a Newton iteration and makes adaptive steps
+        collapse in sliding mode. ``"rk45"``: adaptive explicit 5(4) pair.
+        ``"rosenbrock"``: linearly implicit, L-stable, adaptive or fixed
+        (``step``); for stiff smooth loops. ``"collocation"``: fixed-grid
+        implicit Radau (fails on the exact ``sign``: Newton does not converge).
+        ``"auto"``: ``"rk4"`` when the controller switches with the exact
+        ``sign`` (its step below the explicit stability limit of the stiff
+        loop), ``"cvodes"`` otherwise.
+    rtol, atol : float
+        Tolerances of the adaptive methods (cost quadrature included).
+    step : float, optional
+        Fixed step of ``rk4``/``rosenbrock``/``collocation``. Default for
+        ``rk4``: half the RK4 stability limit ``2.785 / rho``, ``rho`` the
+        largest spectral radius of the closed-loop Jacobian over ``x0`` and
+        sampled states of the model's domain, and at most one sample interval.
+    samples : int
+        Samples per cycle, endpoints included (the ISS check is made at each).
+    max_num_steps : int
+        Adaptive methods: most steps per sample interval before the cycle is
+        declared stalled (CVODES "too much work").
+    jit : bool, optional
+        Compile the closed loop to C for the run (needs a C compiler);
+        default: for fixed-step explicit methods when ``gcc``/``cc`` is found.
+    max_wall_time : float
+        Seconds a scenario may run; checked between cycles.
+    """
+
+    method: str = "auto"
+    rtol: float = 1e-8
+    atol: float = 1e-10
+    step: Optional[float] = None
+    samples: int = 401
+    max_num_steps: int = 2000
+    jit: Optional[bool] = None
+    max_wall_time: float = 600.0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise DesignError(f"integrator method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        for name in ("rtol", "atol", "max_wall_time"):
+            _positive(getattr(self, name), f"integrator {name}")
+        if self.step is not None:
+            _positive(self.step, "integrator step")
+        if not isinstance(self.samples, int) or isinstance(self.samples, bool) or self.samples < 2:
+            raise DesignError(f"integrator samples must be an int >= 2 (endpoints included), got {self.samples!r}")
+        if not isinstance(self.max_num_steps, int) or self.max_num_steps < 1:
+            raise DesignError(f"integrator max_num_steps must be a positive int, got {self.max_num_steps!r}")
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def _positive(v, what: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise DesignError(f"{what} must be a positive number, got {v!r}")
+    return float(v)
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    """The outcome of a criterion or a claim on one scenario run."""
+
+    name: str
+    passed: Optional[bool]
+    measured: str
+    expected: str
+    detail: str = ""
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+class Criterion:
+    """Base of the pass/fail criteria; ``evaluate(metrics)`` returns a :class:`CheckResult`.
+
+    ``metrics`` is a :class:`esiac_sym.verify.ScenarioMetrics` (arrays per
+    iteration ``J``, ``estimate_error``, ...). A run that ended with a fault
+    is evaluated on the iterations it completed.
+    """
+
+    def evaluate(self, metrics) -> CheckResult:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def to_dict(self) -> dict:
+        return {"kind": type(self).__name__, **self.__dict__}
+
+
+def _nz(metrics) -> int:
+    return int(len(metrics.J))
+
+
+@dataclass(frozen=True)
+class ISSMargin(Criterion):
+    """The ISS certificate along the trajectory: at every sample ``bound - dV/dt >= -(atol + rtol * scale)``.
+
+    ``dV/dt`` is eq. ``general`` with the plant's true ``Delta b``; ``bound`` is
+    the theorem proof's (e.g. ``-|z|^2 + |e_Delta|^2 / 2``); ``scale`` is the
+    largest of ``|dV/dt|``, ``|bound|`` and 1 at that sample (round-off).
+    """
+
+    atol: float = 1e-9
+    rtol: float = 1e-9
+
+    def evaluate(self, metrics) -> CheckResult:
+        expected = f">= -({self.atol:g} + {self.rtol:g} scale) at every sample"
+        margin, scale = metrics.iss_margin, metrics.iss_scale
+        if margin is None or np.size(margin) == 0:
+            return CheckResult("ISS certificate along the trajectory", None, "n/a (no sample)", expected)
+        margin = np.asarray(margin, dtype=float)
+        slack = margin + self.atol + self.rtol * np.asarray(scale, dtype=float)
+        ok = bool(np.all(np.isfinite(margin)) and np.all(slack >= 0))
+        k, j = np.unravel_index(int(np.nanargmin(margin)), margin.shape)
+        meas = (f"worst margin {margin[k, j]:.3e} at iteration {k}, tau = {metrics.tau[j]:.4g} s "
+                f"(scale {scale[k, j]:.3g})")
+        return CheckResult("ISS certificate along the trajectory", ok, meas, expected)
+
+
+@dataclass(frozen=True)
+class InitialCost(Criterion):
+    """``J`` of the first iteration within ``rtol`` of ``value`` ("J starts around value")."""
+
+    value: float
+    rtol: float = 0.25
+
+    def evaluate(self, metrics) -> CheckResult:
+        if _nz(metrics) == 0:
+            return CheckResult("initial cost", False, "no iteration completed", f"J_0 ~ {self.value:g}")
+        j0 = float(metrics.J[0])
+        ok = abs(j0 - self.value) <= self.rtol * abs(self.value)
+        return CheckResult("initial cost", ok, f"J_0 = {j0:.4g}", f"J_0 = {self.value:g} +- {100 * self.rtol:g} %")
+
+
+@dataclass(frozen=True)
+class CostBelow(Criterion):
+    """``J < value``: at the last iteration, or (``within=N``) at some iteration among the first N."""
+
+    value: float
+    within: Optional[int] = None
+
+    def evaluate(self, metrics) -> CheckResult:
+        J = np.asarray(metrics.J, dtype=float)
+        if J.size == 0:
+            return CheckResult("cost below", False, "no iteration completed", f"J < {self.value:g}")
+        if self.within is None:
+            ok = bool(J[-1] < self.value)
+            return CheckResult("final cost", ok, f"J_final = {J[-1]:.4g}", f"J < {self.value:g} at the last iteration")
+        head = J[: self.within]
+        below = np.flatnonzero(head < self.value)
+        first = f"first at iteration {int(below[0])}" if below.size else f"min {head.min():.4g}"
+        ok = bool(below.size)
+        return CheckResult("cost below within", ok, f"J_0 = {J[0]:.4g}, {first}",
+                           f"J < {self.value:g} within {self.within} iterations")
+
+
+@dataclass(frozen=True)
+class CostDecrease(Criterion):
+    """``mean(J over the last window iterations) <= J_0 / factor``."""
+
+    factor: float = 1.0
+    window: int = 1
+
+    def evaluate(self, metrics) -> CheckResult:
+        J = np.asarray(metrics.J, dtype=float)
+        if J.size == 0:
+            return CheckResult("cost decrease", False, "no iteration completed", "")
+        tail = float(np.mean(J[-self.window:]))
+        ok = bool(tail <= J[0] / self.factor)
+        return CheckResult("cost decrease", ok, f"J_0 = {J[0]:.4g}, mean of last {min(self.window, J.size)} = {tail:.4g}",
+                           f"<= J_0 / {self.factor:g}")
+
+
+@dataclass(frozen=True)
+class CostBounded(Criterion):
+    """``max_k J_k <= factor * J_0`` (the learning never makes tracking much worse)."""
+
+    factor: float = 2.0
+
+    def evaluate(self, metrics) -> CheckResult:
+        J = np.asarray(metrics.J, dtype=float)
+        if J.size == 0:
+            return CheckResult("cost bounded", False, "no iteration completed", "")
+        ok = bool(np.all(np.isfinite(J)) and J.max() <= self.factor * J[0])
+        return CheckResult("cost bounded", ok, f"max J = {J.max():.4g} (J_0 = {J[0]:.4g})", f"<= {self.factor:g} J_0")
+
+
+@dataclass(frozen=True)
+class EstimateError(Criterion):
+    """``|delta_hat_k - Delta|`` (Euclidean, parameter vector) ``<= value`` over the last ``window`` iterations.
+
+    For a time-varying ``Delta(t)`` the true value of iteration k is its mean over the cycle.
+    """
+
+    value: float
+    window: int = 1
+
+    def evaluate(self, metrics) -> CheckResult:
+        e = np.asarray(metrics.estimate_error, dtype=float)
+        if e.size == 0:
+            return CheckResult("estimate error", False, "no iteration completed", f"<= {self.value:g}")
+        tail = e[-self.window:]
+        ok = bool(np.all(tail <= self.value))
+        return CheckResult("estimate error", ok,
+                           f"max |delta_hat - Delta| over last {tail.size} = {tail.max():.4g} (final {e[-1]:.4g})",
+                           f"<= {self.value:g}")
+
+
+@dataclass(frozen=True)
+class TrackingErrorBelow(Criterion):
+    """Largest output tracking error ``max_t |y - y_d|_inf`` of the last iteration ``<= value``."""
+
+    value: float
+
+    def evaluate(self, metrics) -> CheckResult:
+        e = np.asarray(metrics.max_output_error, dtype=float)
+        if e.size == 0:
+            return CheckResult("tracking error", False, "no iteration completed", f"<= {self.value:g}")
+        return CheckResult("tracking error", bool(e[-1] <= self.value), f"max |y - y_d| = {e[-1]:.4g} (last iteration)",
+                           f"<= {self.value:g}")
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A statement of the paper, checked by ``check`` and reported (never pass/fail).
+
+    ``text`` quotes or paraphrases the paper; ``source`` names where (e.g.
+    "Sec. 5.2, Fig. 2"); ``note`` is what the reproduction knows about a
+    difference (it is printed beside the measured value).
+    """
+
+    text: str
+    check: Criterion
+    source: str = ""
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        return {"text": self.text, "source": self.source, "note": self.note, "check": self.check.to_dict()}
+
+
+Callable2 = Callable[[Any, Any], Any]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One verification run of a design (see the module docstring).
+
+    Parameters
+    ----------
+    name : str
+        Identifier (letters, digits, ``_``, ``-``); names the figures.
+    delta : sequence of float or callable, optional
+        True parameter vector (``delta_hat``'s layout), constant or ``t -> SX``.
+        Required when the design estimates parameters.
+    x0 : "reference" or sequence of float
+        Initial state of every cycle (the paper does not state it).
+    iterations : int
+        Learning iterations (cycles of ``t_f``).
+    delta_b, delta_f : callable, optional
+        ``(x, t) -> SX``: the true ``Delta b`` (m) or ``Delta f`` (n), instead of the default.
+    eta : callable, optional
+        ``t -> SX`` m-vector: the unknown ``eta(t)`` of Case 3 (eq. ``affine``).
+    time : {"global", "cycle"}
+        The time ``Delta(t)`` sees: ``k t_f + tau`` or ``tau``.
+    integrator : IntegratorSpec
+    criteria : sequence of Criterion
+        Pass/fail. An :class:`ISSMargin` is added when none is given.
+    claims : sequence of Claim
+        The paper's statements to compare with (reported only).
+    kind : {"faithful", "sensitivity", "improvement"}
+        ``faithful``: as the paper states it; the others are labelled as such.
+    variant : mapping, optional
+        Replacements of :class:`~esiac_sym.Design` fields for this scenario
+        (an improvement that needs a different design, e.g. ``{"switching":
+        es.BoundaryLayer(0.01)}``); the report labels it.
+    description : str
+        Why this scenario, and the choice of ``x0``.
+    """
+
+    name: str
+    delta: Any = None
+    x0: Union[str, Sequence[float]] = "reference"
+    iterations: int = 100
+    delta_b: Optional[Callable2] = None
+    delta_f: Optional[Callable2] = None
+    eta: Optional[Callable[[Any], Any]] = None
+    time: str = "global"
+    integrator: IntegratorSpec = field(default_factory=IntegratorSpec)
+    criteria: Sequence[Criterion] = ()
+    claims: Sequence[Claim] = ()
+    kind: str = "faithful"
+    variant: Optional[Mapping[str, Any]] = None
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name or not all(c.isalnum() or c in "_-" for c in self.name):
+            raise DesignError(f"scenario name must be letters, digits, '_' or '-', got {self.name!r}")
+        where = f"scenario {self.name}"
+        if not isinstance(self.iterations, int) or isinstance(self.iterations, bool) or self.iterations < 1:
+            raise DesignError(f"{where}: iterations must be a positive int, got {self.iterations!r}")
+        if self.time not in _TIME:
+            raise DesignError(f"{where}: time must be 'global' (k t_f + tau) or 'cycle' (tau), got {self.time!r}")
+        if self.kind not in _KINDS:
+            raise DesignError(f"{where}: kind must be one of {', '.join(_KINDS)}, got {self.kind!r}")
+        if not isinstance(self.integrator, IntegratorSpec):
+            raise DesignError(f"{where}: integrator must be an es.IntegratorSpec, got {type(self.integrator).__name__}")
+        if isinstance(self.x0, str):
+            if self.x0 != "reference":
+                raise DesignError(f"{where}: x0 must be 'reference' or a vector, got {self.x0!r}")
+        else:
+            try:
+                arr = np.asarray(self.x0, dtype=float).ravel()
+            except (TypeError, ValueError):
+                raise DesignError(f"{where}: x0 must be numbers, got {self.x0!r}") from None
+            if not np.all(np.isfinite(arr)):
+                raise DesignError(f"{where}: x0 must be finite, got {list(arr)}")
+            object.__setattr__(self, "x0", tuple(float(v) for v in arr))
+        for nm in ("delta_b", "delta_f", "eta"):
+            v = getattr(self, nm)
+            if v is not None and not callable(v):
+                raise DesignError(f"{where}: {nm} must be a callable, got {type(v).__name__}")
+        if self.delta is not None and not callable(self.delta):
+            try:
+                arr = np.asarray(self.delta, dtype=float).ravel()
+            except (TypeError, ValueError):
+                raise DesignError(f"{where}: delta must be numbers or a callable t -> SX, got {self.delta!r}") from None
+            if not np.all(np.isfinite(arr)):
+                raise DesignError(f"{where}: delta must be finite, got {list(arr)}")
+            object.__setattr__(self, "delta", tuple(float(v) for v in arr))
+        crit = tuple(self.criteria)
+        for c in crit:
+            if not isinstance(c, Criterion):
+                raise DesignError(f"{where}: criteria must be es criteria (ISSMargin, CostBelow, ...), got {c!r}")
+        if not any(isinstance(c, ISSMargin) for c in crit):
+            crit = (ISSMargin(),) + crit
+        object.__setattr__(self, "criteria", crit)
+        claims = tuple(self.claims)
+        for c in claims:
+            if not isinstance(c, Claim):
+                raise DesignError(f"{where}: claims must be es.Claim, got {type(c).__name__}")
+        object.__setattr__(self, "claims", claims)
+        if self.variant is not None:
+            if not isinstance(self.variant, Mapping):
+                raise DesignError(f"{where}: variant must be a mapping of Design fields, got {type(self.variant).__name__}")
+            object.__setattr__(self, "variant", dict(self.variant))
+
+    def to_dict(self) -> dict:
+        """The scenario as data (callables by their source text when available)."""
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "description": self.description,
+            "x0": self.x0 if isinstance(self.x0, str) else list(self.x0),
+            "iterations": self.iterations,
+            "delta": _describe(self.delta),
+            "delta_b": _describe(self.delta_b),
+            "delta_f": _describe(self.delta_f),
+            "eta": _describe(self.eta),
+            "time": self.time,
+            "integrator": self.integrator.to_dict(),
+            "criteria": [c.to_dict() for c in self.criteria],
+            "claims": [c.to_dict() for c in self.claims],
+            "variant": None if self.variant is None else {k: repr(v) for k, v in sorted(self.variant.items())},
+        }
+
+
+def _describe(v) -> Any:
+    if v is None or isinstance(v, (tuple, list)):
+        return None if v is None else list(v)
+    import inspect
+
+    try:
+        src = inspect.getsource(v).strip()
+    except (OSError, TypeError):
+        src = repr(v)
+    return " ".join(src.split())

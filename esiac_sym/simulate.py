@@ -1,0 +1,626 @@
+"""Step 6a: closed-loop simulation of a scenario over N learning iterations.
+
+The plant is eq. ``model`` with the scenario's true uncertainty, the
+controller is ``u = u_n + u_r`` of the design (eq. ``full``), and between
+cycles the MES updates ``delta_hat`` (eq. ``esa`` or the discrete eq.
+``esa_gen``) from the cost ``J`` of the cycle (eq. ``cost``), accumulated as a
+quadrature state. Every cycle starts from the scenario's ``x0`` and runs the
+tracking task over ``tau in [0, t_f]``.
+
+One ``casadi.integrator`` is built per scenario and reused for every cycle:
+the cycle's ``delta_hat``, its start time ``k t_f`` and a time offset are
+parameters. The methods (:class:`~esiac_sym.scenario.IntegratorSpec`):
+
+* the exact ``sign`` of eq. ``case2`` has no derivative a Newton iteration
+  could use and, once the loop slides, makes an adaptive step collapse:
+  CVODES stops with "too much work" (bounded by ``max_num_steps`` per sample
+  interval) and the implicit collocation's Newton fails. ``"auto"`` integrates
+  such loops with fixed-step RK4, its step below the explicit stability limit
+  ``2.785 / rho`` of the stiff loop (the robust term ``Bt' P z |L|^2`` of eq.
+  ``case2`` with ``L = G`` is a gain of about ``|G|^2 = 2.2e4`` for the
+  manipulator, so ``h ~ 1e-4``), compiled to C when a compiler is found;
+* smooth loops (Case 1, a boundary layer) go to CVODES (BDF, stiff).
+
+Continuous MES (eqs. ``mes``, ``esa_gen``) are read as sampled data: the
+estimate of cycle k is their output at ``k t_f``, and their state is integrated
+over the cycle with ``J`` of the previous cycle held.
+
+A fault (integrator failure, non-finite or diverging state, wall time) ends the
+scenario: :class:`SimulationResult` keeps the completed iterations and a
+:class:`Fault` with the iteration, the time and a hint.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import sys
+import tempfile
+import time
+import weakref
+from dataclasses import dataclass, field
+from typing import Optional, Tuple
+
+import casadi as ca
+import numpy as np
+
+from .errors import DesignError, SimulationError
+from .lie import LinearizationOptions, sample_domain
+from .scenario import Scenario
+
+__all__ = ["ClosedLoop", "IntegratorInfo", "Fault", "SimulationResult", "Simulator", "build_closed_loop",
+           "simulate", "RK4_STABILITY", "STEP_FRACTION"]
+
+_log = logging.getLogger(__name__)
+
+#: Extent of the RK4 stability region on the negative real axis.
+RK4_STABILITY = 2.785
+#: Default fixed RK4 step as a fraction of its stability limit ``2.785 / rho``: the stiff |G|^2 mode of
+#: eq. case2 is then integrated to about 4e-6 relative in J (0.9 of the limit gives 2e-4).
+STEP_FRACTION = 0.5
+#: A state beyond this (absolute) is a divergence.
+DIVERGENCE = 1e6
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """The closed loop of one scenario as CasADi functions of ``(x, tau, delta_hat, t0)``.
+
+    ``tau`` is the time in the cycle, ``t0 = k t_f`` the cycle's start; the
+    uncertainty sees ``t0 + tau`` (``time="global"``) or ``tau``. ``probe``
+    gives, per sample, ``z, u, w = Bt' P z, V, vdot`` (eq. ``general`` with the
+    true ``Delta b``), ``vdot_chain`` (``dV/dx xdot + dV/dtau``, computed from
+    the plant independently of eq. ``general``), the ISS ``bound``, the true
+    parameters ``delta``, ``delta_b``, the cost integrand ``F`` and the output
+    error ``e = y - y_d``.
+    """
+
+    dae: dict = field(repr=False)
+    rhs: ca.Function = field(repr=False)
+    plant: ca.Function = field(repr=False)
+    jac: ca.Function = field(repr=False)
+    probe: ca.Function = field(repr=False)
+    delta_true: ca.Function = field(repr=False)
+    x0: Tuple[float, ...]
+    x0_source: str
+    t_f: float
+    n_params: int
+    exact_sign: bool
+    injection: str
+
+
+@dataclass(frozen=True)
+class IntegratorInfo:
+    """The integrator used and why."""
+
+    method: str
+    plugin: str
+    options: Tuple[Tuple[str, object], ...]
+    step: Optional[float]
+    reason: str
+    rho: Optional[float]
+    jit: bool
+
+    def to_dict(self) -> dict:
+        return {"method": self.method, "plugin": self.plugin, "options": dict(self.options), "step": self.step,
+                "reason": self.reason, "spectral_radius": self.rho, "jit": self.jit,
+                "rk4_stability_limit": None if not self.rho else RK4_STABILITY / self.rho}
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Why a scenario stopped early."""
+
+    iteration: int
+    time: Optional[float]
+    kind: str
+    message: str
+    hint: str
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+    def __str__(self) -> str:
+        at = f" at tau = {self.time:.6g} s" if self.time is not None else ""
+        return f"iteration {self.iteration}{at}: {self.kind}: {self.message} ({self.hint})"
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Trajectories of the completed iterations (N of them).
+
+    ``X`` is N x n x S (S samples ``tau`` per cycle), ``J`` and ``effort``
+    (``int |u|^2``) are N, ``delta_hat`` N x n_params (the estimate each cycle
+    ran with), ``mes_state`` (N + 1) x s, ``delta_hat_next`` the estimate for a
+    next cycle. ``timing`` (seconds) varies run to run; nothing else does.
+    """
+
+    scenario: Scenario = field(repr=False)
+    closed_loop: ClosedLoop = field(repr=False)
+    integrator: IntegratorInfo
+    tau: np.ndarray = field(repr=False)
+    X: np.ndarray = field(repr=False)
+    J: np.ndarray
+    effort: np.ndarray = field(repr=False)
+    delta_hat: np.ndarray = field(repr=False)
+    mes_state: np.ndarray = field(repr=False)
+    delta_hat_next: np.ndarray = field(repr=False)
+    fault: Optional[Fault]
+    timing: Tuple[Tuple[str, float], ...] = ()
+
+    @property
+    def iterations(self) -> int:
+        return int(self.J.size)
+
+    @property
+    def t0(self) -> np.ndarray:
+        """Global start time of each completed cycle."""
+        return np.arange(self.iterations) * self.closed_loop.t_f
+
+
+def _fn(nm, ins, outs, names_in, names_out):
+    return ca.Function(nm, ins, outs, names_in, names_out)
+
+
+def _as_sx(value, size: int, what: str) -> ca.SX:
+    try:
+        v = value if isinstance(value, ca.SX) else ca.SX(ca.DM(np.asarray(value, dtype=float)))
+    except (TypeError, ValueError, NotImplementedError, RuntimeError):
+        raise DesignError(f"{what} must return an SX (or numbers), got {type(value).__name__}") from None
+    if v.numel() != size:
+        raise DesignError(f"{what} must have {size} entries, got {v.size1()} x {v.size2()}")
+    return ca.reshape(v, size, 1)
+
+
+def _call(user, args, size, what):
+    try:
+        out = user(*args)
+    except Exception as exc:  # noqa: BLE001 - user code
+        raise DesignError(f"{what} raised {type(exc).__name__}: {exc}") from None
+    return _as_sx(out, size, what)
+
+
+def _initial_state(result, scenario: Scenario) -> Tuple[np.ndarray, str]:
+    system, n = result.system, result.system.n
+    if not isinstance(scenario.x0, str):
+        x0 = np.asarray(scenario.x0, dtype=float)
+        if x0.size != n:
+            raise DesignError(f"scenario {scenario.name}: x0 has {x0.size} entries but the state has n = {n}")
+        return x0, "given"
+    gen = result.reference.generator
+    if gen is None:
+        raise DesignError(f"scenario {scenario.name}: x0='reference' needs a symbolic reference; give x0")
+    yd0 = np.array(gen(0.0)).ravel()
+    target, off = [], 0
+    for r in result.linearization.relative_degree:
+        target.extend(yd0[off:off + r])
+        off += r + 1
+    target = np.array(target)
+    xi = result.linearization.xi
+    if np.allclose(np.array(xi(target)).ravel(), target, atol=1e-13, rtol=0):
+        return target, "reference (xi(x0) = y_d(0), ..., z(0) = 0)"
+    xs = ca.SX.sym("x", n)
+    rf = ca.rootfinder("x0", "newton", ca.Function("g", [xs], [xi(xs) - target]), {"error_on_fail": False})
+    x0 = np.array(rf(0.5 * (np.array(system.domain[0]) + np.array(system.domain[1])))).ravel()
+    res = float(np.max(np.abs(np.array(xi(x0)).ravel() - target)))
+    if not np.isfinite(res) or res > 1e-9:
+        raise DesignError(f"scenario {scenario.name}: no x0 with xi(x0) = reference at t = 0 (residual {res:.3g}); give x0")
+    return x0, "reference (xi(x0) = y_d(0), ..., z(0) = 0)"
+
+
+def _true_delta_b(result, scenario, x, t, dtrue) -> Tuple[ca.SX, str]:
+    m = result.system.m
+    where = f"scenario {scenario.name}"
+    if scenario.delta_b is not None:
+        return _call(scenario.delta_b, (x, t), m, f"{where}: delta_b(x, t)"), "delta_b(x, t) of the scenario"
+    c = result.controller
+    unc = result.spec.uncertainty
+    if c.case == "nominal":
+        return ca.SX.zeros(m, 1), "none (nominal design, Delta b = 0)"
+    D = c.delta_matrix(dtrue)
+    if c.case == "case1":
+        return D, "Delta b = Delta(t) (eq. case1)"
+    if c.case == "case3":
+        if scenario.eta is None:
+            raise DesignError(f"{where}: Case 3 needs eta(t) (eq. affine) or delta_b")
+        eta = _call(scenario.eta, (t,), m, f"{where}: eta(t)")
+        return ca.mtimes(D, unc.Q + eta), "Delta b = Delta(t) (Q(x) + eta(t)) (eq. affine)"
+    L = unc.L
+    if L.shape != (m, 1):
+        raise DesignError(f"{where}: L is {L.size1()} x {L.size2()}, so Delta b = Delta L is undefined; give delta_b")
+    return ca.mtimes(D, L), "Delta b = Delta L(x) (eq. robot_case2 for L = G)"
+
+
+def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:
+    """The closed loop of ``scenario`` for the design ``result`` (see :class:`ClosedLoop`).
+
+    Raises
+    ------
+    DesignError
+        The scenario does not fit the design (sizes, missing ``delta``, ``eta``
+        or ``x0``, a run-time reference).
+    """
+    system, c = result.system, result.controller
+    n, npar = system.n, c.n_params
+    where = f"scenario {scenario.name}"
+    if result.reference.generator is None:
+        raise DesignError(f"{where}: the design's reference is given at run time; simulation needs Reference.symbolic")
+    x = system.x
+    tau, t0 = ca.SX.sym("tau"), ca.SX.sym("t0")
+    dh = ca.SX.sym("delta_hat", npar)
+    tu = t0 + tau if scenario.time == "global" else tau
+    tsym = ca.SX.sym("t")
+    if npar and scenario.delta is None:
+        raise DesignError(f"{where}: delta (the true parameters, {npar} entries like delta_hat) is required")
+    if scenario.delta is None:
+        dt_expr = ca.SX.zeros(npar, 1)
+    elif callable(scenario.delta):
+        dt_expr = _call(scenario.delta, (tsym,), npar, f"{where}: delta(t)")
+    else:
+        dt_expr = _as_sx(scenario.delta, npar, f"{where}: delta")
+    delta_true = _fn("delta_true", [tsym], [dt_expr], ["t"], ["delta"])
+    dtrue = delta_true(tu)
+    yd = result.reference.generator(tau)
+    u = c.controller(x, yd, dh)
+    db, injection = _true_delta_b(result, scenario, x, tu, dtrue)
+    if scenario.delta_f is not None:
+        df = _call(scenario.delta_f, (x, tu), n, f"{where}: delta_f(x, t)")
+        injection = "Delta f(x, t) of the scenario (state coordinates)"
+    else:
+        A = result.linearization.A(x)
+        sol = ca.solve(A, db) if A.size1() == A.size2() else ca.mtimes(A.T, ca.solve(ca.mtimes(A, A.T), db))
+        df = ca.mtimes(system.g, sol)
+        injection += "; matched: Delta f = g(x) A(x)^+ Delta b"
+    us = ca.SX.sym("u", system.p)
+    plant = _fn("plant", [x, us, tau, t0], [system.f + ca.mtimes(system.g, us) + df], ["x", "u", "tau", "t0"],
+                ["xdot"])
+    xdot = system.f + ca.mtimes(system.g, u) + df
+    args, names = [x, tau, dh, t0], ["x", "tau", "delta_hat", "t0"]
+    rhs = _fn("closed_loop", args, [xdot], names, ["xdot"])
+    jac = _fn("closed_loop_jac", args, [ca.jacobian(xdot, x)], names, ["J"])
+    z = c.error(x, yd)
+    V = c.lyapunov(x, yd)
+    vdot_chain = ca.jtimes(V, x, xdot) + ca.jacobian(V, tau)
+    P, Bt = ca.DM(result.certificate.P), ca.DM(result.certificate.Bt)
+    w = ca.mtimes(Bt.T, ca.mtimes(P, z))
+    idx, off = [], 0
+    for r in result.linearization.relative_degree:
+        idx.append(off)
+        off += r
+    probe = _fn("probe", args,
+                [z, u, w, V, c.vdot(x, yd, dh, db), vdot_chain, c.iss_bound(x, yd, dh, dtrue), dtrue, db,
+                 result.cost_integrand(x, yd), z[idx]],
+                names, ["z", "u", "w", "V", "vdot", "vdot_chain", "bound", "delta", "delta_b", "F", "e"])
+    tl, tau0 = ca.SX.sym("t"), ca.SX.sym("tau0")
+    p = ca.vertcat(dh, t0, tau0)
+    sub = lambda e: ca.substitute(e, tau, tau0 + tl)  # noqa: E731 - integrator time is tau - tau0
+    # J and int |u|^2 ride along as two extra states (one evaluation of u per step, not two)
+    acc = ca.SX.sym("acc", 2)
+    quad = ca.vertcat(result.cost_integrand(x, yd), ca.sumsqr(u))
+    dae = {"x": ca.vertcat(x, acc), "p": p, "t": tl, "ode": sub(ca.vertcat(xdot, quad))}
+    x0, src = _initial_state(result, scenario)
+    exact_sign = type(c.switching).__name__ == "Sign" and c.case in ("state_dependent", "case2", "case3")
+    return ClosedLoop(dae=dae, rhs=rhs, plant=plant, jac=jac, probe=probe, delta_true=delta_true, x0=tuple(float(v) for v in x0),
+                      x0_source=src, t_f=float(result.cost.t_f), n_params=npar, exact_sign=exact_sign,
+                      injection=injection)
+
+
+def _spectral_radius(result, cl: ClosedLoop, delta_hat) -> float:
+    lo, up = result.system.domain
+    pts = sample_domain(lo, up, LinearizationOptions(random_points=256, grid_points=81, max_corners=16, seed=7))
+    X = np.hstack([np.array(cl.x0)[:, None], pts])
+    N = X.shape[1]
+    taus = np.linspace(0.0, cl.t_f, 5)[np.arange(N) % 5]
+    Js = np.array(cl.jac.map(N)(X, taus[None, :], np.tile(np.asarray(delta_hat, float)[:, None], (1, N)),
+                                np.zeros((1, N))))
+    n = X.shape[0]
+    rho = 0.0
+    for j in range(N):
+        ev = np.linalg.eigvals(Js[:, j * n:(j + 1) * n])
+        if np.all(np.isfinite(ev)):
+            rho = max(rho, float(np.max(np.abs(ev))))
+    return rho
+
+
+def _compiler() -> Optional[str]:
+    for cc in ("gcc", "cc", "clang"):
+        if shutil.which(cc):
+            return cc
+    return None
+
+
+class Simulator:
+    """Builds the closed loop and its integrator once; :meth:`run` does the learning iterations.
+
+    Parameters
+    ----------
+    result : DesignResult
+    scenario : Scenario
+    samples, method, step : optional
+        Overrides of the scenario's :class:`IntegratorSpec` (used for accuracy probes).
+    """
+
+    def __init__(self, result, scenario: Scenario, *, jit: Optional[bool] = None, step: Optional[float] = None,
+                 rtol: Optional[float] = None, atol: Optional[float] = None):
+        t_start = time.perf_counter()
+        self.result, self.scenario = result, scenario
+        self.cl = build_closed_loop(result, scenario)
+        spec = scenario.integrator
+        self.tau = np.linspace(0.0, self.cl.t_f, spec.samples)
+        self._rtol = spec.rtol if rtol is None else rtol
+        self._atol = spec.atol if atol is None else atol
+        self._x0aug = np.concatenate([self.cl.x0, [0.0, 0.0]])
+        self.info, self._I = self._build(spec, jit, step)
+        self._mes_int = None
+        self._localizer = None
+        self._eval = None
+        self.build_time = time.perf_counter() - t_start
+        _log.info("scenario %s: %s (%s), built in %.3f s", scenario.name, self.info.method, self.info.reason,
+                  self.build_time)
+
+    # -- integrator -------------------------------------------------------------------------------------------
+    def _build(self, spec, jit, step):
+        cl, dt = self.cl, self.tau[1] - self.tau[0]
+        method = spec.method
+        rho = None
+        if method == "auto":
+            if cl.exact_sign:
+                method, reason = "rk4", ("exact sign of the robust term (eq. case2): adaptive steps collapse in "
+                                         "sliding mode, so fixed-step RK4 below the stiff loop's stability limit")
+            else:
+                method, reason = "cvodes", "smooth closed loop: adaptive BDF (CVODES), stiff-capable"
+        else:
+            reason = "chosen in the scenario"
+        h = step if step is not None else spec.step
+        if method in ("rk4", "rosenbrock", "collocation") or h is not None:
+            rho = _spectral_radius(self.result, cl, self._initial_delta_hat())
+        if method == "rk4" and h is None:
+            h = dt if rho == 0 else min(dt, STEP_FRACTION * RK4_STABILITY / rho)
+            reason += f"; step {STEP_FRACTION:g} * 2.785 / rho = {h:.3g} s (rho = {rho:.4g} 1/s)" if h < dt else \
+                f"; step = sample interval {h:.3g} s"
+        elif method == "collocation" and h is None:
+            h = dt
+        if jit is None:
+            jit = spec.jit if spec.jit is not None else method in ("rk4", "rk45")
+        if not isinstance(self._dae(), dict):
+            jit = False  # already compiled
+        cc = _compiler() if jit else None
+        jit = bool(jit and cc)
+        opts, plugin = self._options(method, h, dt)
+        I = None
+        if jit:
+            tmp = tempfile.mkdtemp(prefix="esiac_jit_")
+            jopts = dict(opts, jit=True, compiler="shell", jit_cleanup=False,
+                         jit_options={"flags": ["-O2"], "compiler": cc, "directory": tmp + os.sep, "cleanup": False})
+            try:
+                I = ca.integrator("cycle", plugin, self._dae(), 0.0, self.tau, jopts)
+            except RuntimeError as exc:
+                _log.warning("JIT compilation failed (%s); using the CasADi virtual machine", str(exc)[-200:])
+                jit = False
+            finally:
+                if os.name == "posix":
+                    shutil.rmtree(tmp, ignore_errors=True)
+                else:  # pragma: no cover - the library stays mapped until the integrator is gone
+                    weakref.finalize(self, shutil.rmtree, tmp, True)
+        if I is None:
+            I = ca.integrator("cycle", plugin, self._dae(), 0.0, self.tau, opts)
+        info = IntegratorInfo(method=method, plugin=plugin, options=tuple(sorted(opts.items())),
+                              step=None if h is None else float(h), reason=reason, rho=rho, jit=jit)
+        return info, I
+
+    def _dae(self):
+        """The DAE the integrator integrates (the symbolic closed loop; :mod:`esiac_sym.sil` swaps it)."""
+        return self.cl.dae
+
+    def _options(self, method, h, dt):
+        spec = self.scenario.integrator
+        adaptive = {"reltol": self._rtol, "abstol": self._atol, "max_num_steps": spec.max_num_steps}
+        if method == "cvodes":
+            return dict(adaptive, disable_internal_warnings=True), "cvodes"
+        if method == "rk45":
+            return dict(adaptive), "erk"
+        if method == "rosenbrock":
+            return (dict(step_size=float(h)) if h is not None else dict(adaptive)), "rosenbrock"
+        if method == "collocation":
+            nfe = int(np.ceil(self.cl.t_f / h - 1e-9))
+            return {"number_of_finite_elements": nfe, "interpolation_order": 3, "collocation_scheme": "radau"}, \
+                "collocation"
+        if ca.has_integrator("erk"):
+            return {"method": "rk4", "step_size": float(h)}, "erk"
+        return {"number_of_finite_elements": int(np.ceil(dt / h - 1e-9))}, "rk"  # pragma: no cover - casadi < 3.8
+
+    # -- one cycle --------------------------------------------------------------------------------------------
+    def cycle(self, k: int, delta_hat) -> Tuple[np.ndarray, float, float]:
+        """Integrate cycle ``k`` with ``delta_hat``: ``(X (n x S), J, int |u|^2)``.
+
+        Raises
+        ------
+        SimulationError
+            The integrator failed, or the state or ``J`` is not finite or diverges.
+        """
+        if self._eval is None:  # evaluate in place: no DM conversions (a third of a cycle's time otherwise)
+            self._buf, self._eval = self._I.buffer()
+            self._arg_x0, self._arg_p = self._x0aug.copy(), np.zeros(self.cl.n_params + 2)
+            self._res_xf = np.zeros(self._x0aug.size * self.tau.size)
+            self._buf.set_arg(0, memoryview(self._arg_x0))
+            self._buf.set_arg(2, memoryview(self._arg_p))
+            self._buf.set_res(0, memoryview(self._res_xf))
+        self._arg_p[:self.cl.n_params] = np.asarray(delta_hat, dtype=float).ravel()
+        self._arg_p[self.cl.n_params] = k * self.cl.t_f
+        try:
+            self._eval()
+        except RuntimeError as exc:
+            raise SimulationError(_short(exc)) from None
+        n = self._x0aug.size - 2
+        Xa = self._res_xf.reshape(self.tau.size, n + 2).T
+        X, q = Xa[:n].copy(), Xa[n:, -1].copy()
+        if not np.all(np.isfinite(X)) or not np.all(np.isfinite(q)):
+            raise SimulationError("non-finite state or cost")
+        if np.max(np.abs(X)) > DIVERGENCE:
+            raise SimulationError(f"diverged: |x| reached {np.max(np.abs(X)):.3g}")
+        return X, float(q[0]), float(q[1])
+
+    def _locate(self, k: int, delta_hat) -> Tuple[Optional[float], str]:
+        """Walk the failing cycle one sample interval at a time: where it fails and the state there."""
+        if self._localizer is None:
+            opts, plugin = self._options(self.info.method, self.info.step, self.tau[1] - self.tau[0])
+            self._localizer = ca.integrator("probe", plugin, self._dae(), 0.0, self.tau[1] - self.tau[0], opts)
+        x = self._x0aug.copy()
+        deadline = time.perf_counter() + 30.0
+        for j in range(self.tau.size - 1):
+            p = np.concatenate([np.asarray(delta_hat, float).ravel(), [k * self.cl.t_f, self.tau[j]]])
+            try:
+                x = np.array(self._localizer(x0=x, p=p)["xf"]).ravel()
+            except RuntimeError:
+                return float(self.tau[j]), f"last good state x = {np.array2string(x, precision=4)}"
+            if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > DIVERGENCE:
+                return float(self.tau[j]), f"|x| grows past {DIVERGENCE:g}"
+            if time.perf_counter() > deadline:
+                return None, ""
+        return None, ""
+
+    def _hint(self, msg: str) -> str:
+        growing = "the closed loop diverges: check x0, the true uncertainty against the design's bound (eq. upb) " \
+                  "and the gains"
+        if "TOO_MUCH_WORK" in msg or "rootfinder" in msg or "CONV_FAIL" in msg or "ERR_FAIL" in msg:
+            if self.cl.exact_sign:
+                return ("the exact sign of eq. case2 chatters (sliding mode) and the adaptive/implicit step "
+                        "collapses: use IntegratorSpec(method='rk4') (fixed step) or switching=es.BoundaryLayer(eps)")
+            return "the loop is stiff or not smooth (use method='rk4' with a small step), or " + growing
+        info = self.info
+        if info.method in ("rk4", "rosenbrock", "collocation") and info.rho and info.step \
+                and info.method == "rk4" and info.step > RK4_STABILITY / info.rho:
+            return (f"fixed step {info.step:.3g} s exceeds the RK4 stability limit {RK4_STABILITY / info.rho:.3g} s: "
+                    "reduce the step, or use method='cvodes' (BDF)")
+        return growing + " (the step is within the integrator's stability limit)" if info.step else growing
+
+    # -- learning iterations ----------------------------------------------------------------------------------
+    def _initial_delta_hat(self):
+        mes = self.result.mes
+        if mes is None:
+            return np.zeros(self.cl.n_params)
+        return np.asarray(mes.initial_delta_hat, dtype=float)
+
+    def _mes_continuous(self, k, state, J):
+        mes = self.result.mes
+        if self._mes_int is None:
+            s, t, Jp, t0 = ca.SX.sym("s", len(mes.initial_state)), ca.SX.sym("t"), ca.SX.sym("J"), ca.SX.sym("t0")
+            dae = {"x": s, "p": ca.vertcat(Jp, t0), "t": t, "ode": mes.rhs(t0 + t, s, Jp)}
+            self._mes_int = ca.integrator("mes", "cvodes", dae, 0.0, self.cl.t_f,
+                                          {"reltol": 1e-11, "abstol": 1e-13, "max_num_steps": 100000})
+        nxt = np.array(self._mes_int(x0=state, p=[J, k * self.cl.t_f])["xf"]).ravel()
+        return nxt, np.array(mes.output((k + 1) * self.cl.t_f, nxt)).ravel()
+
+    def _mes_next(self, k, J, state, dh):
+        """MES update after cycle k: ``(state, delta_hat for cycle k + 1)``."""
+        mes = self.result.mes
+        if mes is None:
+            return state, dh
+        if mes.kind == "discrete":
+            s_next, nxt = mes.step(k, J, state)
+            return np.array(s_next).ravel(), np.array(nxt).ravel()
+        return self._mes_continuous(k, state, J)
+
+    def run(self, iterations: Optional[int] = None, progress: Optional[bool] = None) -> SimulationResult:
+        """Run the learning iterations (default: the scenario's) and return the trajectories.
+
+        A fault ends the run early; it is returned in ``SimulationResult.fault``, not raised.
+        ``progress``: a tqdm bar over the iterations (default: only when stderr is a TTY).
+        """
+        N = self.scenario.iterations if iterations is None else int(iterations)
+        mes = self.result.mes
+        dh = self._initial_delta_hat()
+        state = np.asarray(mes.initial_state, dtype=float) if mes is not None else np.zeros(0)
+        if mes is not None and mes.kind == "continuous":
+            dh = np.array(mes.output(0.0, state)).ravel()
+        Xs, Js, Es, Ds, Ss = [], [], [], [], [state]
+        fault = None
+        t_start = time.perf_counter()
+        show = sys.stderr.isatty() if progress is None else progress
+        it = range(N)
+        bar = None
+        if show:
+            from tqdm import tqdm
+
+            bar = tqdm(it, desc=self.scenario.name, unit="it", leave=False)
+            it = bar
+        try:
+            for k in it:
+                if time.perf_counter() - t_start > self.scenario.integrator.max_wall_time:
+                    fault = Fault(k, None, "wall time", f"exceeded {self.scenario.integrator.max_wall_time:g} s",
+                                  "raise IntegratorSpec.max_wall_time or use a faster method")
+                    break
+                try:
+                    X, J, E = self.cycle(k, dh)
+                except SimulationError as exc:
+                    msg = str(exc)
+                    tf, extra = self._locate(k, dh)
+                    kind = "divergence" if ("diverg" in msg or "non-finite" in msg or "grows past" in extra) \
+                        else "integrator failure"
+                    fault = Fault(k, tf, kind, msg + (f"; {extra}" if extra else ""), self._hint(msg))
+                    _log.warning("scenario %s: %s", self.scenario.name, fault)
+                    break
+                Xs.append(X)
+                Js.append(J)
+                Es.append(E)
+                Ds.append(dh)
+                state, nxt = self._mes_next(k, J, state, dh)
+                Ss.append(state)
+                dh = nxt
+        finally:
+            if bar is not None:
+                bar.close()
+        run_time = time.perf_counter() - t_start
+        n = len(self.cl.x0)
+        return SimulationResult(
+            scenario=self.scenario, closed_loop=self.cl, integrator=self.info, tau=self.tau,
+            X=np.array(Xs) if Xs else np.zeros((0, n, self.tau.size)), J=np.array(Js), effort=np.array(Es),
+            delta_hat=np.array(Ds) if Ds else np.zeros((0, self.cl.n_params)), mes_state=np.array(Ss),
+            delta_hat_next=np.asarray(dh, dtype=float), fault=fault,
+            timing=(("build_s", self.build_time), ("run_s", run_time)),
+        )
+
+
+def _short(exc: Exception) -> str:
+    text = str(exc)
+    for key in ("CV_TOO_MUCH_WORK", "CV_CONV_FAILURE", "CV_ERR_FAILURE", "rootfinder process failed",
+                "NaN detected", "Evaluation failed"):
+        if key in text:
+            return key if key != "rootfinder process failed" else "implicit step: rootfinder (Newton) failed"
+    return " ".join(text.split())[-200:]
+
+
+def simulate(result, scenario: Scenario, iterations: Optional[int] = None,
+             progress: Optional[bool] = None) -> SimulationResult:
+    """Simulate ``scenario`` on the design ``result`` (build the integrator once, run the iterations).
+
+    Parameters
+    ----------
+    result : DesignResult
+    scenario : Scenario
+    iterations : int, optional
+        Default ``scenario.iterations``.
+    progress : bool, optional
+        tqdm progress bar; default only when stderr is a TTY.
+
+    Returns
+    -------
+    SimulationResult
+        With ``fault`` set when the run ended early.
+
+    Raises
+    ------
+    DesignError
+        The scenario does not fit the design.
+
+    Examples
+    --------
+    >>> mf = es.load_model_file("examples/manipulator_time_varying.py")   # doctest: +SKIP
+    >>> res = es.design(mf.system, mf.design)                             # doctest: +SKIP
+    >>> sim = simulate(res, mf.design.scenarios[0], iterations=10)         # doctest: +SKIP
+    >>> sim.J[0]                                                           # doctest: +SKIP
+    """
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario must be an esiac_sym Scenario, got {type(scenario).__name__}")
+    return Simulator(result, scenario).run(iterations, progress)

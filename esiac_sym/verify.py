@@ -1,0 +1,404 @@
+"""Step 6b: verify a design on its scenarios, along the simulated trajectories.
+
+For each scenario of ``Design(scenarios=[...])`` (:mod:`esiac_sym.scenario`):
+simulate the learning iterations (:mod:`esiac_sym.simulate`), then at every
+sample of every cycle
+
+* the ISS certificate: ``dV/dt`` of eq. ``general`` with the plant's true
+  ``Delta b`` against the bound of the theorem's proof (``-|z|^2 + |e_Delta|^2 / 2``
+  for Sec. 3 and Cases 1, 2; ``-|z|^2 + |e_Delta|^2`` for Case 3; plus the
+  boundary layer's term), margin ``bound - dV/dt``; and, independently of eq.
+  ``general``, ``dV/dt`` by the chain rule through the simulated plant
+  (``dV/dx xdot + dV/dtau``): their difference checks that the plant's
+  uncertainty enters as the certificate assumes;
+* per iteration: ``J``, ``delta_hat`` against the true parameters, tracking
+  error norms, control effort and chattering (sign changes of ``w = Bt' P z``
+  and total variation of ``u``, both on the sample grid).
+
+Two probes explain what the run shows: the cost of one cycle at the initial
+estimate, at the true parameters and at a different vector with the same
+``||Delta||_F`` (eq. ``case2`` sees ``delta_hat`` only through that norm), and
+an integration-accuracy probe (half step, or tolerances / 100). With ``sil``,
+the same loop runs with the compiled C controller and MES (:mod:`esiac_sym.sil`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .errors import DesignError, EsiacError
+from .lie import LinearizationOptions, sample_domain
+from .scenario import CheckResult, Scenario
+from .simulate import SimulationResult, Simulator
+
+__all__ = ["ScenarioMetrics", "ScenarioReport", "VerificationResult", "compute_metrics", "verify_scenario",
+           "verify_design", "identifiability"]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ScenarioMetrics:
+    """Per-iteration (length N) and per-sample (N x S) measures of one run."""
+
+    tau: np.ndarray = field(repr=False)
+    J: np.ndarray
+    J_sampled: np.ndarray = field(repr=False)
+    effort: np.ndarray = field(repr=False)
+    delta_hat: np.ndarray = field(repr=False)
+    delta_true: np.ndarray = field(repr=False)
+    estimate_error: np.ndarray = field(repr=False)
+    iss_margin: Optional[np.ndarray] = field(repr=False)
+    iss_scale: Optional[np.ndarray] = field(repr=False)
+    iss_worst_per_iteration: np.ndarray = field(repr=False)
+    vdot_consistency: float
+    max_output_error: np.ndarray = field(repr=False)
+    rms_output_error: np.ndarray = field(repr=False)
+    z_l2: np.ndarray = field(repr=False)
+    u_max: np.ndarray = field(repr=False)
+    u_total_variation: np.ndarray = field(repr=False)
+    w_switch_rate: np.ndarray = field(repr=False)
+    domain_exit_fraction: float
+    xi: np.ndarray = field(repr=False)
+    xi_ref: np.ndarray = field(repr=False)
+    delta_true_samples: np.ndarray = field(repr=False)
+
+    @property
+    def iss_worst_margin(self) -> Optional[float]:
+        return None if self.iss_margin is None or self.iss_margin.size == 0 else float(np.min(self.iss_margin))
+
+    def per_iteration(self) -> dict:
+        """The per-iteration series, JSON-ready."""
+        lst = lambda a: [float(v) for v in np.asarray(a).ravel()]  # noqa: E731
+        return {
+            "J": lst(self.J), "J_sampled_trapezoid": lst(self.J_sampled), "effort_int_u2": lst(self.effort),
+            "delta_hat": np.asarray(self.delta_hat).tolist(), "delta_true_cycle_mean": np.asarray(self.delta_true).tolist(),
+            "estimate_error": lst(self.estimate_error), "iss_worst_margin": lst(self.iss_worst_per_iteration),
+            "max_output_error": lst(self.max_output_error), "rms_output_error": lst(self.rms_output_error),
+            "z_l2": lst(self.z_l2), "u_max": lst(self.u_max), "u_total_variation_per_s": lst(self.u_total_variation),
+            "w_sign_changes_per_s": lst(self.w_switch_rate),
+        }
+
+
+def _trapz(y: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.sum(0.5 * (y[..., 1:] + y[..., :-1]) * np.diff(t), axis=-1)
+
+
+def compute_metrics(result, sim: SimulationResult) -> ScenarioMetrics:
+    """Evaluate the ISS certificate and the tracking measures at every sample of ``sim``."""
+    N, n, S = sim.X.shape
+    tau, cl = sim.tau, sim.closed_loop
+    npar = cl.n_params
+    if N == 0:
+        e = np.zeros(0)
+        return ScenarioMetrics(tau, e, e, e, np.zeros((0, npar)), np.zeros((0, npar)), e, np.zeros((0, S)),
+                               np.zeros((0, S)), e, float("nan"), e, e, e, e, e, e, 0.0, np.zeros((0, n, S)),
+                               np.zeros((0, n, S)), np.zeros((0, npar, S)))
+    cols = N * S
+    Xf = sim.X.transpose(1, 0, 2).reshape(n, cols)
+    taus = np.tile(tau, N)[None, :]
+    dhs = np.repeat(sim.delta_hat, S, axis=0).T
+    t0s = np.repeat(np.arange(N) * cl.t_f, S)[None, :]
+    out = cl.probe.map(cols)(Xf, taus, dhs.reshape(npar, cols), t0s)
+    names = cl.probe.name_out()
+    o = {nm: np.array(v).reshape(-1, N, S) for nm, v in zip(names, out)}
+    vdot, bound, chain = o["vdot"][0], o["bound"][0], o["vdot_chain"][0]
+    margin = bound - vdot
+    scale = np.maximum(1.0, np.maximum(np.abs(vdot), np.abs(bound)))
+    consistency = float(np.max(np.abs(vdot - chain) / np.maximum(1.0, np.abs(vdot))))
+    e = o["e"]
+    e_inf = np.max(np.abs(e), axis=0)
+    dtrue = o["delta"]
+    dtrue_cycle = (_trapz(dtrue, tau) / cl.t_f).T if npar else np.zeros((N, 0))
+    est = np.linalg.norm(sim.delta_hat - dtrue_cycle, axis=1) if npar else np.zeros(N)
+    u = o["u"]
+    w = o["w"]
+    sw = np.sign(w)
+    switches = np.zeros(N)
+    for i in range(w.shape[0]):
+        for k in range(N):
+            s = sw[i, k][sw[i, k] != 0]
+            switches[k] += np.count_nonzero(s[1:] != s[:-1])
+    lo, up = (np.asarray(b)[:, None, None] for b in result.system.domain)
+    X = sim.X.transpose(1, 0, 2)
+    exits = float(np.mean(np.any((X < lo) | (X > up), axis=0)))
+    ref = np.array(result.reference.generator.map(S)(tau[None, :]))
+    idx, off = [], 0
+    for r in result.linearization.relative_degree:
+        idx.extend(range(off, off + r))
+        off += r + 1
+    xi_ref = np.broadcast_to(ref[idx][None], (N, n, S))
+    return ScenarioMetrics(
+        tau=tau, J=sim.J, J_sampled=_trapz(o["F"][0], tau), effort=sim.effort,
+        delta_hat=sim.delta_hat, delta_true=dtrue_cycle, estimate_error=est,
+        iss_margin=margin, iss_scale=scale, iss_worst_per_iteration=np.min(margin, axis=1),
+        vdot_consistency=consistency,
+        max_output_error=np.max(e_inf, axis=1), rms_output_error=np.sqrt(_trapz(np.sum(e ** 2, axis=0), tau) / cl.t_f),
+        z_l2=np.sqrt(_trapz(np.sum(o["z"] ** 2, axis=0), tau)),
+        u_max=np.max(np.max(np.abs(u), axis=0), axis=1),
+        u_total_variation=np.sum(np.sum(np.abs(np.diff(u, axis=2)), axis=0), axis=1) / cl.t_f,
+        w_switch_rate=switches / cl.t_f, domain_exit_fraction=exits,
+        xi=o["z"].transpose(1, 0, 2) + xi_ref, xi_ref=xi_ref,
+        delta_true_samples=dtrue.transpose(1, 0, 2),
+    )
+
+
+def identifiability(result, samples: int = 64) -> Tuple[bool, float]:
+    """Does ``u`` depend on ``delta_hat`` only through ``||Delta^||_F``? ``(True/False, max |u1 - u2|)``.
+
+    Compares the controller at random states for ``delta_hat`` and a different
+    vector with the same Frobenius norm of the ``Delta`` matrix (eq. ``case2``
+    uses ``||Delta^||`` only; eq. ``case1`` uses ``delta_hat`` itself).
+    """
+    c = result.controller
+    npar = c.n_params
+    if npar < 2 and c.structure != "scalar":
+        return False, float("nan")
+    lo, up = result.system.domain
+    X = sample_domain(lo, up, LinearizationOptions(random_points=samples, grid_points=1, max_corners=1, seed=3))
+    X = X[:, -samples:]
+    rng = np.random.default_rng(5)
+    yd = rng.standard_normal((result.reference.size, X.shape[1]))
+    d1 = rng.standard_normal(npar)
+    d2 = d1[::-1].copy() if npar > 1 else -d1
+    if np.allclose(d1, d2):
+        d2 = -d1
+    n1 = float(np.linalg.norm(np.array(c.delta_matrix(d1))))
+    n2 = float(np.linalg.norm(np.array(c.delta_matrix(d2))))
+    d2 = d2 * (n1 / n2) if n2 > 0 else d2
+    F = c.controller.map(X.shape[1])
+    u1 = np.array(F(X, yd, np.tile(d1[:, None], (1, X.shape[1]))))
+    u2 = np.array(F(X, yd, np.tile(d2[:, None], (1, X.shape[1]))))
+    diff = float(np.max(np.abs(u1 - u2)))
+    return bool(diff <= 1e-9 * max(1.0, float(np.max(np.abs(u1))))), diff
+
+
+@dataclass(frozen=True)
+class ScenarioReport:
+    """Everything verified about one scenario."""
+
+    scenario: Scenario = field(repr=False)
+    design: Any = field(repr=False)
+    simulation: SimulationResult = field(repr=False)
+    metrics: ScenarioMetrics = field(repr=False)
+    criteria: Tuple[CheckResult, ...]
+    claims: Tuple[Tuple[Any, CheckResult], ...] = field(repr=False)
+    landscape: Tuple[Tuple[str, Tuple[float, ...], Optional[float], Optional[float]], ...] = ()
+    identifiable: Optional[Tuple[bool, float]] = None
+    accuracy: Optional[dict] = None
+    sil: Any = None
+    stall: Optional[dict] = None
+
+    @property
+    def passed(self) -> bool:
+        return self.simulation.fault is None and all(c.passed is not False for c in self.criteria) and \
+            (self.sil is None or self.sil.passed)
+
+    @property
+    def name(self) -> str:
+        return self.scenario.name
+
+
+@dataclass(frozen=True)
+class VerificationResult:
+    """The verification of a design on all its scenarios (``.passed``, ``.summary_table``)."""
+
+    model: str
+    design: Any = field(repr=False)
+    scenarios: Tuple[ScenarioReport, ...] = ()
+    out_dir: Optional[str] = None
+
+    @property
+    def passed(self) -> bool:
+        return all(s.passed for s in self.scenarios)
+
+    @property
+    def summary_table(self) -> str:
+        from .report import summary_table
+
+        return summary_table(self)
+
+    def to_dict(self) -> dict:
+        from .report import report_record
+
+        return report_record(self)
+
+
+def _refined(result, scenario: Scenario, sim: Simulator) -> Tuple[Optional[Simulator], str]:
+    """A second integrator for the accuracy probe: half the fixed step, or tolerances / 100."""
+    info = sim.info
+    try:
+        if info.step is not None:
+            return (Simulator(result, scenario, step=info.step / 2, jit=info.jit),
+                    f"step halved to {info.step / 2:.3g} s")
+        sp = scenario.integrator
+        return (Simulator(result, scenario, rtol=sp.rtol / 100, atol=sp.atol / 100),
+                f"tolerances / 100 (rtol {sp.rtol / 100:g}, atol {sp.atol / 100:g})")
+    except EsiacError as exc:
+        return None, f"failed: {exc}"
+
+
+def _landscape(sim: Simulator, ref: Optional[Simulator], result):
+    """J of cycle 0 at the initial estimate, the true parameters and an equal-norm other direction."""
+    cl = sim.cl
+    if cl.n_params == 0:
+        return ()
+    d0 = np.asarray(sim._initial_delta_hat(), dtype=float)
+    dt = np.array(cl.delta_true(0.0)).ravel()
+    alt = dt[::-1].copy()
+    if np.allclose(alt, dt):
+        alt = -dt
+    n1 = float(np.linalg.norm(np.array(result.controller.delta_matrix(dt))))
+    n2 = float(np.linalg.norm(np.array(result.controller.delta_matrix(alt))))
+    if n2 > 0:
+        alt = alt * n1 / n2
+    rows = []
+    for label, d in (("initial estimate", d0), ("true parameters at t = 0", dt), ("same norm, other direction", alt)):
+        vals = []
+        for s in (sim, ref):
+            try:
+                vals.append(None if s is None else s.cycle(0, d)[1])
+            except EsiacError:
+                vals.append(None)
+        rows.append((label, tuple(float(v) for v in d), vals[0], vals[1]))
+    return tuple(rows)
+
+
+def _accuracy(ref: Optional[Simulator], how: str, simres: SimulationResult, metrics: ScenarioMetrics) -> Optional[dict]:
+    """Re-run the first, the last and the most chattering iteration with the refined integrator."""
+    if simres.iterations == 0:
+        return None
+    if ref is None:
+        return {"reference": how}
+    its = sorted({0, simres.iterations - 1, int(np.argmax(metrics.w_switch_rate))})
+    worst_J, worst_X = 0.0, 0.0
+    try:
+        for k in its:
+            X, J, _ = ref.cycle(k, simres.delta_hat[k])
+            worst_J = max(worst_J, abs(J - simres.J[k]) / max(abs(J), 1e-300))
+            worst_X = max(worst_X, float(np.max(np.abs(X - simres.X[k]))))
+    except EsiacError as exc:
+        return {"reference": how, "detail": f"failed: {exc}"}
+    return {"reference": how, "iterations": its, "J_relative_difference": worst_J, "X_max_abs_difference": worst_X}
+
+
+def _stall_probe(result, scenario: Scenario, sim: Simulator) -> Optional[dict]:
+    """Exact sign: one cycle by CVODES at the true parameters (the loop slides). Does it stop, and how fast?"""
+    if not sim.cl.exact_sign or sim.cl.n_params == 0:
+        return None
+    sc = dataclasses.replace(scenario, integrator=dataclasses.replace(scenario.integrator, method="cvodes"))
+    dt = np.array(sim.cl.delta_true(0.0)).ravel()
+    t0 = time.perf_counter()
+    try:
+        J = Simulator(result, sc).cycle(0, dt)[1]
+        out = {"outcome": "completed", "J": J}
+    except EsiacError as exc:
+        out = {"outcome": "stopped", "message": str(exc)}
+    out.update({"method": "cvodes", "delta_hat": dt.tolist(), "max_num_steps_per_sample": sc.integrator.max_num_steps,
+                "wall_s": time.perf_counter() - t0})
+    return out
+
+
+def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None, sil=None,
+                    probes: bool = True, iterations: Optional[int] = None) -> ScenarioReport:
+    """Simulate and check one scenario (see the module docstring).
+
+    ``iterations`` overrides the scenario's (a shorter run for tests).
+    """
+    design = result
+    if scenario.variant:
+        from .design import design as run_design
+
+        try:
+            spec = dataclasses.replace(result.spec, scenarios=(), **scenario.variant)
+        except TypeError as exc:
+            raise DesignError(f"scenario {scenario.name}: variant names a field Design does not have ({exc})") from None
+        design = run_design(result.system, spec)
+    sim = Simulator(design, scenario)
+    simres = sim.run(iterations, progress)
+    metrics = compute_metrics(design, simres)
+    criteria = tuple(c.evaluate(metrics) for c in scenario.criteria)
+    claims = tuple((cl, cl.check.evaluate(metrics)) for cl in scenario.claims)
+    land, acc, stall = (), None, None
+    if probes:
+        ref, how = _refined(design, scenario, sim)
+        land = _landscape(sim, ref, design)
+        acc = _accuracy(ref, how, simres, metrics)
+        if scenario.kind == "faithful":
+            stall = _stall_probe(design, scenario, sim)
+    ident = identifiability(design) if design.controller.n_params > 1 else None
+    sil_res = None
+    if sil is not None and scenario.kind == "faithful" and not scenario.variant:
+        from .sil import run_sil
+
+        sil_res = run_sil(design, scenario, simres, sil)
+    rep = ScenarioReport(scenario=scenario, design=design, simulation=simres, metrics=metrics, criteria=criteria,
+                         claims=claims, landscape=land, identifiable=ident, accuracy=acc, sil=sil_res,
+                         stall=stall)
+    _log.info("scenario %s: %s", scenario.name, "passed" if rep.passed else "FAILED")
+    return rep
+
+
+def verify_design(result, out_dir: Optional[str] = None, sil=None, scenarios: Optional[Sequence[Scenario]] = None,
+                  progress: Optional[bool] = None, write: bool = True, iterations: Optional[int] = None,
+                  probes: bool = True) -> VerificationResult:
+    """Verify ``result`` on its scenarios and write the report.
+
+    Parameters
+    ----------
+    result : DesignResult
+    out_dir : str, optional
+        Report folder, default ``reports/<model name>`` (replaced atomically).
+    sil : None, "auto", True or str
+        Software in the loop with the compiled C controller and MES, on the
+        faithful scenarios (the others differ only in data): None/False skips
+        it; "auto" runs it when a C compiler is found and the code builds;
+        True requires it; a str is a generated folder (``generated/<name>``)
+        to build instead of generating afresh.
+    scenarios : sequence of Scenario, optional
+        Default ``result.spec.scenarios``.
+    progress : bool, optional
+        tqdm bar over the iterations; default only when stderr is a TTY.
+    write : bool
+        Write ``report.md``, ``report.json``, ``timing.json`` and the figures.
+    iterations : int, optional
+        Override every scenario's iteration count (short runs).
+    probes : bool
+        Run the cost-landscape and integration-accuracy probes.
+
+    Returns
+    -------
+    VerificationResult
+        ``.passed`` is False when a scenario failed a criterion, faulted, or its SIL deviated.
+
+    Raises
+    ------
+    DesignError
+        No scenarios, or a scenario that does not fit the design.
+    """
+    scen = tuple(result.spec.scenarios if scenarios is None else scenarios)
+    if not scen:
+        raise DesignError(f"{result.name}: the design declares no scenarios; add es.Design(scenarios=[...])")
+    for s in scen:
+        if not isinstance(s, Scenario):
+            raise DesignError(f"{result.name}: scenarios must be es.Scenario, got {type(s).__name__}")
+    names = [s.name for s in scen]
+    if len(set(names)) != len(names):
+        raise DesignError(f"{result.name}: scenario names must be unique, got {names}")
+    if sil is False:
+        sil = None
+    reports = tuple(verify_scenario(result, s, progress=progress, sil=sil, probes=probes, iterations=iterations)
+                    for s in scen)
+    vr = VerificationResult(model=result.name, design=result, scenarios=reports)
+    if write:
+        from .report import write_report
+
+        vr = dataclasses.replace(vr, out_dir=write_report(vr, out_dir or os.path.join("reports", result.name)))
+    return vr
