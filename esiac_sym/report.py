@@ -228,8 +228,15 @@ def _auto_reasons(vr, rep, claim, result) -> List[str]:
     why = []
     cl, m = rep.simulation.closed_loop, rep.metrics
     chk = claim.check
-    if isinstance(chk, InitialCost):
+    if isinstance(chk, InitialCost) and not result.passed:
         why.append(f"J_0 depends on x0, which the paper does not state; here x0 = {_vec(cl.x0)} ({cl.x0_source})")
+    if isinstance(chk, CostBelow) and not result.passed and rep.landscape:
+        at_true = [Jr if Jr is not None else J for lab, _, J, Jr in rep.landscape if lab.startswith("true")]
+        if at_true and at_true[0] is not None and at_true[0] >= chk.value:
+            src = "z(0) != 0 (x0 off the reference), which no estimate removes" \
+                if not cl.x0_source.startswith("reference") else "the loop, not from the estimate"
+            why.append(f"even at the true parameters one cycle costs J = {_f(at_true[0])} >= {chk.value:g}: the "
+                       f"floor comes from {src}")
     if isinstance(chk, CostBelow) and result.passed and m.J.size and m.J[0] < chk.value:
         why.append(f"J_0 = {_f(m.J[0])} is already below {chk.value:g}: the claim holds literally, the decrease "
                    "it describes does not happen")

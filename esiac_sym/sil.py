@@ -33,7 +33,8 @@ import casadi as ca
 import numpy as np
 
 from .errors import CodegenError
-from .simulate import RK4_STABILITY, STEP_FRACTION, SimulationResult, _spectral_radius
+from .closed_loop import spectral_radius
+from .simulate import RK4_STABILITY, STEP_FRACTION, SimulationResult
 
 __all__ = ["CompiledDesign", "SILResult", "build_compiled", "run_sil", "SIL_RTOL", "SIL_ATOL"]
 
@@ -269,7 +270,7 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
     if info.step is not None:
         h_max = info.step
     else:
-        rho = _spectral_radius(result, symbolic.closed_loop, symbolic.delta_hat[0] if symbolic.iterations
+        rho = spectral_radius(result, symbolic.closed_loop, symbolic.delta_hat[0] if symbolic.iterations
                                else np.zeros(symbolic.closed_loop.n_params))
         h_max = float(tau[1] - tau[0]) if rho == 0 else min(float(tau[1] - tau[0]), STEP_FRACTION * RK4_STABILITY / rho)
     try:

@@ -1,0 +1,216 @@
+"""The closed loop of a scenario: the plant with its true uncertainty and the design's controller.
+
+Eq. ``model`` with ``Delta f = g(x) A(x)^+ Delta b`` (the matched uncertainty
+of eq. ``model_un``; ``[0; Delta b]`` for the manipulator) or the scenario's
+``Delta f``, driven by ``u = u_n + u_r`` (eq. ``full``), as CasADi functions
+of the state, the time in the cycle ``tau``, the estimate and the cycle's
+start ``t0 = k t_f``. Used by :mod:`esiac_sym.simulate` (integration),
+:mod:`esiac_sym.verify` (the ISS check at the samples) and
+:mod:`esiac_sym.sil` (the plant around the compiled controller).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Tuple
+
+import casadi as ca
+import numpy as np
+
+from .errors import DesignError
+from .lie import LinearizationOptions, sample_domain
+from .scenario import Scenario
+
+__all__ = ["ClosedLoop", "build_closed_loop", "spectral_radius"]
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """The closed loop of one scenario as CasADi functions of ``(x, tau, delta_hat, t0)``.
+
+    ``tau`` is the time in the cycle, ``t0 = k t_f`` the cycle's start; the
+    uncertainty sees ``t0 + tau`` (``time="global"``) or ``tau``. ``probe``
+    gives, per sample, ``z, u, w = Bt' P z, V, vdot`` (eq. ``general`` with the
+    true ``Delta b``), ``vdot_chain`` (``dV/dx xdot + dV/dtau``, computed from
+    the plant independently of eq. ``general``), the ISS ``bound``, the true
+    parameters ``delta``, ``delta_b``, the cost integrand ``F`` and the output
+    error ``e = y - y_d``.
+    """
+
+    dae: dict = field(repr=False)
+    rhs: ca.Function = field(repr=False)
+    plant: ca.Function = field(repr=False)
+    jac: ca.Function = field(repr=False)
+    probe: ca.Function = field(repr=False)
+    delta_true: ca.Function = field(repr=False)
+    x0: Tuple[float, ...]
+    x0_source: str
+    t_f: float
+    n_params: int
+    exact_sign: bool
+    injection: str
+
+
+def _fn(nm, ins, outs, names_in, names_out):
+    return ca.Function(nm, ins, outs, names_in, names_out)
+
+
+def _as_sx(value, size: int, what: str) -> ca.SX:
+    try:
+        v = value if isinstance(value, ca.SX) else ca.SX(ca.DM(np.asarray(value, dtype=float)))
+    except (TypeError, ValueError, NotImplementedError, RuntimeError):
+        raise DesignError(f"{what} must return an SX (or numbers), got {type(value).__name__}") from None
+    if v.numel() != size:
+        raise DesignError(f"{what} must have {size} entries, got {v.size1()} x {v.size2()}")
+    return ca.reshape(v, size, 1)
+
+
+def _call(user, args, size, what):
+    try:
+        out = user(*args)
+    except Exception as exc:  # noqa: BLE001 - user code
+        raise DesignError(f"{what} raised {type(exc).__name__}: {exc}") from None
+    return _as_sx(out, size, what)
+
+
+def _initial_state(result, scenario: Scenario) -> Tuple[np.ndarray, str]:
+    system, n = result.system, result.system.n
+    if not isinstance(scenario.x0, str):
+        x0 = np.asarray(scenario.x0, dtype=float)
+        if x0.size != n:
+            raise DesignError(f"scenario {scenario.name}: x0 has {x0.size} entries but the state has n = {n}")
+        return x0, "given"
+    gen = result.reference.generator
+    if gen is None:
+        raise DesignError(f"scenario {scenario.name}: x0='reference' needs a symbolic reference; give x0")
+    yd0 = np.array(gen(0.0)).ravel()
+    target, off = [], 0
+    for r in result.linearization.relative_degree:
+        target.extend(yd0[off:off + r])
+        off += r + 1
+    target = np.array(target)
+    xi = result.linearization.xi
+    if np.allclose(np.array(xi(target)).ravel(), target, atol=1e-13, rtol=0):
+        return target, "reference (xi(x0) = y_d(0), ..., z(0) = 0)"
+    xs = ca.SX.sym("x", n)
+    rf = ca.rootfinder("x0", "newton", ca.Function("g", [xs], [xi(xs) - target]), {"error_on_fail": False})
+    x0 = np.array(rf(0.5 * (np.array(system.domain[0]) + np.array(system.domain[1])))).ravel()
+    res = float(np.max(np.abs(np.array(xi(x0)).ravel() - target)))
+    if not np.isfinite(res) or res > 1e-9:
+        raise DesignError(f"scenario {scenario.name}: no x0 with xi(x0) = reference at t = 0 (residual {res:.3g}); give x0")
+    return x0, "reference (xi(x0) = y_d(0), ..., z(0) = 0)"
+
+
+def _true_delta_b(result, scenario, x, t, dtrue) -> Tuple[ca.SX, str]:
+    m = result.system.m
+    where = f"scenario {scenario.name}"
+    if scenario.delta_b is not None:
+        return _call(scenario.delta_b, (x, t), m, f"{where}: delta_b(x, t)"), "delta_b(x, t) of the scenario"
+    c = result.controller
+    unc = result.spec.uncertainty
+    if c.case == "nominal":
+        return ca.SX.zeros(m, 1), "none (nominal design, Delta b = 0)"
+    D = c.delta_matrix(dtrue)
+    if c.case == "case1":
+        return D, "Delta b = Delta(t) (eq. case1)"
+    if c.case == "case3":
+        if scenario.eta is None:
+            raise DesignError(f"{where}: Case 3 needs eta(t) (eq. affine) or delta_b")
+        eta = _call(scenario.eta, (t,), m, f"{where}: eta(t)")
+        return ca.mtimes(D, unc.Q + eta), "Delta b = Delta(t) (Q(x) + eta(t)) (eq. affine)"
+    L = unc.L
+    if L.shape != (m, 1):
+        raise DesignError(f"{where}: L is {L.size1()} x {L.size2()}, so Delta b = Delta L is undefined; give delta_b")
+    return ca.mtimes(D, L), "Delta b = Delta L(x) (eq. robot_case2 for L = G)"
+
+
+def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:
+    """The closed loop of ``scenario`` for the design ``result`` (see :class:`ClosedLoop`).
+
+    Raises
+    ------
+    DesignError
+        The scenario does not fit the design (sizes, missing ``delta``, ``eta``
+        or ``x0``, a run-time reference).
+    """
+    system, c = result.system, result.controller
+    n, npar = system.n, c.n_params
+    where = f"scenario {scenario.name}"
+    if result.reference.generator is None:
+        raise DesignError(f"{where}: the design's reference is given at run time; simulation needs Reference.symbolic")
+    x = system.x
+    tau, t0 = ca.SX.sym("tau"), ca.SX.sym("t0")
+    dh = ca.SX.sym("delta_hat", npar)
+    tu = t0 + tau if scenario.time == "global" else tau
+    tsym = ca.SX.sym("t")
+    if npar and scenario.delta is None:
+        raise DesignError(f"{where}: delta (the true parameters, {npar} entries like delta_hat) is required")
+    if scenario.delta is None:
+        dt_expr = ca.SX.zeros(npar, 1)
+    elif callable(scenario.delta):
+        dt_expr = _call(scenario.delta, (tsym,), npar, f"{where}: delta(t)")
+    else:
+        dt_expr = _as_sx(scenario.delta, npar, f"{where}: delta")
+    delta_true = _fn("delta_true", [tsym], [dt_expr], ["t"], ["delta"])
+    dtrue = delta_true(tu)
+    yd = result.reference.generator(tau)
+    u = c.controller(x, yd, dh)
+    db, injection = _true_delta_b(result, scenario, x, tu, dtrue)
+    if scenario.delta_f is not None:
+        df = _call(scenario.delta_f, (x, tu), n, f"{where}: delta_f(x, t)")
+        injection = "Delta f(x, t) of the scenario (state coordinates)"
+    else:
+        A = result.linearization.A(x)
+        sol = ca.solve(A, db) if A.size1() == A.size2() else ca.mtimes(A.T, ca.solve(ca.mtimes(A, A.T), db))
+        df = ca.mtimes(system.g, sol)
+        injection += "; matched: Delta f = g(x) A(x)^+ Delta b"
+    us = ca.SX.sym("u", system.p)
+    plant = _fn("plant", [x, us, tau, t0], [system.f + ca.mtimes(system.g, us) + df], ["x", "u", "tau", "t0"],
+                ["xdot"])
+    xdot = system.f + ca.mtimes(system.g, u) + df
+    args, names = [x, tau, dh, t0], ["x", "tau", "delta_hat", "t0"]
+    rhs = _fn("closed_loop", args, [xdot], names, ["xdot"])
+    jac = _fn("closed_loop_jac", args, [ca.jacobian(xdot, x)], names, ["J"])
+    z = c.error(x, yd)
+    V = c.lyapunov(x, yd)
+    vdot_chain = ca.jtimes(V, x, xdot) + ca.jacobian(V, tau)
+    P, Bt = ca.DM(result.certificate.P), ca.DM(result.certificate.Bt)
+    w = ca.mtimes(Bt.T, ca.mtimes(P, z))
+    idx, off = [], 0
+    for r in result.linearization.relative_degree:
+        idx.append(off)
+        off += r
+    probe = _fn("probe", args,
+                [z, u, w, V, c.vdot(x, yd, dh, db), vdot_chain, c.iss_bound(x, yd, dh, dtrue), dtrue, db,
+                 result.cost_integrand(x, yd), z[idx]],
+                names, ["z", "u", "w", "V", "vdot", "vdot_chain", "bound", "delta", "delta_b", "F", "e"])
+    tl, tau0 = ca.SX.sym("t"), ca.SX.sym("tau0")
+    p = ca.vertcat(dh, t0, tau0)
+    sub = lambda e: ca.substitute(e, tau, tau0 + tl)  # noqa: E731 - integrator time is tau - tau0
+    # J and int |u|^2 ride along as two extra states (one evaluation of u per step, not two)
+    acc = ca.SX.sym("acc", 2)
+    quad = ca.vertcat(result.cost_integrand(x, yd), ca.sumsqr(u))
+    dae = {"x": ca.vertcat(x, acc), "p": p, "t": tl, "ode": sub(ca.vertcat(xdot, quad))}
+    x0, src = _initial_state(result, scenario)
+    exact_sign = type(c.switching).__name__ == "Sign" and c.case in ("state_dependent", "case2", "case3")
+    return ClosedLoop(dae=dae, rhs=rhs, plant=plant, jac=jac, probe=probe, delta_true=delta_true, x0=tuple(float(v) for v in x0),
+                      x0_source=src, t_f=float(result.cost.t_f), n_params=npar, exact_sign=exact_sign,
+                      injection=injection)
+
+
+def spectral_radius(result, cl: ClosedLoop, delta_hat) -> float:
+    """Largest spectral radius of the closed-loop Jacobian at ``x0`` and sampled states of the domain."""
+    lo, up = result.system.domain
+    pts = sample_domain(lo, up, LinearizationOptions(random_points=256, grid_points=81, max_corners=16, seed=7))
+    X = np.hstack([np.array(cl.x0)[:, None], pts])
+    N = X.shape[1]
+    taus = np.linspace(0.0, cl.t_f, 5)[np.arange(N) % 5]
+    Js = np.array(cl.jac.map(N)(X, taus[None, :], np.tile(np.asarray(delta_hat, float)[:, None], (1, N)),
+                                np.zeros((1, N))))
+    n = X.shape[0]
+    rho = 0.0
+    for j in range(N):
+        ev = np.linalg.eigvals(Js[:, j * n:(j + 1) * n])
+        if np.all(np.isfinite(ev)):
+            rho = max(rho, float(np.max(np.abs(ev))))
+    return rho
