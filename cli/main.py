@@ -2,8 +2,9 @@
 
 Exit codes: 0 success; 1 model or design error (the model file, its system,
 the linearization assumptions, the design choices, writing the output);
-2 usage error (bad options, the model path missing or a directory);
-130 interrupted.
+2 usage error (bad options, a model path missing or a directory);
+3 verification failed (``--verify``: a scenario failed a criterion, faulted,
+or the compiled C deviated from the symbolic loop); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import logging
 import os
 import sys
 
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_VERIFY_FAILED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 _DESCRIPTION = """\
 Design an extremum-seeking-based indirect adaptive controller (Benosman and Xia)
@@ -25,25 +26,37 @@ integrand and the reference; print a design summary and write everything,
 with the JSON design record design.json and manifest.json, to OUT (default
 generated/<model name>/), replacing it atomically.
 
+With --verify, also simulate the scenarios the model file declares (closed
+loop in CasADi integrators over the MES learning iterations, and again with
+the compiled C in the loop) and write reports/<model name>/ (report.md,
+report.json, figures).
+
 The model file is Python and runs with your rights. It defines `system`
 (an esiac_sym.System) and optionally `design` (an esiac_sym.Design)."""
 
 _EPILOG = """\
-exit codes: 0 success, 1 model or design error, 2 usage error, 130 interrupted.
-Errors are one line on stderr: 'esiac-design: error: FILE: QUANTITY: REASON'."""
+exit codes: 0 success, 1 model or design error, 2 usage error, 3 verification
+failed, 130 interrupted. Errors are one line on stderr:
+'esiac-design: error: FILE[:LINE]: QUANTITY: REASON'."""
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="esiac-design", description=_DESCRIPTION, epilog=_EPILOG,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("model", help="model file (Python) defining `system` and optionally `design`")
-    p.add_argument("--out", metavar="DIR", help="output folder (default: generated/<model name>)")
+    p.add_argument("model", nargs="+", help="model file(s) (Python) defining `system` and optionally `design`")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: generated/<model name>; one model only)")
     p.add_argument("--real", choices=("double", "float"), default="double",
                    help="scalar type of the generated C code (default double)")
     p.add_argument("--no-codegen", action="store_true", help="write the design record only, no C code")
     p.add_argument("--no-write", action="store_true", help="design and print only; write nothing")
     p.add_argument("--force", action="store_true",
                    help="replace the output folder even if it holds foreign files or another model's output")
+    p.add_argument("--verify", action="store_true",
+                   help="simulate the model's scenarios and write the verification report")
+    p.add_argument("--reports", metavar="DIR",
+                   help="report folder for --verify (default: reports/<model name>; one model only)")
+    p.add_argument("--no-sil", action="store_true", help="--verify without the compiled C in the loop")
+    p.add_argument("--iterations", type=int, metavar="N", help="--verify: override every scenario's iteration count")
     p.add_argument("--json", action="store_true", help="print the design record (JSON) instead of the summary")
     p.add_argument("--allow-internal-dynamics", action="store_true",
                    help="accept sum(r_i) < n (internal dynamics): reported, their stability not checked")
@@ -68,47 +81,82 @@ def _fail(msg: str, code: int) -> int:
     return code
 
 
-def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="esiac-design: %(message)s", stream=sys.stderr)
-    if not os.path.exists(args.model):
-        return _fail(f"{args.model}: model file does not exist", EXIT_USAGE)
-    if os.path.isdir(args.model):
-        return _fail(f"{args.model}: is a directory, not a model file", EXIT_USAGE)
-    try:
-        from esiac_sym import EsiacError
-        from esiac_sym.artifacts import dumps_json
-        from esiac_sym.runner import run_model_file
+def _usage(parser: argparse.ArgumentParser, args) -> None:
+    if len(args.model) > 1 and (args.out or args.reports):
+        parser.error("--out and --reports take one model file")
+    if args.iterations is not None and args.iterations < 1:
+        parser.error("--iterations must be a positive integer")
+    if args.no_write and args.verify:
+        parser.error("--verify writes the report; it cannot be combined with --no-write")
+    for path in args.model:
+        if not os.path.exists(path):
+            raise SystemExit(_fail(f"{path}: model file does not exist", EXIT_USAGE))
+        if os.path.isdir(path):
+            raise SystemExit(_fail(f"{path}: is a directory, not a model file", EXIT_USAGE))
 
-        run = run_model_file(args.model, out=args.out, write=not args.no_write,
+
+def _run_one(path: str, args) -> int:
+    from esiac_sym import EsiacError
+    from esiac_sym.artifacts import dumps_json
+    from esiac_sym.runner import run_model_file
+
+    try:
+        run = run_model_file(path, out=args.out, write=not args.no_write,
                              allow_internal_dynamics=args.allow_internal_dynamics, force=args.force,
-                             real=args.real, codegen=not args.no_codegen)
+                             real=args.real, codegen=not args.no_codegen, verify=args.verify,
+                             reports=args.reports, sil=not args.no_sil, iterations=args.iterations)
     except KeyboardInterrupt:
         if args.debug:
             raise
-        return _fail("interrupted; previous output left as it was", EXIT_INTERRUPTED)
+        return _fail(f"{path}: interrupted; previous output left as it was", EXIT_INTERRUPTED)
     except EsiacError as exc:
         if args.debug:
             raise
         msg = str(exc)
-        if not msg.startswith(args.model):
-            msg = f"{args.model}: {msg}"
-        return _fail(msg, EXIT_ERROR)
+        return _fail(msg if msg.startswith(path) else f"{path}: {msg}", EXIT_ERROR)
     except Exception as exc:  # noqa: BLE001 - an unexpected failure still gets one line
         if args.debug:
             raise
-        return _fail(f"{args.model}: internal error {type(exc).__name__}: {exc} (rerun with --debug)", EXIT_ERROR)
+        return _fail(f"{path}: internal error {type(exc).__name__}: {exc} (rerun with --debug)", EXIT_ERROR)
     if args.json:
-        record = run.result.to_dict()
-        sys.stdout.write(dumps_json(record))
+        sys.stdout.write(dumps_json(run.result.to_dict()))
     else:
         print(run.result.summary())
         if run.output_dir:
             what = "design record" if args.no_codegen else "design record, C code and build files"
             shown = os.path.relpath(run.output_dir)
             print(f"wrote {run.output_dir if shown.startswith('..') else shown}/ ({what})")
+    vr = run.verification
+    if vr is not None:
+        stream = sys.stderr if args.json else sys.stdout
+        print(vr.summary_table, file=stream)
+        if vr.claims_table:
+            print(vr.claims_table, file=stream)
+        print(f"report: {os.path.join(vr.out_dir, 'report.md')}", file=stream)
+        if not vr.passed:
+            print(f"esiac-design: {path}: verification FAILED (see {vr.out_dir}/report.md)", file=sys.stderr)
+            return EXIT_VERIFY_FAILED
     return EXIT_OK
+
+
+def main(argv=None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="esiac-design: %(message)s", stream=sys.stderr)
+    try:
+        _usage(parser, args)
+    except SystemExit as exc:
+        return int(exc.code)
+    worst = EXIT_OK
+    for i, path in enumerate(args.model):
+        if i:
+            print()
+        code = _run_one(path, args)
+        if code == EXIT_INTERRUPTED:
+            return code
+        worst = max(worst, code) if code != EXIT_OK else worst
+    return worst
 
 
 if __name__ == "__main__":  # pragma: no cover

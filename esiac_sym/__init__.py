@@ -19,6 +19,10 @@ from .robust import BoundaryLayer, Case1, Case2, Case3, Controller, Sign, StateD
 from .mes import ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, MESModel, build_mes
 from .cost import CostModel, CustomCost, QuadraticCost, build_cost
 from .design import Design, DesignResult, design
+from .scenario import (Claim, CostBelow, CostBounded, CostDecrease, EstimateError, InitialCost, IntegratorSpec,
+                       ISSMargin, Scenario, TrackingErrorBelow)
+from .simulate import SimulationResult, simulate
+from .verify import VerificationResult, verify_design
 from . import library
 
 __all__ = [
@@ -33,5 +37,7 @@ __all__ = [
     "ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "MESModel", "build_mes",
     "QuadraticCost", "CustomCost", "CostModel", "build_cost",
     "Design", "DesignResult", "design",
+    "Scenario", "IntegratorSpec", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease", "CostBounded",
+    "EstimateError", "TrackingErrorBelow", "simulate", "SimulationResult", "verify_design", "VerificationResult",
     "library",
 ]

@@ -23,7 +23,7 @@ import numpy as np
 
 from .artifacts import dumps_json, write_folder
 
-__all__ = ["summary_table", "report_record", "timing_record", "report_markdown", "write_figures", "write_report"]
+__all__ = ["claims_table", "summary_table", "report_record", "timing_record", "report_markdown", "write_figures", "write_report"]
 
 _log = logging.getLogger(__name__)
 
@@ -77,6 +77,18 @@ def summary_table(vr) -> str:
             if c.passed is False:
                 out.append(f"  {rep.name}: failed: {c.name}: {c.measured} (expected {c.expected})")
     return "\n".join(out)
+
+
+def claims_table(vr) -> str:
+    """The "paper claims vs. measured" table as plain text (claim, scenario, measured, reproduced)."""
+    rows = [[r[0], r[2], r[3], r[5]] for r in _claims_rows(vr)]
+    if not rows:
+        return ""
+    head = ["claim (paper)", "scenario", "measured", "reproduced"]
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
+    line = lambda vals: "  ".join(v.ljust(w) for v, w in zip(vals, widths)).rstrip()  # noqa: E731
+    return "\n".join([f"paper claims vs. measured ({vr.model}; reasons in report.md)", line(head),
+                      line(["-" * w for w in widths])] + [line(r) for r in rows])
 
 
 def _scenario_record(rep) -> dict:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import os
 from dataclasses import dataclass
-from typing import Optional
+from typing import Any, Optional
 
 from .artifacts import dumps_json, write_folder
 from .design import DesignResult, design
@@ -18,10 +18,11 @@ _log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class RunResult:
-    """What :func:`run_model_file` did."""
+    """What :func:`run_model_file` did (``verification`` is None unless asked for)."""
 
     result: DesignResult
     output_dir: Optional[str]
+    verification: Any = None
 
 
 def default_output_dir(name: str) -> str:
@@ -45,7 +46,9 @@ def output_files(result: DesignResult, model_file: str, real: str = "double", co
 
 def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
                    allow_internal_dynamics: Optional[bool] = None, force: bool = False,
-                   real: str = "double", codegen: bool = True) -> RunResult:
+                   real: str = "double", codegen: bool = True, verify: bool = False,
+                   reports: Optional[str] = None, sil: bool = True, iterations: Optional[int] = None,
+                   progress: Optional[bool] = None) -> RunResult:
     """Load ``path``, design, generate the C code and write the folder ``out``.
 
     ``out`` defaults to ``generated/<name>``; it receives ``design.json`` (the
@@ -54,6 +57,11 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     in ``real`` precision). The folder is replaced atomically; on any error
     nothing is written. A folder that holds foreign files or another model's
     output is not replaced unless ``force``.
+
+    With ``verify``, the design's scenarios are simulated and reported into
+    ``reports`` (default ``reports/<name>``) by :func:`esiac_sym.verify_design`,
+    with the compiled C in the loop when ``sil`` (built from the folder just
+    written when there is one); ``iterations`` overrides every scenario's count.
     """
     mf = load_model_file(path)
     spec = mf.design
@@ -70,4 +78,15 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
         target = out or default_output_dir(mf.system.name)
         target = write_folder(target, files, model=mf.system.name, force=force)
         _log.info("wrote %s", target)
-    return RunResult(result=result, output_dir=target)
+    verification = None
+    if verify:
+        from .verify import verify_design
+
+        if not result.spec.scenarios:
+            from .errors import DesignError
+
+            raise DesignError("--verify: the design declares no scenarios (Design(scenarios=[...]))")
+        sil_arg = (target if (target and codegen and real == "double") else "auto") if sil else None
+        verification = verify_design(result, out_dir=reports or os.path.join("reports", mf.system.name),
+                                     sil=sil_arg, iterations=iterations, progress=progress)
+    return RunResult(result=result, output_dir=target, verification=verification)

@@ -225,6 +225,13 @@ class VerificationResult:
 
         return summary_table(self)
 
+    @property
+    def claims_table(self) -> str:
+        """The "paper claims vs. measured" table as text ("" without claims)."""
+        from .report import claims_table
+
+        return claims_table(self)
+
     def to_dict(self) -> dict:
         from .report import report_record
 

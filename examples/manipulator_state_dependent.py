@@ -8,7 +8,6 @@ L = G; MES: eq. esa with Table 2; cost eq. cost with Q1 = Q2 = 5; gains K = 1.
 import casadi as ca
 
 import esiac_sym as es
-from esiac_sym import scenario as sc  # verification scenarios (es.Scenario, ... once exported)
 
 arm = es.library.two_link_manipulator(name="manipulator_state_dependent")
 system = arm.system
@@ -21,20 +20,20 @@ q_d = 1 / (1 + ca.exp(-t))  # Sec. 5: q_id(t) = 1 / (1 + exp(-t)), i = 1, 2
 # "at_rest" shows the other common choice. Claims are Sec. 5.2's, checked literally; the neighbourhood of
 # (-1, -3) is taken as 20 % of |Delta| = 3.16, i.e. 0.63.
 CLAIMS = [
-    sc.Claim("J starts at an initial value around 6", sc.InitialCost(6.0, rtol=0.25), source="Sec. 5.2, Fig. 2"),
-    sc.Claim("J decreases below 0.5 within 100 iterations", sc.CostBelow(0.5, within=100), source="Sec. 5.2, Fig. 2"),
-    sc.Claim("the estimates converge to a neighbourhood of the true (-1, -3)", sc.EstimateError(0.63, window=10),
+    es.Claim("J starts at an initial value around 6", es.InitialCost(6.0, rtol=0.25), source="Sec. 5.2, Fig. 2"),
+    es.Claim("J decreases below 0.5 within 100 iterations", es.CostBelow(0.5, within=100), source="Sec. 5.2, Fig. 2"),
+    es.Claim("the estimates converge to a neighbourhood of the true (-1, -3)", es.EstimateError(0.63, window=10),
              source="Sec. 5.2, Fig. 3"),
 ]
-CRITERIA = [sc.ISSMargin(), sc.CostBounded(1.5), sc.CostDecrease(1.0, window=10)]
+CRITERIA = [es.ISSMargin(), es.CostBounded(1.5), es.CostDecrease(1.0, window=10)]
 SCENARIOS = [
-    sc.Scenario("paper", delta=(-1.0, -3.0), x0="reference", iterations=100, criteria=CRITERIA, claims=CLAIMS,
+    es.Scenario("paper", delta=(-1.0, -3.0), x0="reference", iterations=100, criteria=CRITERIA, claims=CLAIMS,
                 description="Table 2 and eq. robot_case2 as stated, the exact sign of eq. case2 (integrated with "
                             "fixed-step RK4 below the stability limit of the |G|^2 gain); x0 on the reference."),
-    sc.Scenario("at_rest", kind="sensitivity", delta=(-1.0, -3.0), x0=(0.0, 0.0, 0.0, 0.0), iterations=100,
+    es.Scenario("at_rest", kind="sensitivity", delta=(-1.0, -3.0), x0=(0.0, 0.0, 0.0, 0.0), iterations=100,
                 criteria=CRITERIA, claims=CLAIMS,
                 description="As `paper` but every cycle starts at rest at q = 0 (the paper does not state x0)."),
-    sc.Scenario("boundary_layer", kind="improvement", delta=(-1.0, -3.0), x0="reference", iterations=100,
+    es.Scenario("boundary_layer", kind="improvement", delta=(-1.0, -3.0), x0="reference", iterations=100,
                 variant={"switching": es.BoundaryLayer(1e-3)}, criteria=CRITERIA,
                 description="Not the paper's law: sign replaced by tanh(s / 1e-3) (no chattering, smooth, so the "
                             "adaptive BDF integrates it); the ISS bound gains the layer's term."),

@@ -9,7 +9,6 @@ cost eq. cost with Q1 = Q2 = 0.325; gains K = 1.
 import casadi as ca
 
 import esiac_sym as es
-from esiac_sym import scenario as sc  # verification scenarios (es.Scenario, ... once exported)
 
 arm = es.library.two_link_manipulator(name="manipulator_time_varying")
 system = arm.system
@@ -23,25 +22,25 @@ q_d = 1 / (1 + ca.exp(-t))  # Sec. 5: q_id(t) = 1 / (1 + exp(-t)), i = 1, 2
 # neighbourhood of "track Delta(t)" is taken as 20 % of |Delta(0)| = 1.33, i.e. 0.27.
 DELTA_T = lambda t: ca.vertcat(1 - 0.14 * ca.sin(0.01 * t), 1 - 0.12 * ca.cos(0.01 * t))  # noqa: E731
 CLAIMS = [
-    sc.Claim("J starts at an initial value around 7", sc.InitialCost(7.0, rtol=0.25), source="Sec. 5.4, Figs. 6-7"),
-    sc.Claim("J decreases below 1 within 20 iterations", sc.CostBelow(1.0, within=20), source="Sec. 5.4, Fig. 7"),
-    sc.Claim("the estimates converge to a neighbourhood of the true Delta(t) within 100 iterations",
-             sc.EstimateError(0.27, window=10), source="Sec. 5.4, Fig. 8"),
+    es.Claim("J starts at an initial value around 7", es.InitialCost(7.0, rtol=0.25), source="Sec. 5.4, Figs. 6-7"),
+    es.Claim("J decreases below 1 within 20 iterations", es.CostBelow(1.0, within=20), source="Sec. 5.4, Fig. 7"),
+    es.Claim("the estimates converge to a neighbourhood of the true Delta(t) within 100 iterations",
+             es.EstimateError(0.27, window=10), source="Sec. 5.4, Fig. 8"),
 ]
-CRITERIA = [sc.ISSMargin(), sc.CostBounded(1.5), sc.CostDecrease(1.0, window=10)]
+CRITERIA = [es.ISSMargin(), es.CostBounded(1.5), es.CostDecrease(1.0, window=10)]
 SCENARIOS = [
-    sc.Scenario("paper", delta=DELTA_T, x0="reference", iterations=100, criteria=CRITERIA, claims=CLAIMS,
+    es.Scenario("paper", delta=DELTA_T, x0="reference", iterations=100, criteria=CRITERIA, claims=CLAIMS,
                 # Case 1 loop is smooth and not stiff (closed-loop Jacobian spectral radius 1.2 1/s): fixed-step
                 # RK4 at 0.01 s is accurate (step-halving probe in the report) and fast
-                integrator=sc.IntegratorSpec(method="rk4", step=0.01),
+                integrator=es.IntegratorSpec(method="rk4", step=0.01),
                 description="Table 3 and eq. time-varying as stated; x0 on the reference (z(0) = 0)."),
-    sc.Scenario("at_rest", kind="sensitivity", delta=DELTA_T, x0=(0.0, 0.0, 0.0, 0.0), iterations=100,
+    es.Scenario("at_rest", kind="sensitivity", delta=DELTA_T, x0=(0.0, 0.0, 0.0, 0.0), iterations=100,
                 criteria=CRITERIA, claims=CLAIMS,
                 description="As `paper` but every cycle starts at rest at q = 0 (the paper does not state x0)."),
-    sc.Scenario("cost_x10", kind="sensitivity", delta=DELTA_T, x0="reference", iterations=100,
+    es.Scenario("cost_x10", kind="sensitivity", delta=DELTA_T, x0="reference", iterations=100,
                 variant={"cost": es.QuadraticCost(weights=(3.25, 3.25))}, claims=CLAIMS,
-                criteria=[sc.ISSMargin(), sc.CostDecrease(5.0, window=10)],
-                integrator=sc.IntegratorSpec(method="rk4", step=0.01),
+                criteria=[es.ISSMargin(), es.CostDecrease(5.0, window=10)],
+                integrator=es.IntegratorSpec(method="rk4", step=0.01),
                 description="Hypothesis, not the paper's Table 3: Q1 = Q2 = 3.25 (ten times Table 3). With Table 3, "
                             "J_0 is about 0.66, ten times below the reported 'around 7'; this run tests whether the "
                             "reported curves correspond to a tenfold cost."),
