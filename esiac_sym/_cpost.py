@@ -13,7 +13,13 @@ rejects; each is fixed here by a small, checked text transformation:
   :func:`silence_unused_parameters` adds ``(void)name;`` before the last
   ``return`` of the function (after all declarations, valid C89 and C99);
 * a call to a function that C99 lacks (CasADi prints ``erfinv(x)`` verbatim)
-  would only fail at the user's compiler: :func:`check_calls` raises first.
+  would only fail at the user's compiler: :func:`check_calls` raises first;
+* ``sin(a)`` and ``cos(a)`` of one angle end up far apart (CasADi orders the
+  code depth first from the outputs), often across the branches of its
+  ``arg[i] ? arg[i][j] : 0`` reads, and gcc merges the pair into one ``sincos``
+  call only within a basic block: :func:`pair_sincos` moves the second of each
+  pair next to the first (code generated without register reuse, so the move
+  is a plain reordering of single assignments).
 
 Every transformation works on code only: comments and string literals pass
 through untouched.
@@ -28,7 +34,8 @@ import numpy as np
 
 from .errors import CodegenError
 
-__all__ = ["C99_MATH", "split_code", "to_single", "silence_unused_parameters", "check_calls", "make_static"]
+__all__ = ["C99_MATH", "split_code", "to_single", "silence_unused_parameters", "check_calls", "make_static",
+           "pair_sincos"]
 
 #: C99 <math.h> functions on double; each has a float variant with suffix ``f``.
 C99_MATH = frozenset(
@@ -180,3 +187,54 @@ def make_static(src: str, names: Iterable[str]) -> str:
         src = re.sub(rf"^(?!static )((?:const )?(?:casadi_real|casadi_int|int|void)\*? ?\*?\s*{re.escape(name)}\()",
                      r"static \1", src, flags=re.M)
     return src
+
+
+_TRIG_LINE = re.compile(r"^  (a\d+)=(sin|cos)\((a\d+)\);$")
+_BODY = re.compile(r"^static int casadi_f\d+\([^)]*\) \{\n(.*?)^\}\n", re.M | re.S)
+
+
+def _pair_body(body: str) -> str:
+    lines = body.split("\n")
+    assigned: dict = {}
+    for line in lines:
+        m = re.match(r"^  (a\d+)=", line)
+        if m:
+            assigned[m.group(1)] = assigned.get(m.group(1), 0) + 1
+    first: dict = {}  # operand -> (index of its first sin/cos line, function)
+    moves = []
+    for i, line in enumerate(lines):
+        m = _TRIG_LINE.match(line)
+        if not m:
+            continue
+        target, fn, operand = m.groups()
+        if assigned.get(target) != 1 or assigned.get(operand) != 1:
+            continue  # not single assignment: leave the order alone
+        if operand not in first:
+            first[operand] = (i, fn)
+        elif first[operand][1] != fn and first[operand][0] is not None:
+            moves.append((first[operand][0], i))
+            first[operand] = (None, fn)
+    if not moves:
+        return body
+    targets = {j: i for i, j in moves}
+    after: dict = {}
+    for i, j in moves:
+        after.setdefault(i, []).append(lines[j])
+    out = []
+    for k, line in enumerate(lines):
+        if k in targets:
+            continue
+        out.append(line)
+        out.extend(after.get(k, ()))
+    return "\n".join(out)
+
+
+def pair_sincos(src: str) -> str:
+    """Move each ``aJ=cos(aI);`` next to the ``aK=sin(aI);`` of the same angle (or the reverse).
+
+    Only in function bodies where the registers involved are assigned once (the
+    code of a function generated with ``live_variables=False``); the move is
+    then a reordering of independent single assignments, so values are
+    unchanged. Returns ``src`` with the pairs adjacent.
+    """
+    return _BODY.sub(lambda m: m.group(0).replace(m.group(1), _pair_body(m.group(1)), 1), src)

@@ -10,7 +10,7 @@ joint and forms the sums by the angle-sum formulas
     sin(a + b) = sin a cos b + cos a sin b,    cos(a + b) = cos a cos b - sin a sin b.
 
 :func:`simplify_trig` does that rewrite on the expression graph, then merges
-common subexpressions (:func:`casadi.cse`):
+common subexpressions of all outputs together (:func:`casadi.cse`):
 
 * every ``sin``/``cos`` whose argument is ``+-x_i +- x_j +- ...`` (two or more
   distinct input entries, coefficients exactly +-1, no constant) is rebuilt
@@ -114,7 +114,7 @@ def trig_angles(f: ca.Function) -> int:
     gcc merges ``sin(a)`` and ``cos(a)`` of one argument into one ``sincos``
     call at ``-O2``, so this counts what the generated code pays for.
     """
-    g = ca.Function("g", f.sx_in(), [ca.cse(o) for o in f.call(f.sx_in())])
+    g = ca.Function("g", f.sx_in(), list(ca.cse(list(f.call(f.sx_in())))))
     _, n_orig, _ = _walk(g, g.sx_in(), rewrite=False)
     return n_orig
 
@@ -144,7 +144,7 @@ def simplify_trig(f: ca.Function) -> ca.Function:
     ins = f.sx_in()
     rebuilt = _rebuild(f, ins)
     outs = f.call(ins) if rebuilt is None else rebuilt
-    outs = [ca.cse(o) for o in outs]
+    outs = list(ca.cse(list(outs)))  # jointly: outputs share subexpressions too
     return ca.Function(f.name(), ins, outs, list(f.name_in()), list(f.name_out()))
 
 

@@ -231,7 +231,8 @@ def _check_real(real: str) -> str:
 _SZ = re.compile(r"^#define (\w+)_SZ_(ARG|RES|IW|W) (\d+)$", re.M)
 
 
-def generate_source(name: str, functions, real: str = "double") -> Tuple[str, Dict[str, Dict[str, int]], str]:
+def generate_source(name: str, functions, real: str = "double",
+                    pair_trig: bool = False) -> Tuple[str, Dict[str, Dict[str, int]], str]:
     """Run CasADi's code generator on ``functions`` and post-process the C file.
 
     Parameters
@@ -241,6 +242,11 @@ def generate_source(name: str, functions, real: str = "double") -> Tuple[str, Di
     functions : sequence of casadi.Function
         SX functions already named ``<name>_<role>``.
     real : {"double", "float"}
+    pair_trig : bool
+        Generate without register reuse (``live_variables=False``) and put
+        ``sin`` and ``cos`` of each angle next to each other
+        (:func:`esiac_sym._cpost.pair_sincos`), so that the C compiler merges
+        them into one ``sincos``.
 
     Returns
     -------
@@ -265,6 +271,9 @@ def generate_source(name: str, functions, real: str = "double") -> Tuple[str, Di
         try:
             cg = ca.CodeGenerator(f"{name}.c", opts)
             for f in functions:
+                if pair_trig:
+                    f = ca.Function(f.name(), f.sx_in(), f.call(f.sx_in()), f.name_in(), f.name_out(),
+                                    {"live_variables": False})
                 cg.add(f)
             cg.generate(tmp + os.sep)
         except RuntimeError as exc:
@@ -294,6 +303,8 @@ def generate_source(name: str, functions, real: str = "double") -> Tuple[str, Di
     helpers = re.findall(r"^#define (casadi_\w+) CASADI_PREFIX\(", src, re.M)
     src = _cpost.make_static(src, helpers)
     src = _cpost.silence_unused_parameters(src)
+    if pair_trig:
+        src = _cpost.pair_sincos(src)
     if real == "float":
         src = _cpost.to_single(src)
     _cpost.check_calls(src, ("casadi_", f"{name}_"))
@@ -358,8 +369,10 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
     _check_real(real)
     name = result.system.name
     funcs = c_functions(result, optimize)
-    src, work, decls = generate_source(name, [g.function for g in funcs], real)
-    regs = _registers(src)
+    src, work, decls = generate_source(name, [g.function for g in funcs], real, pair_trig=optimize)
+    # scalar locals a function needs with register reuse (CasADi's live variables): its stack estimate; the
+    # code itself may be generated without reuse (pair_trig), which the C compiler's allocation undoes
+    regs = {i: int(g.function.sz_w()) for i, g in enumerate(funcs)} if optimize else _registers(src)
     src += _cfiles.wrappers(name, funcs)
     ctx = _cfiles.Context(name=name, real=real, funcs=funcs, work=work, registers=regs,
                           tool_version=__version__, casadi_version=ca.__version__, result=result,

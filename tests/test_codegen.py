@@ -195,6 +195,34 @@ def test_angle_sums_are_simplified(designs):
     assert _trig.trig_angles(plain) == _trig.trig_angles(res.controller.controller)
 
 
+@pytest.mark.parametrize("real", codegen.REALS)
+def test_sin_and_cos_of_one_angle_are_adjacent(folders, real):
+    """So that gcc merges them into one sincos call (a basic block apart it does not)."""
+    for name in MODELS:
+        src = open(os.path.join(folders[name, real], f"{name}.c"), encoding="utf-8").read()
+        pairs = 0
+        for body in re.findall(r"^static int casadi_f\d+\([^)]*\) \{\n(.*?)^\}", src, re.M | re.S):
+            lines = body.splitlines()
+            where = {}
+            for i, line in enumerate(lines):
+                m = re.match(r"^  a\d+=(sin|cos)f?\((a\d+)\);$", line)
+                if m:
+                    where.setdefault(m.group(2), []).append((i, m.group(1)))
+            for operand, uses in where.items():
+                if {fn for _, fn in uses} == {"sin", "cos"}:
+                    assert len(uses) == 2 and uses[1][0] == uses[0][0] + 1, (name, operand, uses)
+                    pairs += 1
+        assert pairs >= 2, name
+
+
+def test_pair_sincos_moves_only_single_assignments():
+    ssa = "static int casadi_f0(void) {\n  a0=x;\n  a1=cos(a0);\n  a2=a1*a1;\n  a3=sin(a0);\n  return 0;\n}\n"
+    assert _cpost.pair_sincos(ssa) == ("static int casadi_f0(void) {\n  a0=x;\n  a1=cos(a0);\n  a3=sin(a0);\n"
+                                       "  a2=a1*a1;\n  return 0;\n}\n")
+    reused = ssa.replace("a3=sin(a0)", "a2=sin(a0)")  # a2 assigned twice: moving would change a2*a1's operand
+    assert _cpost.pair_sincos(reused) == reused
+
+
 def test_float_tolerance_is_not_vacuous(designs, libraries):
     """Scaled as in the float test, a 1e-4 relative perturbation of the result must fail it."""
     res, lib = designs["manipulator_time_varying"], libraries("manipulator_time_varying", "float", COMPILERS[0])
