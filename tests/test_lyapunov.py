@@ -42,3 +42,21 @@ def test_certificate_against_scipy(rd, spec):
         row += r
     assert np.count_nonzero(c.At) == np.count_nonzero(scipy.linalg.block_diag(*[
         c.At[sum(rd[:i]):sum(rd[:i + 1]), sum(rd[:i]):sum(rd[:i + 1])] for i in range(len(rd))]))
+
+
+def test_control_lyap_without_package_import_equals_control_lyap():
+    """The light loader runs python-control's own mateqn.lyap: same P as `import control; control.lyap`."""
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from esiac_sym.lyapunov import control_lyap\n"
+            "A = np.array([[0., 1, 0], [0, 0, 1], [-6, -11, -6]])\n"
+            "P = control_lyap(A.T, np.eye(3))\n"
+            "assert 'control' not in sys.modules, 'control/__init__ was imported'\n"
+            "import control\n"
+            "Q = control.lyap(A.T, np.eye(3))\n"
+            "assert np.array_equal(P, Q), (P, Q)\n"
+            "print('ok')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
