@@ -25,7 +25,7 @@ Continuous MES (eqs. ``mes``, ``esa_gen``) are read as sampled data: the
 estimate of cycle k is their output at ``k t_f``, and their state is integrated
 over the cycle with ``J`` of the previous cycle held.
 
-A fault (integrator failure, non-finite or diverging state, wall time) ends the
+A fault (integrator failure, divergence, a NaN or Inf in the state or in the cost, wall time) ends the
 scenario: :class:`SimulationResult` keeps the completed iterations and a
 :class:`Fault` with the iteration, the time and a hint.
 """
@@ -257,41 +257,80 @@ class Simulator:
             self._buf.set_res(0, memoryview(self._res_xf))
         self._arg_p[:self.cl.n_params] = np.asarray(delta_hat, dtype=float).ravel()
         self._arg_p[self.cl.n_params] = k * self.cl.t_f
+        self._res_xf.fill(np.nan)  # a failed evaluation may leave the buffer as it was: never read old results
         try:
             self._eval()
         except RuntimeError as exc:
             raise SimulationError(_short(exc)) from None
+        status = self._buf.ret()
+        if status != 0:  # e.g. CasADi's NaN/Inf check of the fixed-step integrators returns 1 without raising
+            raise SimulationError(f"integrator stopped (status {status}): NaN or Inf detected in the closed loop")
         n = self._x0aug.size - 2
         Xa = self._res_xf.reshape(self.tau.size, n + 2).T
         X, q = Xa[:n].copy(), Xa[n:, -1].copy()
-        if not np.all(np.isfinite(X)) or not np.all(np.isfinite(q)):
-            raise SimulationError("non-finite state or cost")
+        if not np.all(np.isfinite(X)):
+            raise SimulationError("non-finite state")
+        if not np.all(np.isfinite(q)):
+            raise SimulationError(f"non-finite cost J = {q[0]:g} (the state stays finite)" if not np.isfinite(q[0])
+                                  else "non-finite control effort int |u|^2 (the state stays finite)")
         if np.max(np.abs(X)) > DIVERGENCE:
             raise SimulationError(f"diverged: |x| reached {np.max(np.abs(X)):.3g}")
         return X, float(q[0]), float(q[1])
 
-    def _locate(self, k: int, delta_hat) -> Tuple[Optional[float], str]:
-        """Walk the failing cycle one sample interval at a time: where it fails and the state there."""
+    def _locate(self, k: int, delta_hat) -> Tuple[Optional[float], str, str]:
+        """Walk the failing cycle one sample interval at a time: ``(tau, detail, what)``.
+
+        ``tau`` is the start of the sample interval where it fails; ``what`` is ``"state"`` or ``"cost"``
+        (a NaN or Inf there), ``"divergence"`` (``|x|`` past ``DIVERGENCE``), ``"integrator"`` (the
+        integrator stopped on finite values) or ``""`` (not reproduced within 30 s).
+        """
         if self._localizer is None:
             opts, plugin = self._options(self.info.method, self.info.step, self.tau[1] - self.tau[0])
             self._localizer = ca.integrator("probe", plugin, self._dae(), 0.0, self.tau[1] - self.tau[0], opts)
+        n = self._x0aug.size - 2
         x = self._x0aug.copy()
         deadline = time.perf_counter() + 30.0
         for j in range(self.tau.size - 1):
             p = np.concatenate([np.asarray(delta_hat, float).ravel(), [k * self.cl.t_f, self.tau[j]]])
+            good = f"last good state x = {np.array2string(x[:n], precision=4)}, J so far {x[n]:.4g}"
             try:
                 x = np.array(self._localizer(x0=x, p=p)["xf"]).ravel()
             except RuntimeError:
-                return float(self.tau[j]), f"last good state x = {np.array2string(x, precision=4)}"
-            if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > DIVERGENCE:
-                return float(self.tau[j]), f"|x| grows past {DIVERGENCE:g}"
+                return float(self.tau[j]), good, self._nonfinite_rhs(x, p)
+            if not np.all(np.isfinite(x[:n])):
+                return float(self.tau[j]), good, "state"
+            if not np.all(np.isfinite(x[n:])):
+                return float(self.tau[j]), good, "cost"
+            if np.max(np.abs(x[:n])) > DIVERGENCE:
+                return float(self.tau[j]), f"|x| grows past {DIVERGENCE:g}", "divergence"
             if time.perf_counter() > deadline:
-                return None, ""
-        return None, ""
+                return None, "", ""
+        return None, "", ""
 
-    def _hint(self, msg: str) -> str:
+    def _nonfinite_rhs(self, x, p) -> str:
+        """At the last good state: is the state derivative or the cost integrand already NaN/Inf?"""
+        dae = self._dae()
+        if not isinstance(dae, dict):
+            return "integrator"
+        f = ca.Function("rhs", [dae["x"], dae["p"], dae["t"]], [dae["ode"]])
+        v = np.array(f(x, p, 0.0)).ravel()
+        n = self._x0aug.size - 2
+        if not np.all(np.isfinite(v[:n])):
+            return "state"
+        if not np.all(np.isfinite(v[n:])):
+            return "cost"
+        return "integrator"
+
+    def _hint(self, msg: str, kind: str = "") -> str:
         growing = "the closed loop diverges: check x0, the true uncertainty against the design's bound (eq. upb) " \
                   "and the gains"
+        if kind == "non-finite cost":
+            return ("the cost integrand F(z) overflowed while the state stayed finite: check the cost (a CustomCost "
+                    "that grows too fast, e.g. exp of |z|^2) and the weights against the tracking errors of x0")
+        if kind == "non-finite state":
+            return ("the closed loop evaluated to NaN or Inf (a division by zero, sqrt or log of a negative "
+                    "number, an overflow): check the model and the scenario's delta, delta_f, delta_b along the "
+                    "trajectory from the last good state, or " + growing)
         if "TOO_MUCH_WORK" in msg or "rootfinder" in msg or "CONV_FAIL" in msg or "ERR_FAIL" in msg:
             if self.cl.exact_sign:
                 return ("the exact sign of eq. case2 chatters (sliding mode) and the adaptive/implicit step "
@@ -364,10 +403,9 @@ class Simulator:
                     X, J, E = self.cycle(k, dh)
                 except SimulationError as exc:
                     msg = str(exc)
-                    tf, extra = self._locate(k, dh)
-                    kind = "divergence" if ("diverg" in msg or "non-finite" in msg or "grows past" in extra) \
-                        else "integrator failure"
-                    fault = Fault(k, tf, kind, msg + (f"; {extra}" if extra else ""), self._hint(msg))
+                    tf, extra, what = self._locate(k, dh)
+                    kind = _fault_kind(msg, what)
+                    fault = Fault(k, tf, kind, msg + (f"; {extra}" if extra else ""), self._hint(msg, kind))
                     _log.warning("scenario %s: %s", self.scenario.name, fault)
                     break
                 Xs.append(X)
@@ -389,6 +427,17 @@ class Simulator:
             delta_hat_next=np.asarray(dh, dtype=float), fault=fault,
             timing=(("build_s", self.build_time), ("run_s", run_time)),
         )
+
+
+def _fault_kind(msg: str, what: str) -> str:
+    """The kind of a fault from the cycle's message and where :meth:`Simulator._locate` found it."""
+    if what == "divergence" or "diverg" in msg:
+        return "divergence"
+    if what == "cost" or msg.startswith("non-finite cost") or msg.startswith("non-finite control effort"):
+        return "non-finite cost"
+    if what == "state" or msg.startswith("non-finite state") or "NaN or Inf detected" in msg:
+        return "non-finite state"
+    return "integrator failure"
 
 
 def _short(exc: Exception) -> str:
