@@ -87,7 +87,10 @@ def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Call
     except OSError as exc:
         raise CodegenError(f"{parent}: cannot create output folder: {exc.strerror}") from None
     base = os.path.basename(target)
-    tmp = tempfile.mkdtemp(prefix=f".{base}.tmp-", dir=parent)
+    try:
+        tmp = tempfile.mkdtemp(prefix=f".{base}.tmp-", dir=parent)
+    except OSError as exc:  # e.g. /proc or a read-only file system, where os.access says yes to root
+        raise CodegenError(f"{parent}: output folder is not writable ({exc.strerror})") from None
     old = None
     try:
         if callable(files):
@@ -106,11 +109,13 @@ def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Call
             os.rename(target, old)
         os.rename(tmp, target)
         tmp = None
-    except OSError as exc:
+    except BaseException as exc:  # OSError, or SIGINT (KeyboardInterrupt) between the two renames
         if old is not None and not os.path.exists(target):
             os.rename(old, target)
             old = None
-        raise CodegenError(f"{target}: writing the output failed: {exc.strerror or exc}") from None
+        if isinstance(exc, OSError):
+            raise CodegenError(f"{target}: writing the output failed: {exc.strerror or exc}") from None
+        raise
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

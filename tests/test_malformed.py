@@ -92,6 +92,14 @@ CASES = [
     # names
     ("name_ident", sysdef(name="'2-link'"), [], 1, r"model name '2-link' is not a valid C identifier"),
     ("name_keyword", sysdef(name="'while'"), [], 1, r"model name 'while' is a C keyword"),
+    ("name_clash", sysdef(name="'m2'"), ["--out", "generated/m"], 1,
+     r"generated/m: output folder holds the output of model 'm', not 'm2'; refusing to replace it"),
+    # output (as root os.access allows everything: /proc refuses to create the temporary folder)
+    ("out_not_writable", sysdef(), ["--out", "/proc/esiac_out"], 1, r"^/proc: output folder is not writable"),
+    ("out_is_file", sysdef(), ["--out", "generated/m/design.json"], 1,
+     r"generated/m/design.json: exists and is not a folder; will not replace it"),
+    ("out_parent_file", sysdef(), ["--out", "generated/m/design.json/out"], 1,
+     r"generated/m/design.json: is a file where a folder of the output path should be"),
     # usage
     ("bad_option", sysdef(), ["--frobnicate"], 2, None),
 ]
@@ -152,3 +160,28 @@ def test_sigint_while_writing_keeps_previous_output(tmp_path):
         assert p.returncode in (0, 1, 130, -signal.SIGINT)
         assert _snapshot(out).keys() == good.keys()
         assert sorted(e for e in os.listdir(out.parent) if e.startswith(".")) == []
+
+
+def test_interrupt_between_the_two_renames_keeps_the_previous_output(tmp_path, monkeypatch):
+    """SIGINT after the old folder is moved aside and before the new one is moved in: the old one comes back."""
+    from esiac_sym import artifacts
+
+    out = tmp_path / "generated" / "m"
+    out.mkdir(parents=True)
+    (out / "design.json").write_text('{"model": "m", "previous": true}\n')
+    before = _snapshot(out)
+    real_rename, calls = os.rename, []
+
+    def rename(src, dst):
+        calls.append((src, dst))
+        if len(calls) == 2:  # the new folder's rename: interrupted
+            raise KeyboardInterrupt
+        real_rename(src, dst)
+
+    monkeypatch.setattr(artifacts.os, "rename", rename)
+    with pytest.raises(KeyboardInterrupt):
+        artifacts.write_folder(str(out), {"design.json": '{"model": "m"}\n', "m.c": "int m;\n"}, model="m")
+    monkeypatch.undo()
+    assert len(calls) == 3 and calls[2] == (calls[0][1], str(out))  # moved back
+    assert _snapshot(out) == before
+    assert sorted(os.listdir(out.parent)) == ["m"]  # no temporary folder left
