@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -61,6 +62,8 @@ RK4_STABILITY = 2.785
 STEP_FRACTION = 0.5
 #: A state beyond this (absolute) is a divergence.
 DIVERGENCE = 1e6
+#: Paths CasADi's JIT may put into its shell command line unquoted.
+_SHELL_SAFE = re.compile(r"[A-Za-z0-9_./+-]+")
 
 
 @dataclass(frozen=True)
@@ -200,6 +203,13 @@ class Simulator:
         I = None
         if jit:
             tmp = tempfile.mkdtemp(prefix="esiac_jit_")
+            if not (_SHELL_SAFE.fullmatch(tmp) and _SHELL_SAFE.fullmatch(cc)):
+                # CasADi's "shell" compiler runs one unquoted command line (system()) with this folder in it
+                _log.warning("JIT skipped: the temporary folder %r has characters a shell would interpret; using "
+                             "the CasADi virtual machine (set TMPDIR to a plain path to compile)", tmp)
+                shutil.rmtree(tmp, ignore_errors=True)
+                jit = False
+        if jit:
             jopts = dict(opts, jit=True, compiler="shell", jit_cleanup=False,
                          jit_options={"flags": ["-O2"], "compiler": cc, "directory": tmp + os.sep, "cleanup": False})
             try:
