@@ -114,7 +114,8 @@ def shell_uses(source: str, filename: str = "<src>") -> list:
             continue
         name = _dotted(node.func)
         where = f"{filename}:{node.lineno}"
-        if name[-2:] in _SHELL_CALLS or (len(name) >= 2 and name[-2] == "os" and name[-1].startswith(("spawn", "exec"))):
+        exec_like = len(name) >= 2 and name[-2] == "os" and name[-1].startswith(("spawn", "exec"))
+        if name[-2:] in _SHELL_CALLS or exec_like:
             found.append(f"{where}: {'.'.join(name)}")
         for kw in node.keywords:
             if kw.arg == "shell" and not (isinstance(kw.value, ast.Constant) and kw.value.value is False):
@@ -127,7 +128,8 @@ def shell_uses(source: str, filename: str = "<src>") -> list:
 
 def test_nothing_runs_a_shell_string():
     assert len(SOURCES) > 20
-    found = [u for path in SOURCES for u in shell_uses(open(path, encoding="utf-8").read(), os.path.relpath(path, ROOT))]
+    found = [u for path in SOURCES
+             for u in shell_uses(open(path, encoding="utf-8").read(), os.path.relpath(path, ROOT))]
     assert found == [], "commands must be argument lists:\n" + "\n".join(found)
     for path in SOURCES:  # and by plain text, in case the tree walk misses a spelling
         text = open(path, encoding="utf-8").read()

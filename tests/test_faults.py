@@ -22,6 +22,8 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
+from esiac_sym.artifacts import dumps_json
+from esiac_sym.report import report_markdown
 from esiac_sym.scenario import IntegratorSpec, Scenario
 from esiac_sym.simulate import Simulator, simulate
 from esiac_sym.verify import verify_design
@@ -30,7 +32,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.join(os.path.dirname(sys.executable), "esiac-design")
 CMD = [BIN] if os.path.exists(BIN) else [sys.executable, "-m", "esiac_cli.main"]
 T_F = 4.0  # the example's cycle
-FAST = IntegratorSpec(method="rk4", step=0.01, jit=False)
+FAST = IntegratorSpec(method="rk4", step=0.01, jit=False, samples=101)  # samples every 0.04 s
 ZERO = ca.vertcat(0, 0, 0, 0)
 
 
@@ -41,7 +43,7 @@ def after(t_on, value):
 
 def stiff_scenario(name="stiff", **kw):  # from t = 8 (iteration 2) a 1e4 rad/s forcing: CVODES runs out of steps
     return Scenario(name, delta=(1.0, 1.0), iterations=4,
-                    integrator=IntegratorSpec(method="cvodes", max_num_steps=50),
+                    integrator=IntegratorSpec(method="cvodes", max_num_steps=50, samples=101),
                     delta_f=after(2 * T_F, lambda x, t: ca.vertcat(0, 0, 1e3 * ca.sin(1e4 * t), 0)), **kw)
 
 
@@ -60,9 +62,8 @@ def good_scenario(name="good", **kw):
 
 
 @pytest.fixture(scope="module")
-def tv():
-    mf = es.load_model_file(os.path.join(ROOT, "examples", "manipulator_time_varying.py"))
-    return es.design(mf.system, mf.design)
+def tv(designs):
+    return designs["time_varying"]  # conftest: examples/manipulator_time_varying.py, designed once per session
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +109,8 @@ def test_nan_in_the_state_is_a_fault_not_a_repeat_of_the_last_cycle(tv, jit):
     run = simulate(tv, nan_scenario(integrator=dataclasses.replace(FAST, jit=jit)), progress=False)
     _check(run.fault, "non-finite state", 2, 2.0, "", "NaN or Inf")
     assert "last good state x = [" in run.fault.message
-    clean = simulate(tv, good_scenario(iterations=2, delta_f=lambda x, t: ZERO), progress=False)  # delta_f = 0 before t = 10
+    # the same loop without the NaN: delta_f = 0 before t = 10
+    clean = simulate(tv, good_scenario(iterations=2, delta_f=lambda x, t: ZERO), progress=False)
     assert run.iterations == 2 and np.array_equal(run.J, clean.J)
 
 
@@ -142,27 +144,28 @@ def test_adaptive_methods_are_bounded_in_steps(tv, method):
     assert dict(sim.info.options)["max_num_steps"] == 123
 
 
-def test_faulted_scenarios_do_not_stop_the_others(tv, tmp_path):
+def test_faulted_scenarios_do_not_stop_the_others(tv):
     """Five scenarios, three faulting: all five are simulated, checked and written to the report."""
     scen = [good_scenario("good_a"), stiff_scenario(), diverging_scenario(), nan_scenario(), good_scenario("good_b")]
-    vr = verify_design(tv, scenarios=scen, out_dir=str(tmp_path / "rep"), iterations=None, probes=True)
+    vr = verify_design(tv, scenarios=scen, write=False, probes=False)  # the CLI test writes, with the probes
     got = {r.name: r for r in vr.scenarios}
     assert list(got) == [s.name for s in scen] and not vr.passed
-    expected = {"stiff": ("integrator failure", 2), "diverging": ("divergence", 2), "nan_state": ("non-finite state", 2)}
+    expected = {"stiff": ("integrator failure", 2), "diverging": ("divergence", 2),
+                "nan_state": ("non-finite state", 2)}
     for name, (kind, k) in expected.items():
         f = got[name].simulation.fault
         assert not got[name].passed and (f.kind, f.iteration) == (kind, k) and f.time is not None and f.hint
     for name in ("good_a", "good_b"):
         assert got[name].simulation.fault is None and got[name].simulation.iterations == 4
         assert all(c.passed is not False for c in got[name].criteria) and got[name].passed
-    record = json.loads((tmp_path / "rep" / "report.json").read_text())
+    record = json.loads(dumps_json(vr.to_dict()))  # what report.json holds
     rows = {s["scenario"]["name"]: s for s in record["scenarios"]}
     for name, (kind, k) in expected.items():
         assert rows[name]["fault"]["kind"] == kind and rows[name]["fault"]["iteration"] == k
         assert rows[name]["iterations_completed"] == k and rows[name]["passed"] is False
         assert rows[name]["fault"]["hint"] and rows[name]["fault"]["time"] is not None
     assert rows["good_b"]["fault"] is None and rows["good_b"]["iterations_completed"] == 4
-    md = (tmp_path / "rep" / "report.md").read_text()
+    md = report_markdown(vr, {r.name: [] for r in vr.scenarios})  # what report.md holds, without figures
     for name, (kind, k) in expected.items():
         assert f"iteration {k} at tau = " in md and kind in md
     for name in expected:
