@@ -318,17 +318,33 @@ class Simulator:
         return None, "", ""
 
     def _nonfinite_rhs(self, x, p) -> str:
-        """At the last good state: is the state derivative or the cost integrand already NaN/Inf?"""
+        """Re-step the failing sample interval by hand (RK4): does the state or the cost become NaN/Inf first?"""
         dae = self._dae()
         if not isinstance(dae, dict):
             return "integrator"
         f = ca.Function("rhs", [dae["x"], dae["p"], dae["t"]], [dae["ode"]])
-        v = np.array(f(x, p, 0.0)).ravel()
         n = self._x0aug.size - 2
-        if not np.all(np.isfinite(v[:n])):
-            return "state"
-        if not np.all(np.isfinite(v[n:])):
-            return "cost"
+        dt = float(self.tau[1] - self.tau[0])
+        steps = int(np.ceil(dt / self.info.step - 1e-9)) if self.info.step else 50
+        h = dt / steps
+
+        def which(v):
+            return "" if np.all(np.isfinite(v)) else ("state" if not np.all(np.isfinite(v[:n])) else "cost")
+
+        t = 0.0
+        with np.errstate(all="ignore"):
+            for _ in range(steps):
+                k1 = np.array(f(x, p, t)).ravel()
+                k2 = np.array(f(x + h / 2 * k1, p, t + h / 2)).ravel()
+                k3 = np.array(f(x + h / 2 * k2, p, t + h / 2)).ravel()
+                k4 = np.array(f(x + h * k3, p, t + h)).ravel()
+                for v in (k1, k2, k3, k4):
+                    if which(v):
+                        return which(v)
+                x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                if which(x):
+                    return which(x)
+                t += h
         return "integrator"
 
     def _hint(self, msg: str, kind: str = "") -> str:
@@ -418,11 +434,22 @@ class Simulator:
                     fault = Fault(k, tf, kind, msg + (f"; {extra}" if extra else ""), self._hint(msg, kind))
                     _log.warning("scenario %s: %s", self.scenario.name, fault)
                     break
+                try:
+                    state_next, nxt = self._mes_next(k, J, state, dh)
+                    if not (np.all(np.isfinite(state_next)) and np.all(np.isfinite(nxt))):
+                        raise SimulationError("non-finite estimator state or estimate")
+                except (RuntimeError, SimulationError) as exc:  # e.g. the continuous MES's CVODES
+                    fault = Fault(k, float(self.cl.t_f), "estimator failure",
+                                  f"{_short(exc)} (MES update after the cycle, J = {J:.6g})",
+                                  "the MES update on this J failed: check the MES tuning (a, kappa, omega) against "
+                                  "the scale of J (the cost weights)")
+                    _log.warning("scenario %s: %s", self.scenario.name, fault)
+                    break
                 Xs.append(X)
                 Js.append(J)
                 Es.append(E)
                 Ds.append(dh)
-                state, nxt = self._mes_next(k, J, state, dh)
+                state = state_next
                 Ss.append(state)
                 dh = nxt
         finally:

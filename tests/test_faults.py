@@ -26,7 +26,7 @@ from esiac_sym.artifacts import dumps_json
 from esiac_sym.report import report_markdown
 from esiac_sym.scenario import IntegratorSpec, Scenario
 from esiac_sym.simulate import Simulator, simulate
-from esiac_sym.verify import verify_design
+from esiac_sym.verify import compute_metrics, verify_design
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.join(os.path.dirname(sys.executable), "esiac-design")
@@ -126,6 +126,39 @@ def test_nonfinite_cost_is_reported_with_a_cost_hint(exp_cost):
                    progress=False)
     _check(run.fault, "non-finite cost", 0, 0.0, "", "cost integrand F(z) overflowed")
     assert run.iterations == 0
+
+
+def test_nonfinite_cost_within_a_cycle_is_located(tv, exp_cost):
+    """From the reference, |z| grows under the uncertainty until exp(2000 |z|^2) overflows, at tau* < t_f.
+
+    tau* is computed independently: iteration 0 does not depend on the cost, so the example's own run
+    gives z(tau), and tau* is the first sample with 2000 |z|^2 > log(DBL_MAX).
+    """
+    sc = good_scenario("J", iterations=2)
+    run = simulate(exp_cost, sc, progress=False)
+    assert run.fault is not None and (run.fault.kind, run.fault.iteration) == ("non-finite cost", 0), run.fault
+    assert "cost integrand F(z) overflowed" in run.fault.hint and "J so far" in run.fault.message
+    clean = simulate(tv, sc, progress=False)
+    m = compute_metrics(tv, clean)
+    z = (m.xi - m.xi_ref)[0]
+    exponent = 2000 * np.sum(z ** 2, axis=0)
+    tau_star = clean.tau[np.argmax(exponent > np.log(np.finfo(float).max))]
+    assert 0.5 < tau_star < T_F and abs(run.fault.time - tau_star) <= 2 * (clean.tau[1] - clean.tau[0])
+
+
+def test_estimator_failure_ends_the_run_with_consistent_arrays(tv, monkeypatch):
+    """The MES update after a cycle can fail too (the continuous MES runs CVODES): a fault, not a crash."""
+    real = Simulator._mes_next
+
+    def failing(self, k, J, state, dh):
+        if k == 1:
+            raise RuntimeError('CVode returned "CV_TOO_MUCH_WORK"')
+        return real(self, k, J, state, dh)
+
+    monkeypatch.setattr(Simulator, "_mes_next", failing)
+    run = simulate(tv, good_scenario(), progress=False)
+    _check(run.fault, "estimator failure", 1, T_F, "CV_TOO_MUCH_WORK", "MES tuning")
+    assert run.iterations == 1 and run.mes_state.shape[0] == 2 and run.delta_hat.shape[0] == 1
 
 
 def test_wall_time_bounds_a_long_run(tv):
