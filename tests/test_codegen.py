@@ -223,6 +223,38 @@ def test_pair_sincos_moves_only_single_assignments():
     assert _cpost.pair_sincos(reused) == reused
 
 
+def test_generated_controller_matches_hand_derivation(designs, libraries, tmp_path):
+    """Against benchmarks/hand_case1.c: the Case 1 law of the time-varying example derived by hand (Table 1, K = 1,
+    P solved by hand), the reference of the benchmark of the generated C."""
+    import ctypes
+
+    hand = os.path.join(ROOT, "benchmarks", "hand_case1.c")
+    so = cbuild.compile_sources([hand], str(tmp_path / "libhand.so"), COMPILERS[0], ["-O2"], shared=True)
+    lib = ctypes.CDLL(so)
+    dp = ctypes.POINTER(ctypes.c_double)
+    lib.hand_controller.argtypes = [dp, dp, dp, dp]
+    lib.hand_mes_step.argtypes = [ctypes.c_double, ctypes.c_double, dp, dp, dp]
+    res = designs["manipulator_time_varying"]
+    gen = libraries("manipulator_time_varying", "double", COMPILERS[0])
+    rng = np.random.default_rng(8)
+    args = _sample(res, "controller", res.controller.controller, rng, "double")
+    want = gen.role("controller").batch(*args)[0]
+    got = np.empty_like(want)
+    for k in range(N_POINTS):
+        ins = [np.ascontiguousarray(a[k]) for a in args]
+        out = np.zeros(2)
+        lib.hand_controller(*[v.ctypes.data_as(dp) for v in ins], out.ctypes.data_as(dp))
+        got[k] = out
+    assert (np.abs(got - want) / np.maximum(1.0, np.abs(want))).max() <= 1e-12
+    k, J, state = _sample(res, "mes_step", res.mes.step, rng, "double")
+    s_want, d_want = gen.role("mes_step").batch(k, J, state)
+    for i in range(N_POINTS):
+        st, nxt, dh = np.ascontiguousarray(state[i]), np.zeros(2), np.zeros(2)
+        lib.hand_mes_step(k[i, 0], J[i, 0], st.ctypes.data_as(dp), nxt.ctypes.data_as(dp), dh.ctypes.data_as(dp))
+        assert np.allclose(nxt, s_want[i], rtol=1e-12, atol=1e-12) and np.allclose(dh, d_want[i], rtol=1e-12,
+                                                                                    atol=1e-12)
+
+
 def test_float_tolerance_is_not_vacuous(designs, libraries):
     """Scaled as in the float test, a 1e-4 relative perturbation of the result must fail it."""
     res, lib = designs["manipulator_time_varying"], libraries("manipulator_time_varying", "float", COMPILERS[0])
@@ -364,7 +396,7 @@ def _check_example_output(res, man, text, real):
 
 
 def _strict_cflags(real):
-    return " ".join(cbuild.compiler_flags(real))
+    return " ".join(cbuild.compiler_flags(real)) + " -fno-math-errno"  # as the generated Makefile and README
 
 
 @pytest.mark.parametrize("real", codegen.REALS)

@@ -2,7 +2,7 @@
 # Override as usual: make CC=clang CFLAGS="-O3 -mcpu=cortex-m4" AR=arm-none-eabi-ar
 CC ?= cc
 AR ?= ar
-CFLAGS ?= -std=c99 -O2 -Wall -Wextra -Wpedantic
+CFLAGS ?= -std=c99 -O2 -fno-math-errno -Wall -Wextra -Wpedantic
 LDLIBS ?= -lm
 
 all: libmanipulator_time_varying.a example_manipulator_time_varying
