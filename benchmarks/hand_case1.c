@@ -50,3 +50,12 @@ void hand_mes_step(double k, double J, const double state[2], double state_next[
     delta_hat[i] = state_next[i];
   }
 }
+
+/* The floor of both controllers: the two sincos calls alone (their results summed so none is dropped). */
+void hand_two_sincos(const double x[4], double out[2]) {
+  double s1, c1, s2, c2;
+  sincos(x[0], &s1, &c1);
+  sincos(x[1], &s2, &c2);
+  out[0] = s1 + c1 + s2 + c2;
+  out[1] = 0.0;
+}

@@ -1,0 +1,11 @@
+"""Benchmarks of esiac_sym (issue 5): ``python -m benchmarks`` runs every section and rewrites BENCHMARKS.md.
+
+Sections: 1 design pipeline, 2 scaling with the arm's size, 3 generated C,
+4 closed-loop verification, 5 peak memory (collected from the others),
+6 Monte Carlo verification. Timings live here, never in the test suite.
+"""
+
+__all__ = ["SECTIONS"]
+
+#: Module of each section, in report order (section 5 is assembled from the others).
+SECTIONS = {1: "pipeline", 2: "scaling", 3: "ccode", 4: "closed_loop", 6: "montecarlo"}
