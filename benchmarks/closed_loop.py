@@ -20,7 +20,7 @@ import dataclasses
 import importlib
 import time
 import tracemalloc
-from typing import Callable, Dict, List, Tuple
+from typing import Callable, List, Tuple
 
 import numpy as np
 
@@ -55,7 +55,8 @@ def _simulator(res, scenario, runs: int, iterations: int = ITERATIONS, **options
         J = r.J
     info = sim.info
     how = f"{info.method} ({info.plugin})" + (f", step {info.step:.3g} s" if info.step else "") + \
-        (f", rtol {sim._rtol:g}, atol {sim._atol:g}" if info.method in ("cvodes", "rk45") else "") + \
+        (f", rtol {scenario.integrator.rtol:g}, atol {scenario.integrator.atol:g}"
+         if info.method in ("cvodes", "rk45") else "") + \
         (", JIT-compiled" if info.jit else ", CasADi VM")
     return {"build": build, "run": median(times), "runs": times, "J": J, "peak": peak, "how": how,
             "info_step": info.step}
@@ -106,6 +107,13 @@ def _scipy(rhs_of: Callable, mes_step: Callable, x0: np.ndarray, method: str, rt
     per_cycle = (t_done - t_start) / done if done else wall
     return {"run": per_cycle * ITERATIONS, "measured": wall, "cycles": done, "cut": cut, "J": np.array(Js),
             "peak": peak, "nfev": calls[0], "how": f"solve_ivp {method}, NumPy RHS, rtol {rtol:g}, atol {atol:g}"}
+
+
+def _per_call(fn, n: int) -> float:
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t) / n
 
 
 def _x0(res, scenario) -> np.ndarray:
@@ -201,6 +209,14 @@ def run(quick: bool = False) -> Section:
         sec.data[name] = {lbl: {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
                           for lbl, r in rows}
         if name == "manipulator_time_varying":
+            f = rhs_of(np.zeros(2), 0)
+            y = np.r_[x0, 0.0]
+            t_rhs = min(_per_call(lambda: f(0.3, y), 5000) for _ in range(3))
+            sec.notes.append(f"{name}: LSODA made {lsoda['nfev']:,} right-hand-side calls of {t_rhs * 1e6:.1f} us "
+                             f"each ({lsoda['nfev'] * t_rhs:.2f} s of its {lsoda_s:.2f} s); the rest is solve_ivp's "
+                             "per-step Python overhead. Against the issue's LSODA reference of 0.58 s (measured "
+                             f"elsewhere, tolerances not stated) the simulator's {sim['run']:.3f} s would be "
+                             f"{0.58 / sim['run']:.1f}x.")
             ok_t, speed = sim["run"] <= TARGET_S, lsoda_s / sim["run"]
             sec.verdicts.append(f"{name}: simulator {sim['run']:.3f} s for 100 iterations (plus {sim['build']:.2f} s "
                                 f"to build and compile once); target <= {TARGET_S:g} s: {verdict(ok_t)}; "

@@ -141,9 +141,14 @@ def run(quick: bool = False) -> Section:
         I = _integrator(res, jit_dir)
         build = time.perf_counter() - t
         step = res.mes.step
+        import tracemalloc
+
+        tracemalloc.start()
         t = time.perf_counter()
         J_thread = _learn(I, step, a, b, x0, "thread")
         t_thread = time.perf_counter() - t
+        traced = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
         _STATE.update(I=I, step=step, a=a, b=b, x0=x0)
         t = time.perf_counter()
         with mp.get_context("fork").Pool(2) as pool:
@@ -187,8 +192,8 @@ def run(quick: bool = False) -> Section:
                         + (f"; scaled to 1000 scenarios {best * scale:.0f} s" if n != 1000 else "")
                         + f"; target < {TARGET_S:g} s: {verdict((best + build) * scale < TARGET_S)}; J within "
                         f"{max(err(J_thread), err(J_proc)):.1e} of the exact solution")
-    sec.memory.append(["Monte Carlo", "state of all scenarios in the loop",
-                       fmt_bytes(3 * ITERATIONS * n * 8 + 10 * n * 8) + " (J of every iteration, x0, parameters)"])
+    sec.memory.append([f"Monte Carlo, {n} scenarios (threads)", "tracemalloc peak of the 100 iterations (NumPy "
+                       "arrays of all scenarios; CasADi's work memory not traced)", fmt_bytes(traced)])
     sec.data = {"build": build, "thread": t_thread, "process": t_proc, "serial": t_serial, "exact": t_exact,
                 "simulator_per_scenario": per_sim, "n": n, "err": [err(J_thread), err(J_proc)]}
     sec.seconds = time.perf_counter() - t_start

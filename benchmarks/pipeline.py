@@ -2,8 +2,8 @@
 
 ``esiac-design examples/<name>.py --out TMP --force`` as a child process
 (wall clock from spawn to exit, peak RSS from ``wait4``), alone and followed
-by ``make`` in the output folder (the generated Makefile: ``cc -std=c99 -O2``,
-the static library and the example program). The breakdown runs the same CLI
+by ``make CC=gcc`` in the output folder (the generated Makefile and its
+default flags; the static library and the example program). The breakdown runs the same CLI
 ``main`` in a fresh interpreter with the design's stages wrapped in timers
 (``benchmarks/_driver.py``).
 """
@@ -43,8 +43,7 @@ def _make_once(out: str):
     make = shutil.which("make")
     if make is None:
         return None
-    subprocess_clean = run_child([make, "-s", "-C", out, "clean"])
-    del subprocess_clean
+    run_child([make, "-s", "-C", out, "clean"])  # esiac-design rewrote the sources; make from scratch regardless
     child = run_child([make, "-s", "-C", out, "CC=gcc"])
     if child.returncode != 0:
         raise RuntimeError(f"make in {out} failed: {child.stderr.strip()[-500:]}")
@@ -82,8 +81,9 @@ def run(quick: bool = False) -> Section:
     reps = 3 if quick else 7
     sec = Section(1, "Design pipeline: `esiac-design` from process start to artifacts written",
                   method=(f"`esiac-design examples/<name>.py --out TMP --force` as a child process, {reps} runs, "
-                          "median wall time from spawn to exit (min and max beside it); then `make` in the output "
-                          "folder (the generated Makefile: `cc -std=c99 -O2`, static library and example program). "
+                          "median wall time from spawn to exit (min and max beside it); then `make CC=gcc` in the "
+                          "output folder (the generated Makefile's default flags, `-std=c99 -O2 -fno-math-errno` and "
+                          "warnings; static library and example program). "
                           "The breakdown comes from the same CLI `main` run in a fresh interpreter "
                           "(`benchmarks/_driver.py`) with the design's stages wrapped in timers, medians of "
                           f"{reps} runs."),

@@ -17,7 +17,7 @@ import shutil
 import sys
 import tempfile
 import time
-from typing import Dict, List
+from typing import Dict
 
 import numpy as np
 
