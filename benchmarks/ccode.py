@@ -276,12 +276,18 @@ def run(quick: bool = False) -> Section:
         su = charness.stack_usage(os.path.join(opt_dir, f"{_NAME}.c"), os.path.join(work, "su"), "gcc", ["-O2"],
                                   [opt_dir])
         su_hand = charness.stack_usage(hand, os.path.join(work, "su_hand"), "gcc", ["-O2"], [])
-        for sym, entry in man["functions"].items():
-            w = entry["work"]
+        import re
+
+        from esiac_sym import codegen
+
+        for i, g in enumerate(codegen.c_functions(res)):  # the i-th function is CasADi's static casadi_f<i>
+            sym, w = g.symbol, man["functions"][g.symbol]["work"]
+            inner = sum(v for k, v in su.items() if re.search(rf"_casadi_f{i}(\.|$)", k))
             sec.memory.append([f"generated `{sym}`", "work arrays (sz_arg, sz_res pointers; sz_iw, sz_w)",
                                f"{w['sz_arg']}, {w['sz_res']}; {w['sz_iw']}, {w['sz_w']} "
                                f"({8 * (w['sz_arg'] + w['sz_res'] + w['sz_iw'] + w['sz_w'])} B)"])
-            sec.memory.append([f"generated `{sym}`", "stack, gcc -O2 -fstack-usage", f"{su.get(sym, 0)} B"])
+            sec.memory.append([f"generated `{sym}`", "stack, gcc -O2 -fstack-usage (wrapper + casadi_f"
+                               f"{i})", f"{su.get(sym, 0) + inner} B"])
         for sym in ("hand_controller", "hand_mes_step"):
             sec.memory.append([f"hand `{sym}`", "stack, gcc -O2 -fstack-usage", f"{su_hand.get(sym, 0)} B"])
         # verdicts

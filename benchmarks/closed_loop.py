@@ -59,7 +59,7 @@ def _simulator(res, scenario, runs: int, iterations: int = ITERATIONS, **options
          if info.method in ("cvodes", "rk45") else "") + \
         (", JIT-compiled" if info.jit else ", CasADi VM")
     return {"build": build, "run": median(times), "runs": times, "J": J, "peak": peak, "how": how,
-            "info_step": info.step}
+            "info_step": info.step, "iterations": iterations}
 
 
 class _OverBudget(Exception):
@@ -204,7 +204,9 @@ def run(quick: bool = False) -> Section:
                              f"{err:.1e}" + ("" if err <= RTOL_J or label.startswith("exact") else " (**> 1e-6**)"),
                              fmt_bytes(r["peak"]) if r["peak"] else ""])
             if r["peak"]:
-                sec.memory.append([f"{name}: {label}", "tracemalloc peak of the 100 iterations", fmt_bytes(r["peak"])])
+                done = r.get("iterations", r.get("cycles", ITERATIONS))
+                sec.memory.append([f"{name}: {label}", f"tracemalloc peak of the {done} iterations run",
+                                   fmt_bytes(r["peak"])])
         sec.tables.append(tab)
         sec.data[name] = {lbl: {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
                           for lbl, r in rows}
