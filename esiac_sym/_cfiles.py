@@ -495,7 +495,7 @@ and `cos` of each angle separately instead of one `sincos` (gcc fuses them eithe
 
 ## Functions
 
-| symbol | role | inputs | outputs | stack bytes (approx.) |
+| symbol | role | inputs | outputs | stack estimate (bytes) |
 |---|---|---|---|---|
 {chr(10).join(rows)}
 
@@ -524,7 +524,10 @@ levels may call them at once with their own arrays.
 
 No heap allocation, no mutable static or global variable. Read-only data are the sparsity patterns
 (`static const`). The stack column above counts the scalar temporaries of each function plus the
-work and pointer arrays of the `_eval` wrapper. Outputs may be written while inputs are still being
+work and pointer arrays of the `_eval` wrapper: a lower estimate. The compiler's frame overhead and
+libm come on top (gcc 12 -O2 on x86-64, measured with `-fstack-usage` for the manipulator examples:
+1.4 to 1.8 times this figure, plus libm's `sincos`); size a task's stack with `-fstack-usage` on your
+target. Outputs may be written while inputs are still being
 read: never pass an output array that aliases an input (`state` and `state_next` of the MES step must
 be different arrays).
 

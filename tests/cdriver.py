@@ -241,7 +241,7 @@ def stack_usage(folder: str, out_dir: str, opt: str) -> Dict[str, StackUse]:
 
 
 def readme_stack_column(folder: str) -> Dict[str, int]:
-    """The "stack bytes (approx.)" column of the generated README."""
+    """The "stack estimate (bytes)" column of the generated README."""
     text = open(os.path.join(folder, "README.md"), encoding="utf-8").read()
     return {m.group(1): int(m.group(2)) for m in re.finditer(r"^\| `(\w+)` \|.*\| (\d+) \|$", text, re.M)}
 
