@@ -90,19 +90,9 @@ def libraries(folders, tmp_path_factory):
 
 def _reference(res, role: str) -> ca.Function:
     """The design's function for ``role`` (the independent reference)."""
-    if role == "controller":
-        return res.controller.controller
-    if role == "reference":
-        return res.reference.generator
-    if role == "cost_integrand":
-        return res.cost_integrand
-    if role == "mes_step":
-        return res.mes.step
-    if role == "mes_rhs":
-        t, s, J = (ca.SX.sym(n, res.mes.rhs.numel_in(i)) for i, n in enumerate(("t", "state", "J")))
-        return ca.Function("rhs", [t, s, J], [res.mes.rhs(t, s, J), res.mes.output(t, s)], ["t", "state", "J"],
-                           ["dstate", "delta_hat"])
-    raise AssertionError(role)
+    from cdriver import reference_function
+
+    return reference_function(res, role)
 
 
 def _sample(res, role: str, f: ca.Function, rng, real: str):
