@@ -48,7 +48,7 @@ def check_c_identifier(name: Any, what: str = "name") -> str:
         raise ModelError(f"{what} {name!r} is not a valid C identifier (letters, digits and '_', not starting with a digit)")
     if name in C_KEYWORDS or name.lower().startswith("casadi"):
         raise ModelError(f"{what} {name!r} is a C keyword or a name reserved by the generated code")
-    if name.startswith("__") or (name.startswith("_") and name[1:2].isupper()) or name.startswith("_"):
+    if name.startswith("_"):  # C reserves _X and __ names; a leading _ prefixes nothing well
         raise ModelError(f"{what} {name!r} starts with '_', which C reserves for the implementation")
     if len(name) > MAX_NAME_LENGTH:
         raise ModelError(f"{what} {name!r} is longer than {MAX_NAME_LENGTH} characters")
