@@ -74,8 +74,9 @@ def pipeline(model: str, out: str) -> dict:
     stages["imports"] = time.perf_counter() - t
     import importlib
 
-    # by module path: ``esiac_sym.design`` the attribute is the function, the module is in sys.modules
-    codegen, design, runner = (importlib.import_module(f"esiac_sym.{m}") for m in ("codegen", "design", "runner"))
+    # the stage modules whose names the pipeline calls: patched there to time each step
+    codegen, design, runner = (importlib.import_module(f"esiac_sym.{m}")
+                               for m in ("codegen.generate", "synthesis.pipeline", "runner"))
     _timed(runner, "load_model_file", stages, "model file")
     _timed(design, "linearize", stages, "linearization")
     _timed(design, "design_gains", stages, "gains + Lyapunov")
@@ -104,7 +105,7 @@ def scaling(n: int, out: str, sym_dir: str = "") -> dict:
     import casadi as ca
 
     import esiac_sym as es
-    from esiac_sym import _trig, codegen
+    from esiac_sym.codegen import generate as codegen, trig
     from esiac_sym.artifacts import write_folder
 
     stages["imports"] = time.perf_counter() - t
@@ -154,7 +155,7 @@ def scaling(n: int, out: str, sym_dir: str = "") -> dict:
         "mechanical": lin.mechanical is not None,
         "ops_design": ops(res.controller.controller),
         "ops_generated": ops(gen),
-        "angles": _trig.trig_angles(gen),
+        "angles": trig.trig_angles(gen),
         "c_bytes": len(src.encode()),
         "c_lines": src.count("\n"),
         "sz_w": int(gen.sz_w()),

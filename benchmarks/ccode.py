@@ -58,7 +58,7 @@ def example_inputs(res, points: int, seed: int = 11) -> Dict[str, np.ndarray]:
 
 def write_generated(res, folder: str, optimize: bool, rename: str = None) -> str:
     """Generate ``res``'s C into ``folder`` (model name optionally replaced by ``rename`` everywhere)."""
-    from esiac_sym import codegen
+    from esiac_sym.codegen import generate as codegen
 
     files = codegen.generate(res, "double", optimize=optimize)
     name = res.system.name
@@ -93,7 +93,7 @@ def _ops(res) -> Dict[str, int]:
     """Arithmetic operations (CasADi instructions other than input, output, constant) of each controller graph."""
     import casadi as ca
 
-    from esiac_sym import _trig, codegen
+    from esiac_sym.codegen import generate as codegen, trig
 
     def count(f):
         return sum(1 for k in range(f.n_instructions())
@@ -102,8 +102,8 @@ def _ops(res) -> Dict[str, int]:
     opt = {g.role: g.function for g in codegen.c_functions(res)}
     plain = {g.role: g.function for g in codegen.c_functions(res, optimize=False)}
     return {"generated": count(opt["controller"]), "casadi_plain": count(plain["controller"]),
-            "angles_generated": _trig.trig_angles(opt["controller"]),
-            "angles_plain": _trig.trig_angles(plain["controller"]),
+            "angles_generated": trig.trig_angles(opt["controller"]),
+            "angles_plain": trig.trig_angles(plain["controller"]),
             "mes_generated": count(opt["mes_step"]), "mes_casadi_plain": count(plain["mes_step"])}
 
 
@@ -190,7 +190,7 @@ def _once(fn) -> float:
 def run(quick: bool = False) -> Section:
     """Run section 3 (and the code-size and stack figures of section 5 for the example)."""
     t_start = time.perf_counter()
-    from esiac_sym import cbuild
+    from esiac_sym.codegen import build as cbuild
 
     from . import law
 
@@ -278,7 +278,7 @@ def run(quick: bool = False) -> Section:
         su_hand = charness.stack_usage(hand, os.path.join(work, "su_hand"), "gcc", ["-O2"], [])
         import re
 
-        from esiac_sym import codegen
+        from esiac_sym.codegen import generate as codegen
 
         for i, g in enumerate(codegen.c_functions(res)):  # the i-th function is CasADi's static casadi_f<i>
             sym, w = g.symbol, man["functions"][g.symbol]["work"]

@@ -153,7 +153,7 @@ def run_harness(workdir: str, variants: Sequence[Variant], inputs: Dict[str, np.
 
     Returns ``{label: [ns per call of each run]}`` and ``{label: outputs (points x n_out)}``.
     """
-    from esiac_sym import cbuild
+    from esiac_sym.codegen import build as cbuild
 
     os.makedirs(workdir, exist_ok=True)
     for group, arr in inputs.items():
@@ -180,7 +180,7 @@ def copy_variant(group: str, n_in: int) -> Variant:
 
 def stack_usage(source: str, workdir: str, cc: str, flags: Sequence[str], include_dirs: Sequence[str]) -> Dict[str, int]:
     """Bytes of stack per function of ``source`` compiled with ``-fstack-usage`` (gcc's ``.su`` file)."""
-    from esiac_sym import cbuild
+    from esiac_sym.codegen import build as cbuild
 
     os.makedirs(workdir, exist_ok=True)
     obj = os.path.join(workdir, os.path.splitext(os.path.basename(source))[0] + ".o")

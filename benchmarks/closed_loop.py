@@ -1,6 +1,6 @@
 """Section 4: closed-loop verification speed, 100 MES iterations of each manipulator example.
 
-* helper-2's simulator (:mod:`esiac_sym.simulate`) on the example's ``paper``
+* helper-2's simulator (:mod:`esiac_sym.verify.simulate`) on the example's ``paper``
   scenario, with the integrator the scenario chooses, and with CVODES at the
   IntegratorSpec's default tolerances;
 * ``scipy.integrate.solve_ivp`` LSODA and RK45 with the NumPy right-hand side
@@ -37,7 +37,7 @@ ITERATIONS = 100
 
 
 def _simulator(res, scenario, runs: int, iterations: int = ITERATIONS, **options) -> dict:
-    sim_mod = importlib.import_module("esiac_sym.simulate")
+    sim_mod = importlib.import_module("esiac_sym.verify.simulate")
     t = time.perf_counter()
     sim = sim_mod.Simulator(res, scenario, **options)
     build = time.perf_counter() - t
@@ -118,7 +118,7 @@ def _per_call(fn, n: int) -> float:
 
 def _x0(res, scenario) -> np.ndarray:
     """The cycle's initial state as the simulator computes it (``x0='reference'``)."""
-    sim_mod = importlib.import_module("esiac_sym.simulate")
+    sim_mod = importlib.import_module("esiac_sym.verify.simulate")
     return np.asarray(sim_mod.build_closed_loop(res, scenario).x0, dtype=float)
 
 
@@ -129,7 +129,7 @@ def _rel(J, ref) -> float:
 
 def run(quick: bool = False) -> Section:
     t0 = time.perf_counter()
-    from esiac_sym.scenario import IntegratorSpec
+    from esiac_sym.verify.scenario import IntegratorSpec
 
     runs = 2 if quick else 3
     budget = 8.0 if quick else 25.0

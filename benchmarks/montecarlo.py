@@ -4,7 +4,7 @@ Each scenario draws a true uncertainty ``Delta(t) = [a1 - b1 sin(0.01 t), a2 - b
 (``a_i ~ U(0.5, 1.5)``, ``b_i ~ U(0, 0.3)``; the example's is a = 1, b = (0.14, 0.12))
 and an initial state (the reference's, each entry moved by up to 0.2).
 
-helper-2's :class:`esiac_sym.simulate.Simulator` builds one integrator per
+helper-2's :class:`esiac_sym.verify.simulate.Simulator` builds one integrator per
 scenario, with the true ``Delta`` fixed in it and its ``x0`` too, and compiles
 it: 1000 scenarios would be 1000 builds (timed here on a few and
 extrapolated). So the Monte Carlo integrates the same closed loop as that
@@ -117,7 +117,7 @@ def _simulator_per_scenario(res, few: int) -> float:
     """Seconds per scenario of helper-2's Simulator (build + 100 iterations), from ``few`` scenarios."""
     import dataclasses
 
-    sim_mod = importlib.import_module("esiac_sym.simulate")
+    sim_mod = importlib.import_module("esiac_sym.verify.simulate")
     base = res.spec.scenarios[0]
     a, b, x0 = draw(few, seed=7)
     t = time.perf_counter()

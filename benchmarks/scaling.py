@@ -78,7 +78,7 @@ def run(quick: bool = False) -> Section:
             rec["design_process_s"] = child.wall - sym_s
             srcs = [os.path.join(out, f"arm{n}.c"), os.path.join(sym, f"sym{n}.c")]
             t = time.perf_counter()
-            from esiac_sym import cbuild
+            from esiac_sym.codegen import build as cbuild
 
             cbuild.compile_sources([srcs[0]], os.path.join(work, f"arm{n}.o"), "gcc", ["-O2"], [out],
                                    compile_only=True)

@@ -98,6 +98,7 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
 def _run_one(path: str, args) -> int:
     from esiac_sym import EsiacError
     from esiac_sym.artifacts import dumps_json
+    from esiac_sym.report.markdown import claims_table, summary_table
     from esiac_sym.runner import run_model_file
 
     try:
@@ -129,9 +130,10 @@ def _run_one(path: str, args) -> int:
     vr = run.verification
     if vr is not None:
         stream = sys.stderr if args.json else sys.stdout
-        print(vr.summary_table, file=stream)
-        if vr.claims_table:
-            print(vr.claims_table, file=stream)
+        print(summary_table(vr), file=stream)
+        claims = claims_table(vr)
+        if claims:
+            print(claims, file=stream)
         print(f"report: {os.path.join(vr.out_dir, 'report.md')}", file=stream)
         if not vr.passed:
             print(f"esiac-design: {path}: verification FAILED (see {vr.out_dir}/report.md)", file=sys.stderr)

@@ -1,28 +1,39 @@
 """esiac_sym: symbolic design and C code generation for extremum-seeking-based
 indirect adaptive control (Benosman and Xia).
 
-The pipeline, one module per step: :mod:`~esiac_sym.model` ->
-:mod:`~esiac_sym.lie` -> :mod:`~esiac_sym.gains` / :mod:`~esiac_sym.lyapunov`
--> :mod:`~esiac_sym.robust`, :mod:`~esiac_sym.mes`, :mod:`~esiac_sym.cost`;
-:func:`design` runs them all.
+The package's folders are the pipeline's stages, in the direction the data flows:
+
+* :mod:`esiac_sym.model` -- the user's control-affine system (``System``);
+* :mod:`esiac_sym.synthesis` -- the design: linearization, gains and Lyapunov certificate,
+  reference, robust ISS controller, MES estimator, cost (:func:`design`);
+* :mod:`esiac_sym.codegen` -- embeddable C and its build;
+* :mod:`esiac_sym.verify` -- closed-loop simulation on scenarios (data only);
+* :mod:`esiac_sym.report` -- tables, figures and ``reports/<name>/``;
+* :mod:`esiac_sym.library` -- ready-made models.
+
+Above them: :mod:`esiac_sym.modelfile` loads a model file,
+:mod:`esiac_sym.runner` runs the stages in order (the command line's one call),
+:mod:`esiac_sym.errors` and :mod:`esiac_sym.artifacts` serve every stage.
+Each stage's ``__init__`` docstring says what it takes, returns and may import.
 """
 
-__version__ = "0.1.0"
-
+from .version import __version__
 from .errors import CodegenError, DesignError, EsiacError, LinearizationError, ModelError, SimulationError
-from .model import MechanicalForm, ModelFile, System, load_model, load_model_file
-from .lie import AssumptionChecks, Linearization, LinearizationOptions, linearize, sample_domain
-from .gains import ExplicitGains, Gains, LQRGains, PoleGains, design_gains
-from .lyapunov import Certificate, error_matrices, lyapunov_certificate
-from .reference import Reference, ReferenceModel, build_reference
-from .robust import BoundaryLayer, Case1, Case2, Case3, Controller, Sign, StateDependent, build_controller
-from .mes import ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, MESModel, build_mes
-from .cost import CostModel, CustomCost, QuadraticCost, build_cost
-from .design import Design, DesignResult, design
-from .scenario import (Claim, CostBelow, CostBounded, CostDecrease, EstimateError, InitialCost, IntegratorSpec,
-                       ISSMargin, Scenario, TrackingErrorBelow)
-from .simulate import SimulationResult, simulate
-from .verify import VerificationResult, verify_design
+from .model.system import MechanicalForm, System
+from .modelfile import ModelFile, load_model, load_model_file
+from .synthesis.lie import AssumptionChecks, Linearization, LinearizationOptions, linearize, sample_domain
+from .synthesis.gains import ExplicitGains, Gains, LQRGains, PoleGains, design_gains
+from .synthesis.lyapunov import Certificate, error_matrices, lyapunov_certificate
+from .synthesis.reference import Reference, ReferenceModel, build_reference
+from .synthesis.robust import BoundaryLayer, Case1, Case2, Case3, Controller, Sign, StateDependent, build_controller
+from .synthesis.mes import ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, MESModel, build_mes
+from .synthesis.cost import CostModel, CustomCost, QuadraticCost, build_cost
+from .synthesis.pipeline import Design, DesignResult, design
+from .verify.scenario import (Claim, CostBelow, CostBounded, CostDecrease, EstimateError, InitialCost, IntegratorSpec,
+                              ISSMargin, Scenario, TrackingErrorBelow)
+from .verify.simulate import SimulationResult, simulate
+from .verify.run import VerificationResult
+from .runner import verify_design
 from . import library
 
 __all__ = [

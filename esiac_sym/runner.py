@@ -1,19 +1,78 @@
-"""One call for the command line: load a model file, design, write the outputs."""
+"""The pipeline's stages run in order: model file -> design -> codegen -> verify -> report.
+
+The only module that knows every stage: :func:`run_model_file` is the one call
+of the command line, :func:`verify_design` verifies a design and writes its
+report. Each stage alone knows only the stages before it (see the stage
+folders' ``__init__`` docstrings).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 from .artifacts import dumps_json, write_folder
-from .design import DesignResult, design
-from .model import load_model_file
+from .synthesis.pipeline import Design, DesignResult, design
+from .errors import DesignError
+from .modelfile import load_model_file
+from .report.markdown import write_report
+from .verify.run import VerificationResult, verify_scenarios
 
-__all__ = ["RunResult", "run_model_file", "output_files", "default_output_dir"]
+__all__ = ["RunResult", "run_model_file", "verify_design", "output_files", "default_output_dir"]
 
 _log = logging.getLogger(__name__)
+
+
+def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
+                  scenarios: Optional[Sequence[Any]] = None, progress: Optional[bool] = None, write: bool = True,
+                  iterations: Optional[int] = None, probes: bool = True) -> VerificationResult:
+    """Verify ``result`` on its scenarios and write the report.
+
+    The verification stage (:func:`esiac_sym.verify.run.verify_scenarios`)
+    returns data; the report stage (:func:`esiac_sym.report.markdown.write_report`)
+    renders and writes it.
+
+    Parameters
+    ----------
+    result : DesignResult
+    out_dir : str, optional
+        Report folder, default ``reports/<model name>`` (replaced atomically).
+    sil : None, "auto", True or str
+        Software in the loop with the compiled C controller and MES, on the
+        faithful scenarios (the others differ only in data): None/False skips
+        it; "auto" runs it when a C compiler is found and the code builds;
+        True requires it; a str is a generated folder (``generated/<name>``)
+        to build instead of generating afresh.
+    scenarios : sequence of Scenario, optional
+        Default ``result.spec.scenarios``.
+    progress : bool, optional
+        tqdm bar over the iterations; default only when stderr is a TTY.
+    write : bool
+        Write ``report.md``, ``report.json``, ``timing.json`` and the figures.
+    iterations : int, optional
+        Override every scenario's iteration count (short runs).
+    probes : bool
+        Run the cost-landscape and integration-accuracy probes.
+
+    Returns
+    -------
+    VerificationResult
+        ``.passed`` is False when a scenario failed a criterion, faulted, or
+        its SIL deviated; ``.out_dir`` is the report folder when written.
+
+    Raises
+    ------
+    DesignError
+        No scenarios, or a scenario that does not fit the design.
+    """
+    vr = verify_scenarios(result, sil=sil, scenarios=scenarios, progress=progress, iterations=iterations,
+                          probes=probes)
+    if write:
+        vr = dataclasses.replace(vr, out_dir=write_report(vr, out_dir or os.path.join("reports", result.name)))
+    return vr
 
 
 @dataclass(frozen=True)
@@ -34,7 +93,7 @@ def output_files(result: DesignResult, model_file: str, real: str = "double", co
     """Every file of the output folder, name -> text: ``design.json`` and, with ``codegen``, the C code."""
     files = {}
     if codegen:
-        from .codegen import generate
+        from .codegen.generate import generate
 
         files = generate(result, real)
         _log.info("generated %d files of C code and build support (%s)", len(files), real)
@@ -53,7 +112,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
 
     ``out`` defaults to ``generated/<name>``; it receives ``design.json`` (the
     design record) and, with ``codegen``, the C sources, header, build files,
-    example, ``manifest.json`` and ``README.md`` (:func:`esiac_sym.codegen.generate`,
+    example, ``manifest.json`` and ``README.md`` (:func:`esiac_sym.codegen.generate.generate`,
     in ``real`` precision). The folder is replaced atomically; on any error
     nothing is written. A folder that holds foreign files or another model's
     output is not replaced unless ``force``.
@@ -66,11 +125,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     mf = load_model_file(path)
     spec = mf.design
     if allow_internal_dynamics:
-        from dataclasses import replace
-
-        from .design import Design
-
-        spec = replace(spec or Design(), allow_internal_dynamics=True)
+        spec = dataclasses.replace(spec or Design(), allow_internal_dynamics=True)
     result = design(mf.system, spec)
     target = None
     if write:
@@ -80,11 +135,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
         _log.info("wrote %s", target)
     verification = None
     if verify:
-        from .verify import verify_design
-
         if not result.spec.scenarios:
-            from .errors import DesignError
-
             raise DesignError("--verify: the design declares no scenarios (Design(scenarios=[...]))")
         sil_arg = (target if (target and codegen and real == "double") else "auto") if sil else None
         verification = verify_design(result, out_dir=reports or os.path.join("reports", mf.system.name),

@@ -1,7 +1,7 @@
 """Build and run tests/stress_driver.c against a generated folder; measure stack use.
 
 Everything is driven from the folder's ``manifest.json`` (as an outside program would) through the
-public API of :mod:`esiac_sym.cbuild`; compilers and tools are called as argument lists.
+public API of :mod:`esiac_sym.codegen.build`; compilers and tools are called as argument lists.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from esiac_sym import cbuild
+from esiac_sym.codegen import build as cbuild
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DRIVER = os.path.join(HERE, "stress_driver.c")

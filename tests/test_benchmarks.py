@@ -51,7 +51,7 @@ def test_numpy_law_is_the_design(tv):
 @pytest.mark.parametrize("name", ["manipulator_time_varying", "manipulator_state_dependent"])
 def test_numpy_closed_loop_is_the_simulators(name):
     res = _design(name)
-    sim = importlib.import_module("esiac_sym.simulate")
+    sim = importlib.import_module("esiac_sym.verify.simulate")
     cl = sim.build_closed_loop(res, res.spec.scenarios[0])
     rng = np.random.default_rng(2)
     for _ in range(50):

@@ -9,7 +9,7 @@ Tolerances:
 
 * double: ``|c - y| <= 1e-12 max(1, |y|)`` per entry (relative, absolute near 0).
   Not bit for bit: the generator rewrites ``sin``/``cos`` of angle sums by the
-  angle-sum formulas (:mod:`esiac_sym._trig`), which changes their rounding
+  angle-sum formulas (:mod:`esiac_sym.codegen.trig`), which changes their rounding
   (by about 1e-16); everything else evaluates exactly as CasADi does;
 * float: ``|c - y| <= 1e-5 max(1, |y|, sum_j |dy/dv_j| |v_j|)`` per entry: relative
   to the larger of the value and the first-order effect of rounding the inputs
@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym import _cpost, _trig, cbuild, codegen
+from esiac_sym.codegen import build as cbuild, generate as codegen, post, trig
 from esiac_sym.artifacts import write_folder
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -42,7 +42,7 @@ COMPILERS = tuple(cc for cc in ("gcc", "clang") if shutil.which(cc))
 if os.environ.get("CI") and COMPILERS != ("gcc", "clang"):
     raise RuntimeError("CI needs both gcc and clang (installed by .ci/run)")
 N_POINTS = 1000
-C_MATH_RUNTIME = _cpost.C99_MATH | {n + "f" for n in _cpost.C99_MATH} | {"sincos", "sincosf"}
+C_MATH_RUNTIME = post.C99_MATH | {n + "f" for n in post.C99_MATH} | {"sincos", "sincosf"}
 
 pytestmark = pytest.mark.skipif(not COMPILERS, reason="no C compiler")
 
@@ -181,8 +181,8 @@ def test_angle_sums_are_simplified(designs):
     res = designs["manipulator_time_varying"]
     ctrl = {g.role: g for g in codegen.c_functions(res)}["controller"].function
     plain = {g.role: g for g in codegen.c_functions(res, optimize=False)}["controller"].function
-    assert _trig.trig_angles(ctrl) == 2 < _trig.trig_angles(plain)
-    assert _trig.trig_angles(plain) == _trig.trig_angles(res.controller.controller)
+    assert trig.trig_angles(ctrl) == 2 < trig.trig_angles(plain)
+    assert trig.trig_angles(plain) == trig.trig_angles(res.controller.controller)
 
 
 @pytest.mark.parametrize("real", codegen.REALS)
@@ -207,10 +207,10 @@ def test_sin_and_cos_of_one_angle_are_adjacent(folders, real):
 
 def test_pair_sincos_moves_only_single_assignments():
     ssa = "static int casadi_f0(void) {\n  a0=x;\n  a1=cos(a0);\n  a2=a1*a1;\n  a3=sin(a0);\n  return 0;\n}\n"
-    assert _cpost.pair_sincos(ssa) == ("static int casadi_f0(void) {\n  a0=x;\n  a1=cos(a0);\n  a3=sin(a0);\n"
+    assert post.pair_sincos(ssa) == ("static int casadi_f0(void) {\n  a0=x;\n  a1=cos(a0);\n  a3=sin(a0);\n"
                                        "  a2=a1*a1;\n  return 0;\n}\n")
     reused = ssa.replace("a3=sin(a0)", "a2=sin(a0)")  # a2 assigned twice: moving would change a2*a1's operand
-    assert _cpost.pair_sincos(reused) == reused
+    assert post.pair_sincos(reused) == reused
 
 
 def test_generated_controller_matches_hand_derivation(designs, libraries, tmp_path):
@@ -333,10 +333,10 @@ def test_expected_files_and_determinism(designs, folders):
 def test_float_source_has_no_double_literal_or_call(folders):
     for name in MODELS:
         src = open(os.path.join(folders[name, "float"], f"{name}.c"), encoding="utf-8").read()
-        code = "".join(text for is_code, text in _cpost.split_code(src) if is_code)
+        code = "".join(text for is_code, text in post.split_code(src) if is_code)
         assert not re.search(r"(?<![\w.])(\d+\.\d*|\.\d+)([eE][+-]?\d+)?(?![\w.])", code)
         calls = set(re.findall(r"(?<![\w.])([a-z][a-z0-9]*)\s*\(", code))
-        assert not calls & _cpost.C99_MATH, calls & _cpost.C99_MATH
+        assert not calls & post.C99_MATH, calls & post.C99_MATH
 
 
 @pytest.mark.parametrize("real", codegen.REALS)
@@ -473,13 +473,13 @@ def test_header_alone_compiles_twice_in_c_and_cxx(folders, tmp_path, cc):
 def test_to_single_rewrites_code_only():
     src = ('/* 3.8.2. sin(x) */ a=2.5000000000000000e+00; b=5.; c=.5; d=1e-3; i=arr[2]; s="1.5 cos(";\n'
            "e=sin(a)+casadi_fmin(a,b)+fmax(a,b)+sqrt(c); f=x.sin; g=1.0000000000000001e-01;\n")
-    out = _cpost.to_single(src)
+    out = post.to_single(src)
     assert out.startswith("/* 3.8.2. sin(x) */ a=2.5e+00f; b=5.e+00f; c=5.e-01f; d=1.e-03f; i=arr[2]; s=\"1.5 cos(\";")
     assert "e=sinf(a)+casadi_fmin(a,b)+fmaxf(a,b)+sqrtf(c); f=x.sin; g=1.e-01f;" in out
     with pytest.raises(es.CodegenError, match="does not fit in single precision"):
-        _cpost.to_single("a=1.0000000000000000e+39;")
+        post.to_single("a=1.0000000000000000e+39;")
     with pytest.raises(es.CodegenError, match="does not fit in single precision"):
-        _cpost.to_single("a=1.0000000000000000e-300;")
+        post.to_single("a=1.0000000000000000e-300;")
 
 
 def test_unportable_call_is_refused():

@@ -156,8 +156,8 @@ def test_casadi_jit_gets_no_shell_metacharacters(tmp_path, monkeypatch):
     import tempfile
 
     import esiac_sym as es
-    from esiac_sym.scenario import IntegratorSpec, Scenario
-    from esiac_sym.simulate import Simulator
+    from esiac_sym.verify.scenario import IntegratorSpec, Scenario
+    from esiac_sym.verify.simulate import Simulator
 
     if not (shutil.which("gcc") or shutil.which("cc") or shutil.which("clang")):
         assert not os.environ.get("CI"), "CI needs a C compiler"

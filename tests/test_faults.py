@@ -23,10 +23,11 @@ import pytest
 
 import esiac_sym as es
 from esiac_sym.artifacts import dumps_json
-from esiac_sym.report import report_markdown
-from esiac_sym.scenario import IntegratorSpec, Scenario
-from esiac_sym.simulate import Simulator, simulate
-from esiac_sym.verify import compute_metrics, verify_design
+from esiac_sym.report.markdown import report_markdown, report_record, summary_table
+from esiac_sym.verify.scenario import IntegratorSpec, Scenario
+from esiac_sym.verify.simulate import Simulator, simulate
+from esiac_sym.runner import verify_design
+from esiac_sym.verify.run import compute_metrics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.join(os.path.dirname(sys.executable), "esiac-design")
@@ -191,7 +192,7 @@ def test_faulted_scenarios_do_not_stop_the_others(tv):
     for name in ("good_a", "good_b"):
         assert got[name].simulation.fault is None and got[name].simulation.iterations == 4
         assert all(c.passed is not False for c in got[name].criteria) and got[name].passed
-    record = json.loads(dumps_json(vr.to_dict()))  # what report.json holds
+    record = json.loads(dumps_json(report_record(vr)))  # what report.json holds
     rows = {s["scenario"]["name"]: s for s in record["scenarios"]}
     for name, (kind, k) in expected.items():
         assert rows[name]["fault"]["kind"] == kind and rows[name]["fault"]["iteration"] == k
@@ -202,7 +203,7 @@ def test_faulted_scenarios_do_not_stop_the_others(tv):
     for name, (kind, k) in expected.items():
         assert f"iteration {k} at tau = " in md and kind in md
     for name in expected:
-        assert f"  {name}: fault: iteration 2 at tau = " in vr.summary_table
+        assert f"  {name}: fault: iteration 2 at tau = " in summary_table(vr)
 
 
 DINT = """import casadi as ca

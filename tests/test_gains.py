@@ -5,7 +5,7 @@ import pytest
 import scipy.linalg
 
 import esiac_sym as es
-from esiac_sym.gains import chain_matrices, hurwitz_roots
+from esiac_sym.synthesis.gains import chain_matrices, hurwitz_roots
 
 
 def _routh_hurwitz(coeffs):

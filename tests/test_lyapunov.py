@@ -50,7 +50,7 @@ def test_control_lyap_without_package_import_equals_control_lyap():
     import sys
 
     code = ("import sys, numpy as np\n"
-            "from esiac_sym.lyapunov import control_lyap\n"
+            "from esiac_sym.synthesis.lyapunov import control_lyap\n"
             "A = np.array([[0., 1, 0], [0, 0, 1], [-6, -11, -6]])\n"
             "P = control_lyap(A.T, np.eye(3))\n"
             "assert 'control' not in sys.modules, 'control/__init__ was imported'\n"

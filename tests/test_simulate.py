@@ -17,8 +17,8 @@ import scipy.integrate
 import scipy.linalg
 
 import esiac_sym as es
-from esiac_sym.scenario import IntegratorSpec, Scenario
-from esiac_sym.simulate import Simulator, build_closed_loop, simulate
+from esiac_sym.verify.scenario import IntegratorSpec, Scenario
+from esiac_sym.verify.simulate import Simulator, build_closed_loop, simulate
 
 T_F = 4.0
 SIG = lambda t: 1.0 / (1.0 + np.exp(-t))  # noqa: E731 - q_id(t) of Sec. 5

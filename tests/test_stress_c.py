@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym import cbuild, codegen
+from esiac_sym.codegen import build as cbuild, generate as codegen
 from esiac_sym.artifacts import write_folder
 
 import cdriver as cd
@@ -351,6 +351,6 @@ def test_stack_use_is_static_small_and_reported(models, folders, tmp_path, name)
 
 
 def cbuild_math():
-    from esiac_sym import _cpost
+    from esiac_sym.codegen import post
 
-    return _cpost.C99_MATH | {n + "f" for n in _cpost.C99_MATH} | {"sincos", "sincosf"}
+    return post.C99_MATH | {n + "f" for n in post.C99_MATH} | {"sincos", "sincosf"}

@@ -1,4 +1,4 @@
-"""Trigonometric simplification before code generation (esiac_sym._trig).
+"""Trigonometric simplification before code generation (esiac_sym.codegen.trig).
 
 The simplified graph is compared with the unsimplified one at 1000 random
 points (``|a - b| <= 1e-12 max(1, |b|)``, the generated code's contract), and
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym._trig import simplify_trig, trig_angles, trig_calls
+from esiac_sym.codegen.trig import simplify_trig, trig_angles, trig_calls
 
 N = 1000
 

@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym.scenario import Claim, CostBelow, EstimateError, InitialCost, IntegratorSpec, Scenario
-from esiac_sym.verify import compute_metrics, identifiability, verify_design, verify_scenario
-from esiac_sym.simulate import simulate
+from esiac_sym.verify.scenario import Claim, CostBelow, EstimateError, InitialCost, IntegratorSpec, Scenario
+from esiac_sym.report.markdown import summary_table
+from esiac_sym.runner import verify_design
+from esiac_sym.verify.run import compute_metrics, identifiability, verify_scenario
+from esiac_sym.verify.simulate import simulate
 
 FAST = IntegratorSpec(method="rk4", step=0.01, jit=False)  # no compile time in the tests
 HAS_CC = any(shutil.which(c) for c in ("gcc", "cc", "clang"))
@@ -93,7 +95,8 @@ def test_faulted_scenario_fails_the_verification(designs, tmp_path):
                    delta_f=lambda x, t: ca.vertcat(0, 0, 40 * x[2], 40 * x[3]))
     vr = verify_design(res, scenarios=[bad], write=False, probes=False)
     assert not vr.passed and vr.scenarios[0].simulation.fault.kind == "divergence"
-    assert "FAIL" in vr.summary_table and "fault" in vr.summary_table
+    table = summary_table(vr)
+    assert "FAIL" in table and "fault" in table
 
 
 def test_verify_design_needs_scenarios(designs):
@@ -132,9 +135,9 @@ def test_report_files_are_complete_and_deterministic(designs, tmp_path):
 
 @pytest.mark.skipif(not HAS_CC, reason="no C compiler")
 def test_sil_compiled_loop_matches_and_a_tampered_controller_is_caught(designs, tmp_path):
-    from esiac_sym import codegen
+    from esiac_sym.codegen import generate as codegen
     from esiac_sym.artifacts import write_folder
-    from esiac_sym.sil import run_sil
+    from esiac_sym.verify.sil import run_sil
 
     res = designs["time_varying"]
     sc = _tv(name="sil", iterations=3)

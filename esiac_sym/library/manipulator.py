@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ModelError
-from ..model import System
+from ..model.system import System
 
 __all__ = ["ManipulatorParams", "TABLE_1", "TwoLinkManipulator", "two_link_manipulator"]
 

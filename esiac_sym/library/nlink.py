@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ModelError
-from ..model import System
+from ..model.system import System
 
 __all__ = ["PlanarManipulator", "planar_manipulator"]
 

@@ -1,4 +1,4 @@
-"""Post-processing of CasADi's C output (helpers of :mod:`esiac_sym.codegen`).
+"""Post-processing of CasADi's C output (helpers of :mod:`esiac_sym.codegen.generate`).
 
 CasADi 3.8's code generator leaves three things that a strict embedded build
 rejects; each is fixed here by a small, checked text transformation:
@@ -32,7 +32,7 @@ from typing import Iterable, List, Tuple
 
 import numpy as np
 
-from .errors import CodegenError
+from ..errors import CodegenError
 
 __all__ = ["C99_MATH", "split_code", "to_single", "silence_unused_parameters", "check_calls", "make_static",
            "pair_sincos"]

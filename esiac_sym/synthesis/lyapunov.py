@@ -1,4 +1,4 @@
-"""Step 3b: the error dynamics ``z' = At z + Bt delta`` and the Lyapunov certificate.
+"""Design stage, step 2b: the error dynamics ``z' = At z + Bt delta`` and the Lyapunov certificate.
 
 ``At`` is eq. ``tildA`` (block diagonal companion matrices), ``Bt`` eq.
 ``tildB``, and ``P`` solves eq. ``lyap``, ``At' P + P At = -I``, through
@@ -27,7 +27,7 @@ import types
 
 import numpy as np
 
-from .errors import DesignError
+from ..errors import DesignError
 from .gains import Gains
 
 __all__ = ["Certificate", "error_matrices", "lyapunov_certificate", "control_lyap", "RESIDUAL_TOL"]

@@ -1,4 +1,4 @@
-"""Step 7: the verification report of a design, ``reports/<name>/``.
+"""Report stage: the verification report of a design, ``reports/<name>/``.
 
 * ``report.md``: per scenario the plant, ``x0``, the integrator and why, the
   measured figures, the pass/fail criteria, the probes and the software-in-the
@@ -21,7 +21,8 @@ from typing import List
 
 import numpy as np
 
-from .artifacts import dumps_json, write_folder
+from ..artifacts import dumps_json, write_folder
+from ..verify.scenario import CostBelow, EstimateError, InitialCost
 
 __all__ = ["claims_table", "summary_table", "report_record", "timing_record", "report_markdown", "write_figures", "write_report"]
 
@@ -235,8 +236,6 @@ def _md_table(header, rows) -> List[str]:
 
 def _auto_reasons(vr, rep, claim, result) -> List[str]:
     """What the measurements say about a claim that was not reproduced (or only literally)."""
-    from .scenario import CostBelow, EstimateError, InitialCost
-
     why = []
     cl, m = rep.simulation.closed_loop, rep.metrics
     chk = claim.check
@@ -300,7 +299,7 @@ def report_markdown(vr, figures=None) -> str:
          f"- MES: {'none' if mes is None else mes.equation + ' ' + json.dumps(mes.to_dict(), sort_keys=True)}",
          f"- cost: {res.cost.description}, t_f = {res.cost.t_f:g} s",
          f"- gains K = {[list(k) for k in res.gains.K]}, P eigenvalues {_vec(res.certificate.eigenvalues)}", "",
-         "## Summary", "", "```", vr.summary_table, "```", ""]
+         "## Summary", "", "```", summary_table(vr), "```", ""]
     L += ["## Integration", "",
           "Each cycle is one call of a `casadi.integrator` built once per scenario. The robust term of eq. case2 "
           "with L = G is a gain of about |G|^2, so that loop is stiff (rho below: the largest spectral radius of the "

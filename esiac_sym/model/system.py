@@ -1,122 +1,22 @@
-"""Step 1 of the pipeline: the user's control-affine model and its model file.
+"""The user's control-affine model: :class:`System` and its :class:`MechanicalForm`.
 
 A model is ``xdot = f(x) + g(x) u, y = h(x)`` (eq. ``model`` of the paper with
 ``Delta f = 0``), given as CasADi SX expressions of one state vector ``x`` and
 a box ``X = [lower, upper]`` on which the paper's assumptions are checked.
-
-A model file is a Python file defining a module-level ``system`` (a
-:class:`System`) and, optionally, ``design`` (an :class:`esiac_sym.Design`).
 """
 
 from __future__ import annotations
 
-import importlib.util
-import math
-import os
-import re
-import sys
 from dataclasses import dataclass
-from typing import Any, Optional, Sequence, Tuple
+from typing import Any, Optional, Tuple
 
 import casadi as ca
 import numpy as np
 
-from .errors import ModelError
+from ..errors import ModelError
+from .expressions import as_sx, check_c_identifier, check_expression, check_names
 
-__all__ = ["System", "MechanicalForm", "ModelFile", "load_model", "load_model_file", "C_KEYWORDS", "check_c_identifier"]
-
-#: Keywords of C89 to C23 and names the generated code reserves for itself.
-C_KEYWORDS = frozenset(
-    """auto break case char const continue default do double else enum extern float for goto if
-    inline int long register restrict return short signed sizeof static struct switch typedef union
-    unsigned void volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic _Generic
-    _Noreturn _Static_assert _Thread_local bool true false nullptr constexpr typeof typeof_unqual
-    alignas alignof static_assert thread_local _BitInt _Decimal32 _Decimal64 _Decimal128
-    main casadi NULL""".split()
-)
-_C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-#: Longest model name: generated symbols add up to 28 characters to it and C99
-#: guarantees 63 significant characters in identifiers.
-MAX_NAME_LENGTH = 35
-
-
-def check_c_identifier(name: Any, what: str = "name") -> str:
-    """Return ``name`` if it can prefix every generated C symbol, else raise ModelError."""
-    if not isinstance(name, str):
-        raise ModelError(f"{what} must be a string, got {type(name).__name__}")
-    if not _C_IDENT.match(name):
-        raise ModelError(f"{what} {name!r} is not a valid C identifier (letters, digits and '_', not starting with a digit)")
-    if name in C_KEYWORDS or name.lower().startswith("casadi"):
-        raise ModelError(f"{what} {name!r} is a C keyword or a name reserved by the generated code")
-    if name.startswith("_"):  # C reserves _X and __ names; a leading _ prefixes nothing well
-        raise ModelError(f"{what} {name!r} starts with '_', which C reserves for the implementation")
-    if len(name) > MAX_NAME_LENGTH:
-        raise ModelError(f"{what} {name!r} is longer than {MAX_NAME_LENGTH} characters")
-    return name
-
-
-def _as_sx(value: Any, quantity: str) -> ca.SX:
-    """Convert ``value`` to SX, refusing MX and non-numeric input with a clear message."""
-    if isinstance(value, ca.MX):
-        raise ModelError(
-            f"{quantity} is a casadi.MX expression; esiac_sym needs SX (build the model from ca.SX.sym)"
-        )
-    if isinstance(value, ca.SX):
-        return value
-    if isinstance(value, (list, tuple)) and any(isinstance(v, (ca.SX, ca.MX, list, tuple)) for v in value):
-        rows = [ca.horzcat(*[_as_sx(e, quantity) for e in v]) if isinstance(v, (list, tuple)) else _as_sx(v, quantity)
-                for v in value]
-        return ca.vertcat(*rows)
-    try:
-        if isinstance(value, ca.DM):
-            return ca.SX(value)
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ModelError(f"{quantity} must be a casadi.SX expression, got {type(value).__name__}") from None
-    if arr.ndim > 2:
-        raise ModelError(f"{quantity} must be a matrix, got an array with {arr.ndim} dimensions")
-    return ca.SX(ca.DM(np.atleast_1d(arr) if arr.ndim < 2 else arr))
-
-
-def _non_finite_constants(fn: ca.Function) -> list:
-    """Non-finite constants appearing in the algorithm of an SX function."""
-    bad = []
-    for k in range(fn.n_instructions()):
-        if fn.instruction_id(k) == ca.OP_CONST:
-            c = fn.instruction_constant(k)
-            if not math.isfinite(c):
-                bad.append(c)
-    return bad
-
-
-def check_expression(expr: ca.SX, x: ca.SX, quantity: str) -> None:
-    """Check that ``expr`` depends on no symbol but ``x`` and holds no NaN/Inf constant."""
-    fn = ca.Function("check", [x], [expr], {"allow_free": True})
-    if fn.has_free():
-        names = sorted({s.name() for s in fn.free_sx()})
-        raise ModelError(
-            f"{quantity} uses symbol(s) {', '.join(names)} that are not elements of the state x"
-        )
-    bad = _non_finite_constants(fn)
-    if bad:
-        raise ModelError(f"{quantity} contains a non-finite constant ({bad[0]!r})")
-
-
-def _names(value: Optional[Sequence[str]], count: int, what: str, default_prefix: str) -> Tuple[str, ...]:
-    if value is None:
-        return tuple(f"{default_prefix}{i + 1}" for i in range(count))
-    if isinstance(value, str):
-        raise ModelError(f"{what} must be a list of strings, got a single string")
-    names = tuple(value)
-    if len(names) != count:
-        raise ModelError(f"{what} has {len(names)} entries but there are {count}")
-    for s in names:
-        if not isinstance(s, str) or not s:
-            raise ModelError(f"{what} must hold non-empty strings, got {s!r}")
-    if len(set(names)) != len(names):
-        raise ModelError(f"{what} holds duplicate names")
-    return names
-
+__all__ = ["System", "MechanicalForm"]
 
 @dataclass(frozen=True)
 class MechanicalForm:
@@ -208,7 +108,7 @@ class System:
             raise ModelError("x must consist of distinct pure symbols (as made by ca.SX.sym)")
         set_("x", x)
         n = x.size1()
-        f, g, h = (_as_sx(getattr(self, k), k) for k in ("f", "g", "h"))
+        f, g, h = (as_sx(getattr(self, k), k) for k in ("f", "g", "h"))
         if f.size2() != 1 and f.size1() == 1 and f.size2() == n:
             f = f.T
         if f.shape != (n, 1):
@@ -230,9 +130,9 @@ class System:
         set_("g", g)
         set_("h", h)
         set_("domain", self._check_domain(self.domain, n))
-        set_("state_names", _names(self.state_names, n, "state_names", "x"))
-        set_("input_names", _names(self.input_names, p, "input_names", "u"))
-        set_("output_names", _names(self.output_names, m, "output_names", "y"))
+        set_("state_names", check_names(self.state_names, n, "state_names", "x"))
+        set_("input_names", check_names(self.input_names, p, "input_names", "u"))
+        set_("output_names", check_names(self.output_names, m, "output_names", "y"))
         if self.form is not None:
             set_("form", self._check_form(self.form, x, f, g, self.domain))
 
@@ -241,7 +141,7 @@ class System:
         if not isinstance(form, MechanicalForm):
             raise ModelError(f"form must be an esiac_sym.MechanicalForm, got {type(form).__name__}")
         n, p = g.shape
-        parts = {k: _as_sx(getattr(form, k), f"form.{k}") for k in ("f0", "gB", "M", "fM")}
+        parts = {k: as_sx(getattr(form, k), f"form.{k}") for k in ("f0", "gB", "M", "fM")}
         idyn = form.inverse_dynamics
         for k, shape in (("f0", (n, 1)), ("gB", (n, p)), ("M", (p, p)), ("fM", (p, 1))):
             if parts[k].shape != shape:
@@ -292,7 +192,7 @@ class System:
         name, x, h, domain, state_names, input_names, output_names
             As for :class:`System`.
         """
-        parts = [_as_sx(v, k) for v, k in ((f0, "f0"), (gB, "gB"), (M, "M"), (fM, "fM"))]
+        parts = [as_sx(v, k) for v, k in ((f0, "f0"), (gB, "gB"), (M, "M"), (fM, "fM"))]
         f0_, gB_, M_, fM_ = parts
         if M_.size1() != M_.size2() or fM_.shape != (M_.size1(), 1) or gB_.size2() != M_.size1():
             raise ModelError(f"mechanical form: M must be p x p, fM p x 1 and gB n x p; got M {M_.size1()} x "
@@ -354,95 +254,3 @@ class System:
             "domain": {"lower": list(self.domain[0]), "upper": list(self.domain[1])},
             "form": None if self.form is None else self.form.to_dict(),
         }
-
-
-@dataclass(frozen=True)
-class ModelFile:
-    """What a model file defines: its ``system`` and its ``design`` (or None)."""
-
-    path: str
-    system: System
-    design: Any = None
-
-
-def _exec_model_file(path: str) -> dict:
-    """Run a model file and return its namespace; every failure is a ModelError."""
-    if not os.path.exists(path):
-        raise ModelError(f"{path}: model file does not exist")
-    if os.path.isdir(path):
-        raise ModelError(f"{path}: is a directory, not a model file")
-    try:
-        with open(path, "rb") as fh:
-            source = fh.read()
-    except OSError as exc:
-        raise ModelError(f"{path}: cannot read model file: {exc.strerror}") from None
-    try:
-        code = compile(source, path, "exec")
-    except SyntaxError as exc:
-        where = f"{path}:{exc.lineno}" if exc.lineno else path
-        raise ModelError(f"{where}: not a valid Python model file: {exc.msg}") from None
-    except ValueError as exc:  # e.g. null bytes
-        raise ModelError(f"{path}: not a valid Python model file: {exc}") from None
-    mod_name = "esiac_model_" + re.sub(r"\W", "_", os.path.splitext(os.path.basename(path))[0])
-    spec = importlib.util.spec_from_loader(mod_name, loader=None, origin=path)
-    module = importlib.util.module_from_spec(spec)
-    module.__file__ = os.path.abspath(path)
-    model_dir = os.path.dirname(os.path.abspath(path))
-    sys.path.insert(0, model_dir)
-    try:
-        exec(code, module.__dict__)  # noqa: S102 - a model file is Python by contract (README)
-    except Exception as exc:  # noqa: BLE001 - report any failure of user code as a model error
-        from .errors import EsiacError
-
-        tb = exc.__traceback__
-        line = None
-        while tb is not None:
-            if tb.tb_frame.f_code.co_filename == path:
-                line = tb.tb_lineno
-            tb = tb.tb_next
-        where = f"{path}:{line}" if line else path
-        if isinstance(exc, EsiacError):
-            raise type(exc)(f"{where}: {exc}") from exc
-        raise ModelError(f"{where}: model file raised {type(exc).__name__}: {exc}") from exc
-    finally:
-        try:
-            sys.path.remove(model_dir)
-        except ValueError:
-            pass
-    return module.__dict__
-
-
-def load_model_file(path: str) -> ModelFile:
-    """Run a model file once and return its ``system`` and ``design``.
-
-    Parameters
-    ----------
-    path : str
-        Path of a Python file defining a module-level ``system`` (an
-        :class:`System`) and optionally ``design`` (an :class:`esiac_sym.Design`).
-
-    Raises
-    ------
-    ModelError
-        If the file is missing, unreadable, not Python, raises while running,
-        defines no ``system`` or one of the wrong type, or a wrong ``design``.
-    """
-    path = os.fspath(path)
-    ns = _exec_model_file(path)
-    if "system" not in ns:
-        raise ModelError(f"{path}: defines no module-level 'system' (an esiac_sym.System)")
-    system = ns["system"]
-    if not isinstance(system, System):
-        raise ModelError(f"{path}: 'system' must be an esiac_sym.System, got {type(system).__name__}")
-    design = ns.get("design")
-    if design is not None:
-        from .design import Design
-
-        if not isinstance(design, Design):
-            raise ModelError(f"{path}: 'design' must be an esiac_sym.Design, got {type(design).__name__}")
-    return ModelFile(path=path, system=system, design=design)
-
-
-def load_model(path: str) -> System:
-    """Load a model file and return its :class:`System` (see :func:`load_model_file`)."""
-    return load_model_file(path).system

@@ -1,7 +1,7 @@
 """Verification scenarios: the true plant, the learning run and its pass/fail criteria.
 
 A model file lists scenarios in ``es.Design(scenarios=[...])``; ``--verify``
-simulates each (:mod:`esiac_sym.simulate`), checks it (:mod:`esiac_sym.verify`)
+simulates each (:mod:`esiac_sym.verify.simulate`), checks it (:mod:`esiac_sym.verify.run`)
 and reports it (:mod:`esiac_sym.report`).
 
 The plant of a scenario is eq. ``model`` with its *true* uncertainty:
@@ -45,7 +45,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from .errors import DesignError
+from ..errors import DesignError
 
 __all__ = [
     "Scenario", "IntegratorSpec", "METHODS",
@@ -144,7 +144,7 @@ class CheckResult:
 class Criterion:
     """Base of the pass/fail criteria; ``evaluate(metrics)`` returns a :class:`CheckResult`.
 
-    ``metrics`` is a :class:`esiac_sym.verify.ScenarioMetrics` (arrays per
+    ``metrics`` is a :class:`esiac_sym.verify.run.ScenarioMetrics` (arrays per
     iteration ``J``, ``estimate_error``, ...). A run that ended with a fault
     is evaluated on the iterations it completed.
     """

@@ -1,4 +1,4 @@
-"""Trigonometric simplification of SX functions before code generation (helper of :mod:`esiac_sym.codegen`).
+"""Trigonometric simplification of SX functions before code generation (helper of :mod:`esiac_sym.codegen.generate`).
 
 A manipulator's dynamics hold ``sin`` and ``cos`` of sums of joint angles
 (``cos(q1 + q2)``, ``sin(q1 + q2 + q3)``, ...): the absolute angle of link k is

@@ -1,4 +1,4 @@
-"""Step 6a: closed-loop simulation of a scenario over N learning iterations.
+"""Verification stage: closed-loop simulation of a scenario over N learning iterations.
 
 The plant is eq. ``model`` with the scenario's true uncertainty, the
 controller is ``u = u_n + u_r`` of the design (eq. ``full``), and between
@@ -9,7 +9,7 @@ tracking task over ``tau in [0, t_f]``.
 
 One ``casadi.integrator`` is built per scenario and reused for every cycle:
 the cycle's ``delta_hat``, its start time ``k t_f`` and a time offset are
-parameters. The methods (:class:`~esiac_sym.scenario.IntegratorSpec`):
+parameters. The methods (:class:`~esiac_sym.verify.scenario.IntegratorSpec`):
 
 * the exact ``sign`` of eq. ``case2`` has no derivative a Newton iteration
   could use and, once the loop slides, makes an adaptive step collapse:
@@ -47,7 +47,7 @@ import casadi as ca
 import numpy as np
 
 from .closed_loop import ClosedLoop, build_closed_loop, spectral_radius
-from .errors import SimulationError
+from ..errors import SimulationError
 from .scenario import Scenario
 
 __all__ = ["ClosedLoop", "IntegratorInfo", "Fault", "SimulationResult", "Simulator", "build_closed_loop",
@@ -229,7 +229,7 @@ class Simulator:
         return info, I
 
     def _dae(self):
-        """The DAE the integrator integrates (the symbolic closed loop; :mod:`esiac_sym.sil` swaps it)."""
+        """The DAE the integrator integrates (the symbolic closed loop; :mod:`esiac_sym.verify.sil` swaps it)."""
         return self.cl.dae
 
     def _options(self, method, h, dt):

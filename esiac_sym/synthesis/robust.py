@@ -1,4 +1,4 @@
-"""Step 4a: the nominal controller and the robust ISS controllers of the paper.
+"""Design stage, step 3a: the nominal controller and the robust ISS controllers of the paper.
 
 ``u = u_n + u_r`` (eq. ``full``) with ``u_n = A^{-1} (v_s - b)`` (eq. ``norm``,
 ``v_s`` from eq. ``feedback``) and ``u_r`` for the uncertainty at hand:
@@ -42,13 +42,13 @@ from typing import Callable, Optional, Tuple, Union
 import casadi as ca
 import numpy as np
 
-from .errors import DesignError
+from ..errors import DesignError
 from .lie import Linearization
 from .lyapunov import Certificate
-from .model import check_expression
+from ..model.expressions import check_expression
 from .reference import ReferenceModel
 from .gains import Gains
-from .errors import ModelError
+from ..errors import ModelError
 
 __all__ = [
     "Sign", "BoundaryLayer", "Switching",

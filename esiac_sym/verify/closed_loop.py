@@ -4,9 +4,9 @@ Eq. ``model`` with ``Delta f = g(x) A(x)^+ Delta b`` (the matched uncertainty
 of eq. ``model_un``; ``[0; Delta b]`` for the manipulator) or the scenario's
 ``Delta f``, driven by ``u = u_n + u_r`` (eq. ``full``), as CasADi functions
 of the state, the time in the cycle ``tau``, the estimate and the cycle's
-start ``t0 = k t_f``. Used by :mod:`esiac_sym.simulate` (integration),
-:mod:`esiac_sym.verify` (the ISS check at the samples) and
-:mod:`esiac_sym.sil` (the plant around the compiled controller).
+start ``t0 = k t_f``. Used by :mod:`esiac_sym.verify.simulate` (integration),
+:mod:`esiac_sym.verify.run` (the ISS check at the samples) and
+:mod:`esiac_sym.verify.sil` (the plant around the compiled controller).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from typing import Tuple
 import casadi as ca
 import numpy as np
 
-from .errors import DesignError
-from .lie import LinearizationOptions, sample_domain
+from ..errors import DesignError
+from ..synthesis.lie import LinearizationOptions, sample_domain
 from .scenario import Scenario
 
 __all__ = ["ClosedLoop", "build_closed_loop", "spectral_radius"]

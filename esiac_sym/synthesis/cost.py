@@ -1,4 +1,4 @@
-"""Step 4c: the learning cost ``J`` of eqs. ``cost`` and ``cost_gen``.
+"""Design stage, step 3c: the learning cost ``J`` of eqs. ``cost`` and ``cost_gen``.
 
 ``J = int_0^{t_f} F(z(t)) dt`` over one cycle. :class:`QuadraticCost` is the
 paper's eq. ``cost``, ``Q1 int |q - q_d|^2 + Q2 int |q' - q_d'|^2``,
@@ -17,7 +17,7 @@ from typing import Callable, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
-from .errors import DesignError
+from ..errors import DesignError
 
 __all__ = ["QuadraticCost", "CustomCost", "CostSpec", "CostModel", "build_cost"]
 

@@ -1,6 +1,6 @@
 """Building and calling a generated C folder: compilers as argument lists, ctypes for the results.
 
-Separate from :mod:`esiac_sym.codegen` (generate, then build, then verify):
+Separate from :mod:`esiac_sym.codegen.generate` (generate, then build, then verify):
 tests and software-in-the-loop simulation compile ``generated/<name>/`` with
 :func:`build_shared` and call its functions through :func:`load_library`,
 driven by ``manifest.json`` alone, exactly as an outside program would.
@@ -23,7 +23,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .errors import CodegenError
+from ..errors import CodegenError
 
 __all__ = ["STRICT_FLAGS", "compiler_flags", "find_compiler", "read_manifest", "compile_sources", "build_shared",
            "build_example", "CFunction", "CLibrary", "load_library"]

@@ -24,14 +24,15 @@ import casadi as ca
 import numpy as np
 
 from .cost import CostModel, build_cost
-from .errors import DesignError
+from ..errors import DesignError
 from .gains import Gains, design_gains
 from .lie import Linearization, LinearizationOptions, linearize
 from .lyapunov import Certificate, lyapunov_certificate
 from .mes import DiscreteMESGen, MESModel, build_mes
-from .model import System
+from ..model.system import System
 from .reference import Reference, ReferenceModel, build_reference
 from .robust import Case1, Controller, Sign, build_controller
+from ..version import __version__
 
 __all__ = ["Design", "DesignResult", "design", "DEFAULT_T_F", "default_mes"]
 
@@ -109,8 +110,6 @@ class DesignResult:
         return self.system.name
 
     def to_dict(self) -> dict:
-        from . import __version__
-
         return {
             "model": self.system.name,
             "tool": {"esiac_sym": __version__, "casadi": ca.__version__},

@@ -1,4 +1,4 @@
-"""Step 4b: the multiparametric extremum-seeking (MES) estimators of the paper.
+"""Design stage, step 3b: the multiparametric extremum-seeking (MES) estimators of the paper.
 
 Four variants, one spec class each; ``i`` runs over the estimated parameters:
 
@@ -37,7 +37,7 @@ from typing import Optional, Sequence, Tuple, Union
 import casadi as ca
 import numpy as np
 
-from .errors import DesignError
+from ..errors import DesignError
 
 __all__ = ["ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "MESSpec", "MESModel",
            "build_mes", "check_frequencies"]

@@ -1,4 +1,4 @@
-"""Step 2: input-output linearization by Lie derivatives (eqs. ``linear``, ``linear_c``).
+"""Design stage, step 1: input-output linearization by Lie derivatives (eqs. ``linear``, ``linear_c``).
 
 For each output ``h_i`` the relative degree ``r_i`` is the smallest ``k + 1``
 with ``L_g L_f^k h_i`` not identically zero. The paper's Assumption 2 needs
@@ -37,8 +37,8 @@ from typing import Any, List, Optional, Tuple
 import casadi as ca
 import numpy as np
 
-from .errors import LinearizationError
-from .model import System
+from ..errors import LinearizationError
+from ..model.system import System
 
 __all__ = ["Linearization", "MechanicalDecoupling", "LinearizationOptions", "AssumptionChecks", "linearize", "sample_domain"]
 

@@ -1,10 +1,10 @@
-"""Step 5: embeddable C for the ISS controller, the MES estimator, the cost and the reference.
+"""Codegen stage: embeddable C for the ISS controller, the MES estimator, the cost and the reference.
 
 :func:`generate` turns a :class:`~esiac_sym.DesignResult` into the files of
 ``generated/<name>/`` (a mapping *relative name -> text*, nothing written):
 
 * ``<name>.c``: CasADi's code generator output for the functions below,
-  post-processed (:mod:`esiac_sym._cpost`) to build warning-free under
+  post-processed (:mod:`esiac_sym.codegen.post`) to build warning-free under
   ``-std=c99 -Wall -Wextra -Wpedantic -Werror`` with gcc and clang (and
   ``-Wdouble-promotion`` for ``real="float"``), plus ``<symbol>_eval`` wrappers
   that take plain arrays;
@@ -31,7 +31,7 @@ role               C symbol                                    source
 =================  ==========================================  ===================================
 
 Before generation each function's graph is simplified
-(:func:`esiac_sym._trig.simplify_trig`, ``optimize=False`` to skip): ``sin``
+(:func:`esiac_sym.trig.simplify_trig`, ``optimize=False`` to skip): ``sin``
 and ``cos`` of sums of state entries (the manipulator's ``cos(q1 + q2)``) are
 rebuilt from ``sin``/``cos`` of the single entries by the angle-sum formulas
 when that needs fewer distinct angles, and common subexpressions are merged
@@ -59,9 +59,10 @@ from typing import Dict, List, Optional, Tuple
 
 import casadi as ca
 
-from . import _cpost, _trig
-from .artifacts import dumps_json
-from .errors import CodegenError
+from ..artifacts import dumps_json
+from ..errors import CodegenError
+from ..version import __version__
+from . import files as cfiles, post, trig
 
 __all__ = ["ROLES", "REALS", "CASADI_INT", "GeneratedFunction", "c_functions", "generate", "generate_source"]
 
@@ -108,7 +109,7 @@ def _renamed(f: ca.Function, symbol: str, extra: Optional[Tuple[ca.Function, Lis
     """``f`` under the name ``symbol`` (and, optionally, one more output from another function).
 
     With ``optimize``, sines and cosines of angle sums are rewritten and common
-    subexpressions merged (:func:`esiac_sym._trig.simplify_trig`).
+    subexpressions merged (:func:`esiac_sym.trig.simplify_trig`).
     """
     if not f.is_a("SXFunction"):
         raise CodegenError(f"{f.name()}: expected an SX function from the design, got {f.class_name()}")
@@ -123,7 +124,7 @@ def _renamed(f: ca.Function, symbol: str, extra: Optional[Tuple[ca.Function, Lis
         if not f.sparsity_in(i).is_dense() or f.size2_in(i) > 1:
             raise CodegenError(f"{f.name()}: input {f.name_in(i)} must be a dense column vector")
     g = ca.Function(symbol, args, outs, list(f.name_in()), names_out)
-    return _trig.simplify_trig(g) if optimize else g
+    return trig.simplify_trig(g) if optimize else g
 
 
 def _layout(names) -> str:
@@ -186,7 +187,7 @@ def c_functions(result, optimize: bool = True) -> Tuple[GeneratedFunction, ...]:
     optimize : bool
         Rewrite ``sin``/``cos`` of angle sums by the angle-sum formulas and
         merge common subexpressions before generation
-        (:func:`esiac_sym._trig.simplify_trig`); False hands CasADi the
+        (:func:`esiac_sym.trig.simplify_trig`); False hands CasADi the
         design's graphs as they are.
 
     Returns
@@ -245,7 +246,7 @@ def generate_source(name: str, functions, real: str = "double",
     pair_trig : bool
         Generate without register reuse (``live_variables=False``) and put
         ``sin`` and ``cos`` of each angle next to each other
-        (:func:`esiac_sym._cpost.pair_sincos`), so that the C compiler merges
+        (:func:`esiac_sym.post.pair_sincos`), so that the C compiler merges
         them into one ``sincos``.
 
     Returns
@@ -301,13 +302,13 @@ def generate_source(name: str, functions, real: str = "double",
         raise CodegenError(f"CasADi {ca.__version__}: unexpected form of its output (no CASADI_PREFIX definition)")
     src = src.replace(prefix_line, f"  #define CASADI_PREFIX(ID) {name}_casadi_ ## ID\n")
     helpers = re.findall(r"^#define (casadi_\w+) CASADI_PREFIX\(", src, re.M)
-    src = _cpost.make_static(src, helpers)
-    src = _cpost.silence_unused_parameters(src)
+    src = post.make_static(src, helpers)
+    src = post.silence_unused_parameters(src)
     if pair_trig:
-        src = _cpost.pair_sincos(src)
+        src = post.pair_sincos(src)
     if real == "float":
-        src = _cpost.to_single(src)
-    _cpost.check_calls(src, ("casadi_", f"{name}_"))
+        src = post.to_single(src)
+    post.check_calls(src, ("casadi_", f"{name}_"))
     work: Dict[str, Dict[str, int]] = {}
     for sym, kind, value in _SZ.findall(hdr):
         work.setdefault(sym, {})["sz_" + kind.lower()] = int(value)
@@ -339,7 +340,7 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
         The output of :func:`esiac_sym.design`.
     real : {"double", "float"}
         Scalar type of the generated code. ``"float"`` rewrites literals and
-        math calls to single precision (see :mod:`esiac_sym._cpost`).
+        math calls to single precision (see :mod:`esiac_sym.codegen.post`).
     optimize : bool
         Simplify the trigonometric terms and merge common subexpressions
         first (see :func:`c_functions`). The results then agree with the
@@ -363,9 +364,6 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
     >>> files = generate(es.design(mf.system, mf.design))          # doctest: +SKIP
     >>> write_folder("generated/" + mf.system.name, files)         # doctest: +SKIP
     """
-    from . import __version__
-    from . import _cfiles
-
     _check_real(real)
     name = result.system.name
     funcs = c_functions(result, optimize)
@@ -373,8 +371,8 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
     # scalar locals a function needs with register reuse (CasADi's live variables): its stack estimate; the
     # code itself may be generated without reuse (pair_trig), which the C compiler's allocation undoes
     regs = {i: int(g.function.sz_w()) for i, g in enumerate(funcs)} if optimize else _registers(src)
-    src += _cfiles.wrappers(name, funcs)
-    ctx = _cfiles.Context(name=name, real=real, funcs=funcs, work=work, registers=regs,
+    src += cfiles.wrappers(name, funcs)
+    ctx = cfiles.Context(name=name, real=real, funcs=funcs, work=work, registers=regs,
                           tool_version=__version__, casadi_version=ca.__version__, result=result,
                           uses_sign="casadi_sign(" in src)
     manifest = {
@@ -391,12 +389,12 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
     }
     files = {
         f"{name}.c": src,
-        f"{name}.h": _cfiles.header(ctx, decls),
-        f"example_{name}.c": _cfiles.example(ctx),
-        "Makefile": _cfiles.makefile(ctx),
-        "CMakeLists.txt": _cfiles.cmake(ctx),
+        f"{name}.h": cfiles.header(ctx, decls),
+        f"example_{name}.c": cfiles.example(ctx),
+        "Makefile": cfiles.makefile(ctx),
+        "CMakeLists.txt": cfiles.cmake(ctx),
         "manifest.json": dumps_json(manifest),
-        "README.md": _cfiles.readme(ctx),
+        "README.md": cfiles.readme(ctx),
     }
     _log.info("generated C for %s (%s): %s", name, real, ", ".join(g.symbol for g in funcs))
     return files

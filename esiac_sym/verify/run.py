@@ -1,7 +1,7 @@
-"""Step 6b: verify a design on its scenarios, along the simulated trajectories.
+"""Verification stage: verify a design on its scenarios, along the simulated trajectories.
 
-For each scenario of ``Design(scenarios=[...])`` (:mod:`esiac_sym.scenario`):
-simulate the learning iterations (:mod:`esiac_sym.simulate`), then at every
+For each scenario of ``Design(scenarios=[...])`` (:mod:`esiac_sym.verify.scenario`):
+simulate the learning iterations (:mod:`esiac_sym.verify.simulate`), then at every
 sample of every cycle
 
 * the ISS certificate: ``dV/dt`` of eq. ``general`` with the plant's true
@@ -19,27 +19,27 @@ Two probes explain what the run shows: the cost of one cycle at the initial
 estimate, at the true parameters and at a different vector with the same
 ``||Delta||_F`` (eq. ``case2`` sees ``delta_hat`` only through that norm), and
 an integration-accuracy probe (half step, or tolerances / 100). With ``sil``,
-the same loop runs with the compiled C controller and MES (:mod:`esiac_sym.sil`).
+the same loop runs with the compiled C controller and MES (:mod:`esiac_sym.verify.sil`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
-import os
 import time
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .errors import DesignError, EsiacError
-from .lie import LinearizationOptions, sample_domain
+from ..errors import DesignError, EsiacError
+from ..synthesis.lie import LinearizationOptions, sample_domain
 from .scenario import CheckResult, Scenario
 from .simulate import SimulationResult, Simulator
+from ..synthesis.pipeline import design as run_design
 
 __all__ = ["ScenarioMetrics", "ScenarioReport", "VerificationResult", "compute_metrics", "verify_scenario",
-           "verify_design", "identifiability"]
+           "verify_scenarios", "identifiability"]
 
 _log = logging.getLogger(__name__)
 
@@ -208,7 +208,7 @@ class ScenarioReport:
 
 @dataclass(frozen=True)
 class VerificationResult:
-    """The verification of a design on all its scenarios (``.passed``, ``.summary_table``)."""
+    """The verification of a design on all its scenarios: data only (``.passed``; tables and files: the report stage)."""
 
     model: str
     design: Any = field(repr=False)
@@ -218,24 +218,6 @@ class VerificationResult:
     @property
     def passed(self) -> bool:
         return all(s.passed for s in self.scenarios)
-
-    @property
-    def summary_table(self) -> str:
-        from .report import summary_table
-
-        return summary_table(self)
-
-    @property
-    def claims_table(self) -> str:
-        """The "paper claims vs. measured" table as text ("" without claims)."""
-        from .report import claims_table
-
-        return claims_table(self)
-
-    def to_dict(self) -> dict:
-        from .report import report_record
-
-        return report_record(self)
 
 
 def _refined(result, scenario: Scenario, sim: Simulator) -> Tuple[Optional[Simulator], str]:
@@ -321,8 +303,6 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
     """
     design = result
     if scenario.variant:
-        from .design import design as run_design
-
         try:
             spec = dataclasses.replace(result.spec, scenarios=(), **scenario.variant)
         except TypeError as exc:
@@ -353,42 +333,14 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
     return rep
 
 
-def verify_design(result, out_dir: Optional[str] = None, sil=None, scenarios: Optional[Sequence[Scenario]] = None,
-                  progress: Optional[bool] = None, write: bool = True, iterations: Optional[int] = None,
-                  probes: bool = True) -> VerificationResult:
-    """Verify ``result`` on its scenarios and write the report.
+def verify_scenarios(result, sil=None, scenarios: Optional[Sequence[Scenario]] = None,
+                     progress: Optional[bool] = None, iterations: Optional[int] = None,
+                     probes: bool = True) -> VerificationResult:
+    """Verify ``result`` on its scenarios; return the data (nothing is written).
 
-    Parameters
-    ----------
-    result : DesignResult
-    out_dir : str, optional
-        Report folder, default ``reports/<model name>`` (replaced atomically).
-    sil : None, "auto", True or str
-        Software in the loop with the compiled C controller and MES, on the
-        faithful scenarios (the others differ only in data): None/False skips
-        it; "auto" runs it when a C compiler is found and the code builds;
-        True requires it; a str is a generated folder (``generated/<name>``)
-        to build instead of generating afresh.
-    scenarios : sequence of Scenario, optional
-        Default ``result.spec.scenarios``.
-    progress : bool, optional
-        tqdm bar over the iterations; default only when stderr is a TTY.
-    write : bool
-        Write ``report.md``, ``report.json``, ``timing.json`` and the figures.
-    iterations : int, optional
-        Override every scenario's iteration count (short runs).
-    probes : bool
-        Run the cost-landscape and integration-accuracy probes.
-
-    Returns
-    -------
-    VerificationResult
-        ``.passed`` is False when a scenario failed a criterion, faulted, or its SIL deviated.
-
-    Raises
-    ------
-    DesignError
-        No scenarios, or a scenario that does not fit the design.
+    The parameters, the result and the errors are those of
+    :func:`esiac_sym.verify_design` (the public call), which runs this and then
+    has the report stage write the report (:func:`esiac_sym.report.markdown.write_report`).
     """
     scen = tuple(result.spec.scenarios if scenarios is None else scenarios)
     if not scen:
@@ -403,9 +355,4 @@ def verify_design(result, out_dir: Optional[str] = None, sil=None, scenarios: Op
         sil = None
     reports = tuple(verify_scenario(result, s, progress=progress, sil=sil, probes=probes, iterations=iterations)
                     for s in scen)
-    vr = VerificationResult(model=result.name, design=result, scenarios=reports)
-    if write:
-        from .report import write_report
-
-        vr = dataclasses.replace(vr, out_dir=write_report(vr, out_dir or os.path.join("reports", result.name)))
-    return vr
+    return VerificationResult(model=result.name, design=result, scenarios=reports)

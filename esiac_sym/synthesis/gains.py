@@ -1,4 +1,4 @@
-"""Step 3a: the feedback gains ``K^i_1 .. K^i_{r_i}`` of eq. ``feedback``.
+"""Design stage, step 2a: the feedback gains ``K^i_1 .. K^i_{r_i}`` of eq. ``feedback``.
 
 Three ways to choose them, one spec class each:
 
@@ -21,7 +21,7 @@ from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from .errors import DesignError
+from ..errors import DesignError
 
 __all__ = ["ExplicitGains", "PoleGains", "LQRGains", "Gains", "GainSpec", "design_gains", "chain_matrices",
            "hurwitz_roots"]

@@ -1,7 +1,7 @@
-"""Step 6c: software in the loop, the compiled C controller and MES driving the CasADi-simulated plant.
+"""Verification stage: software in the loop, the compiled C controller and MES driving the CasADi-simulated plant.
 
 The C code of :func:`esiac_sym.codegen.generate` is compiled with
-:func:`esiac_sym.cbuild.compile_sources` under its strict flags;
+:func:`esiac_sym.codegen.build.compile_sources` under its strict flags;
 ``<name>_reference``, ``<name>_controller`` and ``<name>_cost_integrand`` are
 called (through ``casadi.external``) inside the closed-loop right-hand side,
 ``<name>_mes_step`` between cycles. The plant, ``f + g u + Delta f`` with the
@@ -32,7 +32,7 @@ from typing import Optional, Tuple
 import casadi as ca
 import numpy as np
 
-from .errors import CodegenError
+from ..errors import CodegenError
 from .closed_loop import spectral_radius
 from .simulate import RK4_STABILITY, STEP_FRACTION, SimulationResult
 
@@ -96,8 +96,8 @@ def build_compiled(result, closed_loop, tau: np.ndarray, h_max: float, folder: O
     CodegenError
         Generation or compilation failed, or no compiler was found.
     """
-    from . import cbuild, codegen
-    from .artifacts import write_folder
+    from ..artifacts import write_folder
+    from ..codegen import build as cbuild, generate as codegen
 
     cc = _compiler(cc)
     work = work_dir or tempfile.mkdtemp(prefix="esiac_sil_")
@@ -334,7 +334,7 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
 
 
 def _continuous_mes(result, cl, k, state, J, cache):
-    """One cycle of a continuous MES with J held (as :meth:`esiac_sym.simulate.Simulator.run`)."""
+    """One cycle of a continuous MES with J held (as :meth:`esiac_sym.verify.simulate.Simulator.run`)."""
     mes = result.mes
     if "I" not in cache:
         s, t, Jp, t0 = ca.SX.sym("s", len(mes.initial_state)), ca.SX.sym("t"), ca.SX.sym("J"), ca.SX.sym("t0")

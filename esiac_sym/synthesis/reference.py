@@ -1,4 +1,4 @@
-"""Step 3c: the reference ``y_d(t)`` and its derivatives (Assumption 3, eq. ``feedback``).
+"""Design stage, step 2c: the reference ``y_d(t)`` and its derivatives (Assumption 3, eq. ``feedback``).
 
 The controller always reads the reference as one stacked vector ``yd``: for
 each output i, ``[y_id, y_id', ..., y_id^(r_i)]`` (length ``sum(r_i + 1)``).
@@ -13,8 +13,8 @@ from typing import Optional, Sequence, Tuple
 
 import casadi as ca
 
-from .errors import DesignError
-from .model import _non_finite_constants
+from ..errors import DesignError
+from ..model.expressions import non_finite_constants
 
 __all__ = ["Reference", "ReferenceModel", "build_reference", "reference_layout"]
 
@@ -97,7 +97,7 @@ def build_reference(ref: Optional[Reference], relative_degree: Sequence[int],
     if fn.has_free():
         names = sorted({s.name() for s in fn.free_sx()})
         raise DesignError(f"reference: yd uses symbol(s) {', '.join(names)} other than t")
-    if _non_finite_constants(fn):
+    if non_finite_constants(fn):
         raise DesignError("reference: yd contains a non-finite constant")
     entries = []
     for i, r in enumerate(relative_degree):

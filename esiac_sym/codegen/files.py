@@ -1,4 +1,4 @@
-"""The hand-written parts of a generated C folder (helpers of :mod:`esiac_sym.codegen`).
+"""The hand-written parts of a generated C folder (helpers of :mod:`esiac_sym.codegen.generate`).
 
 Header, ``<symbol>_eval`` wrappers, example program, Makefile, CMakeLists.txt
 and README, rendered from plain Python strings (no template engine): each

@@ -1,0 +1,23 @@
+"""Stage 3, code generation: self-contained, embeddable C for a design, and its build.
+
+Takes a :class:`~esiac_sym.synthesis.pipeline.DesignResult`; returns the files of
+``generated/<name>/`` as a mapping name -> text (C sources and header, build
+files, example program, ``manifest.json``, ``README.md``), byte-identical run
+to run; :mod:`~esiac_sym.codegen.build` compiles and loads them.
+
+Modules
+-------
+generate
+    :func:`~esiac_sym.codegen.generate.generate`: CasADi code generation, renamed and prefixed symbols, float builds.
+trig
+    trigonometric rewriting before generation (shared sin/cos of angle sums).
+post
+    post-processing of CasADi's C text (helpers made static, unused parameters, float literals).
+files
+    the other files of the folder: header, build files, example, manifest, README.
+build
+    compile the generated C with the system's compilers (argument lists, no shell) and load it.
+
+May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`,
+the model and design (``synthesis``) stages; never verify or report.
+"""

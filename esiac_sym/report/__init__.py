@@ -1,0 +1,16 @@
+"""Stage 5, the report: a verification rendered for an engineer, ``reports/<name>/``.
+
+Takes a :class:`~esiac_sym.verify.run.VerificationResult`; returns text
+(tables, ``report.md``), JSON records and PNG figures, and writes them as one
+folder, atomically.
+
+Modules
+-------
+markdown
+    the summary and claims tables, ``report.md``, ``report.json``, the figures and
+    :func:`~esiac_sym.report.markdown.write_report`, which writes the whole folder.
+
+May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`
+and the model, design (``synthesis``) and verify stages (it reads their data); nothing imports it but
+the top-level runner.
+"""

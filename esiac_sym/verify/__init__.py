@@ -1,0 +1,24 @@
+"""Stage 4, verification: closed-loop simulation of a design on its scenarios.
+
+Takes a :class:`~esiac_sym.synthesis.pipeline.DesignResult` and its
+:class:`~esiac_sym.verify.scenario.Scenario` objects; returns data only
+(:class:`~esiac_sym.verify.run.VerificationResult`: per-scenario simulations,
+metrics, criteria, claims and probes). Rendering it into tables, figures and
+files is the report stage's job.
+
+Modules
+-------
+scenario
+    ``Scenario``, ``IntegratorSpec``, pass/fail criteria and paper claims.
+closed_loop
+    the closed loop of plant, controller and cost as CasADi expressions.
+simulate
+    the learning iterations: one integrator per scenario, the MES between cycles, faults.
+sil
+    software in the loop: the same loop with the compiled C controller and MES.
+run
+    :func:`~esiac_sym.verify.run.verify_scenarios`: simulate, then check the ISS certificate, criteria and claims.
+
+May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`,
+the model, design (``synthesis``) and codegen stages; never report.
+"""

@@ -1,0 +1,219 @@
+"""The package layout: one folder per pipeline stage, imports only in the direction of the data.
+
+A syntax-tree walk of every module of ``esiac_sym/`` (imports inside functions
+included, relative imports resolved) holds the rules that the stage folders'
+``__init__`` docstrings state:
+
+* ``model/`` imports nothing of the package but ``errors``;
+* the design stage (``synthesis/``) does not import codegen, verify or report;
+* ``codegen/`` does not import verify or report; ``verify/`` does not import
+  report (verification returns data, the report stage alone renders it);
+* only the top-level ``runner`` knows every stage; nothing imports the CLI or
+  the package root;
+* private names (a leading underscore) are not imported across stages.
+
+The checker itself is tested on planted violations, so it cannot pass vacuously.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+import re
+
+import pytest
+
+import esiac_sym as es
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PKG = os.path.join(ROOT, "esiac_sym")
+
+STAGES = ("model", "synthesis", "codegen", "verify", "report", "library")
+TOP_LEVEL = ("errors", "version", "artifacts", "modelfile", "runner")
+_BASE = {"errors", "version", "artifacts"}
+#: What each part of the package may import (besides itself and third-party packages).
+ALLOWED = {
+    "errors": set(),
+    "version": set(),
+    "artifacts": {"errors"},
+    "model": {"errors"},
+    "library": {"errors", "model"},
+    "synthesis": _BASE | {"model"},
+    "codegen": _BASE | {"model", "synthesis"},
+    "verify": _BASE | {"model", "synthesis", "codegen"},
+    "report": _BASE | {"model", "synthesis", "verify"},
+    "modelfile": {"errors", "model", "synthesis"},
+    "runner": _BASE | {"model", "synthesis", "codegen", "verify", "report", "modelfile"},
+}
+
+
+def module_name(path: str) -> str:
+    rel = os.path.relpath(path, ROOT)[:-3].split(os.sep)
+    return ".".join(rel[:-1] if rel[-1] == "__init__" else rel)
+
+
+def part_of(module: str) -> str:
+    """The stage or top-level module a dotted name belongs to ("root" for the package itself)."""
+    parts = module.split(".")
+    if parts[0] in ("esiac_cli", "cli"):
+        return "cli"
+    if parts[0] != "esiac_sym":
+        return "external"
+    return "root" if len(parts) == 1 else parts[1]
+
+
+def imports(source: str, module: str, is_package: bool, exists=None):
+    """(line, imported module, imported names) of every import in ``source``, relative ones resolved.
+
+    ``from pkg import name`` where ``pkg.name`` is a module counts as importing that module.
+    """
+    exists = exists or (lambda m: False)
+    package = module if is_package else module.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name, ()) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module
+            names = tuple(a.name for a in node.names)
+            subs = [n for n in names if exists(f"{target}.{n}")]
+            out += [(node.lineno, f"{target}.{n}", ()) for n in subs]
+            rest = tuple(n for n in names if n not in subs)
+            if rest or not subs:
+                out.append((node.lineno, target, rest))
+    return out
+
+
+def violations(source: str, module: str, is_package: bool = False, exists=None) -> list:
+    """Every import of ``module`` that breaks a layout rule, as readable lines."""
+    me = part_of(module)
+    found = []
+    for line, target, names in imports(source, module, is_package, exists):
+        them = part_of(target)
+        where = f"{module}:{line}: imports {target}"
+        if them == "external" or them == me:
+            continue
+        if them == "cli":
+            found.append(f"{where}: nothing in esiac_sym imports the command line")
+        elif them == "root":
+            if me != "root":
+                found.append(f"{where}: a stage imports the package root (that is every stage)")
+        elif me != "root" and them not in ALLOWED.get(me, set()):
+            found.append(f"{where}: {me} may import only {sorted(ALLOWED.get(me, set()))}")
+        if me != "root":
+            private = [n for n in names if n.startswith("_") and n != "__version__"]
+            if any(p.startswith("_") for p in target.split(".")[1:]) or private:
+                found.append(f"{where} {', '.join(private)}: a private helper used across stages")
+    return found
+
+
+def _sources():
+    for d, _, fs in os.walk(PKG):
+        for f in sorted(fs):
+            if f.endswith(".py"):
+                yield os.path.join(d, f)
+
+
+def _exists(module: str) -> bool:
+    path = os.path.join(ROOT, *module.split("."))
+    return os.path.isfile(path + ".py") or os.path.isfile(os.path.join(path, "__init__.py"))
+
+
+def test_imports_follow_the_pipeline():
+    sources = list(_sources())
+    assert len(sources) > 30
+    found = []
+    for path in sources:
+        with open(path, encoding="utf-8") as fh:
+            found += violations(fh.read(), module_name(path), path.endswith("__init__.py"), _exists)
+    assert found == [], "imports against the direction of the data:\n" + "\n".join(found)
+
+
+@pytest.mark.parametrize("module, src, n", [
+    ("esiac_sym.model.system", "from ..errors import ModelError\nimport casadi as ca\n", 0),
+    ("esiac_sym.model.system", "def f():\n    from ..synthesis.pipeline import Design\n", 1),
+    ("esiac_sym.synthesis.lie", "from ..codegen.generate import generate\n", 1),
+    ("esiac_sym.synthesis.lie", "import esiac_sym.verify.simulate\n", 1),
+    ("esiac_sym.codegen.generate", "from ..verify import run\n", 1),
+    ("esiac_sym.verify.run", "from ..report.tables import summary_table\n", 1),
+    ("esiac_sym.verify.run", "from ..synthesis.lie import _private, sample_domain\n", 1),
+    ("esiac_sym.verify.run", "from .simulate import _private\n", 0),
+    ("esiac_sym.report.tables", "from ..verify.scenario import CostBelow\n", 0),
+    ("esiac_sym.report.tables", "from ..codegen import _secret\n", 2),
+    ("esiac_sym.synthesis.pipeline", "from .. import __version__\n", 1),
+    ("esiac_sym.runner", "from esiac_cli import main\n", 1),
+    ("esiac_sym.runner", "from .report.write import write_report\nfrom .codegen.generate import generate\n", 0),
+    ("esiac_sym", "from .verify.run import VerificationResult\n", 0),
+])
+def test_the_layout_check_is_not_vacuous(module, src, n):
+    assert len(violations(src, module, module == "esiac_sym", _exists)) == n, violations(src, module)
+
+
+def test_one_folder_per_stage():
+    """No module outside its stage's folder but the few top-level ones; every stage says what it does."""
+    flat = sorted(f[:-3] for f in os.listdir(PKG) if f.endswith(".py") and f != "__init__.py")
+    assert flat == sorted(TOP_LEVEL)
+    folders = sorted(d for d in os.listdir(PKG) if os.path.isfile(os.path.join(PKG, d, "__init__.py")))
+    assert folders == sorted(STAGES)
+    for stage in STAGES:
+        doc = ast.get_docstring(ast.parse(open(os.path.join(PKG, stage, "__init__.py"), encoding="utf-8").read()))
+        assert doc, f"{stage}/__init__.py has no docstring"
+        if stage != "library":
+            assert "May import" in doc and "Takes" in doc, f"{stage}/__init__.py must say what it takes and may import"
+            for mod in sorted(f[:-3] for f in os.listdir(os.path.join(PKG, stage)) if f.endswith(".py")
+                              and f != "__init__.py"):
+                assert re.search(rf"^{mod}\b", doc, re.M), f"{stage}/__init__.py does not describe module {mod}"
+
+
+def test_every_module_declares_all():
+    for path in _sources():
+        if path.endswith("__init__.py") and os.path.dirname(path) != PKG and "library" not in path:
+            continue  # a stage's __init__ is its docstring only: importing one module loads no other
+        tree = ast.parse(open(path, encoding="utf-8").read())
+        names = {t.id for n in tree.body if isinstance(n, ast.Assign) for t in n.targets if isinstance(t, ast.Name)}
+        assert "__all__" in names, f"{os.path.relpath(path, ROOT)} declares no __all__"
+
+
+def test_pyproject_lists_every_stage():
+    """A non-editable install takes only the listed packages: a forgotten stage would be missing from the wheel."""
+    text = open(os.path.join(ROOT, "pyproject.toml"), encoding="utf-8").read()
+    listed = set(re.findall(r'"([\w.]+)"', re.search(r"^packages = \[(.*?)\]", text, re.M | re.S).group(1)))
+    folders = {"esiac_sym"} | {module_name(os.path.join(d, "__init__.py")) for d, _, fs in os.walk(PKG)
+                               if "__init__.py" in fs}
+    assert listed == folders | {"esiac_cli"}
+
+
+PUBLIC = [
+    "__version__",
+    "EsiacError", "ModelError", "LinearizationError", "DesignError", "CodegenError", "SimulationError",
+    "System", "MechanicalForm", "ModelFile", "load_model", "load_model_file",
+    "Linearization", "LinearizationOptions", "AssumptionChecks", "linearize", "sample_domain",
+    "ExplicitGains", "PoleGains", "LQRGains", "Gains", "design_gains",
+    "Certificate", "error_matrices", "lyapunov_certificate",
+    "Reference", "ReferenceModel", "build_reference",
+    "Sign", "BoundaryLayer", "StateDependent", "Case1", "Case2", "Case3", "Controller", "build_controller",
+    "ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "MESModel", "build_mes",
+    "QuadraticCost", "CustomCost", "CostModel", "build_cost",
+    "Design", "DesignResult", "design",
+    "Scenario", "IntegratorSpec", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease", "CostBounded",
+    "EstimateError", "TrackingErrorBelow", "simulate", "SimulationResult", "verify_design", "VerificationResult",
+    "library",
+]
+
+
+def test_public_api_is_pinned():
+    assert es.__all__ == PUBLIC
+    for name in PUBLIC:
+        assert hasattr(es, name), name
+    assert callable(es.design) and callable(es.simulate) and callable(es.verify_design)
+    assert es.library.__all__ == ["TABLE_1", "ManipulatorParams", "TwoLinkManipulator", "two_link_manipulator",
+                                  "PlanarManipulator", "planar_manipulator"]
+    # the stage modules import by their paths (the design stage is not named after the function es.design)
+    import esiac_sym.synthesis.lie as lie
+
+    assert lie.linearize is es.linearize
