@@ -98,7 +98,7 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
 def _run_one(path: str, args) -> int:
     from esiac_sym import EsiacError
     from esiac_sym.artifacts import dumps_json
-    from esiac_sym.report.markdown import claims_table, summary_table
+    from esiac_sym.report.tables import claims_table, summary_table
     from esiac_sym.runner import run_model_file
 
     try:

@@ -18,7 +18,7 @@ from .artifacts import dumps_json, write_folder
 from .synthesis.pipeline import Design, DesignResult, design
 from .errors import DesignError
 from .modelfile import load_model_file
-from .report.markdown import write_report
+from .report.write import write_report
 from .verify.run import VerificationResult, verify_scenarios
 
 __all__ = ["RunResult", "run_model_file", "verify_design", "output_files", "default_output_dir"]
@@ -32,7 +32,7 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
     """Verify ``result`` on its scenarios and write the report.
 
     The verification stage (:func:`esiac_sym.verify.run.verify_scenarios`)
-    returns data; the report stage (:func:`esiac_sym.report.markdown.write_report`)
+    returns data; the report stage (:func:`esiac_sym.report.write.write_report`)
     renders and writes it.
 
     Parameters

@@ -23,7 +23,9 @@ import pytest
 
 import esiac_sym as es
 from esiac_sym.artifacts import dumps_json
-from esiac_sym.report.markdown import report_markdown, report_record, summary_table
+from esiac_sym.report.markdown import report_markdown
+from esiac_sym.report.record import report_record
+from esiac_sym.report.tables import summary_table
 from esiac_sym.verify.scenario import IntegratorSpec, Scenario
 from esiac_sym.verify.simulate import Simulator, simulate
 from esiac_sym.runner import verify_design

@@ -11,7 +11,7 @@ import pytest
 
 import esiac_sym as es
 from esiac_sym.verify.scenario import Claim, CostBelow, EstimateError, InitialCost, IntegratorSpec, Scenario
-from esiac_sym.report.markdown import summary_table
+from esiac_sym.report.tables import summary_table
 from esiac_sym.runner import verify_design
 from esiac_sym.verify.run import compute_metrics, identifiability, verify_scenario
 from esiac_sym.verify.simulate import simulate

@@ -18,6 +18,7 @@ from .expressions import as_sx, check_c_identifier, check_expression, check_name
 
 __all__ = ["System", "MechanicalForm"]
 
+
 @dataclass(frozen=True)
 class MechanicalForm:
     """The factors of a system whose input enters through an inverse matrix.

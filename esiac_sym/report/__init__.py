@@ -6,9 +6,16 @@ folder, atomically.
 
 Modules
 -------
+tables
+    the summary table and the "paper claims vs. measured" table.
+record
+    ``report.json`` (deterministic) and ``timing.json``.
+figures
+    the PNG figures of each scenario.
 markdown
-    the summary and claims tables, ``report.md``, ``report.json``, the figures and
-    :func:`~esiac_sym.report.markdown.write_report`, which writes the whole folder.
+    ``report.md``.
+write
+    :func:`~esiac_sym.report.write.write_report`: the whole folder.
 
 May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`
 and the model, design (``synthesis``) and verify stages (it reads their data); nothing imports it but

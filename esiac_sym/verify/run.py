@@ -340,7 +340,7 @@ def verify_scenarios(result, sil=None, scenarios: Optional[Sequence[Scenario]] =
 
     The parameters, the result and the errors are those of
     :func:`esiac_sym.verify_design` (the public call), which runs this and then
-    has the report stage write the report (:func:`esiac_sym.report.markdown.write_report`).
+    has the report stage write the report (:func:`esiac_sym.report.write.write_report`).
     """
     scen = tuple(result.spec.scenarios if scenarios is None else scenarios)
     if not scen:
