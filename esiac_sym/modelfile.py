@@ -15,9 +15,9 @@ import sys
 from dataclasses import dataclass
 from typing import Any
 
-from .synthesis.pipeline import Design
 from .errors import EsiacError, ModelError
 from .model.system import System
+from .synthesis.pipeline import Design
 
 __all__ = ["ModelFile", "load_model_file", "load_model"]
 

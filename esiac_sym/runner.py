@@ -15,10 +15,10 @@ from dataclasses import dataclass
 from typing import Any, Optional, Sequence
 
 from .artifacts import dumps_json, write_folder
-from .synthesis.pipeline import Design, DesignResult, design
 from .errors import DesignError
 from .modelfile import load_model_file
 from .report.write import write_report
+from .synthesis.pipeline import Design, DesignResult, design
 from .verify.run import VerificationResult, verify_scenarios
 
 __all__ = ["RunResult", "run_model_file", "verify_design", "output_files", "default_output_dir"]

@@ -23,16 +23,16 @@ from typing import Any, Optional, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
-from .cost import CostModel, build_cost
 from ..errors import DesignError
+from ..model.system import System
+from ..version import __version__
+from .cost import CostModel, build_cost
 from .gains import Gains, design_gains
 from .lie import Linearization, LinearizationOptions, linearize
 from .lyapunov import Certificate, lyapunov_certificate
 from .mes import DiscreteMESGen, MESModel, build_mes
-from ..model.system import System
 from .reference import Reference, ReferenceModel, build_reference
 from .robust import Case1, Controller, Sign, build_controller
-from ..version import __version__
 
 __all__ = ["Design", "DesignResult", "design", "DEFAULT_T_F", "default_mes"]
 

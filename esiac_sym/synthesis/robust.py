@@ -42,13 +42,12 @@ from typing import Callable, Optional, Tuple, Union
 import casadi as ca
 import numpy as np
 
-from ..errors import DesignError
+from ..errors import DesignError, ModelError
+from ..model.expressions import check_expression
+from .gains import Gains
 from .lie import Linearization
 from .lyapunov import Certificate
-from ..model.expressions import check_expression
 from .reference import ReferenceModel
-from .gains import Gains
-from ..errors import ModelError
 
 __all__ = [
     "Sign", "BoundaryLayer", "Switching",

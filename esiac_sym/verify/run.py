@@ -34,9 +34,9 @@ import numpy as np
 
 from ..errors import DesignError, EsiacError
 from ..synthesis.lie import LinearizationOptions, sample_domain
+from ..synthesis.pipeline import design as run_design
 from .scenario import CheckResult, Scenario
 from .simulate import SimulationResult, Simulator
-from ..synthesis.pipeline import design as run_design
 
 __all__ = ["ScenarioMetrics", "ScenarioReport", "VerificationResult", "compute_metrics", "verify_scenario",
            "verify_scenarios", "identifiability"]

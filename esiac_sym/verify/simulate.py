@@ -46,8 +46,8 @@ from typing import Optional, Tuple
 import casadi as ca
 import numpy as np
 
-from .closed_loop import ClosedLoop, build_closed_loop, spectral_radius
 from ..errors import SimulationError
+from .closed_loop import ClosedLoop, build_closed_loop, spectral_radius
 from .scenario import Scenario
 
 __all__ = ["ClosedLoop", "IntegratorInfo", "Fault", "SimulationResult", "Simulator", "build_closed_loop",
