@@ -217,3 +217,39 @@ def test_public_api_is_pinned():
     import esiac_sym.synthesis.lie as lie
 
     assert lie.linearize is es.linearize
+
+
+def _resolve(dotted: str):
+    """The object a dotted name of the package names: the longest importable module, then attributes."""
+    import importlib
+
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for attr in parts[cut:]:
+            obj = getattr(obj, attr)
+        return obj
+    raise ImportError(dotted)
+
+
+def test_docstring_references_resolve():
+    """Every ``:mod:``/``:func:``/``:class:``/``:meth:`` reference to the package names something that exists."""
+    ref = re.compile(r":(?:mod|func|class|meth|attr):`~?(esiac_sym[\w.]*)`")
+    found, broken = 0, []
+    for base in ("esiac_sym", "cli"):
+        for d, _, fs in os.walk(os.path.join(ROOT, base)):
+            for f in sorted(fs):
+                if f.endswith(".py"):
+                    for name in ref.findall(open(os.path.join(d, f), encoding="utf-8").read()):
+                        found += 1
+                        try:
+                            _resolve(name)
+                        except (ImportError, AttributeError):
+                            broken.append(f"{os.path.relpath(os.path.join(d, f), ROOT)}: {name}")
+    assert found > 50
+    assert broken == [], "docstrings name what does not exist:\n" + "\n".join(broken)
+    with pytest.raises(AttributeError):  # the check can fail: an old flat path
+        _resolve("esiac_sym.simulate.Simulator")

@@ -31,7 +31,7 @@ role               C symbol                                    source
 =================  ==========================================  ===================================
 
 Before generation each function's graph is simplified
-(:func:`esiac_sym.trig.simplify_trig`, ``optimize=False`` to skip): ``sin``
+(:func:`esiac_sym.codegen.trig.simplify_trig`, ``optimize=False`` to skip): ``sin``
 and ``cos`` of sums of state entries (the manipulator's ``cos(q1 + q2)``) are
 rebuilt from ``sin``/``cos`` of the single entries by the angle-sum formulas
 when that needs fewer distinct angles, and common subexpressions are merged
@@ -109,7 +109,7 @@ def _renamed(f: ca.Function, symbol: str, extra: Optional[Tuple[ca.Function, Lis
     """``f`` under the name ``symbol`` (and, optionally, one more output from another function).
 
     With ``optimize``, sines and cosines of angle sums are rewritten and common
-    subexpressions merged (:func:`esiac_sym.trig.simplify_trig`).
+    subexpressions merged (:func:`esiac_sym.codegen.trig.simplify_trig`).
     """
     if not f.is_a("SXFunction"):
         raise CodegenError(f"{f.name()}: expected an SX function from the design, got {f.class_name()}")
@@ -187,7 +187,7 @@ def c_functions(result, optimize: bool = True) -> Tuple[GeneratedFunction, ...]:
     optimize : bool
         Rewrite ``sin``/``cos`` of angle sums by the angle-sum formulas and
         merge common subexpressions before generation
-        (:func:`esiac_sym.trig.simplify_trig`); False hands CasADi the
+        (:func:`esiac_sym.codegen.trig.simplify_trig`); False hands CasADi the
         design's graphs as they are.
 
     Returns
@@ -246,7 +246,7 @@ def generate_source(name: str, functions, real: str = "double",
     pair_trig : bool
         Generate without register reuse (``live_variables=False``) and put
         ``sin`` and ``cos`` of each angle next to each other
-        (:func:`esiac_sym.post.pair_sincos`), so that the C compiler merges
+        (:func:`esiac_sym.codegen.post.pair_sincos`), so that the C compiler merges
         them into one ``sincos``.
 
     Returns
