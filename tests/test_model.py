@@ -1,5 +1,7 @@
 """System validation and model-file loading: every malformed field is a ModelError naming it."""
 
+import re
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -88,3 +90,30 @@ def test_lists_of_expressions_are_accepted():
     x = ca.SX.sym("x", 2)
     s = es.System(name="lists", x=x, f=[x[1], -x[0]], g=[[0], [1]], h=x[0], domain=([-1, -1], [1, 1]))
     assert s.f.shape == (2, 1) and s.g.shape == (2, 1)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"state_units": ["rad"]}, "state_units has 1 entries but there are 2"),
+    ({"input_units": "N m"}, "input_units must be a list of 1 strings"),
+    ({"output_units": ["rad */"]}, "output_units must hold one-line strings"),
+    ({"time_unit": "s\nx"}, "time_unit must be a one-line string"),
+    ({"input_limits": ([1.0], [1.0])}, "input_limits of input 1: lower 1.0 is not below upper 1.0"),
+    ({"input_limits": ([1.0, 2.0], [3.0, 4.0])}, "input_limits lower has 2 entries but there are p = 1"),
+    ({"input_limits": ([float("nan")], [1.0])}, "input_limits lower holds NaN"),
+    ({"input_limits": 5.0}, "input_limits must be a pair"),
+])
+def test_units_and_limits_are_checked(kw, match):
+    x = ca.SX.sym("x", 2)
+    with pytest.raises(es.ModelError, match=re.escape(match)):
+        es.System(name="u", x=x, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, 1), h=x[0], domain=([-1, -1], [1, 1]), **kw)
+
+
+def test_units_and_limits_reach_the_record():
+    x = ca.SX.sym("x", 2)
+    s = es.System(name="u", x=x, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, 1), h=x[0], domain=([-1, -1], [1, 1]),
+                  state_units=["m", "m/s"], input_units=["N"], time_unit="ms", input_limits=([-np.inf], [5.0]))
+    d = s.to_dict()
+    assert d["state_units"] == ["m", "m/s"] and d["input_units"] == ["N"] and d["output_units"] == [""]
+    assert d["time_unit"] == "ms" and d["input_limits"] == {"lower": ["-inf"], "upper": [5.0]}
+    assert es.System(name="v", x=x, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, 1), h=x[0],
+                     domain=([-1, -1], [1, 1])).to_dict()["time_unit"] == "s"

@@ -98,5 +98,6 @@ def two_link_manipulator(name: str = "manipulator", params: ManipulatorParams = 
                                gB=ca.vertcat(ca.SX.zeros(2, 2), ca.SX.eye(2)), M=H,
                                fM=-(ca.mtimes(C, dq) + G), h=q, domain=domain,
                                state_names=["q1", "q2", "dq1", "dq2"], input_names=["tau1", "tau2"],
-                               output_names=["q1", "q2"])
+                               output_names=["q1", "q2"], state_units=["rad", "rad", "rad/s", "rad/s"],
+                               input_units=["N m", "N m"], output_units=["rad", "rad"], time_unit="s")
     return TwoLinkManipulator(system=system, q=q, dq=dq, H=H, C=C, G=G, params=p, gravity=gravity)

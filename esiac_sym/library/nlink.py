@@ -153,6 +153,7 @@ def planar_manipulator(n: int, masses: Optional[Sequence[float]] = None, lengths
         domain=([-q_max] * n + [-dq_max] * n, [q_max] * n + [dq_max] * n),
         state_names=[f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)],
         input_names=[f"tau{i + 1}" for i in range(n)], output_names=[f"q{i + 1}" for i in range(n)],
+        state_units=["rad"] * n + ["rad/s"] * n, input_units=["N m"] * n, output_units=["rad"] * n,
     )
     params = {"masses": m.tolist(), "lengths": lv.tolist(), "com": lc.tolist(), "inertias": inertia.tolist(), "g": g}
     return PlanarManipulator(system=system, n_links=n, H=H, C=C, G=G, params=params)

@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import ModelError
 
 __all__ = ["C_KEYWORDS", "MAX_NAME_LENGTH", "check_c_identifier", "as_sx", "non_finite_constants", "check_expression",
-           "check_names"]
+           "check_names", "check_units"]
 
 #: Keywords of C89 to C23 and names the generated code reserves for itself.
 C_KEYWORDS = frozenset(
@@ -113,3 +113,18 @@ def check_names(value: Optional[Sequence[str]], count: int, what: str, default_p
     if len(set(names)) != len(names):
         raise ModelError(f"{what} holds duplicate names")
     return names
+
+
+def check_units(value: Optional[Sequence[str]], count: int, what: str) -> Tuple[str, ...]:
+    """``value`` as a tuple of ``count`` one-line unit strings (``""`` for none), or all ``""`` when None."""
+    if value is None:
+        return ("",) * count
+    if isinstance(value, str):
+        raise ModelError(f"{what} must be a list of {count} strings (one unit per entry), got a single string")
+    units = tuple(value)
+    if len(units) != count:
+        raise ModelError(f"{what} has {len(units)} entries but there are {count}")
+    for s in units:
+        if not isinstance(s, str) or "\n" in s or "*/" in s or "/*" in s:
+            raise ModelError(f"{what} must hold one-line strings (no comment delimiters), got {s!r}")
+    return units

@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ModelError
-from .expressions import as_sx, check_c_identifier, check_expression, check_names
+from .expressions import as_sx, check_c_identifier, check_expression, check_names, check_units
 
 __all__ = ["System", "MechanicalForm"]
 
@@ -72,6 +72,17 @@ class System:
         decoupling matrix are checked.
     state_names, input_names, output_names : sequence of str, optional
         Names used in messages, reports and C comments.
+    state_units, input_units, output_units : sequence of str, optional
+        Units of each state, input and output (e.g. ``"rad"``, ``"N m"``; ``""``
+        for none): printed on the report's axes and in the C header's comments.
+        Default: no unit.
+    time_unit : str
+        Unit of time ``t`` (default ``"s"``).
+    input_limits : (sequence of float, sequence of float), optional
+        ``(lower, upper)`` actuator limits of ``u`` (p entries each, ``-inf`` /
+        ``inf`` for none). The controller does not saturate (the paper's law
+        has no saturation); the report draws the limits on the ``u(t)`` plots
+        and says how often the command exceeds them.
 
     Raises
     ------
@@ -89,6 +100,11 @@ class System:
     input_names: Optional[Tuple[str, ...]] = None
     output_names: Optional[Tuple[str, ...]] = None
     form: Optional[MechanicalForm] = None
+    state_units: Optional[Tuple[str, ...]] = None
+    input_units: Optional[Tuple[str, ...]] = None
+    output_units: Optional[Tuple[str, ...]] = None
+    time_unit: str = "s"
+    input_limits: Optional[Tuple[Tuple[float, ...], Tuple[float, ...]]] = None
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 - frozen dataclass
@@ -134,6 +150,13 @@ class System:
         set_("state_names", check_names(self.state_names, n, "state_names", "x"))
         set_("input_names", check_names(self.input_names, p, "input_names", "u"))
         set_("output_names", check_names(self.output_names, m, "output_names", "y"))
+        set_("state_units", check_units(self.state_units, n, "state_units"))
+        set_("input_units", check_units(self.input_units, p, "input_units"))
+        set_("output_units", check_units(self.output_units, m, "output_units"))
+        if not isinstance(self.time_unit, str) or any(c in self.time_unit for c in ("\n", "*/", "/*")):
+            raise ModelError(f"time_unit must be a one-line string such as 's', got {self.time_unit!r}")
+        if self.input_limits is not None:
+            set_("input_limits", self._check_limits(self.input_limits, p))
         if self.form is not None:
             set_("form", self._check_form(self.form, x, f, g, self.domain))
 
@@ -205,6 +228,25 @@ class System:
                    form=MechanicalForm(f0=f0_, gB=gB_, M=M_, fM=fM_, inverse_dynamics=inverse_dynamics), **names)
 
     @staticmethod
+    def _check_limits(limits: Any, p: int) -> Tuple[Tuple[float, ...], Tuple[float, ...]]:
+        try:
+            lower, upper = limits
+            lo = np.asarray(lower, dtype=float).ravel()
+            up = np.asarray(upper, dtype=float).ravel()
+        except (TypeError, ValueError):
+            raise ModelError("input_limits must be a pair (lower, upper) of p numbers each (-inf/inf for none)") from None
+        for what, arr in (("lower", lo), ("upper", up)):
+            if arr.size != p:
+                raise ModelError(f"input_limits {what} has {arr.size} entries but there are p = {p} inputs")
+            if np.any(np.isnan(arr)):
+                raise ModelError(f"input_limits {what} holds NaN")
+        bad = np.flatnonzero(lo >= up)
+        if bad.size:
+            i = int(bad[0])
+            raise ModelError(f"input_limits of input {i + 1}: lower {lo[i]} is not below upper {up[i]}")
+        return tuple(float(v) for v in lo), tuple(float(v) for v in up)
+
+    @staticmethod
     def _check_domain(domain: Any, n: int) -> Tuple[Tuple[float, ...], Tuple[float, ...]]:
         try:
             lower, upper = domain
@@ -254,4 +296,16 @@ class System:
             "output_names": list(self.output_names),
             "domain": {"lower": list(self.domain[0]), "upper": list(self.domain[1])},
             "form": None if self.form is None else self.form.to_dict(),
+            "state_units": list(self.state_units),
+            "input_units": list(self.input_units),
+            "output_units": list(self.output_units),
+            "time_unit": self.time_unit,
+            "input_limits": None if self.input_limits is None else
+            {"lower": [_json_float(v) for v in self.input_limits[0]],
+             "upper": [_json_float(v) for v in self.input_limits[1]]},
         }
+
+
+def _json_float(v: float):
+    """A finite float, or the strings "-inf"/"inf" (JSON has no infinities)."""
+    return v if np.isfinite(v) else ("inf" if v > 0 else "-inf")
