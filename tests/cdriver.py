@@ -74,14 +74,16 @@ def write_table(folder: str, out_dir: str) -> dict:
     lines = [f'#include "{man["header"]}"', f"typedef {name}_real real_t;", f"typedef {name}_int int_t;",
              '#include "stress_driver.h"', ""]
     entries = []
+
+    def pad(v):
+        return "{" + ", ".join(str(s) for s in v) + "}" if v else "{0}"
+
     for i, (sym, e) in enumerate(sorted(man["functions"].items())):
         ins = [a["size"] for a in e["inputs"]]
         outs = [a["size"] for a in e["outputs"]]
-        call = [f"in[{k}][0]" if s == 1 else f"in[{k}]" for k, s in enumerate(ins)] + \
-               [f"out[{k}]" for k in range(len(outs))]
+        call = [f"in[{k}]" for k in range(len(ins))] + [f"out[{k}]" for k in range(len(outs))]  # arrays, any size
         lines += [f"static int stress_eval_{i}(real_t* const* in, real_t* const* out) {{",
                   f"  return {sym}_eval({', '.join(call)});", "}"]
-        pad = lambda v: "{" + ", ".join(str(s) for s in v) + "}" if v else "{0}"  # noqa: E731
         entries.append(f'  {{"{sym}", {sym}, {sym}_work, {sym}_n_in, {sym}_n_out, stress_eval_{i}, '
                        f"{len(ins)}, {len(outs)}, {pad(ins)}, {pad(outs)}}}")
     lines += [f"#define STRESS_N_FUNCS {len(entries)}", "static const stress_fn STRESS_FUNCS[] = {",
@@ -302,7 +304,10 @@ def make_batch(result, man: dict, n_random: int = 200, seed: int = 0) -> Batch:
 
     for i, (_, e) in enumerate(functions(man)):
         names = [(a["name"], a["size"]) for a in e["inputs"]]
-        draw = lambda: [typical(result, e["role"], n, s, rng) for n, s in names]  # noqa: E731
+
+        def draw():
+            return [typical(result, e["role"], n, s, rng) for n, s in names]
+
         for _ in range(n_random):
             add(i, draw(), "random")
         add(i, [np.zeros(s) for _, s in names], "zeros")

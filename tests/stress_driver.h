@@ -11,7 +11,7 @@
 typedef int (*stress_raw_fn)(const real_t** arg, real_t** res, int_t* iw, real_t* w, int mem);
 typedef int (*stress_work_fn)(int_t* sz_arg, int_t* sz_res, int_t* sz_iw, int_t* sz_w);
 typedef int_t (*stress_count_fn)(void);
-/* The plain-array <symbol>_eval wrapper, called with in[i] (scalars read as in[i][0]) and out[j]. */
+/* The plain-array <symbol>_eval wrapper, called with in[i] and out[j] (every argument an array, scalars of length 1). */
 typedef int (*stress_eval_fn)(real_t* const* in, real_t* const* out);
 
 typedef struct {

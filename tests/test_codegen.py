@@ -20,6 +20,7 @@ Tolerances:
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -208,7 +209,7 @@ def test_sin_and_cos_of_one_angle_are_adjacent(folders, real):
 def test_pair_sincos_moves_only_single_assignments():
     ssa = "static int casadi_f0(void) {\n  a0=x;\n  a1=cos(a0);\n  a2=a1*a1;\n  a3=sin(a0);\n  return 0;\n}\n"
     assert post.pair_sincos(ssa) == ("static int casadi_f0(void) {\n  a0=x;\n  a1=cos(a0);\n  a3=sin(a0);\n"
-                                       "  a2=a1*a1;\n  return 0;\n}\n")
+                                     "  a2=a1*a1;\n  return 0;\n}\n")
     reused = ssa.replace("a3=sin(a0)", "a2=sin(a0)")  # a2 assigned twice: moving would change a2*a1's operand
     assert post.pair_sincos(reused) == reused
 
@@ -241,8 +242,8 @@ def test_generated_controller_matches_hand_derivation(designs, libraries, tmp_pa
     for i in range(N_POINTS):
         st, nxt, dh = np.ascontiguousarray(state[i]), np.zeros(2), np.zeros(2)
         lib.hand_mes_step(k[i, 0], J[i, 0], st.ctypes.data_as(dp), nxt.ctypes.data_as(dp), dh.ctypes.data_as(dp))
-        assert np.allclose(nxt, s_want[i], rtol=1e-12, atol=1e-12) and np.allclose(dh, d_want[i], rtol=1e-12,
-                                                                                    atol=1e-12)
+        assert np.allclose(nxt, s_want[i], rtol=1e-12, atol=1e-12)
+        assert np.allclose(dh, d_want[i], rtol=1e-12, atol=1e-12)
 
 
 def test_float_tolerance_is_not_vacuous(designs, libraries):
@@ -285,7 +286,10 @@ def test_sign_helper_semantics(tmp_path, real):
                                 cbuild.compiler_flags(real), [str(tmp_path)], shared=True)
     lib = cbuild.CLibrary(so, {"real": real, "int": "long long int", "functions": {
         "sgn_sign": {"role": "test", "inputs": [{"name": "x", "size": 1}], "outputs": [{"name": "s", "size": 1}]}}})
-    sgn = lambda v: lib.functions["sgn_sign"](v)[0][0]  # noqa: E731
+
+    def sgn(v):
+        return lib.functions["sgn_sign"](v)[0][0]
+
     assert sgn(0.0) == 0.0 and not np.signbit(sgn(0.0))
     assert sgn(-0.0) == 0.0
     assert sgn(1e-30) == 1.0 and sgn(-1e-30) == -1.0
@@ -300,6 +304,9 @@ def test_manifest_drives_every_function(designs, libraries, folders, name):
     man = cbuild.read_manifest(folders[name, "double"])
     assert man["model"] == name
     assert man["relative_degree"] == list(res.linearization.relative_degree)
+    assert man["units"] == {"state": list(res.system.state_units), "input": list(res.system.input_units),
+                            "output": list(res.system.output_units), "time": res.system.time_unit,
+                            "input_limits": None}
     assert man["gains"] == res.gains.to_dict()
     assert np.allclose(man["P"], res.certificate.P, rtol=0, atol=0)
     roles = {e["role"] for e in man["functions"].values()}
@@ -311,7 +318,7 @@ def test_manifest_drives_every_function(designs, libraries, folders, name):
         assert sym.startswith(name + "_")
         f = _reference(res, entry["role"])
         assert [(a["name"], a["size"]) for a in entry["inputs"]] == [(f.name_in(i), f.numel_in(i))
-                                                                      for i in range(f.n_in())]
+                                                                     for i in range(f.n_in())]
         assert [a["size"] for a in entry["outputs"]] == [f.numel_out(i) for i in range(f.n_out())]
         assert lib.functions[sym].work == entry["work"]  # SYMBOL_work agrees with the manifest
 
@@ -359,64 +366,79 @@ def test_symbols_prefixed_no_globals_no_heap(folders, tmp_path, cc, real):
                 assert sym in public, f"{name}: global symbol {sym} is not declared in {name}.h"
 
 
-def _parse_example(text):
-    calls = []
-    for line in text.strip().splitlines():
-        sym, _, rest = line.partition(" ")
-        ins, _, outs = rest.partition(" -> ")
-        vec = lambda s: [np.array([float(v) for v in m.group(2).split(",") if v.strip()])  # noqa: E731
-                         for m in re.finditer(r"(\w+)=\[([^\]]*)\]", s)]
-        calls.append((sym, vec(ins), vec(outs)))
-    return calls
+# example_<name> built with make and CMake, double and float, for every shape of design: tests/test_example_build.py
 
 
-def _check_example_output(res, man, text, real):
-    calls = _parse_example(text)
-    roles = [man["functions"][sym]["role"] for sym, _, _ in calls]
-    assert roles.count("controller") == 4 and "cost_integrand" in roles
-    for sym, ins, outs in calls:
-        f = _reference(res, man["functions"][sym]["role"])
-        args = [np.reshape(v, (1, -1)) for v in ins]
-        ys = [f(*[ca.DM(v) for v in ins])] if f.n_out() == 1 else f(*[ca.DM(v) for v in ins])
-        sens = _input_sensitivity(f, [np.repeat(a, N_POINTS, axis=0) for a in args])
-        for y, c, s in zip(ys, outs, sens):
-            y = np.array(y).ravel()
-            scale = np.maximum(1.0, np.abs(y)) if real == "double" else np.maximum(np.maximum(1.0, np.abs(y)), s[0])
-            assert np.all(np.abs(c - y) <= (1e-12 if real == "double" else 1e-5) * scale), sym
+def _pendulum_design(name, **units):
+    """y = q of q'' = -sin q + tau (r = 2), Case 1 with a one-parameter discrete MES: every scalar argument."""
+    x = ca.SX.sym("x", 2)
+    system = es.System(name=name, x=x, f=ca.vertcat(x[1], -ca.sin(x[0])), g=ca.vertcat(0, 1), h=x[0],
+                       domain=([-1, -1], [1, 1]), state_names=["q", "dq"], input_names=["tau"], output_names=["q"],
+                       **units)
+    t = ca.SX.sym("t")
+    return es.design(system, es.Design(reference=es.Reference.symbolic(t, 0.5 * ca.sin(t)), uncertainty=es.Case1(),
+                                       mes=es.DiscreteMESGen(alpha=[0.01], kappa=[0.01], omega=[9.9], t_f=4.0)))
 
 
-def _strict_cflags(real):
-    return " ".join(cbuild.compiler_flags(real)) + " -fno-math-errno"  # as the generated Makefile and README
+def _argument_docs(header):
+    """``{(function, argument): comment}`` from the header's per-argument lines."""
+    docs, func = {}, None
+    for line in header.splitlines():
+        m = re.match(r"^ \* (\w+) \(role \w+\)", line)
+        func = m.group(1) if m else func
+        m = re.match(r"^ \*   (?:inputs |outputs|       )  (?:arg|res)\[\d+\]  (\w+)\[\d+\]\s+(.*)$", line)
+        if m:
+            docs[func, m.group(1)] = m.group(2)
+    return docs
 
 
-@pytest.mark.parametrize("real", codegen.REALS)
-@pytest.mark.parametrize("name", EXAMPLES)
-def test_example_builds_with_make_and_cmake(designs, folders, tmp_path, name, real):
-    if not shutil.which("make"):
-        assert not os.environ.get("CI"), "CI needs make (installed by .ci/run)"
-        pytest.skip("make not installed")
-    res, src = designs[name], folders[name, real]
-    man = cbuild.read_manifest(src)
-    work = tmp_path / "copy"
-    shutil.copytree(src, work)
-    cc = COMPILERS[-1]
-    subprocess.run(["make", f"CC={cc}", f"CFLAGS={_strict_cflags(real)}"], cwd=work, check=True,
-                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    assert (work / f"lib{name}.a").exists()
-    by_make = subprocess.run([str(work / f"example_{name}")], stdout=subprocess.PIPE, text=True, check=True).stdout
-    _check_example_output(res, man, by_make, real)
-    if not shutil.which("cmake"):
-        assert not os.environ.get("CI"), "CI needs cmake (installed by .ci/run)"
-        pytest.skip("cmake not installed")
-    build = tmp_path / "build"
-    subprocess.run(["cmake", "-S", src, "-B", str(build), f"-DCMAKE_C_COMPILER={COMPILERS[0]}",
-                    "-DCMAKE_C_FLAGS=-Werror", "-DCMAKE_BUILD_TYPE=Release"],
-                   check=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    subprocess.run(["cmake", "--build", str(build)], check=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    by_cmake = subprocess.run([str(build / f"example_{name}")], stdout=subprocess.PIPE, text=True, check=True).stdout
-    _check_example_output(res, man, by_cmake, real)
-    assert len(_parse_example(by_cmake)) == len(_parse_example(by_make))
-    assert sorted(os.listdir(src)) == sorted(os.listdir(folders[name, real]))  # the build wrote nothing there
+def test_header_states_the_units_of_every_entry():
+    """Hand-written expectations: yd's derivatives in unit/s^k, Case 1's delta_hat in the unit of y^(r)."""
+    res = _pendulum_design("units", state_units=["rad", "rad/s"], input_units=["N m"], output_units=["rad"],
+                           input_limits=([-2.0], [np.inf]))
+    files = codegen.generate(res)
+    docs = _argument_docs(files["units.h"])
+    assert docs["units_controller", "x"] == "state [q (rad), dq (rad/s)]"
+    assert docs["units_controller", "yd"].endswith(": [q (rad), q' (rad/s), q'' (rad/s^2)]")
+    assert docs["units_controller", "delta_hat"] == (
+        "estimate of Delta(t), one entry per output [q (rad/s^2)] (eq. case1, each in the unit of y_i^(r_i))")
+    assert docs["units_controller", "u"] == (
+        "control input u = u_n + u_r [tau (N m)]; limits tau [-2, inf] N m (the controller does not saturate)")
+    assert docs["units_reference", "t"] == docs["units_mes_rhs", "t"] == "time (s)"
+    assert docs["units_reference", "yd"] == docs["units_controller", "yd"]
+    man = json.loads(files["manifest.json"])
+    assert man["units"] == {"state": ["rad", "rad/s"], "input": ["N m"], "output": ["rad"], "time": "s",
+                            "input_limits": {"lower": [-2.0], "upper": ["inf"]}}
+
+
+def test_header_without_units_reads_well():
+    res = _pendulum_design("plain")
+    files = codegen.generate(res)
+    header = files["plain.h"]
+    docs = _argument_docs(header)
+    assert docs["plain_controller", "x"] == "state [q, dq]"
+    assert docs["plain_controller", "yd"].endswith(": [q, q', q'']")
+    assert docs["plain_controller", "u"] == "control input u = u_n + u_r [tau]"
+    assert docs["plain_controller", "delta_hat"] == "estimate of Delta(t), one entry per output [q] (eq. case1)"
+    assert docs["plain_reference", "t"] == "time (s)"  # the default time unit
+    assert not re.search(r"\(\s*\)|\[\s*\]|limits", "\n".join(docs.values()))
+    assert json.loads(files["manifest.json"])["units"] == {"state": ["", ""], "input": [""], "output": [""],
+                                                           "time": "s", "input_limits": None}
+
+
+def test_units_cannot_open_or_close_a_comment(tmp_path):
+    """A unit may end in '*' or start with '/': next to the '/' of a derivative it must not form a delimiter."""
+    res = _pendulum_design("odd", state_units=["*", "/"], input_units=["/"], output_units=["m*"], time_unit="*s")
+    header = codegen.generate(res)["odd.h"]
+    docs = _argument_docs(header)
+    assert docs["odd_controller", "yd"].endswith(": [q (m*), q' ((m*)/(*s)), q'' ((m*)/(*s)^2)]")
+    code = re.sub(r"/\*.*?\*/", "", header, flags=re.S)
+    assert "/*" not in code and "*/" not in code  # every comment closes where it should
+    probe = tmp_path / "probe.c"
+    probe.write_text('#include "odd.h"\nint main(void) { return 0; }\n')
+    (tmp_path / "odd.h").write_text(header)
+    cbuild.compile_sources([str(probe)], str(tmp_path / "probe"), COMPILERS[0],
+                           cbuild.compiler_flags("double") + ["-Wcomment"], [str(tmp_path)], libs=())
 
 
 _TWO_MODELS_MAIN = """#include <stdio.h>
@@ -447,7 +469,10 @@ def test_two_models_link_into_one_program(designs, folders, tmp_path, cc):
                                   os.path.join(b, "manipulator_state_dependent.c")], str(tmp_path / "both"), cc,
                                  cbuild.compiler_flags("float"), [a, b])
     u = [float(v) for v in subprocess.run([exe], stdout=subprocess.PIPE, text=True, check=True).stdout.split()]
-    f32 = lambda v: np.array(v, dtype=np.float32).astype(float)  # noqa: E731
+
+    def f32(v):
+        return np.array(v, dtype=np.float32).astype(float)
+
     u1 = np.array(designs["manipulator_time_varying"].controller.controller(
         [0.1, 0.2, 0.3, 0.4], [0.5, 0.25, 0.0, 0.5, 0.25, 0.0], [0.5, -0.5])).ravel()
     u2 = np.array(designs["manipulator_state_dependent"].controller.controller(
@@ -519,14 +544,22 @@ def _committed(rel_path):
 
 
 @pytest.mark.parametrize("name", EXAMPLES)
-def test_committed_generated_folder_is_current(name):
+def test_committed_generated_folder_is_current(name, tmp_path):
+    """The committed folder is what this machine makes, rounding of the last written digit apart.
+
+    (Another CPU or BLAS may cross a rounding boundary of a 6-digit diagnostic;
+    :func:`esiac_sym.artifacts.compare_files` tells that from a real change.)
+    """
+    from esiac_sym.artifacts import compare_files
     from esiac_sym.runner import output_files
 
     path = os.path.join(ROOT, "examples", f"{name}.py")
     mf = es.load_model_file(path)
     files = output_files(es.design(mf.system, mf.design), os.path.basename(path))
     assert "design.json" in files and f"{name}.c" in files
-    for rel, text in files.items():
+    for rel in files:
         committed = _committed(f"generated/{name}/{rel}")
         assert committed is not None, f"generated/{name}/{rel} is not committed: run esiac-design examples/{name}.py"
-        assert committed == text, f"generated/{name}/{rel} is stale: regenerate with esiac-design examples/{name}.py"
+        (tmp_path / rel).write_text(committed, encoding="utf-8")
+    stale = compare_files(files, str(tmp_path))
+    assert not stale, f"generated/{name} is stale (regenerate with esiac-design examples/{name}.py): {stale}"

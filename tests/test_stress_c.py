@@ -42,7 +42,8 @@ BUILDS = [(m, real, cc) for m in EXAMPLES for real in codegen.REALS for cc in CO
          [(SINGULAR, "double", cc) for cc in COMPILERS]
 STACK_LIMIT = 4096  # bytes: a sane bound for these small straight-line functions (no arrays, no recursion)
 
-pytestmark = pytest.mark.skipif(not COMPILERS, reason="no C compiler")
+# sanitizer, valgrind and stack builds of both examples: the slow part of the suite
+pytestmark = [pytest.mark.skipif(not COMPILERS, reason="no C compiler"), pytest.mark.slow]
 
 
 def skew_system():

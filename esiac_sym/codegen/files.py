@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -68,11 +68,9 @@ def _c_array(values, real: str) -> str:
 
 
 def _params(ctx: Context, g) -> List[str]:
-    out = []
-    for n, s, _ in g.inputs:
-        out.append(f"{ctx.rt} {n}" if s == 1 else (f"const {ctx.rt}* {n}" if s == 0 else f"const {ctx.rt} {n}[{s}]"))
-    for n, s, _ in g.outputs:
-        out.append(f"{ctx.rt}* {n}" if s <= 1 else f"{ctx.rt} {n}[{s}]")
+    """One calling convention for every size: each argument is an array, its length declared (C has no [0])."""
+    out = [f"const {ctx.rt}* {n}" if s == 0 else f"const {ctx.rt} {n}[{s}]" for n, s, _ in g.inputs]
+    out += [f"{ctx.rt}* {n}" if s == 0 else f"{ctx.rt} {n}[{s}]" for n, s, _ in g.outputs]
     return out
 
 
@@ -95,8 +93,8 @@ def wrappers(name: str, funcs) -> str:
             f"  {name}_int iw[{s}_SZ_IW > 0 ? {s}_SZ_IW : 1];",
             f"  {rt} w[{s}_SZ_W > 0 ? {s}_SZ_W : 1];",
         ]
-        for i, (n, sz, _) in enumerate(g.inputs):
-            body.append(f"  arg[{i}] = {'&' if sz == 1 else ''}{n};")
+        for i, (n, _, _) in enumerate(g.inputs):
+            body.append(f"  arg[{i}] = {n};")
         for i, (n, _, _) in enumerate(g.outputs):
             body.append(f"  res[{i}] = {n};")
         body.append(f"  return {s}(arg, res, iw, w, 0);")
@@ -141,8 +139,9 @@ def header(ctx: Context, decls: str) -> str:
         f"{'single' if ctx.real == 'float' else 'double'} precision.",
         " * Do not edit: regenerate with esiac-design. See README.md for how to call.",
         " *",
-        f" * Every argument is a dense array of {rt}, in the order listed; [n] is its length.",
-        " * Units are those of the model file. No heap, no global state: all functions are re-entrant.",
+        f" * Every argument is a dense array of {rt}, in the order listed; [n] is its length (a scalar",
+        " * such as t, k or J is an array of length 1). Units, where the model file states them, follow each",
+        " * entry's name. No heap, no global state: all functions are re-entrant.",
         " */",
         f"#ifndef {n}_H_INCLUDED",
         f"#define {n}_H_INCLUDED",
@@ -151,7 +150,7 @@ def header(ctx: Context, decls: str) -> str:
         'extern "C" {',
         "#endif",
         "",
-        f"/* Scalar type of every argument and result. */",
+        "/* Scalar type of every argument and result. */",
         f"typedef {ctype} {rt};",
         "/* Integer type of CasADi's work sizes and sparsity patterns. */",
         f"typedef long long int {n}_int;",
@@ -178,7 +177,8 @@ def header(ctx: Context, decls: str) -> str:
             " */",
         ]
         lines += groups[g.symbol]
-        lines += [f"/* {g.symbol} with plain arrays (scalars by value); work arrays on the stack. */",
+        lines += [f"/* {g.symbol} with plain arrays, each of the length above (a scalar too); "
+                  "work arrays on the stack. */",
                   _eval_signature(ctx, g) + ";", ""]
     lines += ["/* CasADi version and type sizes this file was generated for. */"] + rest + [
         "",
@@ -210,12 +210,16 @@ def _cast(v, real):
     return np.asarray(v, dtype=np.float32).astype(float) if real == "float" else np.asarray(v, dtype=float)
 
 
-def replay_example(ctx: Context) -> List[str]:
-    """The lines ``example_<name>`` prints, computed by CasADi in Python (for the README)."""
+def replay_example(ctx: Context, digits: Optional[int] = None) -> List[str]:
+    """The lines ``example_<name>`` prints, computed by CasADi in Python.
+
+    Inputs and results are rounded to ``ctx.real`` at every call, as the C program holds them. ``digits``:
+    significant digits printed, by default 10 for double and 6 for float (the README's; 17 to compare).
+    """
     inp = example_inputs(ctx)
     real = ctx.real
     lines: List[str] = []
-    fmt = "%.6g" if real == "float" else "%.10g"
+    fmt = f"%.{digits if digits is not None else 6 if real == 'float' else 10}g"
 
     def call(g, values: Dict[str, np.ndarray]):
         args = [_cast(values.get(a, np.zeros(s)), real).reshape(-1) for a, s, _ in g.inputs]
@@ -247,7 +251,8 @@ def replay_example(ctx: Context) -> List[str]:
             vals["delta_hat"] = out["delta_hat"]
     if step is not None and rhs is not None:  # one call of the continuous law at t = 0
         vals["t"] = _cast([0.0], real)
-        call(rhs, {"t": vals["t"], "J": np.array([_EXAMPLE_J[-1]]), "state": state})
+        # its delta_hat overwrites the step's, as in the C program (one array per argument name)
+        vals["delta_hat"] = call(rhs, {"t": vals["t"], "J": np.array([_EXAMPLE_J[-1]]), "state": state})["delta_hat"]
     if step is not None or rhs is not None:
         call(ctrl, vals)
     return lines
@@ -296,46 +301,39 @@ def example(ctx: Context) -> str:
         out.append(f"  const {rt} costs[{len(_EXAMPLE_J)}] = {_c_array(_EXAMPLE_J, real)};")
     if rhs is not None and step is None:  # the example integrates mes_rhs only when there is no mes_step
         out.append(f"  const {rt} h = {format_number(_EXAMPLE_H, real)};")
-    for a, s in sorted(sizes.items()):
-        init = inp.get(a, np.zeros(0))
-        if s == 1:
-            out.append(f"  {rt} {a} = {format_number(init[0] if len(init) else 0.0, real)};")
-        else:
-            out.append(f"  {rt} {a}[{max(s, 1)}] = {_c_array(init, real)};")
+    for a, s in sorted(sizes.items()):  # every variable an array, whatever its length: one shape of call
+        out.append(f"  {rt} {a}[{max(s, 1)}] = {_c_array(inp.get(a, np.zeros(0)), real)};")
     out += [f"  int i, {'j, ' if has_mes else ''}status = 0;", ""]
 
-    def ref_to(a, s):
-        return f"&{a}" if s == 1 else a
-
     def call(g, indent):
-        args = [a for a, _, _ in g.inputs] + [ref_to(a, s) for a, s, _ in g.outputs]
+        args = [a for a, _, _ in g.inputs + g.outputs]
         seq = [f"{indent}status |= {g.symbol}_eval({', '.join(args)});", f'{indent}printf("{g.symbol}");']
-        seq += [f'{indent}print_vector("{a}", {ref_to(a, s)}, {s});' for a, s, _ in g.inputs]
+        seq += [f'{indent}print_vector("{a}", {a}, {s});' for a, s, _ in g.inputs]
         seq.append(f'{indent}printf(" ->");')
-        seq += [f'{indent}print_vector("{a}", {ref_to(a, s)}, {s});' for a, s, _ in g.outputs]
+        seq += [f'{indent}print_vector("{a}", {a}, {s});' for a, s, _ in g.outputs]
         seq.append(f'{indent}printf("\\n");')
         return seq
 
     out.append(f"  for (i = 0; i < {len(_EXAMPLE_TIMES)}; ++i) {{")
     if "t" in sizes:
-        out.append("    t = times[i];")
+        out.append("    t[0] = times[i];")
     if ref is not None:
         out += call(ref, "    ")
     out += call(ctrl, "    ") + call(cost, "    ") + ["  }"]
     if has_mes:
         out.append(f"  for (i = 0; i < {len(_EXAMPLE_J)}; ++i) {{")
-        out.append("    J = costs[i];")
+        out.append("    J[0] = costs[i];")
         if step is not None:
-            out.append(f"    k = ({rt})i;")
+            out.append(f"    k[0] = ({rt})i;")
             out += call(step, "    ")
             out.append(f"    for (j = 0; j < {n}_NMES; ++j) state[j] = state_next[j];")
         else:
-            out.append(f"    t = h * ({rt})i;")
+            out.append(f"    t[0] = h * ({rt})i;")
             out += call(rhs, "    ")
             out.append(f"    for (j = 0; j < {n}_NMES; ++j) state[j] += h * dstate[j]; /* explicit Euler */")
         out.append("  }")
         if step is not None and rhs is not None:  # one call of the continuous law at t = 0
-            out.append(f"  t = {format_number(0.0, real)};")
+            out.append(f"  t[0] = {format_number(0.0, real)};")
             out += call(rhs, "  ")
         out += call(ctrl, "  ")
     out += ["  return status;", "}", ""]
@@ -433,16 +431,20 @@ def readme(ctx: Context) -> str:
         rows.append(f"| `{g.symbol}` | {g.role} | {ins} | {outs} | {_stack_bytes(ctx, g, i)} |")
     ctrl = ctx.by_role("controller")
     ex_args = ", ".join(a for a, _, _ in ctrl.inputs)
+    out_args = ", ".join(a for a, _, _ in ctrl.outputs)
+    sizes = _variables(ctx)
+    scalars = [a for a in ("t", "k", "J", "F") if sizes.get(a) == 1] or ["t"]
+    first = scalars[0]
+    ones = ", ".join(f"`{a}`" for a in scalars[:-1]) + (" or " if len(scalars) > 1 else "") + f"`{scalars[-1]}`"
     assign = " ".join([f"arg[{i}] = {a};" for i, (a, _, _) in enumerate(ctrl.inputs)]
                       + [f"res[{i}] = {a};" for i, (a, _, _) in enumerate(ctrl.outputs)])
     expected = "\n".join(replay_example(ctx))
-    sign_note = "This design's code calls no `sign`: the controller is continuous in its inputs." if not \
-        ctx.uses_sign else (
+    sign_note = (
         "`sign` is CasADi's `x < 0 ? -1 : x > 0 ? 1 : x`: 0 at 0 as in the paper (and -0 at -0), NaN at NaN, so a\n"
         "NaN in the inputs propagates to `u` instead of being hidden. `sign` is discontinuous: where\n"
         "`w = Bt' P z` is within rounding of 0, two correct builds (double and float, or two compilers with\n"
         "different contraction settings) may pick different signs and their `u` differ by the switching term."
-    )
+    ) if ctx.uses_sign else "This design's code calls no `sign`: the controller is continuous in its inputs."
     single = ""
     if ctx.real == "float":
         phase = ""
@@ -450,15 +452,16 @@ def readme(ctx: Context) -> str:
         if mes is not None:
             w_max = max(dict(mes.params)["omega"])
             if mes.kind == "discrete":
-                rate, what = w_max * mes.t_f, "`omega_i t_f k`"
-                unit = "cycles"
+                rate, what, per, after = w_max * mes.t_f, "`omega_i t_f k`", "cycle", "cycles"
             else:
-                rate, what, unit = w_max, "`omega_i t`", "time units"
+                rate, what = w_max, "`omega_i t`"
+                per, after = (r.system.time_unit, r.system.time_unit) if r.system.time_unit else \
+                    ("time unit", "time units")
             phase = (
                 f"\nThe MES dither phase {what} is formed in single precision, so its absolute error grows like\n"
-                f"`|phase| * 6e-8` rad: here {rate:.4g} rad per {unit[:-1]}, "
+                f"`|phase| * 6e-8` rad: here {rate:.4g} rad per {per}, "
                 f"i.e. about {rate * 1000 * 2 ** -24:.2g} rad "
-                f"after 1000 {unit}. A phase error e scales the averaged demodulation by about cos e, negligible\n"
+                f"after 1000 {after}. A phase error e scales the averaged demodulation by about cos e, negligible\n"
                 "while e is small; for very long runs use a double build of the estimator (it runs once per cycle,\n"
                 "cheap even in software floating point)."
             )
@@ -477,11 +480,11 @@ design of model `{n}` (case `{r.controller.case}`, {r.controller.equation}). Do 
 
 | file | what |
 |---|---|
-| `{n}.h` | the public header: one comment per argument (size, layout) |
+| `{n}.h` | the public header: one comment per argument (size, layout, units) |
 | `{n}.c` | CasADi's generated code, post-processed for strict warnings{single_note} |
 | `example_{n}.c` | a few controller and MES steps on fixed inputs, printed |
 | `Makefile`, `CMakeLists.txt` | build `lib{n}.a` and `example_{n}` |
-| `manifest.json` | per C symbol: role, inputs, outputs (name, size), work sizes |
+| `manifest.json` | the model's units and input limits; per C symbol: role, inputs, outputs (name, size), work sizes |
 
 ## Build
 
@@ -499,8 +502,10 @@ and `cos` of each angle separately instead of one `sincos` (gcc fuses them eithe
 |---|---|---|---|---|
 {chr(10).join(rows)}
 
-The easy way: `{ctrl.symbol}_eval({ex_args}, {", ".join(a for a, _, _ in ctrl.outputs)})` with plain arrays ({rt} is `{ctype}`;
-scalars such as `t`, `k`, `J` by value). The layout of every array is in `{n}.h`.
+The easy way: `{ctrl.symbol}_eval({ex_args}, {out_args})` with plain arrays. Every argument of
+every `_eval` is an array of `{rt}` (`{ctype}`) whatever its length, so a call has the same shape for any
+model: a scalar such as {ones} is an array of length 1 (`{rt} {first}[1]`, read and written as `{first}[0]`).
+The length and layout of every array are in `{n}.h`.
 
 CasADi's calling convention, for drivers that work from `manifest.json`:
 

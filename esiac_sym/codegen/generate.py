@@ -7,13 +7,16 @@
   post-processed (:mod:`esiac_sym.codegen.post`) to build warning-free under
   ``-std=c99 -Wall -Wextra -Wpedantic -Werror`` with gcc and clang (and
   ``-Wdouble-promotion`` for ``real="float"``), plus ``<symbol>_eval`` wrappers
-  that take plain arrays;
-* ``<name>.h``: the one public header, a comment per argument (size, layout);
+  that take plain arrays, every argument an array whatever its length
+  (``const <name>_real t[1]`` for a scalar);
+* ``<name>.h``: the one public header, a comment per argument (size, layout,
+  the model's units of each entry where it states them);
 * ``Makefile``, ``CMakeLists.txt``: a static library ``lib<name>.a`` and
   ``example_<name>``; ``example_<name>.c``: a few controller and MES steps on
   fixed inputs;
-* ``manifest.json``: model, relative degree, gains, ``P`` and, per C symbol,
-  its role, inputs and outputs (name, size) and work sizes;
+* ``manifest.json``: model, relative degree, units (state, input, output,
+  time; ``""`` where the model states none) and input limits, gains, ``P``
+  and, per C symbol, its role, inputs and outputs (name, size) and work sizes;
 * ``README.md``: calling convention, work arrays, re-entrancy, memory, versions.
 
 Roles and the CasADi functions they come from (all read from the design,
@@ -51,6 +54,7 @@ CasADi evaluation in Python.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import re
 import tempfile
@@ -127,15 +131,58 @@ def _renamed(f: ca.Function, symbol: str, extra: Optional[Tuple[ca.Function, Lis
     return trig.simplify_trig(g) if optimize else g
 
 
-def _layout(names) -> str:
-    return "[" + ", ".join(names) + "]"
+def _layout(names, units=None) -> str:
+    """``[q1, q2]``, or with units ``[q1 (rad), q2]`` (an entry without a unit stands alone)."""
+    units = units if units is not None else ("",) * len(names)
+    return "[" + ", ".join(f"{n} ({u})" if u else n for n, u in zip(names, units)) + "]"
+
+
+def _factor(unit: str) -> str:
+    """``unit`` as one factor of a quotient: ``rad`` as it is, ``N m`` or ``m/s`` in parentheses."""
+    return unit if re.fullmatch(r"[A-Za-z0-9_.%\u00b0\u00b5]+", unit) else f"({unit})"
+
+
+def _derivative_unit(unit: str, time_unit: str, order: int) -> str:
+    """Unit of the ``order``-th time derivative of a quantity in ``unit``: ``rad``, ``rad/s``, ``rad/s^2``...
+
+    Empty when the quantity or time has no unit (an unstated unit is not made up).
+    """
+    if order == 0 or not unit:
+        return unit
+    if not time_unit:
+        return ""
+    return f"{_factor(unit)}/{_factor(time_unit)}" + (f"^{order}" if order > 1 else "")
+
+
+def _reference_units(result) -> Tuple[str, ...]:
+    """Unit of each entry of the stacked ``yd``: output i, then its derivatives up to r_i."""
+    sysm = result.system
+    units = tuple(_derivative_unit(u, sysm.time_unit, k)
+                  for u, r in zip(sysm.output_units, result.linearization.relative_degree) for k in range(int(r) + 1))
+    if len(units) != len(result.reference.layout):
+        raise CodegenError(f"internal: yd has {len(result.reference.layout)} entries but the relative degree "
+                           f"gives {len(units)}")
+    return units
+
+
+def _limits_text(sysm) -> str:
+    """``; limits tau1 [-50, 50] N m, ... (the controller does not saturate)``, or empty without limits."""
+    if sysm.input_limits is None:
+        return ""
+    parts = [f"{n} [{lo:.12g}, {hi:.12g}]" + (f" {u}" if u else "")
+             for n, u, lo, hi in zip(sysm.input_names, sysm.input_units, *sysm.input_limits)]
+    return f"; limits {', '.join(parts)} (the controller does not saturate)"
 
 
 def _delta_text(result) -> str:
     c = result.controller
-    names = result.system.output_names
+    sysm = result.system
+    names = sysm.output_names
     if c.case == "case1":
-        return f"estimate of Delta(t), one entry per output {_layout(names)} (eq. case1)"
+        units = [_derivative_unit(u, sysm.time_unit, int(r))
+                 for u, r in zip(sysm.output_units, result.linearization.relative_degree)]
+        unit_note = ", each in the unit of y_i^(r_i)" if any(units) else ""
+        return f"estimate of Delta(t), one entry per output {_layout(names, units)} (eq. case1{unit_note})"
     if c.case == "nominal":
         return "empty (nominal design, no uncertainty): pass NULL"
     m = len(names)
@@ -149,14 +196,15 @@ def _delta_text(result) -> str:
 def _arg_docs(result, role: str, f: ca.Function, out: bool) -> Tuple[Tuple[str, int, str], ...]:
     sysm = result.system
     mes = result.mes
-    ref_layout = _layout(result.reference.layout)
+    ref_layout = _layout(result.reference.layout, _reference_units(result))
     init = "" if mes is None else f"; initial value {list(mes.initial_state)}"
     common = {
-        "x": f"state {_layout(sysm.state_names)}",
+        "x": f"state {_layout(sysm.state_names, sysm.state_units)}",
         "yd": f"stacked reference, for each output y_i then its derivatives up to r_i: {ref_layout}",
         "delta_hat": _delta_text(result),
-        "u": f"control input u = u_n + u_r {_layout(sysm.input_names)}",
-        "t": "time (the model's time unit)",
+        "u": f"control input u = u_n + u_r {_layout(sysm.input_names, sysm.input_units)}{_limits_text(sysm)}",
+        "y": f"output y {_layout(sysm.output_names, sysm.output_units)}",
+        "t": f"time ({sysm.time_unit})" if sysm.time_unit else "time (the model's time unit)",
         "F": "integrand F(z) of the learning cost J = int_0^t_f F dt (eq. cost); accumulate it over a cycle",
         "J": "learning cost J of the cycle just finished (eq. cost)" if role == "mes_step"
         else "current value of the cost signal J (eq. cost)",
@@ -331,6 +379,17 @@ def _registers(src: str) -> Dict[int, int]:
     return out
 
 
+def _manifest_units(sysm) -> dict:
+    """Units of the model (``""``: none stated) and the input limits (``"inf"``/``"-inf"``: JSON has no infinity)."""
+    def number(v: float):
+        return v if math.isfinite(v) else ("inf" if v > 0 else "-inf")
+
+    limits = None if sysm.input_limits is None else {
+        "lower": [number(v) for v in sysm.input_limits[0]], "upper": [number(v) for v in sysm.input_limits[1]]}
+    return {"state": list(sysm.state_units), "input": list(sysm.input_units), "output": list(sysm.output_units),
+            "time": sysm.time_unit, "input_limits": limits}
+
+
 def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, str]:
     """C code, header, build files, example, manifest and README for ``generated/<name>/``.
 
@@ -373,11 +432,12 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
     regs = {i: int(g.function.sz_w()) for i, g in enumerate(funcs)} if optimize else _registers(src)
     src += cfiles.wrappers(name, funcs)
     ctx = cfiles.Context(name=name, real=real, funcs=funcs, work=work, registers=regs,
-                          tool_version=__version__, casadi_version=ca.__version__, result=result,
-                          uses_sign="casadi_sign(" in src)
+                         tool_version=__version__, casadi_version=ca.__version__, result=result,
+                         uses_sign="casadi_sign(" in src)
     manifest = {
         "model": name,
         "relative_degree": [int(r) for r in result.linearization.relative_degree],
+        "units": _manifest_units(result.system),
         "gains": result.gains.to_dict(),
         "P": [[float(v) for v in row] for row in result.certificate.P.tolist()],
         "real": real,
