@@ -4,7 +4,9 @@ Exit codes: 0 success; 1 model or design error (the model file, its system,
 the linearization assumptions, the design choices, writing the output);
 2 usage error (bad options, a model path missing or a directory);
 3 verification failed (``--verify``: a scenario failed a criterion, faulted,
-or the compiled C deviated from the symbolic loop); 130 interrupted.
+or the compiled C deviated from the symbolic loop); 4 stale (``--check``: the
+output on disk differs from what this run makes, beyond rounding); 130
+interrupted.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import logging
 import os
 import sys
 
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_VERIFY_FAILED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_VERIFY_FAILED, EXIT_STALE, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 
 _DESCRIPTION = """\
 Design an extremum-seeking-based indirect adaptive controller (Benosman and Xia)
@@ -36,7 +38,7 @@ The model file is Python and runs with your rights. It defines `system`
 
 _EPILOG = """\
 exit codes: 0 success, 1 model or design error, 2 usage error, 3 verification
-failed, 130 interrupted. Errors are one line on stderr:
+failed, 4 stale output (--check), 130 interrupted. Errors are one line on stderr:
 'esiac-design: error: FILE[:LINE]: QUANTITY: REASON'."""
 
 
@@ -57,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="report folder for --verify (default: reports/<model name>; one model only)")
     p.add_argument("--no-sil", action="store_true", help="--verify without the compiled C in the loop")
     p.add_argument("--iterations", type=int, metavar="N", help="--verify: override every scenario's iteration count")
+    p.add_argument("--check", action="store_true",
+                   help="write nothing; compare the output folder (and with --verify the report) with what this run "
+                        "makes, rounding of the last kept digit apart; exit 4 when stale")
     p.add_argument("--json", action="store_true", help="print the design record (JSON) instead of the summary")
     p.add_argument("--allow-internal-dynamics", action="store_true",
                    help="accept sum(r_i) < n (internal dynamics): reported, their stability not checked")
@@ -88,6 +93,8 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--iterations must be a positive integer")
     if args.no_write and args.verify:
         parser.error("--verify writes the report; it cannot be combined with --no-write")
+    if args.check and (args.no_write or args.force):
+        parser.error("--check writes nothing; it cannot be combined with --no-write or --force")
     for path in args.model:
         if not os.path.exists(path):
             raise SystemExit(_fail(f"{path}: model file does not exist", EXIT_USAGE))
@@ -105,7 +112,8 @@ def _run_one(path: str, args) -> int:
         run = run_model_file(path, out=args.out, write=not args.no_write,
                              allow_internal_dynamics=args.allow_internal_dynamics, force=args.force,
                              real=args.real, codegen=not args.no_codegen, verify=args.verify,
-                             reports=args.reports, sil=not args.no_sil, iterations=args.iterations)
+                             reports=args.reports, sil=not args.no_sil, iterations=args.iterations,
+                             check=args.check)
     except KeyboardInterrupt:
         if args.debug:
             raise
@@ -128,6 +136,20 @@ def _run_one(path: str, args) -> int:
             shown = os.path.relpath(run.output_dir)
             print(f"wrote {run.output_dir if shown.startswith('..') else shown}/ ({what})")
     vr = run.verification
+    if run.differences is not None:
+        if vr is not None:
+            print(summary_table(vr), file=sys.stderr if args.json else sys.stdout)
+        for folder, diffs in run.differences.items():
+            shown = os.path.relpath(folder)
+            shown = folder if shown.startswith("..") else shown
+            if not diffs:
+                print(f"current: {shown}/")
+            for d in diffs:
+                print(f"stale: {shown}/{d}")
+        if not run.current:
+            print(f"esiac-design: {path}: output is stale; rerun without --check to regenerate", file=sys.stderr)
+            return EXIT_STALE
+        return EXIT_OK if vr is None or vr.passed else EXIT_VERIFY_FAILED
     if vr is not None:
         stream = sys.stderr if args.json else sys.stdout
         print(summary_table(vr), file=stream)

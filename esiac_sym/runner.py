@@ -12,9 +12,10 @@ import dataclasses
 import logging
 import os
 from dataclasses import dataclass
-from typing import Any, Optional, Sequence
+import tempfile
+from typing import Any, Dict, List, Optional, Sequence
 
-from .artifacts import dumps_json, write_folder
+from .artifacts import compare_files, dumps_json, read_folder, write_folder
 from .errors import DesignError
 from .modelfile import load_model_file
 from .report.write import write_report
@@ -42,10 +43,11 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
         Report folder, default ``reports/<model name>`` (replaced atomically).
     sil : None, "auto", True or str
         Software in the loop with the compiled C controller and MES, on the
-        faithful scenarios (the others differ only in data): None/False skips
-        it; "auto" runs it when a C compiler is found and the code builds;
-        True requires it; a str is a generated folder (``generated/<name>``)
-        to build instead of generating afresh.
+        scenarios that ask for it (``Scenario.sil``; default the first
+        scenario): None/False skips it everywhere; "auto" runs it when a C
+        compiler is found and the code builds; True requires it; a str is a
+        generated folder (``generated/<name>``) to build instead of generating
+        afresh (a scenario with a design ``variant`` generates its own).
     scenarios : sequence of Scenario, optional
         Default ``result.spec.scenarios``.
     progress : bool, optional
@@ -82,6 +84,13 @@ class RunResult:
     result: DesignResult
     output_dir: Optional[str]
     verification: Any = None
+    #: with ``check``: what differs from the folders on disk (empty: current), per folder
+    differences: Optional[Dict[str, List[str]]] = None
+
+    @property
+    def current(self) -> bool:
+        """With ``check``: nothing but rounding differs from the folders on disk."""
+        return not any(self.differences.values()) if self.differences is not None else True
 
 
 def default_output_dir(name: str) -> str:
@@ -107,7 +116,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
                    allow_internal_dynamics: Optional[bool] = None, force: bool = False,
                    real: str = "double", codegen: bool = True, verify: bool = False,
                    reports: Optional[str] = None, sil: bool = True, iterations: Optional[int] = None,
-                   progress: Optional[bool] = None) -> RunResult:
+                   progress: Optional[bool] = None, check: bool = False) -> RunResult:
     """Load ``path``, design, generate the C code and write the folder ``out``.
 
     ``out`` defaults to ``generated/<name>``; it receives ``design.json`` (the
@@ -121,13 +130,24 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     ``reports`` (default ``reports/<name>``) by :func:`esiac_sym.verify_design`,
     with the compiled C in the loop when ``sil`` (built from the folder just
     written when there is one); ``iterations`` overrides every scenario's count.
+
+    With ``check``, nothing is written: the files are made as usual (the report
+    in a temporary folder) and compared with ``out`` (and ``reports``) by
+    :func:`esiac_sym.artifacts.compare_files`, which tells a real change from
+    a last-digit rounding flip; ``differences`` lists what is stale.
     """
     mf = load_model_file(path)
     spec = mf.design
     if allow_internal_dynamics:
         spec = dataclasses.replace(spec or Design(), allow_internal_dynamics=True)
     result = design(mf.system, spec)
+    if verify and not result.spec.scenarios:
+        raise DesignError("--verify: the design declares no scenarios; add es.Design(scenarios=[es.Scenario(...)])")
     target = None
+    report_dir = reports or os.path.join("reports", mf.system.name)
+    if check:
+        return _check(result, os.path.basename(path), out or default_output_dir(mf.system.name), report_dir,
+                      real=real, codegen=codegen, verify=verify, sil=sil, iterations=iterations, progress=progress)
     if write:
         files = output_files(result, os.path.basename(path), real=real, codegen=codegen)
         target = out or default_output_dir(mf.system.name)
@@ -135,9 +155,28 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
         _log.info("wrote %s", target)
     verification = None
     if verify:
-        if not result.spec.scenarios:
-            raise DesignError("--verify: the design declares no scenarios (Design(scenarios=[...]))")
         sil_arg = (target if (target and codegen and real == "double") else "auto") if sil else None
-        verification = verify_design(result, out_dir=reports or os.path.join("reports", mf.system.name),
-                                     sil=sil_arg, iterations=iterations, progress=progress)
+        verification = verify_design(result, out_dir=report_dir, sil=sil_arg, iterations=iterations,
+                                     progress=progress)
     return RunResult(result=result, output_dir=target, verification=verification)
+
+
+#: Files of a report folder that differ on every run (wall-clock times): never compared.
+VOLATILE = ("timing.json",)
+
+
+def _check(result: DesignResult, model_file: str, target: str, report_dir: str, real: str, codegen: bool,
+           verify: bool, sil: bool, iterations: Optional[int], progress: Optional[bool]) -> RunResult:
+    """``run_model_file(check=True)``: compare instead of writing."""
+    files = output_files(result, model_file, real=real, codegen=codegen)
+    diffs = {target: compare_files(files, target)}
+    verification = None
+    if verify:
+        with tempfile.TemporaryDirectory(prefix="esiac_check_") as tmp:
+            gen = write_folder(os.path.join(tmp, "generated"), files, model=result.name)
+            sil_arg = (gen if codegen and real == "double" else "auto") if sil else None
+            verification = verify_design(result, out_dir=os.path.join(tmp, "report"), sil=sil_arg,
+                                         iterations=iterations, progress=progress)
+            diffs[report_dir] = compare_files(read_folder(verification.out_dir, VOLATILE), report_dir, VOLATILE)
+        verification = dataclasses.replace(verification, out_dir=None)
+    return RunResult(result=result, output_dir=None, verification=verification, differences=diffs)

@@ -44,6 +44,7 @@ def test_certificate_against_scipy(rd, spec):
         c.At[sum(rd[:i]):sum(rd[:i + 1]), sum(rd[:i]):sum(rd[:i + 1])] for i in range(len(rd))]))
 
 
+@pytest.mark.slow
 def test_control_lyap_without_package_import_equals_control_lyap():
     """The light loader runs python-control's own mateqn.lyap: same P as `import control; control.lyap`."""
     import subprocess

@@ -182,6 +182,9 @@ def test_right_inverse_when_p_exceeds_m():
         K = res.gains.K[0]
         vs = yd[2] - K[0] * z[0] - K[1] * z[1]
         np.testing.assert_allclose(u, np.linalg.pinv(A) @ (vs - b_fn(v)), rtol=1e-11, atol=1e-12)
+    # a 1 x 3 matrix is not "nonsingular": the summary says what was checked
+    summary = res.summary()
+    assert "decoupling matrix A (1 x 3): full row rank 1 on X" in summary and "nonsingular on X" not in summary
 
 
 def test_bad_uncertainty_specs(arm_parts):

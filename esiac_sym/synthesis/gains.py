@@ -12,6 +12,11 @@ Three ways to choose them, one spec class each:
 Whatever the source, each polynomial of eq. ``error``,
 ``s^r + K_r s^(r-1) + ... + K_1``, is checked Hurwitz. ``control`` is imported
 only inside the functions that need it (it costs over a second).
+
+Computed gains (poles, LQR) are rounded to :data:`GAIN_DIGITS` = 12 significant
+digits: LAPACK and BLAS give different last bits on different CPUs, and the
+rounded gains make the same controller, ``P`` and C code everywhere (the
+Hurwitz check and the certificate are made on the rounded gains).
 """
 
 from __future__ import annotations
@@ -21,9 +26,10 @@ from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
+from ..artifacts import round_sig
 from ..errors import DesignError
 
-__all__ = ["ExplicitGains", "PoleGains", "LQRGains", "Gains", "GainSpec", "design_gains", "chain_matrices",
+__all__ = ["ExplicitGains", "PoleGains", "LQRGains", "Gains", "GainSpec", "GAIN_DIGITS", "design_gains", "chain_matrices",
            "hurwitz_roots"]
 
 
@@ -74,11 +80,14 @@ class Gains:
     method: str
 
     def to_dict(self) -> dict:
-        return {
-            "method": self.method,
-            "K": [list(k) for k in self.K],
-            "roots": [[{"re": float(np.real(r)), "im": float(np.imag(r))} for r in rs] for rs in self.roots],
-        }
+        """The gains as computed; the roots (eigenvalues, LAPACK) rounded to 6 significant digits."""
+        roots = [sorted(({"re": round_sig(float(np.real(r))), "im": round_sig(float(np.imag(r)))} for r in rs),
+                        key=lambda z: (z["re"], z["im"])) for rs in self.roots]
+        return {"method": self.method, "K": [list(k) for k in self.K], "roots": roots}
+
+
+#: Significant digits of computed gains (pole placement, LQR): every machine designs the same controller.
+GAIN_DIGITS = 12
 
 
 def chain_matrices(r: int) -> Tuple[np.ndarray, np.ndarray]:
@@ -223,5 +232,8 @@ def design_gains(relative_degree: Sequence[int], spec: Optional[GainSpec] = None
         K, method = _lqr(spec, rd, names), "lqr"
     else:
         raise DesignError(f"gains must be ExplicitGains, PoleGains or LQRGains, got {type(spec).__name__}")
+    if method != "explicit":
+        # LAPACK (place, lqr) and BLAS (acker's matrix powers) differ in the last bits between CPUs
+        K = [[float(f"{v:.{GAIN_DIGITS - 1}e}") for v in np.asarray(k, dtype=float)] for k in K]
     roots = tuple(_check_hurwitz(k, names[i]) for i, k in enumerate(K))
     return Gains(K=tuple(tuple(float(v) for v in k) for k in K), roots=roots, method=method)

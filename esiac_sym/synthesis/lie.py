@@ -37,6 +37,7 @@ from typing import Any, List, Optional, Tuple
 import casadi as ca
 import numpy as np
 
+from ..artifacts import round_sig
 from ..errors import LinearizationError
 from ..model.system import System
 
@@ -75,12 +76,12 @@ class AssumptionChecks:
 
     def to_dict(self) -> dict:
         return {
-            **dict(self.extra),
+            **round_sig(dict(self.extra)),
             "n_samples": self.n_samples,
             "relative_degree_tests": [list(t) for t in self.zero_tests],
-            "decoupling_min_singular_value": self.min_sigma,
-            "decoupling_worst_condition_number": self.worst_condition,
-            "decoupling_worst_condition_point": list(self.worst_condition_point),
+            "decoupling_min_singular_value": round_sig(self.min_sigma),
+            "decoupling_worst_condition_number": round_sig(self.worst_condition),
+            "decoupling_worst_condition_point": round_sig(list(self.worst_condition_point)),
             "options": self.options.to_dict(),
         }
 
@@ -330,8 +331,26 @@ def _sampled_conditioning(system: System, Abar: ca.SX, M: ca.SX, X: np.ndarray):
     A = np.linalg.solve(np.transpose(Mv, (0, 2, 1)), Abar_t).transpose(0, 2, 1)  # (M' \ Abar')' = Abar M^-1
     sv = np.linalg.svd(A, compute_uv=False)
     inv = sv[:, -1] / sv[:, 0]
-    j = int(np.argmin(inv))
+    j = _first_near_min(inv)
     return float(sv[:, -1].min()), float(1.0 / inv[j]), tuple(float(v) for v in X[:, j])
+
+
+def _first_near_min(values: np.ndarray, rtol: float = 1e-9) -> int:
+    """Index of the first value within ``rtol`` of the smallest: the sample reported is the same on every machine.
+
+    Samples that tie mathematically (the manipulator's condition number does not
+    depend on ``q1``) differ in their last bits between CPUs and BLAS builds;
+    a plain ``argmin`` would report a different one on each.
+    """
+    v = np.asarray(values, dtype=float)
+    vmin = float(np.min(v))
+    return int(np.flatnonzero(v <= vmin + rtol * abs(vmin))[0])
+
+
+def _stable_order(values: np.ndarray, digits: int = 9) -> np.ndarray:
+    """``argsort`` of ``values`` rounded to ``digits`` significant digits, ties kept in sample order."""
+    v = np.asarray(values, dtype=float)
+    return np.argsort(np.array([float(f"{x:.{digits - 1}e}") if np.isfinite(x) else x for x in v]), kind="stable")
 
 
 def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: LinearizationOptions,
@@ -349,7 +368,7 @@ def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: Linearizati
         j = int(np.flatnonzero(~np.all(np.isfinite(sv), axis=1))[0])
         raise LinearizationError(f"{what} is not finite at x={_fmt(X[:, j])}")
     inv_cond = sv[:, -1] / np.maximum(sv[:, 0], np.finfo(float).tiny)
-    j = int(np.argmin(inv_cond))
+    j = _first_near_min(inv_cond)
     worst, where = float(inv_cond[j]), X[:, j]
     A_at = lambda z: np.array(fn(z), dtype=float)  # noqa: E731
     if opts.refine and worst > opts.rank_tol and m == p:
@@ -362,7 +381,7 @@ def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: Linearizati
             rows = np.sum(M * M, axis=1)
             return float(np.linalg.det(M @ M.T) / max(np.prod(rows), np.finfo(float).tiny))
 
-        starts = [X[:, jj] for jj in np.argsort(inv_cond)[:3]]
+        starts = [X[:, jj] for jj in _stable_order(inv_cond)[:3]]
         _, xv = _refine_min(hadamard, None, starts, lo, up, iters=100, polish_below=1e-6)
         v = _inv_cond(A_at(xv))
         if v < worst:

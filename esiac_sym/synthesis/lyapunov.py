@@ -5,6 +5,17 @@
 ``control.lyap`` (which solves ``A X + X A' + Q = 0``, so it is called with
 ``A = At'``). The certificate keeps ``P``, its eigenvalues and the residual.
 
+Reproducible bit for bit: LAPACK's ``P`` differs in its last bits between CPUs
+and BLAS builds (``1.4999999999999996`` on one, ``1.5`` on another), and ``P``
+is a literal of the generated C. ``At`` is block diagonal (one companion block
+per output) and ``Q = I``, so ``P`` is block diagonal too; each block is solved
+again in exact rational arithmetic (:func:`exact_lyapunov_block`, the entries of
+``At`` are binary fractions) and rounded once to the nearest double. The
+residual ``max |At' P + P At + I|`` of that ``P`` is computed exactly as well.
+``control.lyap``'s solution is kept as the independent check: the two must agree
+to ``1e-9`` relative. Blocks above :data:`EXACT_MAX_BLOCK` rows (a relative
+degree above 12) keep ``control.lyap``'s ``P`` rounded to 12 significant digits.
+
 ``import control`` costs over a second (its ``__init__`` imports matplotlib
 and scipy.signal) for one call of ``control.lyap``. :func:`control_lyap`
 therefore loads python-control's own ``control/mateqn.py`` (which needs only
@@ -17,7 +28,8 @@ not possible (another layout of python-control) it falls back to
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence, Tuple
+from fractions import Fraction
+from typing import List, Sequence, Tuple
 
 import importlib
 import importlib.util
@@ -27,13 +39,17 @@ import types
 
 import numpy as np
 
+from ..artifacts import round_sig
 from ..errors import DesignError
 from .gains import Gains
 
-__all__ = ["Certificate", "error_matrices", "lyapunov_certificate", "control_lyap", "RESIDUAL_TOL"]
+__all__ = ["Certificate", "error_matrices", "lyapunov_certificate", "control_lyap", "exact_lyapunov_block",
+           "RESIDUAL_TOL", "EXACT_MAX_BLOCK"]
 
 #: Largest accepted ``max |At' P + P At + I|``.
 RESIDUAL_TOL = 1e-10
+#: Largest block (relative degree) solved in exact rational arithmetic.
+EXACT_MAX_BLOCK = 12
 
 
 @dataclass(frozen=True)
@@ -45,7 +61,7 @@ class Certificate:
     P: np.ndarray
     eigenvalues: Tuple[float, ...]
     residual: float
-    method: str = "control.lyap"
+    method: str = "control.lyap, refined exactly"
 
     def to_dict(self) -> dict:
         return {
@@ -53,7 +69,7 @@ class Certificate:
             "At": self.At.tolist(),
             "Bt": self.Bt.tolist(),
             "P": self.P.tolist(),
-            "P_eigenvalues": list(self.eigenvalues),
+            "P_eigenvalues": round_sig(list(self.eigenvalues)),
             "residual_max_abs": self.residual,
             "residual_tol": RESIDUAL_TOL,
         }
@@ -115,6 +131,68 @@ def error_matrices(relative_degree: Sequence[int], K: Sequence[Sequence[float]])
     return _block_diag(blocks), Bt
 
 
+def exact_lyapunov_block(A: np.ndarray) -> List[List[Fraction]]:
+    """The exact solution ``P`` of ``A' P + P A = -I`` for a small float matrix ``A`` (rational arithmetic).
+
+    Unknowns are the ``r (r + 1) / 2`` entries of the symmetric ``P``; Gaussian
+    elimination over :class:`fractions.Fraction` with the first non-zero pivot.
+    Raises :class:`~esiac_sym.errors.DesignError` when the system is singular
+    (``A`` has eigenvalues ``l_i + l_j = 0``, i.e. is not Hurwitz).
+    """
+    r = A.shape[0]
+    a = [[Fraction(float(v)) for v in row] for row in A]
+    idx = {}
+    for i in range(r):
+        for j in range(i, r):
+            idx[(i, j)] = len(idx)
+    key = lambda i, j: idx[(i, j) if i <= j else (j, i)]  # noqa: E731
+    nu = len(idx)
+    rows = []
+    for (i, j) in idx:  # (A' P + P A)[i, j] = sum_k A[k, i] P[k, j] + P[i, k] A[k, j] = -delta_ij
+        row = [Fraction(0)] * (nu + 1)
+        for k in range(r):
+            if a[k][i]:
+                row[key(k, j)] += a[k][i]
+            if a[k][j]:
+                row[key(i, k)] += a[k][j]
+        row[nu] = Fraction(-1 if i == j else 0)
+        rows.append(row)
+    for c in range(nu):
+        piv = next((q for q in range(c, nu) if rows[q][c] != 0), None)
+        if piv is None:
+            raise DesignError("Lyapunov equation At' P + P At = -I has no unique solution (At is not Hurwitz)")
+        rows[c], rows[piv] = rows[piv], rows[c]
+        pr = rows[c]
+        inv = 1 / pr[c]
+        for q in range(nu):
+            if q != c and rows[q][c] != 0:
+                f = rows[q][c] * inv
+                rq = rows[q]
+                for k in range(c, nu + 1):
+                    if pr[k]:
+                        rq[k] -= f * pr[k]
+    sol = [rows[q][nu] / rows[q][q] for q in range(nu)]
+    return [[sol[key(i, j)] for j in range(r)] for i in range(r)]
+
+
+def _exact_residual(At: np.ndarray, P: np.ndarray) -> float:
+    """``max |At' P + P At + I|`` in exact arithmetic on the floats given (block-diagonal At and P)."""
+    n = At.shape[0]
+    worst = Fraction(0)
+    nz = [[k for k in range(n) if At[k, i] != 0] for i in range(n)]  # nonzero rows of column i
+    for i in range(n):
+        for j in range(n):
+            acc = Fraction(1 if i == j else 0)
+            for k in nz[i]:
+                if P[k, j] != 0:
+                    acc += Fraction(float(At[k, i])) * Fraction(float(P[k, j]))
+            for k in nz[j]:
+                if P[i, k] != 0:
+                    acc += Fraction(float(P[i, k])) * Fraction(float(At[k, j]))
+            worst = max(worst, abs(acc))
+    return float(worst)
+
+
 def lyapunov_certificate(relative_degree: Sequence[int], gains: Gains) -> Certificate:
     """Solve eq. ``lyap`` for ``P`` and certify it.
 
@@ -132,7 +210,19 @@ def lyapunov_certificate(relative_degree: Sequence[int], gains: Gains) -> Certif
     if asym > 1e-9 * max(1.0, float(np.max(np.abs(P)))):
         raise DesignError(f"Lyapunov solution P is not symmetric (max |P - P'| = {asym:.3g})")
     P = 0.5 * (P + P.T)
-    residual = float(np.max(np.abs(At.T @ P + P @ At + np.eye(n))))
+    P_lapack, P, k = P, np.zeros((n, n)), 0
+    for r in relative_degree:
+        blk = slice(k, k + int(r))
+        if int(r) <= EXACT_MAX_BLOCK:
+            P[blk, blk] = np.array([[float(v) for v in row] for row in exact_lyapunov_block(At[blk, blk])])
+        else:
+            P[blk, blk] = np.vectorize(lambda v: float(f"{v:.11e}"))(P_lapack[blk, blk])
+        k += int(r)
+    gap = float(np.max(np.abs(P - P_lapack)))
+    if gap > 1e-9 * max(1.0, float(np.max(np.abs(P)))):
+        raise DesignError(f"Lyapunov solution: control.lyap and the exact solution differ by {gap:.3g} "
+                          "(gains badly conditioned)")
+    residual = _exact_residual(At, P)
     if residual > RESIDUAL_TOL:
         raise DesignError(
             f"Lyapunov equation At' P + P At = -I solved with residual {residual:.3g} > {RESIDUAL_TOL:g}"

@@ -238,7 +238,8 @@ class Controller:
             "equation": self.equation,
             "n_params": self.n_params,
             "structure": self.structure if isinstance(self.structure, str) else "custom",
-            "switching": self.switching.to_dict(),
+            # Case 1 (eq. case1) and the nominal law have no switching term
+            "switching": None if self.case in ("case1", "nominal") else self.switching.to_dict(),
             "matrix_norm": "Frobenius (Euclidean for vectors)",
             "iss_bound": self.bound_text,
             **{k: v for k, v in self.extra},

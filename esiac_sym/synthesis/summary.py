@@ -30,7 +30,8 @@ def format_summary(res) -> str:
     for tests in ch.zero_tests:
         for t in tests:
             out.append(f"    {t}")
-    out.append(f"  decoupling matrix A ({s.m} x {s.p}): nonsingular on X; smallest singular value "
+    rank = "nonsingular" if s.m == s.p else f"full row rank {s.m}"
+    out.append(f"  decoupling matrix A ({s.m} x {s.p}): {rank} on X; smallest singular value "
                f"{ch.min_sigma:.4g}, worst condition number {ch.worst_condition:.4g} at x = "
                f"{_fmt_vec(ch.worst_condition_point, 4)}")
     if lin.internal_dynamics_dim:
