@@ -178,11 +178,12 @@ def compare_files(new: Mapping[str, Union[str, bytes]], folder: str, skip: Tuple
     Missing and extra files, text outside float literals, JSON structure,
     strings and integers must be identical; floats may differ by rounding at
     the digits they are written with (:func:`compare_numbers`); figures may
-    differ in antialiased pixels only. Returns one line per difference, empty
-    when ``folder`` is current.
+    differ in antialiased pixels only. Returns one line per difference,
+    ``"name: what"`` with ``name`` relative to ``folder`` (empty for the folder
+    itself), empty when ``folder`` is current.
     """
     if not os.path.isdir(folder):
-        return [f"{folder}: does not exist"]
+        return [": does not exist"]  # the folder itself (each entry is "relative name: what")
     old = read_folder(folder, skip)
     enc = {k: v.encode("utf-8") if isinstance(v, str) else v for k, v in new.items() if k not in skip}
     out = [f"{k}: missing" for k in sorted(set(enc) - set(old))]

@@ -19,6 +19,7 @@ def run(*args, cwd=None):
     ("state_dependent", "manipulator_state_dependent", "state_dependent"),
     ("time_varying", "manipulator_time_varying", "case1"),
 ])
+@pytest.mark.slow
 def test_examples_design_and_record(tmp_path, example_files, key, name, case):
     r = run(example_files[key], cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -30,6 +31,7 @@ def test_examples_design_and_record(tmp_path, example_files, key, name, case):
     assert rec["lyapunov"]["residual_max_abs"] < 1e-10
 
 
+@pytest.mark.slow
 def test_json_output_and_out_dir(tmp_path, example_files):
     r = run(example_files["time_varying"], "--out", str(tmp_path / "o"), "--json")
     assert r.returncode == 0, r.stderr
@@ -95,6 +97,7 @@ def test_help_documents_every_option():
     assert "exit codes" in r.stdout
 
 
+@pytest.mark.slow
 def test_internal_dynamics_flag(tmp_path):
     body = ("system = es.System(name='zd', x=x, f=ca.vertcat(0, -x[1] + x[0]), g=ca.vertcat(1, 0), h=x[0],"
             " domain=([-1, -1], [1, 1]))\n")
@@ -106,6 +109,7 @@ def test_internal_dynamics_flag(tmp_path):
     assert "internal dynamics of dimension 1" in r.stdout
 
 
+@pytest.mark.slow
 def test_output_folder_of_another_model_or_foreign_files_is_kept(tmp_path, example_files):
     foreign = tmp_path / "mine"
     foreign.mkdir()
@@ -129,3 +133,36 @@ def test_out_is_a_file(tmp_path, example_files):
     f.write_text("x")
     r = run(example_files["time_varying"], "--out", str(f))
     assert r.returncode == 1 and "is not a folder" in r.stderr and f.read_text() == "x"
+
+
+@pytest.mark.slow
+def test_check_writes_nothing_and_exits_4_when_stale(tmp_path):
+    model = tmp_path / "m.py"
+    model.write_text(
+        "import casadi as ca\nimport esiac_sym as es\n"
+        "x = ca.SX.sym('x', 2)\n"
+        "system = es.System(name='chk', x=x, f=ca.vertcat(x[1], -ca.sin(x[0])), g=ca.vertcat(0, 1), h=x[0],\n"
+        "                   domain=([-1, -1], [1, 1]))\n"
+        "design = es.Design(gains=es.LQRGains(), mes=None, uncertainty=None)\n")
+    missing = run(str(model), "--check", cwd=tmp_path)
+    assert missing.returncode == 4 and "stale: generated/chk/: does not exist" in missing.stdout
+    assert not (tmp_path / "generated").exists()  # --check writes nothing
+    assert run(str(model), cwd=tmp_path).returncode == 0
+    folder = tmp_path / "generated" / "chk"
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    ok = run(str(model), "--check", cwd=tmp_path)
+    assert ok.returncode == 0 and "current: generated/chk/" in ok.stdout, ok.stdout + ok.stderr
+    # a rounding flip of a 6-digit diagnostic is not a change ...
+    rec = json.loads(before["design.json"])
+    v = rec["linearization"]["checks"]["decoupling_min_singular_value"]
+    rec["linearization"]["checks"]["decoupling_min_singular_value"] = float(f"{v * (1 + 1.5e-6):.5e}")
+    (folder / "design.json").write_text(json.dumps(rec, indent=2, sort_keys=True) + "\n")
+    assert run(str(model), "--check", cwd=tmp_path).returncode == 0
+    # ... a changed gain is
+    rec["gains"]["K"][0][0] *= 1.0001
+    (folder / "design.json").write_text(json.dumps(rec, indent=2, sort_keys=True) + "\n")
+    stale = run(str(model), "--check", cwd=tmp_path)
+    assert stale.returncode == 4 and "stale: generated/chk/design.json: gains/K[0][0]" in stale.stdout, stale.stdout
+    assert "output is stale" in stale.stderr
+    assert (folder / "design.json").read_text() == json.dumps(rec, indent=2, sort_keys=True) + "\n"  # untouched
+    assert run(str(model), "--check", "--force", cwd=tmp_path).returncode == 2
