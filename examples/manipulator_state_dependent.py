@@ -27,7 +27,8 @@ CLAIMS = [
 ]
 CRITERIA = [es.ISSMargin(), es.CostBounded(1.5), es.CostDecrease(1.0, window=10)]
 SCENARIOS = [
-    es.Scenario("paper", delta=(-1.0, -3.0), x0="reference", iterations=100, criteria=CRITERIA, claims=CLAIMS,
+    es.Scenario("paper", kind="faithful", delta=(-1.0, -3.0), x0="reference", iterations=100,
+                criteria=CRITERIA, claims=CLAIMS,
                 description="Table 2 and eq. robot_case2 as stated, the exact sign of eq. case2 (integrated with "
                             "fixed-step RK4 below the stability limit of the |G|^2 gain); x0 on the reference."),
     es.Scenario("at_rest", kind="sensitivity", delta=(-1.0, -3.0), x0=(0.0, 0.0, 0.0, 0.0), iterations=100,

@@ -29,7 +29,8 @@ CLAIMS = [
 ]
 CRITERIA = [es.ISSMargin(), es.CostBounded(1.5), es.CostDecrease(1.0, window=10)]
 SCENARIOS = [
-    es.Scenario("paper", delta=DELTA_T, x0="reference", iterations=100, criteria=CRITERIA, claims=CLAIMS,
+    es.Scenario("paper", kind="faithful", delta=DELTA_T, x0="reference", iterations=100,
+                criteria=CRITERIA, claims=CLAIMS,
                 # Case 1 loop is smooth and not stiff (closed-loop Jacobian spectral radius 1.2 1/s): fixed-step
                 # RK4 at 0.01 s is accurate (step-halving probe in the report) and fast
                 integrator=es.IntegratorSpec(method="rk4", step=0.01),

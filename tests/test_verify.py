@@ -107,10 +107,11 @@ def test_verify_design_needs_scenarios(designs):
         verify_design(res, scenarios=[_tv(name="a"), _tv(name="a")], write=False)
 
 
+@pytest.mark.slow
 def test_report_files_are_complete_and_deterministic(designs, tmp_path):
     res = designs["time_varying"]
     claims = [Claim("J starts at an initial value around 7", InitialCost(7.0), source="Sec. 5.4")]
-    scen = [_tv(name="paper", claims=claims), _tv(name="at_rest", kind="sensitivity", x0=(0, 0, 0, 0), claims=claims)]
+    scen = [_tv(name="paper", kind="faithful", claims=claims), _tv(name="at_rest", kind="sensitivity", x0=(0, 0, 0, 0), claims=claims)]
     outs = []
     for i in range(2):
         vr = verify_design(res, scenarios=scen, out_dir=str(tmp_path / f"r{i}"), iterations=3)
@@ -133,6 +134,7 @@ def test_report_files_are_complete_and_deterministic(designs, tmp_path):
     assert "depends on x0" in md
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not HAS_CC, reason="no C compiler")
 def test_sil_compiled_loop_matches_and_a_tampered_controller_is_caught(designs, tmp_path):
     from esiac_sym.codegen import generate as codegen
@@ -156,3 +158,105 @@ def test_sil_compiled_loop_matches_and_a_tampered_controller_is_caught(designs, 
     folder = write_folder(str(tmp_path / res.name), files)
     bad = run_sil(res, sc, sym, sil=folder)
     assert not bad.passed and bad.max_state_deviation > 1e-6
+
+
+def _pendulum(**mes):
+    x = ca.SX.sym("x", 2)
+    system = es.System(name="pend", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])), g=ca.vertcat(0, 1), h=x[0],
+                       domain=([-1.5, -5], [1.5, 5]))
+    t = ca.SX.sym("t")
+    spec = es.Design(reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]),
+                     mes=es.DiscreteMESGen(omega=[9.9], t_f=4.0, **mes))
+    return es.design(system, spec)
+
+
+def test_default_criteria_fail_when_learning_makes_tracking_worse():
+    sc = Scenario("plain", delta=[0.0], x0=(0.3, 0.0), iterations=12, integrator=FAST)
+    assert sc.kind == "nominal" and sc.sil is None
+    assert [type(c).__name__ for c in sc.criteria] == ["ISSMargin", "CostDecrease"]
+    assert sc.criteria[1].factor == 1 and sc.criteria[1].window == 10
+    # the truth is 0 = the initial estimate: a large dither can only add cost (J_0 is the best there is)
+    worse = verify_scenario(_pendulum(alpha=[0.8], kappa=[0.05]), sc, probes=False)
+    J = worse.metrics.J
+    assert np.mean(J[-10:]) > J[0]  # independent of the criterion: what it must catch
+    crit = {c.name: c for c in worse.criteria}
+    assert crit["learning did not make J worse"].passed is False and not worse.passed
+    assert worse.metrics.cost_change_percent() == pytest.approx(100 * (np.mean(J[-10:]) - J[0]) / J[0])
+    # a tuning that learns passes the same default criteria, and the change is negative
+    sc2 = Scenario("plain", delta=[2.0], x0="reference", iterations=12, integrator=FAST)
+    good = verify_scenario(_pendulum(alpha=[0.05], kappa=[0.05]), sc2, probes=False)
+    assert good.passed and good.metrics.cost_change_percent() < 0
+    e = good.metrics.estimate_error
+    assert good.metrics.estimate_error_change_percent() == pytest.approx(100 * (e[-1] - e[0]) / e[0])
+    # declared criteria replace the default (the ISS margin is always checked)
+    only = Scenario("c", delta=[0.0], criteria=[CostBelow(10.0)])
+    assert [type(c).__name__ for c in only.criteria] == ["ISSMargin", "CostBelow"]
+
+
+@pytest.mark.parametrize("bad", [1, "yes"])
+def test_scenario_sil_must_be_a_bool(bad):
+    with pytest.raises(es.DesignError, match="sil must be True, False or None"):
+        Scenario("s", delta=[0.0], sil=bad)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not HAS_CC, reason="software in the loop needs a C compiler")
+def test_sil_runs_for_the_first_scenario_by_default_and_where_asked():
+    res = _pendulum(alpha=[0.05], kappa=[0.05])
+    mk = lambda name, **kw: Scenario(name, delta=[2.0], iterations=2, integrator=FAST, **kw)  # noqa: E731
+    vr = verify_design(res, scenarios=[mk("a"), mk("b"), mk("c", sil=True), mk("d", kind="sensitivity", sil=True)],
+                       sil="auto", write=False, probes=False)
+    ran = {r.name: r.sil is not None for r in vr.scenarios}
+    assert ran == {"a": True, "b": False, "c": True, "d": True}
+    assert all(r.sil.passed for r in vr.scenarios if r.sil is not None)
+    off = verify_design(res, scenarios=[mk("a", sil=False), mk("b")], sil="auto", write=False, probes=False)
+    assert [r.sil for r in off.scenarios] == [None, None]
+    none = verify_design(res, scenarios=[mk("a", sil=True)], sil=None, write=False, probes=False)
+    assert none.scenarios[0].sil is None  # --no-sil wins
+
+
+def test_samples_beyond_the_input_limits_are_counted():
+    x = ca.SX.sym("x", 2)
+    t = ca.SX.sym("t")
+    spec = es.Design(reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]), uncertainty=None,
+                     mes=None)
+    kw = dict(name="lim", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])), g=ca.vertcat(0, 1), h=x[0],
+              domain=([-1.5, -5], [1.5, 5]))
+    sc = Scenario("s", x0=(0.5, 0.0), iterations=1, integrator=FAST)
+    free = verify_scenario(es.design(es.System(**kw), spec), sc, probes=False)
+    assert free.metrics.input_limit_fraction is None
+    u = free.metrics.u[0, 0]
+    lo, up = -2.0, 3.0
+    limited = verify_scenario(es.design(es.System(**kw, input_limits=([lo], [up])), spec), sc, probes=False)
+    expected = np.mean((u < lo) | (u > up))
+    assert 0 < expected < 1 and limited.metrics.input_limit_fraction == pytest.approx(expected)
+    np.testing.assert_array_equal(limited.metrics.u, free.metrics.u)  # the limits do not saturate the law
+
+
+def test_a_loop_that_does_not_learn_is_not_worse():
+    """No estimator: J_k equals J_0 up to round-off, and the default criterion holds (it has a 1e-9 slack)."""
+    x = ca.SX.sym("x", 2)
+    t = ca.SX.sym("t")
+    spec = es.Design(reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]), uncertainty=None,
+                     mes=None)
+    res = es.design(es.System(name="nom", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])), g=ca.vertcat(0, 1),
+                              h=x[0], domain=([-1.5, -5], [1.5, 5])), spec)
+    rep = verify_scenario(res, Scenario("s", x0=(0.4, 0.0), iterations=12, integrator=FAST), probes=False)
+    J = rep.metrics.J
+    assert np.allclose(J, J[0], rtol=1e-12) and rep.passed
+    assert abs(rep.metrics.cost_change_percent()) < 1e-8 and rep.metrics.estimate_error_change_percent() is None
+    # without the slack, a J that is 1e-15 relative above J_0 would fail
+    from esiac_sym.verify.scenario import CostDecrease
+
+    m = rep.metrics
+    bumped = type(m)(**{**m.__dict__, "J": np.r_[J[:1], J[1:] * (1 + 1e-15)]})
+    assert CostDecrease(window=10).evaluate(bumped).passed
+    assert not CostDecrease(window=10, rtol=0).evaluate(bumped).passed
+
+
+@pytest.mark.parametrize("kw", [{"factor": 0}, {"window": 0}, {"window": 1.5}, {"rtol": -1}])
+def test_cost_decrease_options_are_checked(kw):
+    from esiac_sym.verify.scenario import CostDecrease
+
+    with pytest.raises(es.DesignError, match="CostDecrease"):
+        CostDecrease(**kw)

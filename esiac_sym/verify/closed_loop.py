@@ -121,7 +121,7 @@ def _true_delta_b(result, scenario, x, t, dtrue) -> Tuple[ca.SX, str]:
     L = unc.L
     if L.shape != (m, 1):
         raise DesignError(f"{where}: L is {L.size1()} x {L.size2()}, so Delta b = Delta L is undefined; give delta_b")
-    return ca.mtimes(D, L), "Delta b = Delta L(x) (eq. robot_case2 for L = G)"
+    return ca.mtimes(D, L), "Delta b = Delta(t) L(x), L of the design (as eq. robot_case2 with L = G)"
 
 
 def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:

@@ -69,6 +69,26 @@ class ScenarioMetrics:
     xi: np.ndarray = field(repr=False)
     xi_ref: np.ndarray = field(repr=False)
     delta_true_samples: np.ndarray = field(repr=False)
+    #: N x p x S: the control ``u`` at every sample
+    u: Optional[np.ndarray] = field(default=None, repr=False)
+    #: N x m x S: the output tracking error ``y - y_d`` at every sample
+    output_error: Optional[np.ndarray] = field(default=None, repr=False)
+    #: share of the samples where some ``u_j`` is beyond the model's ``input_limits`` (None without limits)
+    input_limit_fraction: Optional[float] = None
+
+    def cost_change_percent(self, window: int = 10) -> Optional[float]:
+        """``100 (mean of J over the last window iterations - J_0) / J_0``: negative when learning lowered J."""
+        J = np.asarray(self.J, dtype=float)
+        if J.size == 0 or not np.isfinite(J[0]) or J[0] == 0:
+            return None
+        return float(100.0 * (np.mean(J[-window:]) - J[0]) / J[0])
+
+    def estimate_error_change_percent(self) -> Optional[float]:
+        """``100 (|delta_hat - Delta| last - first) / first``; None without parameters or a zero first error."""
+        e = np.asarray(self.estimate_error, dtype=float)
+        if e.size == 0 or np.asarray(self.delta_hat).shape[-1] == 0 or not np.isfinite(e[0]) or e[0] == 0:
+            return None
+        return float(100.0 * (e[-1] - e[0]) / e[0])
 
     @property
     def iss_worst_margin(self) -> Optional[float]:
@@ -147,7 +167,17 @@ def compute_metrics(result, sim: SimulationResult) -> ScenarioMetrics:
         w_switch_rate=switches / cl.t_f, domain_exit_fraction=exits,
         xi=o["z"].transpose(1, 0, 2) + xi_ref, xi_ref=xi_ref,
         delta_true_samples=dtrue.transpose(1, 0, 2),
+        u=u.transpose(1, 0, 2), output_error=e.transpose(1, 0, 2),
+        input_limit_fraction=_beyond_limits(result.system, u),
     )
+
+
+def _beyond_limits(system, u: np.ndarray) -> Optional[float]:
+    """Share of the samples (of ``u``, p x N x S) where an input is outside ``system.input_limits``."""
+    if system.input_limits is None:
+        return None
+    lo, up = (np.asarray(b, dtype=float)[:, None, None] for b in system.input_limits)
+    return float(np.mean(np.any((u < lo) | (u > up), axis=0)))
 
 
 def identifiability(result, samples: int = 64) -> Tuple[bool, float]:
@@ -296,10 +326,13 @@ def _stall_probe(result, scenario: Scenario, sim: Simulator) -> Optional[dict]:
 
 
 def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None, sil=None,
-                    probes: bool = True, iterations: Optional[int] = None) -> ScenarioReport:
+                    probes: bool = True, iterations: Optional[int] = None, first: bool = True) -> ScenarioReport:
     """Simulate and check one scenario (see the module docstring).
 
-    ``iterations`` overrides the scenario's (a shorter run for tests).
+    ``iterations`` overrides the scenario's (a shorter run for tests). ``sil``
+    (None: never) is how to build the compiled C when the scenario asks for
+    software in the loop (``Scenario.sil``, default: ``first``, the design's
+    first scenario).
     """
     design = result
     if scenario.variant:
@@ -318,14 +351,18 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
         ref, how = _refined(design, scenario, sim)
         land = _landscape(sim, ref, design)
         acc = _accuracy(ref, how, simres, metrics)
-        if scenario.kind == "faithful":
+        if scenario.kind in ("nominal", "faithful"):
             stall = _stall_probe(design, scenario, sim)
     ident = identifiability(design) if design.controller.n_params > 1 else None
     sil_res = None
-    if sil is not None and scenario.kind == "faithful" and not scenario.variant:
+    if sil is not None and (first if scenario.sil is None else scenario.sil):
         from .sil import run_sil
 
-        sil_res = run_sil(design, scenario, simres, sil)
+        # a variant is another design: its C is generated afresh, not read from the design's folder
+        how = sil
+        if scenario.variant and isinstance(sil, str) and sil != "auto":
+            how = True if scenario.sil else "auto"
+        sil_res = run_sil(design, scenario, simres, how)
     rep = ScenarioReport(scenario=scenario, design=design, simulation=simres, metrics=metrics, criteria=criteria,
                          claims=claims, landscape=land, identifiable=ident, accuracy=acc, sil=sil_res,
                          stall=stall)
@@ -353,6 +390,6 @@ def verify_scenarios(result, sil=None, scenarios: Optional[Sequence[Scenario]] =
         raise DesignError(f"{result.name}: scenario names must be unique, got {names}")
     if sil is False:
         sil = None
-    reports = tuple(verify_scenario(result, s, progress=progress, sil=sil, probes=probes, iterations=iterations)
-                    for s in scen)
+    reports = tuple(verify_scenario(result, s, progress=progress, sil=sil, probes=probes, iterations=iterations,
+                                    first=i == 0) for i, s in enumerate(scen))
     return VerificationResult(model=result.name, design=result, scenarios=reports)

@@ -56,7 +56,9 @@ __all__ = [
 #: Integration methods (see :class:`IntegratorSpec`).
 METHODS = ("auto", "cvodes", "rk4", "rk45", "rosenbrock", "collocation")
 _TIME = ("global", "cycle")
-_KINDS = ("faithful", "sensitivity", "improvement")
+_KINDS = ("nominal", "faithful", "sensitivity", "improvement")
+#: Window (iterations) of the default learning criterion: mean J of the last 10 iterations <= J_0.
+DEFAULT_LEARNING_WINDOW = 10
 
 
 @dataclass(frozen=True)
@@ -225,19 +227,33 @@ class CostBelow(Criterion):
 
 @dataclass(frozen=True)
 class CostDecrease(Criterion):
-    """``mean(J over the last window iterations) <= J_0 / factor``."""
+    """``mean(J over the last window iterations) <= J_0 / factor``.
+
+    ``factor=1`` (the default criterion with ``window=10``): learning did not
+    make tracking worse.
+    """
 
     factor: float = 1.0
     window: int = 1
+    #: relative slack for round-off: a loop that does not learn gives J_k = J_0 (1 + 1e-16), not worse
+    rtol: float = 1e-9
+
+    def __post_init__(self) -> None:
+        _positive(self.factor, "CostDecrease factor")
+        if not isinstance(self.window, int) or isinstance(self.window, bool) or self.window < 1:
+            raise DesignError(f"CostDecrease window must be a positive int, got {self.window!r}")
+        if isinstance(self.rtol, bool) or not isinstance(self.rtol, (int, float)) or not 0 <= self.rtol < 1:
+            raise DesignError(f"CostDecrease rtol must be a number in [0, 1), got {self.rtol!r}")
 
     def evaluate(self, metrics) -> CheckResult:
         J = np.asarray(metrics.J, dtype=float)
         if J.size == 0:
             return CheckResult("cost decrease", False, "no iteration completed", "")
         tail = float(np.mean(J[-self.window:]))
-        ok = bool(tail <= J[0] / self.factor)
-        return CheckResult("cost decrease", ok, f"J_0 = {J[0]:.4g}, mean of last {min(self.window, J.size)} = {tail:.4g}",
-                           f"<= J_0 / {self.factor:g}")
+        ok = bool(tail <= J[0] / self.factor * (1 + self.rtol))
+        name = "learning did not make J worse" if self.factor == 1 else "cost decrease"
+        return CheckResult(name, ok, f"J_0 = {J[0]:.4g}, mean of last {min(self.window, J.size)} = {tail:.4g}",
+                           "<= J_0" if self.factor == 1 else f"<= J_0 / {self.factor:g}")
 
 
 @dataclass(frozen=True)
@@ -333,17 +349,29 @@ class Scenario:
         The time ``Delta(t)`` sees: ``k t_f + tau`` or ``tau``.
     integrator : IntegratorSpec
     criteria : sequence of Criterion
-        Pass/fail. An :class:`ISSMargin` is added when none is given.
+        Pass/fail. An :class:`ISSMargin` is added when none is given. With no
+        criteria at all, the default is ``ISSMargin()`` and ``CostDecrease(factor=1,
+        window=10)``: the certificate holds and learning did not make tracking
+        worse (mean ``J`` of the last 10 iterations ``<= J_0``).
     claims : sequence of Claim
         The paper's statements to compare with (reported only).
-    kind : {"faithful", "sensitivity", "improvement"}
-        ``faithful``: as the paper states it; the others are labelled as such.
+    kind : {"nominal", "faithful", "sensitivity", "improvement"}
+        ``nominal`` (default): the design as given, on your model.
+        ``faithful``: a set-up as the paper states it (the bundled examples);
+        ``sensitivity`` (a parameter the paper does not fix, changed) and
+        ``improvement`` (a design option beside the paper's) are labelled so in
+        the report.
     variant : mapping, optional
         Replacements of :class:`~esiac_sym.Design` fields for this scenario
         (an improvement that needs a different design, e.g. ``{"switching":
         es.BoundaryLayer(0.01)}``); the report labels it.
     description : str
         Why this scenario, and the choice of ``x0``.
+    sil : bool, optional
+        Also run the loop with the compiled C controller and MES (software in
+        the loop) and compare it with the CasADi run. Default (None): on for the
+        first scenario of the design, off for the others. ``--no-sil`` turns it
+        off everywhere.
     """
 
     name: str
@@ -357,9 +385,10 @@ class Scenario:
     integrator: IntegratorSpec = field(default_factory=IntegratorSpec)
     criteria: Sequence[Criterion] = ()
     claims: Sequence[Claim] = ()
-    kind: str = "faithful"
+    kind: str = "nominal"
     variant: Optional[Mapping[str, Any]] = None
     description: str = ""
+    sil: Optional[bool] = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or not all(c.isalnum() or c in "_-" for c in self.name):
@@ -396,10 +425,16 @@ class Scenario:
             if not np.all(np.isfinite(arr)):
                 raise DesignError(f"{where}: delta must be finite, got {list(arr)}")
             object.__setattr__(self, "delta", tuple(float(v) for v in arr))
+        if self.sil is not None and not isinstance(self.sil, bool):
+            raise DesignError(f"{where}: sil must be True, False or None (default: the first scenario), got {self.sil!r}")
+        if isinstance(self.criteria, Criterion):
+            raise DesignError(f"{where}: criteria must be a list of criteria, got a single {type(self.criteria).__name__}")
         crit = tuple(self.criteria)
         for c in crit:
             if not isinstance(c, Criterion):
                 raise DesignError(f"{where}: criteria must be es criteria (ISSMargin, CostBelow, ...), got {c!r}")
+        if not crit:
+            crit = (ISSMargin(), CostDecrease(factor=1.0, window=DEFAULT_LEARNING_WINDOW))
         if not any(isinstance(c, ISSMargin) for c in crit):
             crit = (ISSMargin(),) + crit
         object.__setattr__(self, "criteria", crit)
@@ -430,6 +465,7 @@ class Scenario:
             "criteria": [c.to_dict() for c in self.criteria],
             "claims": [c.to_dict() for c in self.claims],
             "variant": None if self.variant is None else {k: repr(v) for k, v in sorted(self.variant.items())},
+            "sil": self.sil,
         }
 
 

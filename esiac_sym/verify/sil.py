@@ -226,19 +226,6 @@ class SILResult:
         d["flags"] = list(self.flags)
         return d
 
-    def markdown(self) -> str:
-        ok = "within" if self.passed else "**outside**"
-        extra = (f" The compiled loop stopped: {self.fault}." if self.fault else "") + \
-            (f" Note: {self.note}." if self.note else "")
-        return (f"Software in the loop: the generated C (compiled by {self.compiler} {' '.join(self.flags)}, loaded "
-                f"through casadi.external) against the design's CasADi functions, the same plant and integrator "
-                f"({self.integrator}) for both. Over {self.iterations} iterations the largest deviation is "
-                f"{self.max_state_deviation:.3e} in the states, {self.max_J_relative_deviation:.3e} relative in J "
-                f"and {self.max_delta_hat_deviation:.3e} in delta_hat, {ok} the tolerance (rtol {self.rtol:g}, atol "
-                f"{self.atol:g}); the symbolic twin differs from the scenario's own run by at most "
-                f"{self.max_deviation_from_run:.3e} in the states (integration: its steps are aligned with the "
-                f"samples).{extra}")
-
 
 def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float = SIL_RTOL,
             atol: float = SIL_ATOL) -> Optional[SILResult]:

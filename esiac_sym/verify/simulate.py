@@ -178,8 +178,9 @@ class Simulator:
         rho = None
         if method == "auto":
             if cl.exact_sign:
-                method, reason = "rk4", ("exact sign of the robust term (eq. case2): adaptive steps collapse in "
-                                         "sliding mode, so fixed-step RK4 below the stiff loop's stability limit")
+                method, reason = "rk4", (f"exact sign of the robust term ({self.result.controller.equation}): adaptive "
+                                         "steps collapse in sliding mode, so fixed-step RK4 below the loop's "
+                                         "stability limit")
             else:
                 method, reason = "cvodes", "smooth closed loop: adaptive BDF (CVODES), stiff-capable"
         else:
@@ -359,7 +360,8 @@ class Simulator:
                     "trajectory from the last good state, or " + growing)
         if "TOO_MUCH_WORK" in msg or "rootfinder" in msg or "CONV_FAIL" in msg or "ERR_FAIL" in msg:
             if self.cl.exact_sign:
-                return ("the exact sign of eq. case2 chatters (sliding mode) and the adaptive/implicit step "
+                return (f"the exact sign of {self.result.controller.equation} chatters (sliding mode) and the "
+                        "adaptive/implicit step "
                         "collapses: use IntegratorSpec(method='rk4') (fixed step) or switching=es.BoundaryLayer(eps)")
             return "the loop is stiff or not smooth (use method='rk4' with a small step), or " + growing
         info = self.info
