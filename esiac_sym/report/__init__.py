@@ -7,7 +7,10 @@ folder, atomically.
 Modules
 -------
 tables
-    the summary table and the "paper claims vs. measured" table.
+    the summary table and the "paper claims vs. measured" table; the number formats.
+describe
+    the words for the design at hand: its control law and switching term, each
+    scenario's integrator and why, the units of the axes.
 record
     ``report.json`` (deterministic) and ``timing.json``.
 figures

@@ -1,101 +1,281 @@
 """PNG figures of one scenario (matplotlib's Agg canvas, no pyplot state).
 
-The paper's figures: output 1 and its derivatives against the reference (first
-and last iteration), ``J`` against iterations with a zoom, estimates against
-the true parameters, plus the ISS margin along the run. Takes a
-:class:`~esiac_sym.verify.run.ScenarioReport` and a folder; returns the file names.
+Per scenario, each with the model's units on every axis:
+
+* ``<name>_tracking.png``: every output ``y_i`` against ``y_d,i`` and the
+  tracking error ``y_i - y_d,i``, first and last iteration (one row per output);
+* ``<name>_derivatives.png`` (when an output has relative degree > 1): the
+  derivatives ``y_i^(k)``, ``k = 1 .. r_i - 1``, against the reference's;
+* ``<name>_inputs.png``: every input ``u_j(t)``, first and last iteration, with
+  dashed lines at the finite actuator limits of ``System.input_limits``;
+* ``<name>_cost.png``: ``J`` against the iterations, with a zoom;
+* ``<name>_estimates.png`` (when parameters are estimated): ``delta_hat``
+  against the true parameters (cycle means);
+* ``<name>_iss.png``: the ISS certificate's margin ``bound - dV/dt``, worst
+  per iteration and along the worst cycle (log scale where it is positive
+  over more than a decade, else linear with the zero line).
+
+:func:`scenario_figures` returns the :class:`matplotlib.figure.Figure`
+objects (for inspection); :func:`write_figures` saves them. PNGs carry no
+software version (``metadata={"Software": None}``), so the bytes depend only
+on the data and the matplotlib/FreeType build.
 """
 
 from __future__ import annotations
 
 import os
-from typing import List
+import textwrap
+from typing import List, Tuple
 
 import numpy as np
 
-__all__ = ["write_figures"]
+from .describe import _derivative_name, derivative_unit, parameter_labels, parameter_units, unit_label
+
+__all__ = ["scenario_figures", "write_figures"]
+
+#: Font sizes and formatter settings, fixed so the figures do not depend on a user's matplotlibrc.
+_RC = {
+    "font.size": 9.0, "axes.titlesize": 9.5, "axes.labelsize": 9.0, "xtick.labelsize": 8.0, "ytick.labelsize": 8.0,
+    "legend.fontsize": 8.0, "figure.titlesize": 10.5, "axes.formatter.useoffset": True,
+    "axes.formatter.limits": (-3, 4), "axes.formatter.use_mathtext": True, "lines.linewidth": 1.3,
+    "axes.grid": True, "grid.alpha": 0.3, "savefig.dpi": 100, "figure.dpi": 100,
+}
+_ROW_HEIGHT = 2.0  # inches per row of axes
+_TITLE_CHARS_PER_INCH = 11  # characters of the figure title per inch of width (10.5 pt DejaVu Sans, with margin)
+_FIRST, _LAST = "C0", "C1"
 
 
-def _figure(rows: int, cols: int = 1, size=(7.0, 5.0)):
+def _figure(rows: int, cols: int, width: float, title: str, sharex: bool = True):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=size, dpi=100)
+    chars = int(_TITLE_CHARS_PER_INCH * width)  # a long bound or name is wrapped, not clipped
+    lines = [ln for part in title.split("\n") for ln in textwrap.wrap(part, width=chars)]
+    fig = Figure(figsize=(width, 0.9 + 0.2 * (len(lines) - 1) + _ROW_HEIGHT * rows), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = [fig.add_subplot(rows, cols, i + 1) for i in range(rows * cols)]
+    axes = fig.subplots(rows, cols, squeeze=False, sharex=sharex)
+    fig.suptitle("\n".join(lines))
     return fig, axes
 
 
-def _save(fig, folder, name) -> str:
-    fig.tight_layout()
-    fig.savefig(os.path.join(folder, name), format="png", metadata={"Software": None})
-    return name
+def _time_label(system) -> str:
+    return unit_label("time in the cycle tau", system.time_unit)
+
+
+def _iteration_axis(ax) -> None:
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True, steps=[1, 2, 5, 10]))
+    ax.set_xlabel("iteration k")
+
+
+def _first_last(ax, tau, first, last, N, **kw) -> None:
+    ax.plot(tau, first, color=_FIRST, lw=1.8, label="iteration 0", **kw)
+    if N > 1:
+        ax.plot(tau, last, color=_LAST, lw=1.0, label=f"iteration {N - 1}", **kw)
+
+
+def _offsets(rd) -> List[int]:
+    return [int(v) for v in np.concatenate([[0], np.cumsum(rd)[:-1]])]
+
+
+def _tracking(rep):
+    m, s = rep.metrics, rep.design.system
+    N, rd = rep.simulation.iterations, rep.design.linearization.relative_degree
+    fig, ax = _figure(s.m, 2, 9.0, f"{rep.name}: outputs against the reference and tracking errors")
+    for i, off in enumerate(_offsets(rd)):
+        name, unit = s.output_names[i], s.output_units[i]
+        a, b = ax[i][0], ax[i][1]
+        a.plot(m.tau, m.xi_ref[0, off], "k--", lw=1.2, label="reference")
+        _first_last(a, m.tau, m.xi[0, off], m.xi[N - 1, off], N)
+        a.set_ylabel(unit_label(name, unit))
+        err = m.output_error if m.output_error is not None else m.xi[:, off:off + 1] - m.xi_ref[:, off:off + 1]
+        j = i if m.output_error is not None else 0
+        b.axhline(0.0, color="k", lw=0.6)
+        _first_last(b, m.tau, err[0, j], err[N - 1, j], N)
+        b.set_ylabel(unit_label(f"{name} - {name}_d", unit))
+    ax[0][0].set_title("output y and reference y_d")
+    ax[0][1].set_title("tracking error y - y_d")
+    ax[0][0].legend(loc="best")
+    ax[0][1].legend(loc="best")
+    for a in ax[-1]:
+        a.set_xlabel(_time_label(s))
+    return fig
+
+
+def _derivatives(rep):
+    m, s = rep.metrics, rep.design.system
+    N, rd = rep.simulation.iterations, rep.design.linearization.relative_degree
+    cols = max(rd) - 1
+    fig, ax = _figure(s.m, cols, 4.5 + 3.0 * cols, f"{rep.name}: derivatives of the outputs against the reference",
+                      sharex=len(set(rd)) == 1)
+    for i, off in enumerate(_offsets(rd)):
+        name = s.output_names[i]
+        for k in range(1, cols + 1):
+            a = ax[i][k - 1]
+            if k >= rd[i]:
+                a.set_visible(False)
+                continue
+            a.plot(m.tau, m.xi_ref[0, off + k], "k--", lw=1.2, label="reference")
+            _first_last(a, m.tau, m.xi[0, off + k], m.xi[N - 1, off + k], N)
+            a.set_ylabel(unit_label(_derivative_name(name, k), derivative_unit(s.output_units[i], k, s.time_unit)))
+    for col in range(cols):
+        shown = [ax[i][col] for i in range(s.m) if ax[i][col].get_visible()]
+        if shown:
+            shown[-1].set_xlabel(_time_label(s))
+    visible = [a for row in ax for a in row if a.get_visible()]
+    visible[0].legend(loc="best")
+    return fig
+
+
+def _inputs(rep):
+    m, s = rep.metrics, rep.design.system
+    N = rep.simulation.iterations
+    lim = s.input_limits
+    fig, ax = _figure(s.p, 1, 7.5, f"{rep.name}: control inputs" + (" and actuator limits" if lim else ""))
+    for j in range(s.p):
+        a = ax[j][0]
+        _first_last(a, m.tau, m.u[0, j], m.u[N - 1, j], N)
+        _clip_peak(a, m.tau, np.stack([m.u[0, j], m.u[N - 1, j]]), s.input_units[j])
+        if lim is not None:
+            _limits(a, m.u[:, j], lim[0][j], lim[1][j], s.input_units[j])
+        a.set_ylabel(unit_label(s.input_names[j], s.input_units[j]))
+    ax[0][0].legend(loc="best")
+    ax[-1][0].set_xlabel(_time_label(s))
+    return fig
+
+
+def _clip_peak(ax, tau, u, unit: str, ratio: float = 20.0) -> None:
+    """A short peak (e.g. the first sample from rest) more than ``ratio`` times the bulk of ``u``: zoom on the bulk.
+
+    The y range is set to the band of the 1st to 99th percentile (with a margin)
+    and the peak is named in a note, so the rest of the signal stays readable.
+    """
+    lo, hi = np.percentile(u, [1.0, 99.0])
+    bulk = max(hi - lo, abs(hi), abs(lo), 1e-300)
+    peak_at = np.unravel_index(int(np.argmax(np.abs(u))), u.shape)
+    peak = float(u[peak_at])
+    if not np.isfinite(peak) or abs(peak) <= ratio * bulk:
+        return
+    pad = 0.1 * (hi - lo if hi > lo else bulk)
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.text(0.99, 0.97, f"peak {peak:.4g}" + (f" {unit}" if unit else "") + f" at tau = {tau[peak_at[1]]:.3g}"
+            " (out of view)", transform=ax.transAxes, ha="right", va="top", fontsize=7.5, color="0.3")
+
+
+def _limits(ax, u, lo: float, up: float, unit: str) -> None:
+    """Dashed lines at the finite limits; a limit far outside the signal is named in a note, not drawn in view."""
+    span = max(float(np.max(np.abs(u))), 1e-12)
+    off, label = [], "actuator limit"
+    for v, what in ((lo, "lower"), (up, "upper")):
+        if not np.isfinite(v):
+            continue
+        if abs(v) <= 5.0 * span:
+            ax.axhline(v, color="C3", ls="--", lw=1.0, label=label)
+            label = None
+        else:
+            off.append(f"{what} limit {v:.4g}" + (f" {unit}" if unit else ""))
+    if off:
+        ax.text(0.99, 0.03, "; ".join(off) + " (out of view)", transform=ax.transAxes, ha="right", va="bottom",
+                fontsize=7.5, color="C3")
+
+
+def _cost(rep):
+    m, N = rep.metrics, rep.simulation.iterations
+    k = np.arange(N)
+    zoom = N >= 5
+    fig, ax = _figure(2 if zoom else 1, 1, 7.0, f"{rep.name}: cost J of each iteration", sharex=False)
+    ax[0][0].plot(k, m.J, ".-")
+    ax[0][0].set_title("all iterations")
+    if zoom:
+        start = max(1, N // 5)
+        ax[1][0].plot(k[start:], m.J[start:], ".-")
+        ax[1][0].set_title(f"zoom: iterations {start} to {N - 1}")
+    for row in ax:
+        _iteration_axis(row[0])
+        row[0].set_ylabel("J")
+    return fig
+
+
+def _estimates(rep):
+    m, res = rep.metrics, rep.design
+    N, npar = rep.simulation.iterations, m.delta_hat.shape[1]
+    k = np.arange(N)
+    labels, units = parameter_labels(res.controller, res.system.output_names), parameter_units(res)
+    fig, ax = _figure(npar, 1, 7.0, f"{rep.name}: estimates delta_hat against the true parameters")
+    for i in range(npar):
+        a = ax[i][0]
+        a.plot(k, m.delta_hat[:, i], ".-", color=_FIRST, label="estimate delta_hat")
+        a.plot(k, m.delta_true[:, i], "k--", lw=1.2, label="true (cycle mean)")
+        a.set_ylabel(unit_label(labels[i], units[i]))
+    ax[0][0].legend(loc="best")
+    _iteration_axis(ax[-1][0])
+    return fig
+
+
+def _margin_scale(ax, values) -> str:
+    """Log scale where the margin is positive over more than a decade; else linear with the zero line."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size and np.min(v) > 0 and np.max(v) / np.min(v) >= 10.0:
+        ax.set_yscale("log")
+        return "log scale"
+    ax.axhline(0.0, color="k", lw=0.9)
+    return "0: dV/dt on the bound"
+
+
+def _iss(rep):
+    m, res = rep.metrics, rep.design
+    N = rep.simulation.iterations
+    k = np.arange(N)
+    fig, ax = _figure(2, 1, 7.5, f"{rep.name}: ISS certificate margin = bound - dV/dt\n"
+                      f"bound on dV/dt: {res.controller.bound_text}", sharex=False)
+    a, b = ax[0][0], ax[1][0]
+    a.plot(k, m.iss_worst_per_iteration, ".-")
+    how = _margin_scale(a, m.iss_worst_per_iteration)
+    a.set_title(f"worst over each cycle ({how}; > 0: the certificate holds)")
+    a.set_ylabel("min over tau of margin")
+    _iteration_axis(a)
+    worst = int(np.argmin(m.iss_worst_per_iteration))
+    b.plot(m.tau, m.iss_margin[worst], color=_FIRST)
+    how = _margin_scale(b, m.iss_margin[worst])
+    b.set_title(f"along iteration {worst}, the worst ({how})")
+    b.set_ylabel("margin")
+    b.set_xlabel(_time_label(res.system))
+    return fig
+
+
+def scenario_figures(rep) -> List[Tuple[str, object]]:
+    """The figures of one scenario as ``(file name, matplotlib Figure)``, not yet saved (empty without iterations)."""
+    import matplotlib
+
+    m, res = rep.metrics, rep.design
+    if rep.simulation.iterations == 0:
+        return []
+    tag = rep.name
+    out = []
+    with matplotlib.rc_context(_RC):
+        out.append((f"{tag}_tracking.png", _tracking(rep)))
+        if max(res.linearization.relative_degree) > 1:
+            out.append((f"{tag}_derivatives.png", _derivatives(rep)))
+        if m.u is not None:
+            out.append((f"{tag}_inputs.png", _inputs(rep)))
+        out.append((f"{tag}_cost.png", _cost(rep)))
+        if m.delta_hat.shape[1]:
+            out.append((f"{tag}_estimates.png", _estimates(rep)))
+        if m.iss_margin is not None and m.iss_margin.size:
+            out.append((f"{tag}_iss.png", _iss(rep)))
+    return out
 
 
 def write_figures(rep, folder: str) -> List[str]:
-    """The paper's figures for one scenario (PNG); returns the file names."""
-    m, sim = rep.metrics, rep.simulation
-    res = rep.design
+    """Save the figures of one scenario (PNG) into ``folder``; returns the file names."""
+    import matplotlib
+
     names = []
-    N = sim.iterations
-    if N == 0:
-        return names
-    tag = rep.name
-    r1 = res.linearization.relative_degree[0]
-    out_name = res.system.output_names[0]
-    fig, axes = _figure(r1, 1, (7.0, 2.4 * r1 + 0.6))
-    for k, ax in enumerate(axes):
-        ax.plot(m.tau, m.xi_ref[0, k], "k--", label="reference")
-        ax.plot(m.tau, m.xi[0, k], label="iteration 0")
-        if N > 1:
-            ax.plot(m.tau, m.xi[N - 1, k], label=f"iteration {N - 1}")
-        ax.set_ylabel(out_name + "'" * k)
-        ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="best", fontsize=8)
-    axes[-1].set_xlabel("tau [s] (time in the cycle)")
-    axes[0].set_title(f"{tag}: obtained vs reference trajectories")
-    names.append(_save(fig, folder, f"{tag}_tracking.png"))
-
-    fig, axes = _figure(2, 1, (7.0, 5.5))
-    k = np.arange(N)
-    axes[0].plot(k, m.J, ".-")
-    axes[0].set_title(f"{tag}: cost J vs iterations")
-    start = min(N - 1, max(1, N // 5))
-    axes[1].plot(k[start:], m.J[start:], ".-")
-    axes[1].set_title(f"zoom: iterations {start} to {N - 1}")
-    for ax in axes:
-        ax.set_xlabel("iteration k")
-        ax.set_ylabel("J")
-        ax.grid(True, alpha=0.3)
-    names.append(_save(fig, folder, f"{tag}_cost.png"))
-
-    npar = m.delta_hat.shape[1]
-    if npar:
-        fig, axes = _figure(npar, 1, (7.0, 2.3 * npar + 0.6))
-        for i, ax in enumerate(axes):
-            ax.plot(k, m.delta_hat[:, i], ".-", label="estimate")
-            ax.plot(k, m.delta_true[:, i], "k--", label="true (cycle mean)")
-            ax.set_ylabel(f"Delta_{i + 1}")
-            ax.grid(True, alpha=0.3)
-        axes[0].legend(loc="best", fontsize=8)
-        axes[0].set_title(f"{tag}: estimates vs true parameters")
-        axes[-1].set_xlabel("iteration k")
-        names.append(_save(fig, folder, f"{tag}_estimates.png"))
-
-    if m.iss_margin is not None and m.iss_margin.size:
-        fig, axes = _figure(2, 1, (7.0, 5.5))
-        axes[0].plot(k, m.iss_worst_per_iteration, ".-")
-        axes[0].axhline(0.0, color="k", lw=0.8)
-        axes[0].set_yscale("symlog", linthresh=1e-9)
-        axes[0].set_xlabel("iteration k")
-        axes[0].set_ylabel("min over tau of bound - dV/dt")
-        axes[0].set_title(f"{tag}: ISS certificate margin ({res.controller.bound_text})")
-        worst = int(np.argmin(m.iss_worst_per_iteration))
-        axes[1].plot(m.tau, m.iss_margin[worst], label=f"iteration {worst} (worst)")
-        axes[1].set_xlabel("tau [s]")
-        axes[1].set_ylabel("bound - dV/dt")
-        axes[1].set_yscale("symlog", linthresh=1e-9)
-        axes[1].grid(True, alpha=0.3)
-        axes[1].legend(loc="best", fontsize=8)
-        names.append(_save(fig, folder, f"{tag}_iss.png"))
+    figs = scenario_figures(rep)
+    with matplotlib.rc_context(_RC):
+        for name, fig in figs:
+            fig.savefig(os.path.join(folder, name), format="png", metadata={"Software": None})
+            names.append(name)
     return names

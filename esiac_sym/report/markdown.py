@@ -1,132 +1,299 @@
 """``report.md``: the human-readable verification report (deterministic; run times are in ``timing.json``).
 
-Per scenario the plant, ``x0``, the integrator and why, the measured figures,
-the pass/fail criteria, the probes and the software-in-the-loop deviation; then
-the table "paper claims vs. measured" (Sec. 5).
+The design (signals with units, the control law and its switching term,
+gains, Lyapunov certificate, MES and cost as tables), the summary, how each
+scenario is integrated and why (:mod:`~esiac_sym.report.describe`), then per
+scenario the plant, ``x0``, the measured figures, the pass/fail criteria, the
+probes and the software-in-the-loop deviation; last the table "paper claims
+vs. measured" (Sec. 5). Numbers carry 4 significant digits, round-off-level
+quantities read ``"< 1e-12"`` (:mod:`~esiac_sym.report.tables`).
 """
 
 from __future__ import annotations
 
-import json
+import math
 from typing import List
 
-from .tables import _claims_rows, _f, _vec, _verdict, summary_table
+import numpy as np
+
+from .describe import (exact_sign, has_switching, integration_lines, integrator_short, law_text, parameter_labels,
+                       switching_text, unit_label)
+from .record import ROUNDING
+from .tables import (COST_WINDOW, _claims_rows, _cost_change, _eq, _f, _f0, _limit_exceedance, _pct, _ro, _vec,
+                     _verdict, summary_table)
 
 __all__ = ["report_markdown"]
 
 
 def _md_table(header, rows) -> List[str]:
-    esc = lambda s: str(s).replace("|", "\\|").replace("\n", " ")  # noqa: E731
+    def esc(s) -> str:
+        return str(s).replace("|", "\\|").replace("\n", " ")
+
     out = ["| " + " | ".join(esc(h) for h in header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows]
     return out
 
 
+def _root(r: complex) -> str:
+    if abs(r.imag) <= 1e-12 * max(1.0, abs(r)):
+        return _f(r.real)
+    return f"{_f(r.real)} {'+' if r.imag >= 0 else '-'} {_f(abs(r.imag))}j"
+
+
+def _signals(s) -> List[str]:
+    lim = s.input_limits
+
+    def one(name, unit, j=None):
+        txt = unit_label(name, unit)
+        if lim is not None and j is not None:
+            lo, up = lim[0][j], lim[1][j]
+            if math.isfinite(lo) or math.isfinite(up):
+                txt += f" limited to [{_f(lo)}, {_f(up)}]"
+        return txt
+
+    return [f"- states ({s.n}): " + ", ".join(one(n, u) for n, u in zip(s.state_names, s.state_units)),
+            f"- inputs ({s.p}): " + ", ".join(one(n, s.input_units[j], j) for j, n in enumerate(s.input_names))
+            + ("" if lim is not None else " (no actuator limits given)"),
+            f"- outputs ({s.m}): " + ", ".join(one(n, u) for n, u in zip(s.output_names, s.output_units))
+            + f"; time in {s.time_unit or '(no unit)'}"]
+
+
+def _controller_lines(res) -> List[str]:
+    c = res.controller
+    out = [f"- control law: {law_text(c)}",
+           f"- switching term: {switching_text(c)}",
+           f"- ISS bound on dV/dt (eq. general): {c.bound_text}"]
+    if c.n_params:
+        out.append(f"- estimated: delta_hat, {c.n_params} parameter(s), structure {c.structure}; matrix norm "
+                   "Frobenius")
+    return out
+
+
+def _gains_table(res) -> List[str]:
+    s, g = res.system, res.gains
+    rd = res.linearization.relative_degree
+    rows = [[s.output_names[i], str(rd[i]), ", ".join(_f(k) for k in g.K[i]), ", ".join(_root(r) for r in g.roots[i])]
+            for i in range(s.m)]
+    return [f"Gains of eq. feedback (method: {g.method}) and the roots of each error polynomial "
+            "s^r + K_r s^(r-1) + ... + K_1 (eq. error):", ""] + _md_table(["output", "r", "K_1 .. K_r", "roots"], rows)
+
+
+def _mes_table(res) -> List[str]:
+    mes = res.mes
+    if mes is None:
+        return ["MES: none."]
+    tu = res.system.time_unit
+    labels = parameter_labels(res.controller, res.system.output_names)
+    names = [k for k, _ in mes.params]
+    head = ["parameter"] + [f"{k} [rad/{tu}]" if k == "omega" and tu else k for k in names] + ["initial delta_hat"]
+    rows = [[labels[i]] + [_f(dict(mes.params)[k][i]) for k in names] + [_f(mes.initial_delta_hat[i])]
+            for i in range(mes.n_params)]
+    tf = "" if mes.t_f is None else f", one update per cycle of t_f = {_f(mes.t_f)}{' ' + tu if tu else ''}"
+    return [f"MES: {mes.equation}; {mes.kind}, variant `{mes.variant}`{tf}:", ""] + _md_table(head, rows)
+
+
+def _design_lines(res) -> List[str]:
+    cert, cost = res.certificate, res.cost
+    tu = res.system.time_unit
+    L = ["## Design", "", f"Model `{res.system.name}`: n = {res.system.n} states, p = {res.system.p} inputs, "
+         f"m = {res.system.m} outputs, relative degree {tuple(res.linearization.relative_degree)}.", ""]
+    L += _signals(res.system) + [""]
+    L += _controller_lines(res) + [""]
+    L += _gains_table(res) + [""]
+    L += _md_table(["Lyapunov certificate (eq. lyap)", "value"], [
+        ["P eigenvalues", ", ".join(_f(e) for e in cert.eigenvalues)],
+        ["residual max abs(At' P + P At + I)", _ro(cert.residual)]]) + [""]
+    L += _mes_table(res) + [""]
+    L += [f"Cost (eq. cost): J = int_0^t_f F(z) dt, F = {cost.description}, t_f = {_f(cost.t_f)}"
+          f"{' ' + tu if tu else ''}.", ""]
+    for d in res.defaults_used:
+        L.append(f"- default used: {d}")
+    if res.defaults_used:
+        L.append("")
+    return L
+
+
+def _variant_lines(rep, base) -> List[str]:
+    """What a design variant changes, in the words of the Design section."""
+    d, sc = rep.design, rep.scenario
+    out = [f"**Design variant:** {', '.join(f'{k} = {v!r}' for k, v in sc.variant.items())}.", ""]
+    c0, c = base.controller, d.controller
+    if (c.case, c.switching.to_dict()) != (c0.case, c0.switching.to_dict()):
+        out += [f"- control law: {law_text(c)}", f"- switching term: {switching_text(c)}",
+                f"- ISS bound on dV/dt: {c.bound_text}"]
+    if d.cost.description != base.cost.description:
+        out.append(f"- cost: F = {d.cost.description}")
+    if d.gains.K != base.gains.K:
+        gains = [f"{n}: {', '.join(_f(k) for k in K)}" for n, K in zip(d.system.output_names, d.gains.K)]
+        out.append("- gains K: " + "; ".join(gains))
+    if (d.mes is None) != (base.mes is None) or (d.mes is not None and d.mes.to_dict() != base.mes.to_dict()):
+        out.append("- MES: " + ("none" if d.mes is None else
+                                f"{d.mes.equation}, " + ", ".join(f"{k} = {_vec(v)}" for k, v in d.mes.params)))
+    return out + [""]
+
+
+def _quantities(rep) -> List[str]:
+    m, s = rep.metrics, rep.design.system
+    rows = [["J (quadrature)", _f0(m.J[0]), _f0(m.J[-1]), _f0(m.J.min()), _f0(m.J.max())],
+            ["J from samples (trapezoid)", _f0(m.J_sampled[0]), _f0(m.J_sampled[-1]), "", ""],
+            [f"J change (mean of the last {min(COST_WINDOW, m.J.size)} vs J_0)", "",
+             _pct(_cost_change(m)), "", ""]]
+    if m.delta_hat.shape[1]:
+        rows += [["delta_hat", _vec(m.delta_hat[0]), _vec(m.delta_hat[-1]), "", ""],
+                 ["true Delta (cycle mean)", _vec(m.delta_true[0]), _vec(m.delta_true[-1]), "", ""],
+                 ["|delta_hat - Delta|", _f(m.estimate_error[0]), _f(m.estimate_error[-1]),
+                  _f(m.estimate_error.min()), _f(m.estimate_error.max())],
+                 ["|delta_hat - Delta| change (last vs first)", "", _pct(m.estimate_error_change_percent()),
+                  "", ""]]
+    if m.output_error is not None:
+        e = np.max(np.abs(m.output_error), axis=2)  # N x m
+        rows += [[f"max |{n} - {n}_d|" + (f" [{u}]" if u else ""), _f(e[0, i]), _f(e[-1, i]), "",
+                  _f(e[:, i].max())] for i, (n, u) in enumerate(zip(s.output_names, s.output_units))]
+    else:
+        rows.append(["max abs output error", _f(m.max_output_error[0]), _f(m.max_output_error[-1]), "", ""])
+    rows.append(["RMS output error", _f(m.rms_output_error[0]), _f(m.rms_output_error[-1]), "", ""])
+    if m.u is not None:
+        um = np.max(np.abs(m.u), axis=2)  # N x p
+        rows += [[f"max |{n}|" + (f" [{u}]" if u else ""), _f(um[0, j]), _f(um[-1, j]), "", _f(um[:, j].max())]
+                 for j, (n, u) in enumerate(zip(s.input_names, s.input_units))]
+    rows += [["int |u|^2 (effort)", _f(m.effort[0]), _f(m.effort[-1]), "", ""],
+             ["TV(u) per s (chattering)", _f(m.u_total_variation[0]), _f(m.u_total_variation[-1]), "",
+              _f(m.u_total_variation.max())]]
+    if has_switching(rep.design.controller):
+        rows.append(["sign changes of w per s", _f(m.w_switch_rate[0]), _f(m.w_switch_rate[-1]), "",
+                     _f(m.w_switch_rate.max())])
+    rows.append(["worst ISS margin", _f0(m.iss_worst_per_iteration[0]), _f0(m.iss_worst_per_iteration[-1]),
+                 _f0(m.iss_worst_margin), ""])
+    return _md_table(["quantity", "first iteration", "last iteration", "min", "max"], rows)
+
+
+def _limits_line(rep) -> List[str]:
+    exceed = _limit_exceedance(rep)
+    if exceed is None:
+        return []
+    unit = dict(zip(rep.design.system.input_names, rep.design.system.input_units))
+    parts = []
+    for name, lo, up, frac, beyond in exceed:
+        u = f" {unit[name]}" if unit[name] else ""
+        rng = f"[{_f(lo)}, {_f(up)}]{u}"
+        parts.append(f"{name} within {rng} at every sample" if frac == 0 else
+                     f"{name} outside {rng} at {_f(100 * frac)} % of the samples (up to {_f(beyond)}{u} beyond)")
+    return ["Actuator limits (drawn on the input figure; the controller does not saturate): " + "; ".join(parts)
+            + ".", ""]
+
+
+def _at_most(v) -> str:
+    """``"at most 0.00023"`` or ``"less than 1e-12"``."""
+    t = _ro(v)
+    return "less than " + t[2:] if t.startswith("<") else "at most " + t
+
+
+def _sil_text(sil) -> str:
+    ok = "within" if sil.passed else "**outside**"
+    extra = (f" The compiled loop stopped: {sil.fault}." if sil.fault else "") + \
+        (f" Note: {sil.note}." if sil.note else "")
+    return (f"Software in the loop: the generated C (compiled by {sil.compiler} {' '.join(sil.flags)}, loaded "
+            f"through casadi.external) against the design's CasADi functions, the same plant and integrator "
+            f"({sil.integrator}) for both. Over {sil.iterations} iterations the largest deviation is "
+            f"{_ro(sil.max_state_deviation)} in the states, {_ro(sil.max_J_relative_deviation)} relative in J and "
+            f"{_ro(sil.max_delta_hat_deviation)} in delta_hat, {ok} the tolerance (rtol {sil.rtol:g}, atol "
+            f"{sil.atol:g}); the symbolic twin differs from the scenario's own run by "
+            f"{_at_most(sil.max_deviation_from_run)} in the states.{extra}")
+
+
+def _probe_lines(rep) -> List[str]:
+    L = []
+    c = rep.design.controller
+    if rep.landscape:
+        L += ["Cost of one cycle (cycle 0) at chosen estimates, with the run's integrator and the refined one "
+              "of the accuracy probe (a difference means the value is set by the integration"
+              + (", e.g. the numerical chattering of a fixed step in sliding mode" if exact_sign(c) else "")
+              + "):", ""]
+        L += _md_table(["delta_hat", "value", "J", "J (refined integrator)"],
+                       [[lab, _vec(d), _f(J), _f(Jr)] for lab, d, J, Jr in rep.landscape])
+        L += [""]
+    if rep.identifiable is not None:
+        L += [f"Identifiability: u of {c.equation} depends on delta_hat only through ||Delta_hat||_F: "
+              f"{'yes' if rep.identifiable[0] else 'no'} (max |u(d1) - u(d2)| {_eq(rep.identifiable[1])} for "
+              "two estimates of equal norm).", ""]
+    if rep.accuracy:
+        a = rep.accuracy
+        if "J_relative_difference" in a:
+            L += [f"Integration accuracy: against a reference run ({a.get('reference')}) on iterations "
+                  f"{a.get('iterations')}: relative J difference {_ro(a.get('J_relative_difference'))}, "
+                  f"largest state difference {_ro(a.get('X_max_abs_difference'))}.", ""]
+        else:
+            L += [f"Integration accuracy: no reference run ({a.get('reference')}"
+                  + (f"; {a['detail']}" if a.get("detail") else "") + ").", ""]
+        if (a.get("J_relative_difference") or 0) > 1e-3:
+            L += ["**Accuracy warning:** J changes by more than 0.1 % when the integration is refined: in these "
+                  "iterations the values are set by the integration"
+                  + (" (with the exact sign, the numerical chattering of the fixed step in sliding mode)"
+                     if exact_sign(c) else "") + ", not by the continuous-time loop.", ""]
+    if rep.stall:
+        st = rep.stall
+        L += [f"Stall probe: one cycle by CVODES at the true parameters {_vec(st['delta_hat'])} (the loop "
+              f"slides): {st['outcome']}" + (f" ({st.get('message')})" if st.get("message") else "")
+              + f", bounded by max_num_steps = {st['max_num_steps_per_sample']} per sample interval.", ""]
+    return L
+
+
+def _scenario_lines(vr, rep, figures) -> List[str]:
+    sim, m, cl = rep.simulation, rep.metrics, rep.simulation.closed_loop
+    sc, s = rep.scenario, rep.design.system
+    tu = f" {s.time_unit}" if s.time_unit else ""
+    L = [f"## Scenario `{rep.name}` ({sc.kind})", ""]
+    if sc.description:
+        L += [sc.description, ""]
+    if sc.variant:
+        L += _variant_lines(rep, vr.design)
+    L += [f"- x0 = {_vec(cl.x0)} ({cl.x0_source}); {sc.iterations} iterations of t_f = {_f(cl.t_f)}{tu}; "
+          f"Delta(t) sees {'global time k t_f + tau' if sc.time == 'global' else 'per-cycle time tau'}",
+          f"- uncertainty: {cl.injection}",
+          f"- integrator: {integrator_short(rep)} (see Integration)",
+          f"- samples per cycle: {sim.tau.size} (every {_f(sim.tau[1] - sim.tau[0])}{tu})"]
+    if sim.fault is not None:
+        L += [f"- **fault**: {sim.fault}"]
+    L += [""]
+    if sim.iterations:
+        L += _quantities(rep)
+        L += ["", f"dV/dt of eq. general vs the chain rule through the simulated plant: largest relative "
+                  f"difference {_ro(m.vdot_consistency)}. Samples outside the model's domain: "
+                  f"{_f(100 * m.domain_exit_fraction)} %.", ""]
+        L += _limits_line(rep)
+    L += ["Criteria (pass/fail):", ""]
+    L += _md_table(["criterion", "measured", "expected", "result"],
+                   [[r.name, r.measured, r.expected, _verdict(r.passed)] for r in rep.criteria])
+    L += [""]
+    L += _probe_lines(rep)
+    if rep.sil is not None:
+        L += [_sil_text(rep.sil), ""]
+    for fname in (figures or {}).get(rep.name, []):
+        L += [f"![{fname}]({fname})", ""]
+    return L
+
+
 def report_markdown(vr, figures=None) -> str:
     """The human-readable report (deterministic; run times are in ``timing.json``)."""
-    res = vr.design
-    c, mes = res.controller, res.mes
     L = [f"# Verification report: {vr.model}", "",
          f"Result: **{'PASSED' if vr.passed else 'FAILED'}** ({sum(r.passed for r in vr.scenarios)} of "
          f"{len(vr.scenarios)} scenarios pass their criteria).", "",
-         "## Design", "",
-         f"- controller: {c.equation} ({c.case}), switching {c.switching.to_dict()}, ISS bound {c.bound_text}",
-         f"- MES: {'none' if mes is None else mes.equation + ' ' + json.dumps(mes.to_dict(), sort_keys=True)}",
-         f"- cost: {res.cost.description}, t_f = {res.cost.t_f:g} s",
-         f"- gains K = {[list(k) for k in res.gains.K]}, P eigenvalues {_vec(res.certificate.eigenvalues)}", "",
-         "## Summary", "", "```", summary_table(vr), "```", ""]
-    L += ["## Integration", "",
-          "Each cycle is one call of a `casadi.integrator` built once per scenario. The robust term of eq. case2 "
-          "with L = G is a gain of about |G|^2, so that loop is stiff (rho below: the largest spectral radius of the "
-          "closed-loop Jacobian over x0 and the sampled domain); its exact sign has no derivative, so adaptive or "
-          "implicit steps collapse once it slides (see each scenario's stall probe), and a fixed explicit step below "
-          "the stability limit 2.785 / rho integrates it.", ""]
-    L += _md_table(["scenario", "method", "step / tolerances", "rho [1/s]", "RK4 limit [s]", "why"], [
-        [r.name, f"{r.simulation.integrator.method} ({r.simulation.integrator.plugin})",
-         _f(r.simulation.integrator.step, ".3g") + " s" if r.simulation.integrator.step else
-         f"rtol {r.scenario.integrator.rtol:g}, atol {r.scenario.integrator.atol:g}",
-         _f(r.simulation.integrator.rho, ".4g"),
-         _f(2.785 / r.simulation.integrator.rho, ".3g") if r.simulation.integrator.rho else "n/a",
-         r.simulation.integrator.reason] for r in vr.scenarios])
-    L += [""]
+         f"Numbers: {ROUNDING}.", ""]
+    L += _design_lines(vr.design)
+    L += ["## Summary", "", "```", summary_table(vr), "```", "",
+          f"J change: mean J of the last {COST_WINDOW} iterations (all when fewer) against J_0; |d^-d|: the "
+          "estimate error |delta_hat - Delta| (last iteration, and its change from the first); min ISS margin: "
+          "the smallest bound - dV/dt over all samples (>= 0: the certificate holds).", ""]
+    L += ["## Integration", ""] + integration_lines(vr) + [""]
     for rep in vr.scenarios:
-        sim, m, cl = rep.simulation, rep.metrics, rep.simulation.closed_loop
-        sc = rep.scenario
-        L += [f"## Scenario `{rep.name}` ({sc.kind})", ""]
-        if sc.description:
-            L += [sc.description, ""]
-        if sc.variant:
-            L += [f"**Design variant (not the paper's):** {', '.join(f'{k} = {v!r}' for k, v in sc.variant.items())}", ""]
-        info = sim.integrator
-        L += [f"- x0 = {_vec(cl.x0)} ({cl.x0_source}); {sc.iterations} iterations of t_f = {cl.t_f:g} s; "
-              f"Delta(t) sees {'global time k t_f + tau' if sc.time == 'global' else 'per-cycle time tau'}",
-              f"- uncertainty: {cl.injection}",
-              f"- integrator: {info.method} (casadi '{info.plugin}', {dict(info.options)}"
-              f"{', compiled to C' if info.jit else ''}): {info.reason}",
-              f"- samples per cycle: {sim.tau.size} (every {sim.tau[1] - sim.tau[0]:.3g} s)"]
-        if sim.fault is not None:
-            L += [f"- **fault**: {sim.fault}"]
-        L += [""]
-        if sim.iterations:
-            L += _md_table(["quantity", "first iteration", "last iteration", "min", "max"], [
-                ["J (quadrature)", _f(m.J[0]), _f(m.J[-1]), _f(m.J.min()), _f(m.J.max())],
-                ["J from samples (trapezoid)", _f(m.J_sampled[0]), _f(m.J_sampled[-1]), "", ""],
-                ["delta_hat", _vec(m.delta_hat[0]), _vec(m.delta_hat[-1]), "", ""],
-                ["true Delta (cycle mean)", _vec(m.delta_true[0]), _vec(m.delta_true[-1]), "", ""],
-                ["|delta_hat - Delta|", _f(m.estimate_error[0]), _f(m.estimate_error[-1]),
-                 _f(m.estimate_error.min()), _f(m.estimate_error.max())],
-                ["max abs output error", _f(m.max_output_error[0]), _f(m.max_output_error[-1]), "", ""],
-                ["RMS output error", _f(m.rms_output_error[0]), _f(m.rms_output_error[-1]), "", ""],
-                ["int |u|^2 (effort)", _f(m.effort[0]), _f(m.effort[-1]), "", ""],
-                ["max |u|", _f(m.u_max[0]), _f(m.u_max[-1]), "", _f(m.u_max.max())],
-                ["TV(u) per s (chattering)", _f(m.u_total_variation[0]), _f(m.u_total_variation[-1]), "",
-                 _f(m.u_total_variation.max())],
-                ["sign changes of w per s", _f(m.w_switch_rate[0]), _f(m.w_switch_rate[-1]), "",
-                 _f(m.w_switch_rate.max())],
-                ["worst ISS margin", _f(m.iss_worst_per_iteration[0], ".3e"), _f(m.iss_worst_per_iteration[-1], ".3e"),
-                 _f(m.iss_worst_margin, ".3e"), ""],
-            ])
-            L += ["", f"dV/dt of eq. general vs the chain rule through the simulated plant: largest relative "
-                      f"difference {m.vdot_consistency:.2e}. Samples outside the model's domain: "
-                      f"{100 * m.domain_exit_fraction:.3g} %.", ""]
-        L += ["Criteria (pass/fail):", ""]
-        L += _md_table(["criterion", "measured", "expected", "result"],
-                       [[r.name, r.measured, r.expected, _verdict(r.passed)] for r in rep.criteria])
-        L += [""]
-        if rep.landscape:
-            L += ["Cost of one cycle (cycle 0) at chosen estimates, with the run's integrator and the refined one "
-                  "of the accuracy probe (a difference means the value is set by the integration, e.g. the "
-                  "numerical chattering of a fixed step in sliding mode):", ""]
-            L += _md_table(["delta_hat", "value", "J", "J (refined integrator)"],
-                           [[lab, _vec(d), _f(J), _f(Jr)] for lab, d, J, Jr in rep.landscape])
-            L += [""]
-        if rep.identifiable is not None:
-            L += [f"Identifiability: u depends on delta_hat only through ||Delta_hat||_F: "
-                  f"{'yes' if rep.identifiable[0] else 'no'} (max |u(d1) - u(d2)| = {rep.identifiable[1]:.3g} for "
-                  "two estimates of equal norm).", ""]
-        if rep.accuracy:
-            a = rep.accuracy
-            L += [f"Integration accuracy: against a reference run ({a.get('reference')}) on iterations "
-                  f"{a.get('iterations')}: relative J difference {_f(a.get('J_relative_difference'), '.2e')}, "
-                  f"largest state difference {_f(a.get('X_max_abs_difference'), '.2e')}.", ""]
-            if (a.get("J_relative_difference") or 0) > 1e-3:
-                L += ["**Accuracy warning:** J changes by more than 0.1 % when the integration is refined: in these "
-                      "iterations the values are set by the integration (with the exact sign, the numerical "
-                      "chattering of the fixed step in sliding mode), not by the continuous-time loop.", ""]
-        if rep.stall:
-            st = rep.stall
-            L += [f"Stall probe: one cycle by CVODES at the true parameters {_vec(st['delta_hat'])} (the loop "
-                  f"slides): {st['outcome']}" + (f" ({st.get('message')})" if st.get("message") else "")
-                  + f", bounded by max_num_steps = {st['max_num_steps_per_sample']} per sample interval.", ""]
-        if rep.sil is not None:
-            L += [rep.sil.markdown(), ""]
-        for fname in (figures or {}).get(rep.name, []):
-            L += [f"![{fname}]({fname})", ""]
+        L += _scenario_lines(vr, rep, figures)
     rows = _claims_rows(vr)
     if rows:
         L += ["## Paper claims vs. measured", "",
               "One row per claim of Sec. 5 and scenario; 'reproduced' applies the stated check literally. "
-              "Faithful runs use the paper's parameters as stated; other kinds are labelled.", ""]
-        L += _md_table(["claim (paper)", "source", "scenario", "measured", "check", "reproduced", "reason / note"], rows)
+              "Scenarios of kind faithful (the paper's set-up as stated) are named alone, the others with their "
+              "kind.", ""]
+        L += _md_table(["claim (paper)", "source", "scenario", "measured", "check", "reproduced", "reason / note"],
+                       rows)
         L += [""]
     return "\n".join(L) + "\n"

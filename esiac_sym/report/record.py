@@ -4,20 +4,84 @@ Takes a :class:`~esiac_sym.verify.run.VerificationResult`; returns dicts ready
 for :func:`esiac_sym.artifacts.dumps_json`. ``report.json`` holds every
 parameter, the initial state, the integrator and its tolerances and the
 per-iteration series, so anyone can re-simulate.
+
+Reproducible on any CPU: every float is rounded to
+:data:`~esiac_sym.artifacts.DIAGNOSTIC_DIGITS` significant digits
+(:func:`~esiac_sym.artifacts.round_sig`); quantities at round-off level (the
+SIL deviations, the ``dV/dt`` consistency, residuals, the probes' differences)
+go through :func:`~esiac_sym.artifacts.roundoff` (``"< 1e-12"`` below
+:data:`~esiac_sym.artifacts.ROUNDOFF_FLOOR`), and so do the ISS margins, whose
+sign is noise when the bound is tight. Run times are only in ``timing.json``.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["report_record", "timing_record"]
+from ..artifacts import DIAGNOSTIC_DIGITS, ROUNDOFF_FLOOR, round_sig, roundoff
+from .describe import has_switching
+from .tables import COST_WINDOW, PCT_FLOOR, _cost_change, _limit_exceedance
+
+__all__ = ["report_record", "timing_record", "ROUNDING", "ROUNDOFF_KEYS"]
+
+#: The rounding of the files, stated once in each.
+ROUNDING = (f"floats rounded to {DIAGNOSTIC_DIGITS} significant digits in report.json (4 in report.md); "
+            f"round-off-level quantities below {ROUNDOFF_FLOOR:g} are written \"< {ROUNDOFF_FLOOR:g}\"; "
+            "run times only in timing.json")
+
+#: Keys whose values may be at round-off level: ``(significant digits kept above the floor, floor)``.
+ROUNDOFF_KEYS = {
+    **{k: (2, ROUNDOFF_FLOOR) for k in (
+        "vdot_general_vs_chain_rule_max_rel_difference", "residual_max_abs", "max_deviation", "max_state_deviation",
+        "max_J_relative_deviation", "max_delta_hat_deviation", "max_deviation_from_run", "max_u_difference",
+        "J_relative_difference", "X_max_abs_difference")},
+    "worst_margin": (DIAGNOSTIC_DIGITS, ROUNDOFF_FLOOR), "iss_worst_margin": (DIAGNOSTIC_DIGITS, ROUNDOFF_FLOOR),
+    "cost_change_percent": (DIAGNOSTIC_DIGITS, PCT_FLOOR),
+    "estimate_error_change_percent": (DIAGNOSTIC_DIGITS, PCT_FLOOR),
+}
+
+
+def _clean(value, key=None):
+    """JSON-ready ``value``: numpy types to Python, floats rounded (round-off keys by :func:`roundoff`)."""
+    if isinstance(value, dict):
+        return {k: _clean(v, k) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v, key) for v in value]
+    if isinstance(value, np.ndarray):
+        return _clean(value.tolist(), key)
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if key in ROUNDOFF_KEYS and math.isfinite(v):
+            digits, floor = ROUNDOFF_KEYS[key]
+            return roundoff(v, floor=floor, digits=digits)
+        return round_sig(v)
+    return value
+
+
+def _design_record(res) -> dict:
+    """``DesignResult.to_dict()``, with ``robust.switching`` None when the law has no switching term.
+
+    (The controller keeps a default ``Sign()`` it never applies for Case 1 and the nominal law; the
+    report names the term the law has, as its text does.)
+    """
+    d = res.to_dict()
+    if not has_switching(res.controller) and isinstance(d.get("robust"), dict):
+        d["robust"] = dict(d["robust"], switching=None)
+    return d
 
 
 def _scenario_record(rep) -> dict:
     sim, m, cl = rep.simulation, rep.metrics, rep.simulation.closed_loop
+    exceed = _limit_exceedance(rep)
     return {
         "scenario": rep.scenario.to_dict(),
-        "design_variant": None if not rep.scenario.variant else rep.design.to_dict(),
+        "design_variant": None if not rep.scenario.variant else _design_record(rep.design),
         "x0": list(cl.x0), "x0_source": cl.x0_source, "t_f": cl.t_f, "uncertainty_injection": cl.injection,
         "samples_per_cycle": int(sim.tau.size),
         "integrator": sim.integrator.to_dict(),
@@ -28,6 +92,10 @@ def _scenario_record(rep) -> dict:
         "claims": [{"claim": cl_.to_dict(), "result": r.to_dict()} for cl_, r in rep.claims],
         "iss": {"worst_margin": m.iss_worst_margin, "bound": rep.design.controller.bound_text,
                 "vdot_general_vs_chain_rule_max_rel_difference": m.vdot_consistency},
+        "cost_change_percent": _cost_change(m), "cost_change_window": COST_WINDOW,
+        "estimate_error_change_percent": m.estimate_error_change_percent(),
+        "input_limits_exceeded": None if exceed is None else
+        [{"input": name, "fraction_of_samples": frac, "max_beyond": beyond} for name, _, _, frac, beyond in exceed],
         "domain_exit_fraction": m.domain_exit_fraction,
         "landscape_one_cycle": [{"delta_hat": list(d), "label": lab, "J": J, "J_refined_integrator": Jr}
                                 for lab, d, J, Jr in rep.landscape],
@@ -43,9 +111,9 @@ def _scenario_record(rep) -> dict:
 
 
 def report_record(vr) -> dict:
-    """The deterministic JSON record (no run times)."""
-    return {"model": vr.model, "passed": vr.passed, "design": vr.design.to_dict(),
-            "scenarios": [_scenario_record(r) for r in vr.scenarios], "timing": "see timing.json"}
+    """The deterministic JSON record (no run times; floats rounded, see the module docstring)."""
+    return _clean({"model": vr.model, "passed": vr.passed, "rounding": ROUNDING, "design": _design_record(vr.design),
+                   "scenarios": [_scenario_record(r) for r in vr.scenarios], "timing": "see timing.json"})
 
 
 def timing_record(vr) -> dict:

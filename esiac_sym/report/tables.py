@@ -1,31 +1,92 @@
 """Text tables of a verification: the summary (one line per scenario) and "paper claims vs. measured".
 
 Takes a :class:`~esiac_sym.verify.run.VerificationResult`; returns plain text.
+The number formats of the whole report stage live here: :data:`DIGITS`
+significant digits for diagnostics (:func:`_f`), ``"< 1e-12"`` for
+round-off-level quantities (:func:`_ro`), signed percentages (:func:`_pct`).
 The claims rows (with the reasons the measurements give for a claim that was
 not reproduced) are shared with :mod:`esiac_sym.report.markdown`.
 """
 
 from __future__ import annotations
 
-from typing import List
+import math
+from typing import List, Optional
 
 import numpy as np
 
+from ..artifacts import ROUNDOFF_FLOOR
 from ..verify.scenario import CostBelow, EstimateError, InitialCost
 
-__all__ = ["summary_table", "claims_table"]
+__all__ = ["summary_table", "claims_table", "DIGITS", "COST_WINDOW", "PCT_FLOOR"]
+
+#: Significant digits of the numbers in tables and text (``report.json`` keeps 6).
+DIGITS = 4
+#: Iterations averaged at the end of a run for the change of J (``ScenarioMetrics.cost_change_percent``).
+COST_WINDOW = 10
 
 
-def _f(v, fmt=".4g") -> str:
+def _f(v, fmt=f".{DIGITS}g") -> str:
+    """A number with :data:`DIGITS` significant digits ("n/a" for None)."""
     if v is None:
         return "n/a"
     try:
-        return format(float(v), fmt)
+        x = float(v)
     except (TypeError, ValueError):
         return str(v)
+    return format(x + 0.0 if x == 0 else x, fmt)  # no "-0"
 
 
-def _vec(v, fmt=".4g") -> str:
+def _ro(v) -> str:
+    """A round-off-level quantity (a deviation, a residual): ``"< 1e-12"`` below the floor, else 2 digits."""
+    if v is None:
+        return "n/a"
+    x = float(v)
+    if math.isfinite(x) and abs(x) < ROUNDOFF_FLOOR:
+        return f"< {ROUNDOFF_FLOOR:g}"
+    return format(x, ".2g")
+
+
+def _eq(v) -> str:
+    """``"= 3e-06"`` or ``"< 1e-12"``: a round-off-level quantity after its name."""
+    t = _ro(v)
+    return t if t.startswith("<") else "= " + t
+
+
+def _f0(v) -> str:
+    """A value whose zero is round-off (an ISS margin, J on the reference): ``"< 1e-12"`` there, else 4 digits.
+
+    Below the floor the digits (and the sign) are noise that differs between CPUs.
+    """
+    if v is None:
+        return "n/a"
+    x = float(v)
+    if math.isfinite(x) and abs(x) < ROUNDOFF_FLOOR:
+        return f"< {ROUNDOFF_FLOOR:g}"
+    return _f(x)
+
+
+def _cost_change(m) -> Optional[float]:
+    """``m.cost_change_percent(COST_WINDOW)``, None when J_0 is at round-off level (a ratio of noise)."""
+    if m.J.size == 0 or abs(float(m.J[0])) < ROUNDOFF_FLOOR:
+        return None
+    return m.cost_change_percent(COST_WINDOW)
+
+
+#: A relative change below this (in %) is round-off: ``ROUNDOFF_FLOOR`` relative.
+PCT_FLOOR = 100 * ROUNDOFF_FLOOR
+
+
+def _pct(v: Optional[float]) -> str:
+    """A signed percentage, ``"-27.23 %"``; ``"< 1e-10 %"`` at round-off level; "n/a" for None."""
+    if v is None or not math.isfinite(v):
+        return "n/a"
+    if abs(v) < PCT_FLOOR:
+        return f"< {PCT_FLOOR:g} %"
+    return format(float(v), f"+.{DIGITS}g") + " %"
+
+
+def _vec(v, fmt=f".{DIGITS}g") -> str:
     return "(" + ", ".join(_f(x, fmt) for x in np.asarray(v, dtype=float).ravel()) + ")"
 
 
@@ -33,28 +94,66 @@ def _verdict(p) -> str:
     return "n/a" if p is None else ("pass" if p else "FAIL")
 
 
+def _limit_exceedance(rep):
+    """Per input with a finite limit: ``(name, lower, upper, fraction of samples outside, max beyond)``.
+
+    None when the model gives no finite input limit (or ``u`` was not recorded).
+    """
+    s, u = rep.design.system, rep.metrics.u
+    if s.input_limits is None or u is None:
+        return None
+    out = []
+    for j, name in enumerate(s.input_names):
+        lo, up = s.input_limits[0][j], s.input_limits[1][j]
+        if not (math.isfinite(lo) or math.isfinite(up)):
+            continue
+        uj = np.asarray(u[:, j], dtype=float)
+        beyond = np.maximum(uj - up, lo - uj) if uj.size else np.zeros(0)
+        frac = float(np.mean(beyond > 0)) if beyond.size else 0.0
+        out.append((name, lo, up, frac, float(max(0.0, np.max(beyond))) if beyond.size else 0.0))
+    return out or None
+
+
 def _row_values(rep):
     m, sim = rep.metrics, rep.simulation
     J = m.J
     return {
         "scenario": rep.name, "kind": rep.scenario.kind, "iterations": f"{sim.iterations}/{rep.scenario.iterations}",
-        "J_first": _f(J[0]) if J.size else "n/a", "J_last": _f(J[-1]) if J.size else "n/a",
-        "J_min": _f(J.min()) if J.size else "n/a",
-        "est_err": _f(m.estimate_error[-1]) if m.estimate_error.size else "n/a",
-        "iss": _f(m.iss_worst_margin, ".3e"),
-        "sil": "n/a" if rep.sil is None else _f(rep.sil.max_deviation, ".2e"),
+        "J_first": _f0(J[0]) if J.size else "n/a", "J_last": _f0(J[-1]) if J.size else "n/a",
+        "J_change": _pct(_cost_change(m)),
+        "est_err": _f(m.estimate_error[-1]) if m.estimate_error.size and m.delta_hat.shape[-1] else "n/a",
+        "est_change": _pct(m.estimate_error_change_percent()),
+        "iss": _f0(m.iss_worst_margin),
+        "sil": "n/a" if rep.sil is None else _ro(rep.sil.max_deviation),
         "method": sim.integrator.method, "result": "pass" if rep.passed else "FAIL",
     }
 
 
+#: (key, header) of the summary columns; the legend under the table in report.md explains them.
+SUMMARY_COLUMNS = (("scenario", "scenario"), ("kind", "kind"), ("iterations", "iter"), ("method", "method"),
+                   ("J_first", "J first"), ("J_last", "J last"), ("J_change", "J change"),
+                   ("est_err", "|d^-d| last"), ("est_change", "|d^-d| change"), ("iss", "min ISS margin"),
+                   ("sil", "SIL max dev"), ("result", "result"))
+
+
+def _liner(widths):
+    """A function joining one row of cells, padded to ``widths``."""
+    def line(vals) -> str:
+        return "  ".join(v.ljust(w) for v, w in zip(vals, widths)).rstrip()
+    return line
+
+
 def summary_table(vr) -> str:
-    """One line per scenario: J first/last/min, final estimate error, worst ISS margin, SIL deviation, result."""
-    cols = [("scenario", "scenario"), ("kind", "kind"), ("iterations", "iter"), ("method", "method"),
-            ("J_first", "J first"), ("J_last", "J last"), ("J_min", "J min"), ("est_err", "|d^-d| last"),
-            ("iss", "worst ISS margin"), ("sil", "SIL max dev"), ("result", "result")]
+    """One line per scenario: J first/last and its change, the estimate error and its change, ISS, SIL, result.
+
+    ``J change`` is ``100 (mean J of the last 10 iterations - J_0) / J_0``,
+    ``|d^-d| change`` the change of ``|delta_hat - Delta|`` from the first to
+    the last iteration ("n/a" without estimated parameters).
+    """
+    cols = SUMMARY_COLUMNS
     rows = [_row_values(r) for r in vr.scenarios]
     widths = [max(len(h), *(len(r[k]) for r in rows)) for k, h in cols]
-    line = lambda vals: "  ".join(v.ljust(w) for v, w in zip(vals, widths)).rstrip()  # noqa: E731
+    line = _liner(widths)
     out = [f"verification of {vr.model}: {'PASSED' if vr.passed else 'FAILED'}", line([h for _, h in cols]),
            line(["-" * w for w in widths])]
     out += [line([r[k] for k, _ in cols]) for r in rows]
@@ -74,7 +173,7 @@ def claims_table(vr) -> str:
         return ""
     head = ["claim (paper)", "scenario", "measured", "reproduced"]
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
-    line = lambda vals: "  ".join(v.ljust(w) for v, w in zip(vals, widths)).rstrip()  # noqa: E731
+    line = _liner(widths)
     return "\n".join([f"paper claims vs. measured ({vr.model}; reasons in report.md)", line(head),
                       line(["-" * w for w in widths])] + [line(r) for r in rows])
 
@@ -98,8 +197,9 @@ def _auto_reasons(vr, rep, claim, result) -> List[str]:
                    "it describes does not happen")
     if isinstance(chk, (EstimateError, CostBelow)) and not result.passed:
         if rep.identifiable and rep.identifiable[0]:
-            why.append("u of eq. case2 depends on delta_hat only through ||Delta_hat||_F (two estimates of equal "
-                       f"norm give the same u to {rep.identifiable[1]:.1e}): J cannot tell the parameters apart")
+            why.append(f"u of {rep.design.controller.equation} depends on delta_hat only through ||Delta_hat||_F "
+                       f"(two estimates of equal norm give the same u, max difference {_eq(rep.identifiable[1])}): J "
+                       "cannot tell the parameters apart")
         if rep.landscape:
             vals = ", ".join(f"{lab} {_vec(d, '.3g')}: J = {_f(J)}" + (f" ({_f(Jr)} refined)" if Jr is not None else "")
                              for lab, d, J, Jr in rep.landscape)
@@ -107,8 +207,8 @@ def _auto_reasons(vr, rep, claim, result) -> List[str]:
         if isinstance(chk, EstimateError) and m.delta_hat.shape[0] > 1:
             moved = float(np.linalg.norm(m.delta_hat[-1] - m.delta_hat[0]))
             need = float(np.linalg.norm(m.delta_true[0] - m.delta_hat[0]))
-            why.append(f"delta_hat moved {moved:.3g} in {m.delta_hat.shape[0]} iterations of the {need:.3g} to the "
-                       f"true value: the MES update is proportional to J (J_0 = {_f(m.J[0])})")
+            why.append(f"delta_hat moved {_f(moved)} in {m.delta_hat.shape[0]} iterations of the {_f(need)} to "
+                       f"the true value: the MES update is proportional to J (J_0 = {_f(m.J[0])})")
     others = []
     for o in vr.scenarios:
         if o is rep:
@@ -121,12 +221,16 @@ def _auto_reasons(vr, rep, claim, result) -> List[str]:
     return why
 
 
+def _claim_label(rep) -> str:
+    """A scenario in the claims table: its name, with its kind unless it runs the paper's set-up as stated."""
+    return rep.name + ("" if rep.scenario.kind == "faithful" else f" ({rep.scenario.kind})")
+
+
 def _claims_rows(vr):
     rows = []
     for rep in vr.scenarios:
         for claim, r in rep.claims:
             note = "; ".join([claim.note] * bool(claim.note) + _auto_reasons(vr, rep, claim, r))
-            label = rep.name + ("" if rep.scenario.kind == "faithful" else f" ({rep.scenario.kind})")
-            rows.append([claim.text, claim.source, label, r.measured, r.expected,
+            rows.append([claim.text, claim.source, _claim_label(rep), r.measured, r.expected,
                          "yes" if r.passed else "no", note])
     return rows
