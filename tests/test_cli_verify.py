@@ -5,6 +5,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 BIN = os.path.join(os.path.dirname(sys.executable), "esiac-design")
 CMD = [BIN] if os.path.exists(BIN) else [sys.executable, "-m", "esiac_cli.main"]
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -14,6 +16,7 @@ def run(*args, cwd):
     return subprocess.run(CMD + list(args), capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
+@pytest.mark.slow
 def test_verify_writes_report_and_prints_tables(tmp_path):
     model = os.path.join(ROOT, "examples", "manipulator_time_varying.py")
     r = run(model, "--verify", "--iterations", "3", cwd=tmp_path)
@@ -40,6 +43,7 @@ design = es.Design(reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.Expli
 """
 
 
+@pytest.mark.slow
 def test_passed_scenario_exits_0(tmp_path):
     (tmp_path / "m.py").write_text(MODEL.format(extra="", criteria="es.ISSMargin()"))
     r = run("m.py", "--verify", cwd=tmp_path)
@@ -47,6 +51,7 @@ def test_passed_scenario_exits_0(tmp_path):
     assert "verification of dint: PASSED" in r.stdout
 
 
+@pytest.mark.slow
 def test_failed_scenario_exits_3(tmp_path):
     (tmp_path / "m.py").write_text(MODEL.format(extra="", criteria="es.CostBelow(1e-12, within=3)"))
     r = run("m.py", "--verify", "--no-sil", cwd=tmp_path)

@@ -44,6 +44,7 @@ def _strip_timing(obj):
     return obj
 
 
+@pytest.mark.slow
 def test_two_runs_in_two_directories_are_identical(tmp_path):
     """Four commands at once: each example designed in two directories, one of them with --verify."""
     tv, sd = (os.path.join(ROOT, "examples", f"manipulator_{k}.py") for k in ("time_varying", "state_dependent"))

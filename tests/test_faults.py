@@ -223,6 +223,7 @@ design = es.Design(reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.Expli
 """
 
 
+@pytest.mark.slow
 def test_cli_verify_exits_3_and_names_the_fault(tmp_path):
     (tmp_path / "dint.py").write_text(DINT)
     r = subprocess.run(CMD + ["dint.py", "--verify"], capture_output=True, text=True, cwd=tmp_path, timeout=300)

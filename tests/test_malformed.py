@@ -120,6 +120,7 @@ def _snapshot(folder):
     return {p: open(os.path.join(folder, p), "rb").read() for p in sorted(os.listdir(folder))}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_malformed(tmp_path, case):
     _id, source, extra, code, pattern = case
@@ -146,6 +147,7 @@ def test_catalogue_size():
     assert len(CASES) >= 30
 
 
+@pytest.mark.slow
 def test_sigint_while_writing_keeps_previous_output(tmp_path):
     """Interrupt runs at a range of moments: the folder is always the old or the new output, whole."""
     model = _prepare(tmp_path, sysdef())

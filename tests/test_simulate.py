@@ -86,6 +86,7 @@ def _z0():
 METHODS = [("rk4", 0.01, 1e-8), ("cvodes", None, 1e-6), ("rk45", None, 1e-6), ("rosenbrock", None, 1e-6)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method,step,tol", METHODS)
 def test_case1_cycle_matches_matrix_exponential(designs, method, step, tol):
     res = designs["time_varying"]
@@ -100,6 +101,7 @@ def test_case1_cycle_matches_matrix_exponential(designs, method, step, tol):
     assert abs(J - J_exact) < tol * max(1.0, J_exact)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k", [0, 7])
 def test_time_varying_delta_sees_global_time(designs, k):
     """Eq. time-varying in global time k t_f + tau, against the exact solution started at t0 = k t_f."""
@@ -163,6 +165,7 @@ def _hand_closed_loop(delta_hat, delta_true, P):
     return rhs
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("delta_hat,horizon", [((0.0, 0.0), T_F), ((0.05, 0.04), 1.0)])
 def test_sign_loop_matches_scipy_radau(designs, delta_hat, horizon):
     res = designs["state_dependent"]

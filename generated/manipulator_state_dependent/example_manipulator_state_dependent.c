@@ -15,24 +15,24 @@ static void print_vector(const char* name, const manipulator_state_dependent_rea
 int main(void) {
   const manipulator_state_dependent_real times[3] = {0.0, 0.5, 1.0};
   const manipulator_state_dependent_real costs[3] = {1.0, 0.75, 0.5};
-  manipulator_state_dependent_real F = 0.0;
-  manipulator_state_dependent_real J = 0.0;
+  manipulator_state_dependent_real F[1] = {0.0};
+  manipulator_state_dependent_real J[1] = {0.0};
   manipulator_state_dependent_real delta_hat[2] = {0.0, 0.0};
   manipulator_state_dependent_real dstate[2] = {0.0};
-  manipulator_state_dependent_real k = 0.0;
+  manipulator_state_dependent_real k[1] = {0.0};
   manipulator_state_dependent_real state[2] = {0.0, 0.0};
   manipulator_state_dependent_real state_next[2] = {0.0};
-  manipulator_state_dependent_real t = 0.0;
+  manipulator_state_dependent_real t[1] = {0.0};
   manipulator_state_dependent_real u[2] = {0.0};
   manipulator_state_dependent_real x[4] = {0.314, -0.628, 3.0, -4.0};
   manipulator_state_dependent_real yd[6] = {0.1, 0.2, 0.30000000000000004, 0.4, 0.5, 0.6000000000000001};
   int i, j, status = 0;
 
   for (i = 0; i < 3; ++i) {
-    t = times[i];
+    t[0] = times[i];
     status |= manipulator_state_dependent_reference_eval(t, yd);
     printf("manipulator_state_dependent_reference");
-    print_vector("t", &t, 1);
+    print_vector("t", t, 1);
     printf(" ->");
     print_vector("yd", yd, 6);
     printf("\n");
@@ -44,21 +44,21 @@ int main(void) {
     printf(" ->");
     print_vector("u", u, 2);
     printf("\n");
-    status |= manipulator_state_dependent_cost_integrand_eval(x, yd, &F);
+    status |= manipulator_state_dependent_cost_integrand_eval(x, yd, F);
     printf("manipulator_state_dependent_cost_integrand");
     print_vector("x", x, 4);
     print_vector("yd", yd, 6);
     printf(" ->");
-    print_vector("F", &F, 1);
+    print_vector("F", F, 1);
     printf("\n");
   }
   for (i = 0; i < 3; ++i) {
-    J = costs[i];
-    k = (manipulator_state_dependent_real)i;
+    J[0] = costs[i];
+    k[0] = (manipulator_state_dependent_real)i;
     status |= manipulator_state_dependent_mes_step_eval(k, J, state, state_next, delta_hat);
     printf("manipulator_state_dependent_mes_step");
-    print_vector("k", &k, 1);
-    print_vector("J", &J, 1);
+    print_vector("k", k, 1);
+    print_vector("J", J, 1);
     print_vector("state", state, 2);
     printf(" ->");
     print_vector("state_next", state_next, 2);
@@ -66,12 +66,12 @@ int main(void) {
     printf("\n");
     for (j = 0; j < manipulator_state_dependent_NMES; ++j) state[j] = state_next[j];
   }
-  t = 0.0;
+  t[0] = 0.0;
   status |= manipulator_state_dependent_mes_rhs_eval(t, state, J, dstate, delta_hat);
   printf("manipulator_state_dependent_mes_rhs");
-  print_vector("t", &t, 1);
+  print_vector("t", t, 1);
   print_vector("state", state, 2);
-  print_vector("J", &J, 1);
+  print_vector("J", J, 1);
   printf(" ->");
   print_vector("dstate", dstate, 2);
   print_vector("delta_hat", delta_hat, 2);

@@ -720,17 +720,17 @@ int manipulator_state_dependent_controller_eval(const manipulator_state_dependen
   return manipulator_state_dependent_controller(arg, res, iw, w, 0);
 }
 
-int manipulator_state_dependent_reference_eval(manipulator_state_dependent_real t, manipulator_state_dependent_real yd[6]) {
+int manipulator_state_dependent_reference_eval(const manipulator_state_dependent_real t[1], manipulator_state_dependent_real yd[6]) {
   const manipulator_state_dependent_real* arg[manipulator_state_dependent_reference_SZ_ARG];
   manipulator_state_dependent_real* res[manipulator_state_dependent_reference_SZ_RES];
   manipulator_state_dependent_int iw[manipulator_state_dependent_reference_SZ_IW > 0 ? manipulator_state_dependent_reference_SZ_IW : 1];
   manipulator_state_dependent_real w[manipulator_state_dependent_reference_SZ_W > 0 ? manipulator_state_dependent_reference_SZ_W : 1];
-  arg[0] = &t;
+  arg[0] = t;
   res[0] = yd;
   return manipulator_state_dependent_reference(arg, res, iw, w, 0);
 }
 
-int manipulator_state_dependent_cost_integrand_eval(const manipulator_state_dependent_real x[4], const manipulator_state_dependent_real yd[6], manipulator_state_dependent_real* F) {
+int manipulator_state_dependent_cost_integrand_eval(const manipulator_state_dependent_real x[4], const manipulator_state_dependent_real yd[6], manipulator_state_dependent_real F[1]) {
   const manipulator_state_dependent_real* arg[manipulator_state_dependent_cost_integrand_SZ_ARG];
   manipulator_state_dependent_real* res[manipulator_state_dependent_cost_integrand_SZ_RES];
   manipulator_state_dependent_int iw[manipulator_state_dependent_cost_integrand_SZ_IW > 0 ? manipulator_state_dependent_cost_integrand_SZ_IW : 1];
@@ -741,27 +741,27 @@ int manipulator_state_dependent_cost_integrand_eval(const manipulator_state_depe
   return manipulator_state_dependent_cost_integrand(arg, res, iw, w, 0);
 }
 
-int manipulator_state_dependent_mes_step_eval(manipulator_state_dependent_real k, manipulator_state_dependent_real J, const manipulator_state_dependent_real state[2], manipulator_state_dependent_real state_next[2], manipulator_state_dependent_real delta_hat[2]) {
+int manipulator_state_dependent_mes_step_eval(const manipulator_state_dependent_real k[1], const manipulator_state_dependent_real J[1], const manipulator_state_dependent_real state[2], manipulator_state_dependent_real state_next[2], manipulator_state_dependent_real delta_hat[2]) {
   const manipulator_state_dependent_real* arg[manipulator_state_dependent_mes_step_SZ_ARG];
   manipulator_state_dependent_real* res[manipulator_state_dependent_mes_step_SZ_RES];
   manipulator_state_dependent_int iw[manipulator_state_dependent_mes_step_SZ_IW > 0 ? manipulator_state_dependent_mes_step_SZ_IW : 1];
   manipulator_state_dependent_real w[manipulator_state_dependent_mes_step_SZ_W > 0 ? manipulator_state_dependent_mes_step_SZ_W : 1];
-  arg[0] = &k;
-  arg[1] = &J;
+  arg[0] = k;
+  arg[1] = J;
   arg[2] = state;
   res[0] = state_next;
   res[1] = delta_hat;
   return manipulator_state_dependent_mes_step(arg, res, iw, w, 0);
 }
 
-int manipulator_state_dependent_mes_rhs_eval(manipulator_state_dependent_real t, const manipulator_state_dependent_real state[2], manipulator_state_dependent_real J, manipulator_state_dependent_real dstate[2], manipulator_state_dependent_real delta_hat[2]) {
+int manipulator_state_dependent_mes_rhs_eval(const manipulator_state_dependent_real t[1], const manipulator_state_dependent_real state[2], const manipulator_state_dependent_real J[1], manipulator_state_dependent_real dstate[2], manipulator_state_dependent_real delta_hat[2]) {
   const manipulator_state_dependent_real* arg[manipulator_state_dependent_mes_rhs_SZ_ARG];
   manipulator_state_dependent_real* res[manipulator_state_dependent_mes_rhs_SZ_RES];
   manipulator_state_dependent_int iw[manipulator_state_dependent_mes_rhs_SZ_IW > 0 ? manipulator_state_dependent_mes_rhs_SZ_IW : 1];
   manipulator_state_dependent_real w[manipulator_state_dependent_mes_rhs_SZ_W > 0 ? manipulator_state_dependent_mes_rhs_SZ_W : 1];
-  arg[0] = &t;
+  arg[0] = t;
   arg[1] = state;
-  arg[2] = &J;
+  arg[2] = J;
   res[0] = dstate;
   res[1] = delta_hat;
   return manipulator_state_dependent_mes_rhs(arg, res, iw, w, 0);

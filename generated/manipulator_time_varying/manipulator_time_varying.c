@@ -691,17 +691,17 @@ int manipulator_time_varying_controller_eval(const manipulator_time_varying_real
   return manipulator_time_varying_controller(arg, res, iw, w, 0);
 }
 
-int manipulator_time_varying_reference_eval(manipulator_time_varying_real t, manipulator_time_varying_real yd[6]) {
+int manipulator_time_varying_reference_eval(const manipulator_time_varying_real t[1], manipulator_time_varying_real yd[6]) {
   const manipulator_time_varying_real* arg[manipulator_time_varying_reference_SZ_ARG];
   manipulator_time_varying_real* res[manipulator_time_varying_reference_SZ_RES];
   manipulator_time_varying_int iw[manipulator_time_varying_reference_SZ_IW > 0 ? manipulator_time_varying_reference_SZ_IW : 1];
   manipulator_time_varying_real w[manipulator_time_varying_reference_SZ_W > 0 ? manipulator_time_varying_reference_SZ_W : 1];
-  arg[0] = &t;
+  arg[0] = t;
   res[0] = yd;
   return manipulator_time_varying_reference(arg, res, iw, w, 0);
 }
 
-int manipulator_time_varying_cost_integrand_eval(const manipulator_time_varying_real x[4], const manipulator_time_varying_real yd[6], manipulator_time_varying_real* F) {
+int manipulator_time_varying_cost_integrand_eval(const manipulator_time_varying_real x[4], const manipulator_time_varying_real yd[6], manipulator_time_varying_real F[1]) {
   const manipulator_time_varying_real* arg[manipulator_time_varying_cost_integrand_SZ_ARG];
   manipulator_time_varying_real* res[manipulator_time_varying_cost_integrand_SZ_RES];
   manipulator_time_varying_int iw[manipulator_time_varying_cost_integrand_SZ_IW > 0 ? manipulator_time_varying_cost_integrand_SZ_IW : 1];
@@ -712,27 +712,27 @@ int manipulator_time_varying_cost_integrand_eval(const manipulator_time_varying_
   return manipulator_time_varying_cost_integrand(arg, res, iw, w, 0);
 }
 
-int manipulator_time_varying_mes_step_eval(manipulator_time_varying_real k, manipulator_time_varying_real J, const manipulator_time_varying_real state[2], manipulator_time_varying_real state_next[2], manipulator_time_varying_real delta_hat[2]) {
+int manipulator_time_varying_mes_step_eval(const manipulator_time_varying_real k[1], const manipulator_time_varying_real J[1], const manipulator_time_varying_real state[2], manipulator_time_varying_real state_next[2], manipulator_time_varying_real delta_hat[2]) {
   const manipulator_time_varying_real* arg[manipulator_time_varying_mes_step_SZ_ARG];
   manipulator_time_varying_real* res[manipulator_time_varying_mes_step_SZ_RES];
   manipulator_time_varying_int iw[manipulator_time_varying_mes_step_SZ_IW > 0 ? manipulator_time_varying_mes_step_SZ_IW : 1];
   manipulator_time_varying_real w[manipulator_time_varying_mes_step_SZ_W > 0 ? manipulator_time_varying_mes_step_SZ_W : 1];
-  arg[0] = &k;
-  arg[1] = &J;
+  arg[0] = k;
+  arg[1] = J;
   arg[2] = state;
   res[0] = state_next;
   res[1] = delta_hat;
   return manipulator_time_varying_mes_step(arg, res, iw, w, 0);
 }
 
-int manipulator_time_varying_mes_rhs_eval(manipulator_time_varying_real t, const manipulator_time_varying_real state[2], manipulator_time_varying_real J, manipulator_time_varying_real dstate[2], manipulator_time_varying_real delta_hat[2]) {
+int manipulator_time_varying_mes_rhs_eval(const manipulator_time_varying_real t[1], const manipulator_time_varying_real state[2], const manipulator_time_varying_real J[1], manipulator_time_varying_real dstate[2], manipulator_time_varying_real delta_hat[2]) {
   const manipulator_time_varying_real* arg[manipulator_time_varying_mes_rhs_SZ_ARG];
   manipulator_time_varying_real* res[manipulator_time_varying_mes_rhs_SZ_RES];
   manipulator_time_varying_int iw[manipulator_time_varying_mes_rhs_SZ_IW > 0 ? manipulator_time_varying_mes_rhs_SZ_IW : 1];
   manipulator_time_varying_real w[manipulator_time_varying_mes_rhs_SZ_W > 0 ? manipulator_time_varying_mes_rhs_SZ_W : 1];
-  arg[0] = &t;
+  arg[0] = t;
   arg[1] = state;
-  arg[2] = &J;
+  arg[2] = J;
   res[0] = dstate;
   res[1] = delta_hat;
   return manipulator_time_varying_mes_rhs(arg, res, iw, w, 0);
