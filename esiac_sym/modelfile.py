@@ -4,22 +4,39 @@ A model file is a Python file defining a module-level ``system`` (an
 :class:`esiac_sym.System`) and, optionally, ``design`` (an
 :class:`esiac_sym.Design`). This loader sits above the model and design stages
 (it knows both types), so that neither of them knows about files.
+
+The file runs in-process, as its own module (``__name__`` is not
+``"__main__"``), with ``sys.argv == [path]``; whatever it raises, ``sys.exit``
+included, is a :class:`~esiac_sym.errors.ModelError` naming the file and line,
+and the process state it may disturb cheaply (argv, path, streams, working
+directory, warning filters, NumPy error state, root logger, SIGINT/SIGTERM
+handlers) is restored afterwards (see :func:`_contained`). What it does beyond
+that (``os._exit``, threads, ``atexit``, monkeypatching) cannot be contained:
+a model file runs with the user's rights (README, Trust).
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import io
+import logging
 import os
 import re
+import signal
 import sys
+import threading
+import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Optional, Tuple
 
 from .errors import EsiacError, ModelError
 from .model.system import System
 from .synthesis.pipeline import Design
 
 __all__ = ["ModelFile", "load_model_file", "load_model"]
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -31,8 +48,111 @@ class ModelFile:
     design: Any = None
 
 
-def _exec_model_file(path: str) -> dict:
-    """Run a model file and return its namespace; every failure is a ModelError."""
+class _HeldStderr(io.StringIO):
+    """``sys.stderr`` while a model file runs: what it writes is held, then replayed or summarized.
+
+    ``fileno()`` is the real stream's, so code that needs a descriptor (a
+    subprocess, faulthandler) still gets one; writes to it are not held.
+    """
+
+    def __init__(self, real) -> None:
+        super().__init__()
+        self._real = real
+
+    @property
+    def encoding(self) -> str:
+        return getattr(self._real, "encoding", None) or "utf-8"
+
+    def fileno(self) -> int:
+        return self._real.fileno()
+
+    def isatty(self) -> bool:
+        return False
+
+
+_SIGNALS = tuple(getattr(signal, s) for s in ("SIGINT", "SIGTERM") if hasattr(signal, s))
+
+
+@contextlib.contextmanager
+def _contained(path: str):
+    """Give the body (the model file's run) its own argv and stderr, and restore the process afterwards.
+
+    While the body runs: ``sys.argv == [path]`` (a model's own argparse sees no
+    option of esiac-design), the model's folder first on ``sys.path``, and
+    ``sys.stderr`` held (see :class:`_HeldStderr`). Afterwards, whatever the
+    outcome: ``sys.argv``, ``sys.path`` (the model's folder removed), the
+    standard streams, the working directory, the ``warnings`` filters, NumPy's
+    floating-point error state, the root logger and the SIGINT/SIGTERM handlers
+    are as before. Yields the held stderr.
+    """
+    import numpy as np
+
+    model_dir = os.path.dirname(os.path.abspath(path))
+    argv, streams = sys.argv, (sys.stdin, sys.stdout, sys.stderr)
+    np_err = np.geterr()
+    root = logging.getLogger()
+    log_state = (root.level, list(root.handlers), root.manager.disable)
+    cwd = _getcwd()
+    main_thread = threading.current_thread() is threading.main_thread()
+    handlers = {s: signal.getsignal(s) for s in _SIGNALS} if main_thread else {}
+    held = _HeldStderr(streams[2])
+    sys.argv = [path]
+    sys.path.insert(0, model_dir)
+    sys.stderr = held
+    try:
+        with warnings.catch_warnings():
+            yield held
+    finally:
+        sys.argv = argv
+        sys.stdin, sys.stdout, sys.stderr = streams
+        try:
+            sys.path.remove(model_dir)
+        except ValueError:
+            pass
+        np.seterr(**np_err)
+        root.setLevel(log_state[0])
+        root.handlers[:] = log_state[1]
+        logging.disable(log_state[2])
+        if cwd is not None and _getcwd() != cwd:
+            try:
+                os.chdir(cwd)
+            except OSError:
+                pass
+        for sig, handler in handlers.items():
+            if handler is not None and signal.getsignal(sig) is not handler:
+                signal.signal(sig, handler)
+
+
+def _getcwd() -> Optional[str]:
+    try:
+        return os.getcwd()
+    except OSError:  # the model removed it
+        return None
+
+
+def _log_held(path: str, text: str) -> None:
+    """What a model that failed wrote to stderr: shown with ``-v`` (the error itself stays one line)."""
+    if text:
+        _log.info("%s wrote to stderr before it failed:\n%s", path, text.rstrip())
+
+
+def _model_line(exc: BaseException, path: str) -> Optional[int]:
+    """The line of the model file in the deepest frame of ``exc``'s traceback that is in the file."""
+    tb, line = exc.__traceback__, None
+    while tb is not None:
+        if tb.tb_frame.f_code.co_filename == path:
+            line = tb.tb_lineno
+        tb = tb.tb_next
+    return line
+
+
+def _exec_model_file(path: str) -> Tuple[dict, str]:
+    """Run a model file; return its namespace and what it wrote to stderr. Every failure is a ModelError.
+
+    Any exception the file raises, ``SystemExit`` (``sys.exit``, ``exit()``, a
+    failed ``argparse``) and other ``BaseException`` included, becomes a
+    ModelError naming the file and line; only ``KeyboardInterrupt`` passes.
+    """
     if not os.path.exists(path):
         raise ModelError(f"{path}: model file does not exist")
     if os.path.isdir(path):
@@ -53,27 +173,29 @@ def _exec_model_file(path: str) -> dict:
     spec = importlib.util.spec_from_loader(mod_name, loader=None, origin=path)
     module = importlib.util.module_from_spec(spec)
     module.__file__ = os.path.abspath(path)
-    model_dir = os.path.dirname(os.path.abspath(path))
-    sys.path.insert(0, model_dir)
-    try:
-        exec(code, module.__dict__)  # noqa: S102 - a model file is Python by contract (README)
-    except Exception as exc:  # noqa: BLE001 - report any failure of user code as a model error
-        tb = exc.__traceback__
-        line = None
-        while tb is not None:
-            if tb.tb_frame.f_code.co_filename == path:
-                line = tb.tb_lineno
-            tb = tb.tb_next
-        where = f"{path}:{line}" if line else path
-        if isinstance(exc, EsiacError):
-            raise type(exc)(f"{where}: {exc}") from exc
-        raise ModelError(f"{where}: model file raised {type(exc).__name__}: {exc}") from exc
-    finally:
+    failure: Optional[BaseException] = None
+    with _contained(path) as held:
         try:
-            sys.path.remove(model_dir)
-        except ValueError:
-            pass
-    return module.__dict__
+            exec(code, module.__dict__)  # noqa: S102 - a model file is Python by contract (README)
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - any failure of user code, sys.exit included, is a model error
+            failure = exc
+    text = held.getvalue()
+    if failure is None:
+        return module.__dict__, text
+    _log_held(path, text)
+    line = _model_line(failure, path)
+    where = f"{path}:{line}" if line else path
+    if isinstance(failure, EsiacError):
+        raise type(failure)(f"{where}: {failure}") from failure
+    if isinstance(failure, SystemExit):
+        arg = "" if failure.code is None else repr(failure.code)
+        last = next((ln.strip() for ln in reversed(text.splitlines()) if ln.strip()), "")
+        said = f" (its last line on stderr: {last!r})" if last else ""
+        raise ModelError(f"{where}: model file called sys.exit({arg}){said}; a model file must run to its end "
+                         "and define 'system'") from None
+    raise ModelError(f"{where}: model file raised {type(failure).__name__}: {failure}") from failure
 
 
 def load_model_file(path: str) -> ModelFile:
@@ -92,16 +214,22 @@ def load_model_file(path: str) -> ModelFile:
         defines no ``system`` or one of the wrong type, or a wrong ``design``.
     """
     path = os.fspath(path)
-    ns = _exec_model_file(path)
-    if "system" not in ns:
-        raise ModelError(f"{path}: defines no module-level 'system' (an esiac_sym.System)")
-    system = ns["system"]
-    if not isinstance(system, System):
-        raise ModelError(f"{path}: 'system' must be an esiac_sym.System, got {type(system).__name__}")
-    design = ns.get("design")
-    if design is not None:
-        if not isinstance(design, Design):
-            raise ModelError(f"{path}: 'design' must be an esiac_sym.Design, got {type(design).__name__}")
+    ns, text = _exec_model_file(path)
+    try:
+        if "system" not in ns:
+            raise ModelError(f"{path}: defines no module-level 'system' (an esiac_sym.System)")
+        system = ns["system"]
+        if not isinstance(system, System):
+            raise ModelError(f"{path}: 'system' must be an esiac_sym.System, got {type(system).__name__}")
+        design = ns.get("design")
+        if design is not None:
+            if not isinstance(design, Design):
+                raise ModelError(f"{path}: 'design' must be an esiac_sym.Design, got {type(design).__name__}")
+    except ModelError:
+        _log_held(path, text)
+        raise
+    if text:
+        sys.stderr.write(text)  # the model's own messages, now that it ran to its end and defined what it must
     return ModelFile(path=path, system=system, design=design)
 
 

@@ -41,7 +41,7 @@ class MechanicalForm:
     def apply(self, w: ca.SX) -> ca.SX:
         """``M w - fM``: by the inverse dynamics when given (e.g. recursive Newton-Euler), else by product."""
         if self.inverse_dynamics is not None:
-            return self.inverse_dynamics(w)
+            return as_sx(self.inverse_dynamics(w), "form.inverse_dynamics(w)")
         return ca.mtimes(self.M, w) - self.fM
 
     def to_dict(self) -> dict:
@@ -107,22 +107,11 @@ class System:
     input_limits: Optional[Tuple[Tuple[float, ...], Tuple[float, ...]]] = None
 
     def __post_init__(self) -> None:
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 - frozen dataclass
+        def set_(k: str, v: Any) -> None:  # a frozen dataclass sets its checked fields so
+            object.__setattr__(self, k, v)
+
         check_c_identifier(self.name, "model name")
-        if isinstance(self.x, ca.MX):
-            raise ModelError("x is a casadi.MX symbol; esiac_sym needs SX (use ca.SX.sym)")
-        if not isinstance(self.x, ca.SX):
-            raise ModelError(f"x must be a casadi.SX symbol vector, got {type(self.x).__name__}")
-        x = self.x
-        if x.numel() == 0:
-            raise ModelError("x is empty; the state needs at least one element")
-        if x.size2() != 1:
-            if x.size1() == 1:
-                x = x.T
-            else:
-                raise ModelError(f"x must be a column vector, got {x.size1()}x{x.size2()}")
-        if not x.is_valid_input():
-            raise ModelError("x must consist of distinct pure symbols (as made by ca.SX.sym)")
+        x = self._check_state(self.x)
         set_("x", x)
         n = x.size1()
         f, g, h = (as_sx(getattr(self, k), k) for k in ("f", "g", "h"))
@@ -161,6 +150,37 @@ class System:
             set_("form", self._check_form(self.form, x, f, g, self.domain))
 
     @staticmethod
+    def _check_state(x: Any) -> ca.SX:
+        """The state as an n x 1 SX of distinct symbols; checked before CasADi sees it (which would warn)."""
+        if isinstance(x, ca.MX):
+            raise ModelError("x is a casadi.MX symbol; esiac_sym needs SX (use ca.SX.sym)")
+        if isinstance(x, (list, tuple)) or isinstance(x, np.ndarray) and x.dtype == object:
+            x = as_sx(x, "x")  # a list of symbols
+        if not isinstance(x, ca.SX):
+            raise ModelError(f"x must be a casadi.SX symbol vector, got {type(x).__name__}")
+        if x.numel() == 0:
+            raise ModelError("x is empty; the state needs at least one element")
+        if x.size2() != 1:
+            if x.size1() == 1:
+                x = x.T
+            else:
+                raise ModelError(f"x must be a column vector, got {x.size1()} x {x.size2()}")
+        seen = {}
+        for i in range(x.size1()):
+            e = x[i]
+            if e.nnz() == 0:
+                raise ModelError(f"x[{i}] is a structural zero, not a symbol; every state must be a ca.SX.sym")
+            if not e.is_symbolic():
+                raise ModelError(f"x[{i}] is {e}, not a symbol; every state must be a ca.SX.sym (not an expression)")
+            first = seen.setdefault(e.element_hash(), i)
+            if first != i:
+                raise ModelError(f"x[{i}] repeats the symbol {e.name()} of x[{first}]; every state must be its own "
+                                 "symbol (ca.SX.sym)")
+        if not x.is_valid_input():  # not reached by the checks above; kept as CasADi's own word
+            raise ModelError("x must consist of distinct pure symbols (as made by ca.SX.sym)")
+        return x
+
+    @staticmethod
     def _check_form(form: Any, x: ca.SX, f: ca.SX, g: ca.SX, domain) -> MechanicalForm:
         if not isinstance(form, MechanicalForm):
             raise ModelError(f"form must be an esiac_sym.MechanicalForm, got {type(form).__name__}")
@@ -189,8 +209,10 @@ class System:
                 tau = idyn(w)
             except Exception as exc:  # noqa: BLE001 - user code
                 raise ModelError(f"form.inverse_dynamics raised {type(exc).__name__}: {exc}") from None
-            if not isinstance(tau, ca.SX) or tau.shape != (p, 1):
-                raise ModelError(f"form.inverse_dynamics must return a {p} x 1 SX expression")
+            tau = as_sx(tau, "form.inverse_dynamics(w)")
+            if tau.shape != (p, 1):
+                raise ModelError(f"form.inverse_dynamics must return a {p} x 1 SX expression, got {tau.size1()} x "
+                                 f"{tau.size2()}")
             chk = ca.Function("idyn_check", [x, w], [tau - (ca.mtimes(parts["M"], w) - parts["fM"])])
             for _ in range(5):
                 v, wv = rng.uniform(domain[0], domain[1]), rng.standard_normal(p)
@@ -231,8 +253,7 @@ class System:
     def _check_limits(limits: Any, p: int) -> Tuple[Tuple[float, ...], Tuple[float, ...]]:
         try:
             lower, upper = limits
-            lo = np.asarray(lower, dtype=float).ravel()
-            up = np.asarray(upper, dtype=float).ravel()
+            lo, up = _reals(lower), _reals(upper)
         except (TypeError, ValueError):
             raise ModelError("input_limits must be a pair (lower, upper) of p numbers each (-inf/inf for none)") from None
         for what, arr in (("lower", lo), ("upper", up)):
@@ -253,10 +274,9 @@ class System:
         except (TypeError, ValueError):
             raise ModelError("domain must be a pair (lower, upper) of n floats each") from None
         try:
-            lo = np.asarray(lower, dtype=float).ravel()
-            up = np.asarray(upper, dtype=float).ravel()
+            lo, up = _reals(lower), _reals(upper)
         except (TypeError, ValueError):
-            raise ModelError("domain bounds must be numbers") from None
+            raise ModelError("domain bounds must be numbers (lower and upper, n each)") from None
         for what, arr in (("lower", lo), ("upper", up)):
             if arr.size != n:
                 raise ModelError(f"domain {what} bound has {arr.size} entries but the state has n = {n}")
@@ -304,6 +324,16 @@ class System:
             {"lower": [_json_float(v) for v in self.input_limits[0]],
              "upper": [_json_float(v) for v in self.input_limits[1]]},
         }
+
+
+def _reals(values: Any) -> np.ndarray:
+    """``values`` as a flat float array; TypeError/ValueError unless they are real numbers (None is not NaN)."""
+    if isinstance(values, (str, bytes)):
+        raise TypeError("a string is not a number")
+    arr = np.asarray(values)
+    if arr.dtype.kind not in "biuf":
+        raise TypeError(f"not real numbers: {arr.dtype}")
+    return arr.astype(float).ravel()
 
 
 def _json_float(v: float):

@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import DesignError
+from ..model.expressions import as_sx, check_numbers
 
 __all__ = ["QuadraticCost", "CustomCost", "CostSpec", "CostModel", "build_cost"]
 
@@ -28,6 +29,13 @@ class QuadraticCost:
 
     weights: Sequence[float] = ()
 
+    def __post_init__(self) -> None:
+        w = check_numbers(self.weights, "QuadraticCost weights (one per derivative order)", DesignError,
+                          allow_empty=True)
+        if any(v < 0 for v in w):
+            raise DesignError(f"QuadraticCost weights must be finite and non-negative, got {list(w)}")
+        object.__setattr__(self, "weights", w)
+
 
 @dataclass(frozen=True)
 class CustomCost:
@@ -35,6 +43,14 @@ class CustomCost:
 
     F: Callable[[ca.SX], ca.SX]
     description: str = "custom F(z)"
+
+    def __post_init__(self) -> None:
+        if not callable(self.F):
+            raise DesignError(f"CustomCost F must be a callable z -> scalar SX, got {type(self.F).__name__}")
+        if not isinstance(self.description, str) or not self.description.strip() \
+                or any(c in self.description for c in ("\n", "*/", "/*")):
+            raise DesignError("CustomCost description must be a non-empty one-line string (no comment delimiters), "
+                              f"got {self.description!r}")
 
 
 CostSpec = (QuadraticCost, CustomCost)
@@ -86,8 +102,9 @@ def build_cost(spec, relative_degree: Sequence[int], t_f: float) -> CostModel:
             F = spec.F(z)
         except Exception as exc:  # noqa: BLE001 - user code
             raise DesignError(f"cost F(z) raised {type(exc).__name__}: {exc}") from None
-        if not isinstance(F, ca.SX) or F.numel() != 1:
-            raise DesignError("cost F(z) must return a scalar casadi.SX expression of z")
+        F = as_sx(F, "cost F(z)", DesignError)
+        if F.numel() != 1:
+            raise DesignError(f"cost F(z) must return a scalar casadi.SX expression of z, got {F.size1()} x {F.size2()}")
         desc, weights = spec.description, ()
     else:
         raise DesignError(f"cost must be QuadraticCost or CustomCost, got {type(spec).__name__}")

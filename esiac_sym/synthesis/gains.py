@@ -21,13 +21,15 @@ Hurwitz check and the certificate are made on the rounded gains).
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
-from typing import Optional, Sequence, Tuple, Union
+from typing import Any, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
 from ..artifacts import round_sig
 from ..errors import DesignError
+from ..model.expressions import check_numbers
 
 __all__ = ["ExplicitGains", "PoleGains", "LQRGains", "Gains", "GainSpec", "GAIN_DIGITS", "design_gains", "chain_matrices",
            "hurwitz_roots"]
@@ -43,6 +45,11 @@ class ExplicitGains:
 
     K: Sequence[Sequence[float]]
 
+    def __post_init__(self) -> None:
+        rows = _rows(self.K, "ExplicitGains K", "gains", "[[1, 1]]")
+        object.__setattr__(self, "K", tuple(check_numbers(r, f"ExplicitGains K[{i}]", DesignError)
+                                            for i, r in enumerate(rows)))
+
 
 @dataclass(frozen=True)
 class PoleGains:
@@ -55,6 +62,12 @@ class PoleGains:
     poles: Sequence[Sequence[complex]]
     method: str = "acker"
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.method, str) or self.method not in ("acker", "place"):
+            raise DesignError(f"PoleGains method must be 'acker' or 'place', got {self.method!r}")
+        rows = _rows(self.poles, "PoleGains poles", "poles", "[[-1, -2]]")
+        object.__setattr__(self, "poles", tuple(_complex_row(r, f"PoleGains poles[{i}]") for i, r in enumerate(rows)))
+
 
 @dataclass(frozen=True)
 class LQRGains:
@@ -66,6 +79,65 @@ class LQRGains:
 
     Q: Optional[Sequence] = None
     R: Union[float, Sequence[float]] = 1.0
+
+    def __post_init__(self) -> None:
+        if self.Q is not None:
+            rows = _rows(self.Q, "LQRGains Q", "weights", "[[1, 1]] or [np.eye(2)]")
+            object.__setattr__(self, "Q", tuple(None if q is None else _weight(q, f"LQRGains Q[{i}]")
+                                                for i, q in enumerate(rows)))
+        if isinstance(self.R, (numbers.Real, np.number)) and not isinstance(self.R, (bool, np.bool_)):
+            if not np.isfinite(float(self.R)):
+                raise DesignError(f"LQRGains R must be a positive number, got {self.R!r}")
+            object.__setattr__(self, "R", float(self.R))
+        else:
+            object.__setattr__(self, "R", check_numbers(self.R, "LQRGains R (a number, or one per output)", DesignError))
+
+
+def _rows(value: Any, what: str, noun: str, example: str) -> list:
+    """``value`` as a non-empty list with one entry per output (each a list, array or None)."""
+    if value is None or isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple, np.ndarray)):
+        raise DesignError(f"{what} must be a list with one list of {noun} per output (e.g. {example}), "
+                          f"got {type(value).__name__}")
+    rows = list(value)
+    if not rows:
+        raise DesignError(f"{what} is empty; it needs one list of {noun} per output")
+    if all(isinstance(r, (numbers.Number, np.number)) for r in rows):
+        raise DesignError(f"{what} must be a list with one list of {noun} per output (e.g. {example}), "
+                          "got a flat list of numbers")
+    return rows
+
+
+def _complex_row(row: Any, what: str) -> Tuple[complex, ...]:
+    """Finite (complex) numbers: floats for the real ones, complex otherwise."""
+    if isinstance(row, (str, bytes)) or not isinstance(row, (list, tuple, np.ndarray)):
+        raise DesignError(f"{what} must be a list of poles, got {type(row).__name__}")
+    out = []
+    for v in np.asarray(row, dtype=object).ravel():
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (numbers.Number, np.number)) \
+                or not np.isfinite(complex(v)):
+            raise DesignError(f"{what} must hold finite numbers, got {v!r}")
+        c = complex(v)
+        out.append(c.real if c.imag == 0 else c)
+    if not out:
+        raise DesignError(f"{what} is empty")
+    return tuple(out)
+
+
+def _weight(q: Any, what: str) -> tuple:
+    """An LQR weight: r diagonal entries or an r x r matrix of finite numbers, as (nested) tuples.
+
+    Its size, symmetry and sign are checked per output by :func:`design_gains`.
+    """
+    if isinstance(q, (numbers.Number, np.number)) and not isinstance(q, (bool, np.bool_)):
+        q = [q]
+    vals = check_numbers(q, what, DesignError)
+    shape = np.shape(q)
+    if len(shape) > 2 or len(shape) == 2 and shape[0] != shape[1]:
+        raise DesignError(f"{what} must be r diagonal entries or an r x r matrix, got shape {shape}")
+    if len(shape) == 2:
+        n = shape[0]
+        return tuple(vals[i * n:(i + 1) * n] for i in range(n))
+    return vals
 
 
 GainSpec = Union[ExplicitGains, PoleGains, LQRGains]

@@ -8,31 +8,38 @@ field has a default so a file with only ``system`` still designs:
 * uncertainty: :class:`~esiac_sym.Case1` (an additive m-vector in the
   linearized model, the least structured case of the paper);
 * MES: :class:`~esiac_sym.DiscreteMESGen` with Table 3's amplitudes
-  (``alpha = kappa = 0.01``) and frequencies ``9.9, 9.8, 9.7, ...``;
+  (``alpha = kappa = 0.01``) and frequencies (:func:`default_mes`) that meet
+  every checked condition for any number of parameters (``9.9, 9.8`` for two
+  at ``t_f = 4``, as Table 3);
 * cost: weight 1 on every tracking-error derivative; ``t_f = 4`` (Tables 2, 3).
 
 Each default used is listed in ``DesignResult.defaults_used`` and the summary.
+Every field is checked when the ``Design`` is built (types; ``t_f``; an MES
+without uncertainty; ``t_f`` against the MES's own): a wrong one is a
+DesignError naming the field, e.g. ``Design.linearization must be an
+es.LinearizationOptions, got dict``.
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Any, Optional, Sequence, Tuple
+from typing import Any, Iterable, Mapping, Optional, Sequence, Tuple
 
 import casadi as ca
 import numpy as np
 
 from ..errors import DesignError
+from ..model.expressions import check_number
 from ..model.system import System
 from ..version import __version__
-from .cost import CostModel, build_cost
-from .gains import Gains, design_gains
+from .cost import CostModel, CustomCost, QuadraticCost, build_cost
+from .gains import ExplicitGains, Gains, LQRGains, PoleGains, design_gains
 from .lie import Linearization, LinearizationOptions, linearize
 from .lyapunov import Certificate, lyapunov_certificate
-from .mes import DiscreteMESGen, MESModel, build_mes
+from .mes import ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, MESModel, build_mes, default_frequencies
 from .reference import Reference, ReferenceModel, build_reference
-from .robust import Case1, Controller, Sign, build_controller
+from .robust import BoundaryLayer, Case1, Case3, Controller, Sign, StateDependent, build_controller
 
 __all__ = ["Design", "DesignResult", "design", "DEFAULT_T_F", "default_mes"]
 
@@ -44,9 +51,16 @@ _DEFAULT = "default"
 
 
 def default_mes(n_params: int, t_f: float = DEFAULT_T_F) -> DiscreteMESGen:
-    """Table 3's tuning extended to ``n_params``: ``alpha = kappa = 0.01``, ``omega = 9.9, 9.8, ...``."""
-    omega = [round(9.9 - 0.1 * i, 10) for i in range(n_params)]
-    return DiscreteMESGen(alpha=[0.01] * n_params, kappa=[0.01] * n_params, omega=omega, t_f=t_f)
+    """Table 3's tuning extended to ``n_params``: ``alpha = kappa = 0.01``, ``omega`` by :func:`default_frequencies`.
+
+    At ``t_f = 4`` the frequencies are Table 3's ``9.9, 9.8`` (and 9.7) for up
+    to three parameters, then evenly spaced from 9.9 to 9.7; for any number of
+    parameters and any ``t_f`` they meet the conditions :func:`build_mes`
+    checks, the aliasing of the sampled frequencies included (the proof is in
+    :func:`default_frequencies`).
+    """
+    return DiscreteMESGen(alpha=[0.01] * n_params, kappa=[0.01] * n_params, omega=default_frequencies(n_params, t_f),
+                          t_f=t_f)
 
 
 @dataclass(frozen=True)
@@ -86,7 +100,40 @@ class Design:
     linearization: Optional[LinearizationOptions] = None
 
     def __post_init__(self) -> None:
+        _of_type(self.reference, "reference", (Reference,), "an es.Reference (Reference.symbolic(t, yd) or "
+                 "Reference.runtime())")
+        _of_type(self.gains, "gains", (type(None), ExplicitGains, PoleGains, LQRGains),
+                 "es.ExplicitGains, es.PoleGains, es.LQRGains or None (LQR)")
+        if not _is_default(self.uncertainty):
+            _of_type(self.uncertainty, "uncertainty", (type(None), StateDependent, Case1, Case3),
+                     "es.StateDependent, es.Case1, es.Case2, es.Case3 or None (nominal)")
+        _of_type(self.switching, "switching", (Sign, BoundaryLayer), "es.Sign() or es.BoundaryLayer(eps)")
+        if not _is_default(self.mes):
+            _of_type(self.mes, "mes", (type(None), DiscreteMES, DiscreteMESGen, ContinuousMES, ContinuousMESGen),
+                     "es.DiscreteMES, es.DiscreteMESGen, es.ContinuousMES, es.ContinuousMESGen or None")
+        _of_type(self.cost, "cost", (type(None), QuadraticCost, CustomCost), "es.QuadraticCost, es.CustomCost or None")
+        if self.t_f is not None:
+            check_number(self.t_f, "Design.t_f (cycle time)", DesignError, above=0)
+        _of_type(self.linearization, "linearization", (type(None), LinearizationOptions), "an es.LinearizationOptions")
+        if not isinstance(self.allow_internal_dynamics, bool):
+            raise DesignError(f"Design.allow_internal_dynamics must be True or False, got {self.allow_internal_dynamics!r}")
+        if isinstance(self.scenarios, (str, bytes, Mapping)) or not isinstance(self.scenarios, Iterable):
+            raise DesignError(f"Design.scenarios must be a list of es.Scenario, got {type(self.scenarios).__name__}")
         object.__setattr__(self, "scenarios", tuple(self.scenarios))
+        if self.uncertainty is None and self.mes is not None and not _is_default(self.mes):
+            raise DesignError("Design.mes given but Design.uncertainty is None: there is nothing to estimate")
+        mes_t_f = None if self.mes is None or _is_default(self.mes) else self.mes.t_f
+        if self.t_f is not None and mes_t_f is not None and abs(float(mes_t_f) - float(self.t_f)) > 1e-12:
+            raise DesignError(f"Design.t_f = {self.t_f:g} differs from the MES cycle time t_f = {mes_t_f:g}")
+
+
+def _is_default(value: Any) -> bool:
+    return isinstance(value, str) and value == _DEFAULT
+
+
+def _of_type(value: Any, name: str, types: tuple, expected: str) -> None:
+    if not isinstance(value, types):
+        raise DesignError(f"Design.{name} must be {expected}, got {type(value).__name__}")
 
 
 @dataclass(frozen=True)
@@ -172,17 +219,16 @@ def design(system: System, spec: Optional[Design] = None) -> DesignResult:
         uncertainty = Case1()
         defaults.append("uncertainty: Case 1 (additive m-vector Delta(t), eq. case1)")
     controller = build_controller(lin, gains, cert, ref, uncertainty, spec.switching)
-    mes_spec = spec.mes
-    if isinstance(mes_spec, str) and mes_spec == _DEFAULT:
-        mes_spec = None
-        if controller.n_params:
-            mes_spec = default_mes(controller.n_params, spec.t_f or DEFAULT_T_F)
-            defaults.append("mes: discrete eq. esa_gen with Table 3 amplitudes, omega = 9.9, 9.8, ...")
     mes = None
-    if mes_spec is not None:
+    if _is_default(spec.mes):
+        if controller.n_params:
+            mes = _default_mes(controller.n_params, spec.t_f or DEFAULT_T_F)
+            shown = ", ".join(f"{w:g}" for w in mes.param("omega")[:3]) + (", ..." if mes.n_params > 3 else "")
+            defaults.append(f"mes: discrete eq. esa_gen with Table 3 amplitudes, omega = {shown}")
+    elif spec.mes is not None:
         if controller.n_params == 0:
             raise DesignError("mes given but the design has no uncertainty to estimate (uncertainty=None)")
-        mes = build_mes(mes_spec, controller.n_params)
+        mes = build_mes(spec.mes, controller.n_params)
     t_f = _cycle_time(spec.t_f, mes)
     if spec.t_f is None and (mes is None or mes.t_f is None):
         defaults.append(f"t_f: {DEFAULT_T_F:g} s (Tables 2 and 3)")
@@ -208,6 +254,16 @@ def design(system: System, spec: Optional[Design] = None) -> DesignResult:
     )
 
 
+def _default_mes(n_params: int, t_f: float) -> MESModel:
+    """The default MES built, or a DesignError saying the frequencies are defaults and what to set instead."""
+    try:
+        return build_mes(default_mes(n_params, t_f), n_params)
+    except DesignError as exc:
+        raise DesignError(f"mes: the default MES (Design.mes not given) for {n_params} parameters at t_f = {t_f:g} "
+                          f"fails a check: {exc}; set Design.mes (e.g. es.DiscreteMESGen(alpha=..., kappa=..., "
+                          "omega=..., t_f=...)) or Design.t_f") from None
+
+
 def _cycle_time(t_f_spec, mes: Optional[MESModel]) -> float:
     if t_f_spec is not None:
         if isinstance(t_f_spec, bool) or not isinstance(t_f_spec, (int, float)) or not np.isfinite(t_f_spec) \
@@ -219,4 +275,3 @@ def _cycle_time(t_f_spec, mes: Optional[MESModel]) -> float:
     if mes is not None and mes.t_f is not None:
         return mes.t_f
     return DEFAULT_T_F
-

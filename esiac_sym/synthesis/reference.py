@@ -14,7 +14,7 @@ from typing import Optional, Sequence, Tuple
 import casadi as ca
 
 from ..errors import DesignError
-from ..model.expressions import non_finite_constants
+from ..model.expressions import as_sx, non_finite_constants
 
 __all__ = ["Reference", "ReferenceModel", "build_reference", "reference_layout"]
 
@@ -24,11 +24,36 @@ class Reference:
     """The desired output trajectory.
 
     Use :meth:`symbolic` for a closed-form ``y_d(t)`` or :meth:`runtime` when
-    the stacked ``yd`` vector is supplied at run time.
+    the stacked ``yd`` vector is supplied at run time. ``t`` and ``yd`` are
+    checked when the reference is built (``yd`` may be SX, numbers or a list);
+    its size against the outputs when the design runs.
     """
 
     t: Optional[ca.SX] = None
     yd: Optional[ca.SX] = None
+
+    def __post_init__(self) -> None:
+        """Everything that needs no relative degree: ``t`` a scalar symbol, ``yd`` SX of ``t`` only, finite."""
+        t, yd = self.t, self.yd
+        if yd is None:
+            if t is not None:
+                raise DesignError("reference: t given without yd")
+            return
+        if isinstance(t, ca.MX) or isinstance(yd, ca.MX):
+            raise DesignError("reference: t and yd must be casadi.SX, not MX")
+        if not isinstance(t, ca.SX) or t.numel() != 1 or not t.is_valid_input():
+            raise DesignError("reference: t must be a scalar symbol made by ca.SX.sym")
+        yd = as_sx(yd, "reference: yd", DesignError)
+        if yd.numel() == 0:
+            raise DesignError("reference: yd is empty")
+        fn = ca.Function("yd_check", [t], [yd], {"allow_free": True})
+        if fn.has_free():
+            names = sorted({s.name() for s in fn.free_sx()})
+            twin = f" ({t.name()} is another symbol of that name: build yd from the t given)" if t.name() in names else ""
+            raise DesignError(f"reference: yd uses symbol(s) {', '.join(names)} other than t{twin}")
+        if non_finite_constants(fn):
+            raise DesignError("reference: yd contains a non-finite constant")
+        object.__setattr__(self, "yd", yd)
 
     @staticmethod
     def symbolic(t: ca.SX, yd) -> "Reference":
@@ -70,35 +95,20 @@ def build_reference(ref: Optional[Reference], relative_degree: Sequence[int],
     Raises
     ------
     DesignError
-        If ``t`` is not a scalar SX symbol, ``yd`` has the wrong size or depends
-        on symbols other than ``t``.
+        If ``yd`` has the wrong size (the rest is checked when the
+        :class:`Reference` is built: ``t`` a scalar SX symbol, ``yd`` of ``t`` only).
     """
     layout = reference_layout(relative_degree, output_names)
+    if ref is not None and not isinstance(ref, Reference):
+        raise DesignError(f"reference must be an es.Reference, got {type(ref).__name__}")
     if ref is None or ref.yd is None:
-        if ref is not None and ref.t is not None:
-            raise DesignError("reference: t given without yd")
         return ReferenceModel(kind="runtime", layout=layout)
-    t, yd = ref.t, ref.yd
-    if isinstance(t, ca.MX) or isinstance(yd, ca.MX):
-        raise DesignError("reference: t and yd must be casadi.SX, not MX")
-    if not isinstance(t, ca.SX) or t.numel() != 1 or not t.is_valid_input():
-        raise DesignError("reference: t must be a scalar symbol made by ca.SX.sym")
-    if not isinstance(yd, ca.SX):
-        try:
-            yd = ca.SX(ca.DM(yd))
-        except (TypeError, NotImplementedError, RuntimeError):
-            raise DesignError(f"reference: yd must be an SX expression of t, got {type(yd).__name__}") from None
+    t, yd = ref.t, ref.yd  # checked when the Reference was built
     m = len(relative_degree)
     if yd.shape == (1, m) and m > 1:
         yd = yd.T
     if yd.shape != (m, 1):
         raise DesignError(f"reference: yd must be m x 1 = {m} x 1, got {yd.size1()} x {yd.size2()}")
-    fn = ca.Function("yd_check", [t], [yd], {"allow_free": True})
-    if fn.has_free():
-        names = sorted({s.name() for s in fn.free_sx()})
-        raise DesignError(f"reference: yd uses symbol(s) {', '.join(names)} other than t")
-    if non_finite_constants(fn):
-        raise DesignError("reference: yd contains a non-finite constant")
     entries = []
     for i, r in enumerate(relative_degree):
         e = yd[i]

@@ -40,10 +40,9 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional, Tuple, Union
 
 import casadi as ca
-import numpy as np
 
 from ..errors import DesignError, ModelError
-from ..model.expressions import check_expression
+from ..model.expressions import as_sx, check_count, check_expression, check_number
 from .gains import Gains
 from .lie import Linearization
 from .lyapunov import Certificate
@@ -89,10 +88,9 @@ class BoundaryLayer:
     kind: str = "tanh"
 
     def __post_init__(self) -> None:
-        if self.kind not in ("tanh", "sat"):
-            raise DesignError(f"boundary layer kind must be 'tanh' or 'sat', got {self.kind!r}")
-        if not (isinstance(self.eps, (int, float)) and np.isfinite(self.eps) and self.eps > 0):
-            raise DesignError(f"boundary layer eps must be a positive number, got {self.eps!r}")
+        if not isinstance(self.kind, str) or self.kind not in ("tanh", "sat"):
+            raise DesignError(f"BoundaryLayer kind must be 'tanh' or 'sat', got {self.kind!r}")
+        object.__setattr__(self, "eps", check_number(self.eps, "BoundaryLayer eps", DesignError, above=0))
 
     @property
     def kappa_eps(self) -> float:
@@ -144,6 +142,35 @@ def _n_params(structure, m: int, n_params: Optional[int], case: str) -> int:
     raise DesignError(f"{case}: structure must be one of {', '.join(_STRUCTURES)} or a callable, got {structure!r}")
 
 
+def _check_structure(spec) -> None:
+    """``structure`` and ``n_params`` of a StateDependent/Case2/Case3 spec (what needs no m)."""
+    structure, n_params = spec.structure, spec.n_params
+    if isinstance(structure, str):
+        if structure not in _STRUCTURES:
+            raise DesignError(f"{spec.case}: structure must be one of {', '.join(_STRUCTURES)} or a callable, "
+                              f"got {structure!r}")
+        if n_params is not None:
+            raise DesignError(f"{spec.case}: n_params is for a custom (callable) structure; structure {structure!r} "
+                              "fixes the number of parameters itself")
+    elif callable(structure):
+        if n_params is None:
+            raise DesignError(f"{spec.case}: a custom structure needs n_params, a positive int")
+        check_count(n_params, f"{spec.case}: n_params", DesignError)
+    else:
+        raise DesignError(f"{spec.case}: structure must be one of {', '.join(_STRUCTURES)} or a callable, "
+                          f"got {structure!r}")
+
+
+def _spec_expr(value, what: str) -> ca.SX:
+    """An expression field of an uncertainty spec (``L``, ``Q``) as SX; its symbols are checked against x later."""
+    if value is None:
+        raise DesignError(f"{what} is missing: it must be an SX expression of the state x")
+    expr = as_sx(value, what, DesignError)
+    if expr.numel() == 0:
+        raise DesignError(f"{what} is empty")
+    return expr
+
+
 def fro(M: ca.SX) -> ca.SX:
     """Frobenius (Euclidean for vectors) norm."""
     return ca.sqrt(ca.sumsqr(M))
@@ -166,6 +193,10 @@ class StateDependent:
 
     case = "state_dependent"
     equation = "Sec. 3, eq. case2"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "L", _spec_expr(self.L, f"{self.case} L"))
+        _check_structure(self)
 
 
 @dataclass(frozen=True)
@@ -200,6 +231,11 @@ class Case3:
 
     case = "case3"
     equation = "Sec. 4, eq. case3"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "Q", _spec_expr(self.Q, "Case 3 Q"))
+        object.__setattr__(self, "C1", check_number(self.C1, "Case 3 C1 (bound on |eta|)", DesignError, above=0))
+        _check_structure(self)
 
 
 Uncertainty = Union[StateDependent, Case1, Case2, Case3]
@@ -254,14 +290,7 @@ def _right_solve(A: ca.SX, v: ca.SX) -> ca.SX:
 
 
 def _check_state_expr(expr, x: ca.SX, what: str) -> ca.SX:
-    if isinstance(expr, ca.MX):
-        raise DesignError(f"{what} is a casadi.MX expression; it must be SX in the state x")
-    try:
-        expr = expr if isinstance(expr, ca.SX) else ca.SX(ca.DM(expr))
-    except (TypeError, NotImplementedError, RuntimeError):
-        raise DesignError(f"{what} must be an SX expression of x, got {type(expr).__name__}") from None
-    if expr.numel() == 0:
-        raise DesignError(f"{what} is empty")
+    expr = _spec_expr(expr, what)
     try:
         check_expression(expr, x, what)
     except ModelError as exc:
@@ -310,22 +339,35 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
         case, equation, structure, n_params = "nominal", "eq. norm", "none", 0
         theta = ca.SX.sym("delta_hat", 0)
         rho = ca.SX.zeros(m, 1)
-        D_of = lambda th: ca.SX.zeros(m, 1)  # noqa: E731
+
+        def D_of(th):
+            return ca.SX.zeros(m, 1)
+
+        def bound(th, tt):  # Delta b = 0 assumed
+            return -ca.sumsqr(z)
+
         bound_text = "-|z|^2 (nominal: Delta b = 0)"
-        bound = lambda th, tt: -ca.sumsqr(z)  # noqa: E731 - Delta b = 0 assumed
     elif isinstance(uncertainty, Case1):
         case, equation, structure, n_params = uncertainty.case, uncertainty.equation, "vector", m
         theta = ca.SX.sym("delta_hat", n_params)
-        D_of = lambda th: th  # noqa: E731
+
+        def D_of(th):
+            return th
+
+        def bound(th, tt):
+            return -ca.sumsqr(z) + 0.5 * ca.sumsqr(tt - th)
+
         rho = w + theta
         bound_text = "-|z|^2 + |e_Delta|^2 / 2"
-        bound = lambda th, tt: -ca.sumsqr(z) + 0.5 * ca.sumsqr(tt - th)  # noqa: E731
     elif isinstance(uncertainty, (StateDependent, Case3)):
         case, equation = uncertainty.case, uncertainty.equation
         structure = uncertainty.structure
         n_params = _n_params(structure, m, uncertainty.n_params, case)
         theta = ca.SX.sym("delta_hat", n_params)
-        D_of = lambda th: structure_matrix(structure, th, m)  # noqa: E731
+
+        def D_of(th):
+            return structure_matrix(structure, th, m)
+
         Dh = D_of(theta)
         kap = switching.kappa_eps
         phi = switching.apply(w)
@@ -333,23 +375,23 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
             Q = _check_state_expr(uncertainty.Q, x, "Case 3 Q")
             if Q.shape != (m, 1):
                 raise DesignError(f"Case 3 Q must be m x 1 = {m} x 1, got {Q.size1()} x {Q.size2()}")
-            C1 = uncertainty.C1
-            if not (isinstance(C1, (int, float)) and np.isfinite(C1) and C1 > 0):
-                raise DesignError(f"Case 3 C1 (bound on |eta|) must be a positive number, got {C1!r}")
-            C1 = float(C1)
+            C1 = check_number(uncertainty.C1, "Case 3 C1 (bound on |eta|)", DesignError, above=0)
             nQ2 = ca.sumsqr(Q)
             rho = w * nQ2 + ca.mtimes(Dh, Q) + fro(Dh) * C1 * phi + w * C1 ** 2
             bound_text = "-|z|^2 + |e_Delta|_F^2" + (" + 2 |D^|_F C1 m kappa eps" if kap else "")
-            bound = lambda th, tt: (-ca.sumsqr(z) + ca.sumsqr(D_of(tt) - D_of(th))  # noqa: E731
-                                    + 2 * fro(D_of(th)) * C1 * m * kap)
+
+            def bound(th, tt):
+                return -ca.sumsqr(z) + ca.sumsqr(D_of(tt) - D_of(th)) + 2 * fro(D_of(th)) * C1 * m * kap
+
             extra = (("C1", C1),)
         else:
             L = _check_state_expr(uncertainty.L, x, f"{case} L")
             nL = fro(L)
             rho = w * ca.sumsqr(L) + fro(Dh) * nL * phi
             bound_text = "-|z|^2 + |e_Delta|_F^2 / 2" + (" + 2 |D^|_F |L| m kappa eps" if kap else "")
-            bound = lambda th, tt: (-ca.sumsqr(z) + 0.5 * ca.sumsqr(D_of(tt) - D_of(th))  # noqa: E731
-                                    + 2 * fro(D_of(th)) * nL * m * kap)
+
+            def bound(th, tt):
+                return -ca.sumsqr(z) + 0.5 * ca.sumsqr(D_of(tt) - D_of(th)) + 2 * fro(D_of(th)) * nL * m * kap
     else:
         raise DesignError(
             f"uncertainty must be StateDependent, Case1, Case2 or Case3, got {type(uncertainty).__name__}"
@@ -370,7 +412,10 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
     delta = delta_b - rho  # eq. delta, with A u_r = -A A^{-1} rho = -rho (A A^+ = I when p > m)
     vdot = -ca.sumsqr(z) + 2 * ca.dot(w, delta)  # eq. general
     args, names = [x, yd, theta], ["x", "yd", "delta_hat"]
-    mk = lambda nm, ins, inames, out, oname: ca.Function(nm, ins, [out], inames, [oname])  # noqa: E731
+
+    def mk(nm, ins, inames, out, oname):
+        return ca.Function(nm, ins, [out], inames, [oname])
+
     return Controller(
         case=case,
         equation=equation,

@@ -43,9 +43,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
+import casadi as ca
 import numpy as np
 
 from ..errors import DesignError
+from ..model.expressions import check_count, check_number
 
 __all__ = [
     "Scenario", "IntegratorSpec", "METHODS",
@@ -116,11 +118,21 @@ class IntegratorSpec:
             _positive(self.step, "integrator step")
         if not isinstance(self.samples, int) or isinstance(self.samples, bool) or self.samples < 2:
             raise DesignError(f"integrator samples must be an int >= 2 (endpoints included), got {self.samples!r}")
-        if not isinstance(self.max_num_steps, int) or self.max_num_steps < 1:
+        if not isinstance(self.max_num_steps, int) or isinstance(self.max_num_steps, bool) or self.max_num_steps < 1:
             raise DesignError(f"integrator max_num_steps must be a positive int, got {self.max_num_steps!r}")
+        if self.jit is not None and not isinstance(self.jit, bool):
+            raise DesignError(f"integrator jit must be True, False or None (default: when a compiler is found), "
+                              f"got {self.jit!r}")
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
+
+
+def _numbers(crit, **fields) -> None:
+    """Check (and store as float) the numeric fields of a criterion: ``name={"above": 0}`` or ``{"at_least": 1}``."""
+    cls = type(crit).__name__
+    for name, bound in fields.items():
+        object.__setattr__(crit, name, check_number(getattr(crit, name), f"{cls} {name}", DesignError, **bound))
 
 
 def _positive(v, what: str) -> float:
@@ -174,6 +186,9 @@ class ISSMargin(Criterion):
     atol: float = 1e-9
     rtol: float = 1e-9
 
+    def __post_init__(self) -> None:
+        _numbers(self, atol={"at_least": 0}, rtol={"at_least": 0})
+
     def evaluate(self, metrics) -> CheckResult:
         expected = f">= -({self.atol:g} + {self.rtol:g} scale) at every sample"
         margin, scale = metrics.iss_margin, metrics.iss_scale
@@ -195,6 +210,10 @@ class InitialCost(Criterion):
     value: float
     rtol: float = 0.25
 
+    def __post_init__(self) -> None:
+        # J >= 0, and a relative tolerance around 0 would ask for J_0 == 0 exactly: use CostBelow for that
+        _numbers(self, value={"above": 0}, rtol={"above": 0})
+
     def evaluate(self, metrics) -> CheckResult:
         if _nz(metrics) == 0:
             return CheckResult("initial cost", False, "no iteration completed", f"J_0 ~ {self.value:g}")
@@ -209,6 +228,11 @@ class CostBelow(Criterion):
 
     value: float
     within: Optional[int] = None
+
+    def __post_init__(self) -> None:
+        _numbers(self, value={"above": 0})  # J >= 0: J < value <= 0 could never pass
+        if self.within is not None:
+            object.__setattr__(self, "within", check_count(self.within, "CostBelow within (iterations)", DesignError))
 
     def evaluate(self, metrics) -> CheckResult:
         J = np.asarray(metrics.J, dtype=float)
@@ -262,6 +286,9 @@ class CostBounded(Criterion):
 
     factor: float = 2.0
 
+    def __post_init__(self) -> None:
+        _numbers(self, factor={"at_least": 1})  # J_0 is one of the J_k: a factor below 1 can never pass
+
     def evaluate(self, metrics) -> CheckResult:
         J = np.asarray(metrics.J, dtype=float)
         if J.size == 0:
@@ -280,6 +307,10 @@ class EstimateError(Criterion):
     value: float
     window: int = 1
 
+    def __post_init__(self) -> None:
+        _numbers(self, value={"above": 0})
+        object.__setattr__(self, "window", check_count(self.window, "EstimateError window (iterations)", DesignError))
+
     def evaluate(self, metrics) -> CheckResult:
         e = np.asarray(metrics.estimate_error, dtype=float)
         if e.size == 0:
@@ -296,6 +327,9 @@ class TrackingErrorBelow(Criterion):
     """Largest output tracking error ``max_t |y - y_d|_inf`` of the last iteration ``<= value``."""
 
     value: float
+
+    def __post_init__(self) -> None:
+        _numbers(self, value={"above": 0})
 
     def evaluate(self, metrics) -> CheckResult:
         e = np.asarray(metrics.max_output_error, dtype=float)
@@ -318,6 +352,16 @@ class Claim:
     check: Criterion
     source: str = ""
     note: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.text, str) or not self.text.strip():
+            raise DesignError(f"Claim text must be a non-empty string (the paper's statement), got {self.text!r}")
+        if not isinstance(self.check, Criterion):
+            raise DesignError(f"Claim check must be an es criterion (CostBelow, EstimateError, ...), got "
+                              f"{type(self.check).__name__}")
+        for name in ("source", "note"):
+            if not isinstance(getattr(self, name), str):
+                raise DesignError(f"Claim {name} must be a string, got {type(getattr(self, name)).__name__}")
 
     def to_dict(self) -> dict:
         return {"text": self.text, "source": self.source, "note": self.note, "check": self.check.to_dict()}
@@ -406,25 +450,15 @@ class Scenario:
             if self.x0 != "reference":
                 raise DesignError(f"{where}: x0 must be 'reference' or a vector, got {self.x0!r}")
         else:
-            try:
-                arr = np.asarray(self.x0, dtype=float).ravel()
-            except (TypeError, ValueError):
-                raise DesignError(f"{where}: x0 must be numbers, got {self.x0!r}") from None
-            if not np.all(np.isfinite(arr)):
-                raise DesignError(f"{where}: x0 must be finite, got {list(arr)}")
-            object.__setattr__(self, "x0", tuple(float(v) for v in arr))
+            object.__setattr__(self, "x0", _constant(self.x0, f"{where}: x0", "'reference' or a vector"))
         for nm in ("delta_b", "delta_f", "eta"):
             v = getattr(self, nm)
             if v is not None and not callable(v):
                 raise DesignError(f"{where}: {nm} must be a callable, got {type(v).__name__}")
         if self.delta is not None and not callable(self.delta):
-            try:
-                arr = np.asarray(self.delta, dtype=float).ravel()
-            except (TypeError, ValueError):
-                raise DesignError(f"{where}: delta must be numbers or a callable t -> SX, got {self.delta!r}") from None
-            if not np.all(np.isfinite(arr)):
-                raise DesignError(f"{where}: delta must be finite, got {list(arr)}")
-            object.__setattr__(self, "delta", tuple(float(v) for v in arr))
+            object.__setattr__(self, "delta", _constant(self.delta, f"{where}: delta", "numbers or a callable t -> SX"))
+        if not isinstance(self.description, str):
+            raise DesignError(f"{where}: description must be a string, got {type(self.description).__name__}")
         if self.sil is not None and not isinstance(self.sil, bool):
             raise DesignError(f"{where}: sil must be True, False or None (default: the first scenario), got {self.sil!r}")
         if isinstance(self.criteria, Criterion):
@@ -467,6 +501,35 @@ class Scenario:
             "variant": None if self.variant is None else {k: repr(v) for k, v in sorted(self.variant.items())},
             "sil": self.sil,
         }
+
+
+def _constant(value: Any, what: str, expected: str) -> tuple:
+    """A constant vector (numbers, an array, a DM or an SX without symbols) as floats; else a DesignError.
+
+    An SX with symbols is refused by name, not turned into NaN by NumPy.
+    """
+    if isinstance(value, ca.MX):
+        raise DesignError(f"{what} must be {expected}, got a casadi.MX expression")
+    if isinstance(value, ca.SX):
+        names = [str(v) for v in ca.symvar(value)]
+        if names:
+            raise DesignError(f"{what} uses {', '.join(names)}, but may depend on nothing (it is a constant; "
+                              "Delta(t) is a callable t -> SX, a state-dependent uncertainty delta_b(x, t))")
+        value = ca.evalf(value)
+    if isinstance(value, ca.DM):
+        value = np.array(value)
+    if isinstance(value, (str, bytes)) or value is None:
+        raise DesignError(f"{what} must be {expected}, got {value!r}")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        raise DesignError(f"{what} must be {expected}, got {value!r}") from None
+    if arr.dtype.kind not in "iuf":  # None, strings, booleans, SX entries: not NaN, an error
+        raise DesignError(f"{what} must be {expected}, got {value!r}")
+    arr = arr.astype(float).ravel()
+    if not np.all(np.isfinite(arr)):
+        raise DesignError(f"{what} must be finite, got {[float(v) for v in arr]}")
+    return tuple(float(v) for v in arr)
 
 
 def _describe(v) -> Any:
