@@ -1,8 +1,10 @@
 """Writing output folders atomically, and the numbers in them reproducibly.
 
-Folders: built in a temporary sibling, then swapped in. A failure (or SIGINT)
-at any point leaves the previous folder as it was; the swap itself is two
-``os.rename`` calls on one file system.
+Folders (:func:`write_folder`): built in a temporary sibling, then swapped in.
+A failure (or SIGINT) at any point leaves the previous folder as it was; the
+swap itself is two ``os.rename`` calls on one file system. The folder's marker
+(``design.json``, ``report.json``) lists the files written, and a folder that
+holds anything else is never replaced: the tool deletes only files it wrote.
 
 Numbers: a diagnostic that is the result of floating-point computation (a
 singular value from LAPACK, an eigenvalue, a cost integrated over a cycle)
@@ -18,18 +20,22 @@ a real change.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import re
 import shutil
+import signal
+import sys
 import tempfile
-from typing import Callable, Dict, Mapping, Optional, Tuple, Union
+import threading
+from typing import Callable, Dict, Iterable, Mapping, Optional, Sequence, Set, Tuple, Union
 
 from .errors import CodegenError
 
-__all__ = ["write_folder", "dumps_json", "MARKER", "DIAGNOSTIC_DIGITS", "ROUNDOFF_FLOOR", "EXACT_DIGITS", "round_sig",
-           "roundoff", "compare_numbers", "compare_texts", "compare_files", "read_folder"]
+__all__ = ["write_folder", "check_folder", "dumps_json", "MARKER", "DIAGNOSTIC_DIGITS", "ROUNDOFF_FLOOR",
+           "EXACT_DIGITS", "round_sig", "roundoff", "compare_numbers", "compare_texts", "compare_files", "read_folder"]
 
 #: Significant digits of every floating-point diagnostic written to a file.
 DIAGNOSTIC_DIGITS = 6
@@ -218,77 +224,272 @@ def dumps_json(obj) -> str:
     return json.dumps(obj, indent=2, sort_keys=True, allow_nan=True) + "\n"
 
 
-#: The file that marks a folder as esiac_sym output (and names its model).
+#: The file that marks a folder as esiac_sym output: the JSON record that names its model (``"model"``),
+#: lists every file written into the folder (``"files"``, sorted relative names, itself included) and,
+#: optionally, what the folder's own generated build writes into it (``"build_products"``).
+#: ``generated/<name>/`` has the design record; a report folder passes ``marker="report.json"``.
 MARKER = "design.json"
 
+#: Why an entry of an existing folder is not the tool's, per state of the folder's marker.
+_WHY = {"listed": "not listed in its {marker}", "legacy": "not a file esiac_sym writes there",
+        "none": "the folder has no {marker}", "invalid": "its {marker} is not an esiac_sym record"}
 
-def _owner(target: str):
-    """The model whose output ``target`` holds, "" for an empty folder, None for a foreign one."""
-    entries = [e for e in os.listdir(target) if not e.startswith(".")]
-    if not entries:
-        return ""
+
+def _owner(folder: str, marker: str) -> Tuple[str, Optional[dict]]:
+    """The state of ``folder``'s marker and its record: ``("listed"|"legacy"|"none"|"invalid", record)``."""
+    path = os.path.join(folder, marker)
+    if not os.path.lexists(path):
+        return "none", None
     try:
-        with open(os.path.join(target, MARKER), encoding="utf-8") as fh:
-            return str(json.load(fh).get("model", ""))
-    except (OSError, ValueError, AttributeError):
+        if os.path.islink(path):
+            raise ValueError("a symbolic link")
+        with open(path, encoding="utf-8") as fh:
+            record = json.load(fh)
+    except (OSError, ValueError):
+        return "invalid", None
+    if not isinstance(record, dict) or not isinstance(record.get("model", ""), str):
+        return "invalid", None
+    files = record.get("files")
+    if files is None:
+        return "legacy", record
+    for names in (files, record.get("build_products", [])):
+        if not isinstance(names, list) or not all(isinstance(f, str) for f in names):
+            return "invalid", None
+    return "listed", record
+
+
+def _first_foreign(folder: str, owned: Set[str]) -> Optional[str]:
+    """The first entry under ``folder`` (sorted, hidden ones included) that is not an ``owned`` regular file.
+
+    A symbolic link, a special file, or a folder that holds no owned file is foreign
+    as a whole (named with a trailing ``/`` for a folder).
+    """
+    needed = {"/".join(f.split("/")[:i]) for f in owned for i in range(1, f.count("/") + 1)}
+
+    def walk(rel_dir: str) -> Optional[str]:
+        with os.scandir(os.path.join(folder, rel_dir) if rel_dir else folder) as it:
+            entries = sorted(it, key=lambda e: e.name)
+        for e in entries:
+            rel = f"{rel_dir}/{e.name}" if rel_dir else e.name
+            if e.is_symlink():
+                return rel
+            if e.is_dir():
+                found = walk(rel) if rel in needed else rel + "/"
+                if found:
+                    return found
+            elif not e.is_file() or rel not in owned:
+                return rel
         return None
 
+    return walk("")
 
-def _check_target(target: str, model: Optional[str] = None, force: bool = False) -> str:
-    target = os.path.abspath(target)
-    parent = os.path.dirname(target)
-    if os.path.exists(target) and not os.path.isdir(target):
-        raise CodegenError(f"{target}: exists and is not a folder; will not replace it")
-    if os.path.isdir(target) and model is not None and not force:
-        owner = _owner(target)
-        if owner is None:
-            raise CodegenError(
-                f"{target}: output folder holds files that esiac_sym did not write (no {MARKER}); "
-                "refusing to replace it (choose another --out, or --force)"
-            )
-        if owner and owner != model:
-            raise CodegenError(
-                f"{target}: output folder holds the output of model {owner!r}, not {model!r}; "
-                "refusing to replace it (choose another --out, or --force)"
-            )
-    probe = parent
+
+def _unremovable(folder: str) -> Optional[str]:
+    """A folder under ``folder`` (itself included) whose entries this process could not delete, else None."""
+    for root, dirs, _files in os.walk(folder):
+        if not os.access(root, os.W_OK | os.X_OK):
+            return root
+        dirs.sort()
+    return None
+
+
+def _check_existing(folder: str, shown: str, names: Optional[Sequence[str]], model: Optional[str], force: bool,
+                    marker: str, legacy: Optional[Callable[[dict], Iterable[str]]]) -> None:
+    """Raise unless the existing ``folder`` (shown to the user as ``shown``) may be replaced."""
+    try:
+        if not os.listdir(folder):
+            return  # nothing to lose
+        state, record = _owner(folder, marker)
+        if state == "listed":
+            owned = set(record["files"]) | set(record.get("build_products", [])) | {marker}
+        elif state == "legacy":  # an earlier version's folder: its marker lists no files
+            owned = set(names or ()) | set(legacy(record) if legacy else ()) | {marker}
+        else:
+            owned = set()
+        foreign = _first_foreign(folder, owned)
+    except OSError as exc:
+        raise CodegenError(f"{shown}: cannot read the existing output folder: {exc.strerror or exc}") from None
+    if foreign is not None:
+        raise CodegenError(
+            f"{shown}: holds {foreign}, which esiac_sym did not write ({_WHY[state].format(marker=marker)}); "
+            f"refusing to replace the folder, since esiac_sym never deletes files it did not write "
+            f"(move {foreign} away, or write elsewhere)"
+        )
+    owner = str(record.get("model", "")) if record else ""
+    if model is not None and owner and owner != model and not force:
+        raise CodegenError(
+            f"{shown}: output folder holds the output of model {owner!r}, not {model!r}; "
+            "refusing to replace it (choose another output folder, or --force)"
+        )
+    stuck = _unremovable(folder)
+    if stuck is not None:
+        rel = os.path.relpath(stuck, folder)
+        raise CodegenError(f"{shown if rel == '.' else os.path.join(shown, rel)}: folder not writable, so the "
+                           f"previous output in {shown} could not be removed; refusing to replace it")
+
+
+def _check_target(target: str, names: Optional[Sequence[str]] = None, model: Optional[str] = None,
+                  force: bool = False, marker: str = MARKER,
+                  legacy: Optional[Callable[[dict], Iterable[str]]] = None) -> Tuple[str, str]:
+    """``(shown, real)``: the target as given (absolute) and the folder it resolves to; raise if it may not be written."""
+    shown = os.path.abspath(target)
+    real = os.path.realpath(shown)  # a symbolic link is followed: the folder it points to is replaced
+    if os.path.lexists(real) and not os.path.isdir(real):
+        raise CodegenError(f"{shown}: exists and is not a folder; will not replace it")
+    if os.path.isdir(real):
+        _check_existing(real, shown, names, model, force, marker, legacy)
+    probe = os.path.dirname(real)
     while not os.path.exists(probe):
         probe = os.path.dirname(probe)
     if not os.path.isdir(probe):
         raise CodegenError(f"{probe}: is a file where a folder of the output path should be")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise CodegenError(f"{probe}: output folder is not writable")
-    return target
+    return shown, real
+
+
+def check_folder(target: str, names: Optional[Sequence[str]] = None, model: Optional[str] = None,
+                 force: bool = False, marker: str = MARKER,
+                 legacy: Optional[Callable[[dict], Iterable[str]]] = None) -> str:
+    """Raise :class:`CodegenError` now if :func:`write_folder` would refuse ``target`` (same parameters).
+
+    For a check before a long computation; ``write_folder`` checks again. Returns
+    the absolute target path.
+    """
+    return _check_target(target, names, model, force, marker, legacy)[0]
+
+
+def _listing(folder: str) -> list:
+    """Every non-folder entry under ``folder``, as sorted relative names with ``/``."""
+    out = []
+    for root, dirs, files in os.walk(folder):
+        dirs.sort()
+        rel = os.path.relpath(root, folder)
+        out += [f if rel == "." else f"{rel}/{f}".replace(os.sep, "/") for f in files]
+        out += [f"{rel}/{d}".replace(os.sep, "/") if rel != "." else d for d in dirs
+                if os.path.islink(os.path.join(root, d))]
+    return sorted(out)
+
+
+def _check_record(folder: str, shown: str, written: list, marker: str) -> None:
+    """The marker, when written, must list exactly the files written (else later runs could not tell them)."""
+    if marker not in written:
+        return
+    with open(os.path.join(folder, marker), encoding="utf-8") as fh:
+        try:
+            listed = json.load(fh).get("files")
+        except (ValueError, AttributeError):
+            listed = None
+    if listed != written:
+        raise CodegenError(f"{shown}: the {marker} written lists {listed!r} but the files written are {written!r}")
+
+
+def _remove(path: Optional[str]) -> Optional[str]:
+    """Delete the folder tree ``path`` (made by this module); the reason when it cannot be, else None.
+
+    A folder inside without write permission is made writable and the removal tried again.
+    """
+    if path is None or not os.path.lexists(path):
+        return None
+    try:
+        shutil.rmtree(path)
+        return None
+    except OSError:
+        pass
+    for root, dirs, _files in os.walk(path):
+        for d in dirs + ["."]:
+            p = os.path.join(root, d)
+            if not os.path.islink(p):
+                try:
+                    os.chmod(p, 0o700)
+                except OSError:
+                    pass  # the second attempt reports what is left
+    try:
+        shutil.rmtree(path)
+        return None
+    except OSError as exc:
+        return exc.strerror or str(exc)
+
+
+@contextlib.contextmanager
+def _sigint_held():
+    """Hold SIGINT until the block ends (main thread; a no-op elsewhere): renames and clean-up run to the end."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list = []
+    prev = signal.getsignal(signal.SIGINT)
+    if prev is None:  # installed from C: cannot be restored from Python
+        yield
+        return
+    signal.signal(signal.SIGINT, lambda signum, frame: got.append(frame))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, prev)
+        if got and sys.exc_info()[0] is None:
+            if callable(prev):
+                prev(signal.SIGINT, got[0])
+            elif prev == signal.SIG_DFL:  # pragma: no cover - Python installs its own handler
+                os.kill(os.getpid(), signal.SIGINT)
 
 
 def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Callable[[str], None]],
-                 model: Optional[str] = None, force: bool = False) -> str:
+                 model: Optional[str] = None, force: bool = False, marker: str = MARKER,
+                 legacy: Optional[Callable[[dict], Iterable[str]]] = None) -> str:
     """Replace folder ``target`` by one holding ``files`` (name -> content), atomically.
 
-    ``files`` may also be a callable that fills a given temporary folder.
-    With ``model`` given, an existing non-empty target is replaced only if it
-    holds that model's earlier output (its ``design.json`` says so), unless
-    ``force``. Returns the absolute target path.
+    ``files`` may also be a callable that fills a given temporary folder. The
+    new folder is built in a temporary sibling ``.<name>.tmp-*``; the previous
+    one is renamed to ``.<name>.old-*``, the new one renamed into place, and
+    the old one deleted. Any failure, or SIGINT, before the second rename
+    leaves the previous folder as it was (renamed back); SIGINT during the
+    renames and the clean-up is held until they are done. No ``.tmp-*`` or
+    ``.old-*`` is left: if one cannot be deleted (a folder without write
+    permission is made writable first) the error names it.
+
+    Ownership: the tool deletes only files it wrote. The folder's ``marker``
+    (a JSON record) lists every file written (``"files"``) and may list what
+    the folder's own generated build writes into it (``"build_products"``:
+    what the generated Makefile's ``make clean`` deletes); when ``files``
+    contains the marker, its ``"files"`` must equal the files written. An
+    existing ``target`` is replaced only when it is empty, or every entry in
+    it, hidden ones such as ``.git`` included, is a regular file its marker
+    lists; a folder without a marker holds nothing the tool wrote. A marker
+    without a list (written before markers listed their files) vouches for
+    the names written now and the names ``legacy(record)`` gives (what the
+    earlier version wrote there); anything else is refused, naming the first
+    such entry. With ``model`` given, a folder whose marker names another
+    model is replaced only with ``force``; ``force`` never deletes a file the
+    tool did not write.
+
+    Symbolic links: a ``target`` that is a symbolic link (or lies below one)
+    is followed: the temporary sibling is made next to the folder the link
+    points to, that folder is replaced, and the link is kept.
+
+    Returns the absolute ``target`` path (as given, not resolved).
 
     Raises
     ------
     CodegenError
-        If the target is a file, holds foreign files or another model's output,
-        its parent is not writable, or writing fails.
+        If the target is a file, holds files the tool did not write or another
+        model's output, cannot be written or its previous output removed, or
+        writing fails.
     """
-    target = _check_target(target, model, force)
-    parent = os.path.dirname(target)
+    names = None if callable(files) else sorted(files)
+    shown, real = _check_target(target, names, model, force, marker, legacy)
+    parent, base = os.path.split(real)
     try:
         os.makedirs(parent, exist_ok=True)
     except OSError as exc:
         raise CodegenError(f"{parent}: cannot create output folder: {exc.strerror}") from None
-    base = os.path.basename(target)
+    tmp = None
     try:
-        tmp = tempfile.mkdtemp(prefix=f".{base}.tmp-", dir=parent)
-    except OSError as exc:  # e.g. /proc or a read-only file system, where os.access says yes to root
-        raise CodegenError(f"{parent}: output folder is not writable ({exc.strerror})") from None
-    old = None
-    try:
+        with _sigint_held():  # SIGINT arrives before the folder exists or once its name is known
+            try:
+                tmp = tempfile.mkdtemp(prefix=f".{base}.tmp-", dir=parent)
+            except OSError as exc:  # e.g. /proc or a read-only file system, where os.access says yes to root
+                raise CodegenError(f"{parent}: output folder is not writable ({exc.strerror})") from None
         if callable(files):
             files(tmp)
         else:
@@ -298,23 +499,56 @@ def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Call
                 mode = "wb" if isinstance(content, bytes) else "w"
                 with open(path, mode, **({} if mode == "wb" else {"encoding": "utf-8", "newline": "\n"})) as fh:
                     fh.write(content)
+        written = _listing(tmp)
+        _check_record(tmp, shown, written, marker)
         os.chmod(tmp, 0o755)
-        if os.path.isdir(target):
+        with _sigint_held():
+            _swap(tmp, real, shown, written, model, force, marker, legacy)
+            tmp = None
+    except BaseException as exc:  # noqa: BLE001 - anything, SIGINT included: the temporary folder goes
+        with _sigint_held():
+            reason = _remove(tmp)
+        _raise_failure(exc, shown, reason and f"the temporary folder {tmp} could not be removed ({reason})")
+    return shown
+
+
+def _raise_failure(exc: BaseException, shown: str, left: Optional[str] = None) -> None:
+    """Re-raise ``exc`` (an OSError as a CodegenError); ``left`` says what was left behind."""
+    if not left and not isinstance(exc, OSError):
+        raise exc
+    msg = str(exc) if isinstance(exc, CodegenError) else \
+        f"{shown}: writing the output failed: {getattr(exc, 'strerror', None) or exc or type(exc).__name__}"
+    if left:
+        msg += f"; {left}: remove it by hand"
+    raise CodegenError(msg) from (None if isinstance(exc, (OSError, CodegenError)) else exc)
+
+
+def _swap(tmp: str, real: str, shown: str, written: list, model: Optional[str], force: bool, marker: str,
+          legacy) -> None:
+    """Move the previous folder aside, check it again, move ``tmp`` into place, delete the previous one.
+
+    On a failure before ``tmp`` is in place the previous folder is moved back;
+    ``tmp`` is the caller's to remove.
+    """
+    parent, base = os.path.split(real)
+    old = None
+    try:
+        if os.path.isdir(real):
             old = tempfile.mkdtemp(prefix=f".{base}.old-", dir=parent)
             os.rmdir(old)
-            os.rename(target, old)
-        os.rename(tmp, target)
-        tmp = None
-    except BaseException as exc:  # OSError, or SIGINT (KeyboardInterrupt) between the two renames
-        if old is not None and not os.path.exists(target):
-            os.rename(old, target)
-            old = None
-        if isinstance(exc, OSError):
-            raise CodegenError(f"{target}: writing the output failed: {exc.strerror or exc}") from None
-        raise
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    return target
+            os.rename(real, old)
+            # again, on a folder only this process knows by name: nothing can be added to it any more
+            _check_existing(old, shown, written, model, force, marker, legacy)
+        os.rename(tmp, real)
+    except BaseException as exc:  # noqa: BLE001 - OSError, a refusal, or SIGINT from inside a rename
+        left = None
+        if old is not None and os.path.lexists(old):
+            try:
+                os.rename(old, real)
+            except OSError as err:
+                left = f"the previous output, moved aside to {old}, could not be moved back ({err.strerror})"
+        _raise_failure(exc, shown, left)  # the caller removes tmp
+    reason = _remove(old)
+    if reason:
+        raise CodegenError(f"{shown}: written, but the previous output, moved aside to {old}, could not be removed "
+                           f"({reason}): remove it by hand")

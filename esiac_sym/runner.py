@@ -11,25 +11,25 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import re
 from dataclasses import dataclass
 import tempfile
 from typing import Any, Dict, List, Optional, Sequence
 
-from .artifacts import compare_files, dumps_json, read_folder, write_folder
-from .errors import DesignError
+from .artifacts import check_folder, compare_files, dumps_json, read_folder, write_folder
 from .modelfile import load_model_file
-from .report.write import write_report
+from .report.write import check_report_folder, write_report
 from .synthesis.pipeline import Design, DesignResult, design
-from .verify.run import VerificationResult, verify_scenarios
+from .verify.run import VerificationResult, check_scenarios, verify_scenarios
 
-__all__ = ["RunResult", "run_model_file", "verify_design", "output_files", "default_output_dir"]
+__all__ = ["RunResult", "run_model_file", "verify_design", "output_files", "write_output", "default_output_dir"]
 
 _log = logging.getLogger(__name__)
 
 
 def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
                   scenarios: Optional[Sequence[Any]] = None, progress: Optional[bool] = None, write: bool = True,
-                  iterations: Optional[int] = None, probes: bool = True) -> VerificationResult:
+                  iterations: Optional[int] = None, probes: bool = True, force: bool = False) -> VerificationResult:
     """Verify ``result`` on its scenarios and write the report.
 
     The verification stage (:func:`esiac_sym.verify.run.verify_scenarios`)
@@ -58,6 +58,9 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
         Override every scenario's iteration count (short runs).
     probes : bool
         Run the cost-landscape and integration-accuracy probes.
+    force : bool
+        Replace a report folder that holds another model's report (never
+        files the tool did not write).
 
     Returns
     -------
@@ -68,12 +71,19 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
     Raises
     ------
     DesignError
-        No scenarios, or a scenario that does not fit the design.
+        No scenarios, or a scenario that does not fit the design (checked
+        for all of them before any is simulated).
+    CodegenError
+        The report folder may not be replaced (checked before verifying) or
+        writing it fails.
     """
+    out_dir = out_dir or os.path.join("reports", result.name)
+    if write:
+        check_report_folder(out_dir, result.name, force=force)
     vr = verify_scenarios(result, sil=sil, scenarios=scenarios, progress=progress, iterations=iterations,
                           probes=probes)
     if write:
-        vr = dataclasses.replace(vr, out_dir=write_report(vr, out_dir or os.path.join("reports", result.name)))
+        vr = dataclasses.replace(vr, out_dir=write_report(vr, out_dir, force=force))
     return vr
 
 
@@ -99,7 +109,14 @@ def default_output_dir(name: str) -> str:
 
 
 def output_files(result: DesignResult, model_file: str, real: str = "double", codegen: bool = True) -> dict:
-    """Every file of the output folder, name -> text: ``design.json`` and, with ``codegen``, the C code."""
+    """Every file of the output folder, name -> text: ``design.json`` and, with ``codegen``, the C code.
+
+    ``design.json`` is the design record with ``model_file``, ``files``, the
+    sorted names of every file of the folder (``design.json`` included), and
+    ``build_products``, what the generated Makefile builds in the folder (the
+    files its ``make clean`` deletes): :func:`esiac_sym.artifacts.write_folder`
+    replaces a folder only when it holds nothing else.
+    """
     files = {}
     if codegen:
         from .codegen.generate import generate
@@ -108,8 +125,37 @@ def output_files(result: DesignResult, model_file: str, real: str = "double", co
         _log.info("generated %d files of C code and build support (%s)", len(files), real)
     record = result.to_dict()
     record["model_file"] = model_file
+    record["files"] = sorted(set(files) | {"design.json"})
+    record["build_products"] = _build_products(files.get("Makefile", ""))
     files["design.json"] = dumps_json(record)
     return files
+
+
+def _build_products(makefile: str) -> List[str]:
+    """The files the generated Makefile builds in its folder: those its ``clean`` rule deletes (none without one)."""
+    m = re.search(r"^clean:\n\trm -f ([^\n$;&|]*)$", makefile, re.M)
+    return sorted(m.group(1).split()) if m else []
+
+
+def _legacy_output(record: dict) -> List[str]:
+    """What esiac_sym wrote into ``generated/<name>/`` before its design.json listed the folder's files."""
+    name = str(record.get("model", ""))
+    return ["design.json", "manifest.json", "README.md", "Makefile", "CMakeLists.txt", f"{name}.c", f"{name}.h",
+            f"example_{name}.c", f"{name}.o", f"lib{name}.a", f"example_{name}"]  # with what its Makefile built
+
+
+def write_output(target: str, files: Dict[str, str], model: str, force: bool = False) -> str:
+    """Write the output folder (:func:`output_files`) to ``target`` atomically; returns the absolute path.
+
+    Replaced only when it holds nothing but files esiac_sym wrote there and
+    what its Makefile built (the lists in its ``design.json``; for a folder
+    of an earlier version, whose record lists no files: the files written
+    now and the design record, C source, header, example, manifest, README,
+    build files and make's object, library and example of the model it
+    names), and another model's output only with ``force``
+    (:func:`esiac_sym.artifacts.write_folder`).
+    """
+    return write_folder(target, files, model=model, force=force, legacy=_legacy_output)
 
 
 def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
@@ -123,8 +169,13 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     design record) and, with ``codegen``, the C sources, header, build files,
     example, ``manifest.json`` and ``README.md`` (:func:`esiac_sym.codegen.generate.generate`,
     in ``real`` precision). The folder is replaced atomically; on any error
-    nothing is written. A folder that holds foreign files or another model's
-    output is not replaced unless ``force``.
+    nothing is written. A folder that holds files esiac_sym did not write is
+    never replaced; one with another model's output only with ``force``
+    (:func:`write_output`).
+
+    Everything is checked before anything is written: with ``verify``, every
+    scenario against the design (:func:`esiac_sym.verify.run.check_scenarios`)
+    and the report folder, then the output folder.
 
     With ``verify``, the design's scenarios are simulated and reported into
     ``reports`` (default ``reports/<name>``) by :func:`esiac_sym.verify_design`,
@@ -141,8 +192,8 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     if allow_internal_dynamics:
         spec = dataclasses.replace(spec or Design(), allow_internal_dynamics=True)
     result = design(mf.system, spec)
-    if verify and not result.spec.scenarios:
-        raise DesignError("--verify: the design declares no scenarios; add es.Design(scenarios=[es.Scenario(...)])")
+    if verify:
+        check_scenarios(result)
     target = None
     report_dir = reports or os.path.join("reports", mf.system.name)
     if check:
@@ -151,13 +202,16 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     if write:
         files = output_files(result, os.path.basename(path), real=real, codegen=codegen)
         target = out or default_output_dir(mf.system.name)
-        target = write_folder(target, files, model=mf.system.name, force=force)
+        if verify:  # both folders, before either is written
+            check_folder(target, sorted(files), model=mf.system.name, force=force, legacy=_legacy_output)
+            check_report_folder(report_dir, mf.system.name, force=force)
+        target = write_output(target, files, model=mf.system.name, force=force)
         _log.info("wrote %s", target)
     verification = None
     if verify:
         sil_arg = (target if (target and codegen and real == "double") else "auto") if sil else None
         verification = verify_design(result, out_dir=report_dir, sil=sil_arg, iterations=iterations,
-                                     progress=progress)
+                                     progress=progress, force=force)
     return RunResult(result=result, output_dir=target, verification=verification)
 
 
@@ -173,7 +227,7 @@ def _check(result: DesignResult, model_file: str, target: str, report_dir: str, 
     verification = None
     if verify:
         with tempfile.TemporaryDirectory(prefix="esiac_check_") as tmp:
-            gen = write_folder(os.path.join(tmp, "generated"), files, model=result.name)
+            gen = write_output(os.path.join(tmp, "generated"), files, model=result.name)
             sil_arg = (gen if codegen and real == "double" else "auto") if sil else None
             verification = verify_design(result, out_dir=os.path.join(tmp, "report"), sil=sil_arg,
                                          iterations=iterations, progress=progress)

@@ -29,6 +29,15 @@ def with_design(design, **kw):
     return sysdef(**kw) + f"design = es.Design({design})\n"
 
 
+def with_scenarios(*scenarios):
+    """A design that verifies; ``scenarios`` are es.Scenario(...) argument lists after the name ('s1', 's2', ...)."""
+    scen = ", ".join(f"es.Scenario('s{i + 1}', iterations=1{', ' + sc if sc else ''})" for i, sc in enumerate(scenarios))
+    return sysdef() + ("t = ca.SX.sym('t')\n"
+                       "design = es.Design(reference=es.Reference.symbolic(t, ca.sin(t)), "
+                       "mes=es.DiscreteMESGen(alpha=[.01], kappa=[.01], omega=[9.9], t_f=1), "
+                       f"scenarios=[{scen}])\n")
+
+
 MES2 = "uncertainty=es.Case1(), "
 # (id, model source or special, extra args, exit code, pattern after 'FILE[:LINE]: ')
 CASES = [
@@ -100,6 +109,31 @@ CASES = [
      r"generated/m/design.json: exists and is not a folder; will not replace it"),
     ("out_parent_file", sysdef(), ["--out", "generated/m/design.json/out"], 1,
      r"generated/m/design.json: is a file where a folder of the output path should be"),
+    # verification: every scenario is checked against the design before anything is written
+    ("verify_none", with_scenarios(), ["--verify"], 1,
+     r"m: the design declares no scenarios"),
+    ("verify_x0_size", with_scenarios("delta=(0.5,), x0=(1.0, 0.0, 0.0)"), ["--verify"], 1,
+     r"scenario s1: x0 has 3 entries but the state has n = 2"),
+    ("verify_delta_shape", with_scenarios("delta=(0.5, 0.1)"), ["--verify"], 1,
+     r"scenario s1: delta must have 1 entries, got 2 x 1"),
+    ("verify_delta_missing", with_scenarios(""), ["--verify"], 1,
+     r"scenario s1: delta \(the true parameters, 1 entries like delta_hat\) is required"),
+    ("verify_delta_state", with_scenarios("delta=lambda t: x[0] * t"), ["--verify"], 1,
+     r"scenario s1: delta\(t\) uses x_0, but may depend on the time t .*only"),
+    ("verify_delta_raises", with_scenarios("delta=lambda t: 1 / 0"), ["--verify"], 1,
+     r"scenario s1: delta\(t\) raised ZeroDivisionError"),
+    ("verify_delta_b_size", with_scenarios("delta=(0.5,), delta_b=lambda x, t: x"), ["--verify"], 1,
+     r"scenario s1: delta_b\(x, t\) must have 1 entries, got 2 x 1"),
+    ("verify_delta_f_symbol", with_scenarios("delta=(0.5,), delta_f=lambda x, t: ca.vertcat(0, ca.SX.sym('k'))"),
+     ["--verify"], 1, r"scenario s1: delta_f\(x, t\) uses k, but may depend on the state x and the time t only"),
+    ("verify_variant_field", with_scenarios("delta=(0.5,), variant={'gainz': 1}"), ["--verify"], 1,
+     r"scenario s1: variant names a field Design does not have"),
+    ("verify_variant_design", with_scenarios("delta=(0.5,), variant={'gains': es.ExplicitGains([[2, -1]])}"),
+     ["--verify"], 1, r"scenario s1: variant: output y1: gains K = \[2.0, -1.0\] give a non-Hurwitz"),
+    ("verify_second_scenario", with_scenarios("delta=(0.5,)", "delta=(0.5,), x0=(1.0,)"), ["--verify"], 1,
+     r"scenario s2: x0 has 1 entries but the state has n = 2"),
+    ("verify_duplicate", with_scenarios("delta=(0.5,)", "delta=(0.5,)").replace("'s2'", "'s1'"), ["--verify"], 1,
+     r"m: scenario names must be unique"),
     # usage
     ("bad_option", sysdef(), ["--frobnicate"], 2, None),
 ]
@@ -120,6 +154,10 @@ def _snapshot(folder):
     return {p: open(os.path.join(folder, p), "rb").read() for p in sorted(os.listdir(folder))}
 
 
+def _leftovers(parent):
+    return sorted(e for e in os.listdir(parent) if e.startswith("."))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_malformed(tmp_path, case):
@@ -132,6 +170,7 @@ def test_malformed(tmp_path, case):
     r = subprocess.run(CMD + [str(model)] + extra, capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert r.returncode == code, (r.returncode, r.stderr)
     assert _snapshot(out) == before
+    assert _leftovers(out.parent) == [] and not (tmp_path / "reports").exists()
     lines = r.stderr.strip().splitlines()
     assert "Traceback" not in r.stderr
     if code == 2 and pattern is None:  # argparse usage error: usage line + error line
@@ -182,8 +221,67 @@ def test_interrupt_between_the_two_renames_keeps_the_previous_output(tmp_path, m
 
     monkeypatch.setattr(artifacts.os, "rename", rename)
     with pytest.raises(KeyboardInterrupt):
-        artifacts.write_folder(str(out), {"design.json": '{"model": "m"}\n', "m.c": "int m;\n"}, model="m")
+        artifacts.write_folder(str(out), {"design.json": '{"files": ["design.json", "m.c"], "model": "m"}\n',
+                                          "m.c": "int m;\n"}, model="m")
     monkeypatch.undo()
     assert len(calls) == 3 and calls[2] == (calls[0][1], str(out))  # moved back
     assert _snapshot(out) == before
     assert sorted(os.listdir(out.parent)) == ["m"]  # no temporary folder left
+
+
+# -- a well-formed model that crashed: |L| of eq. case2 is not differentiable where L = 0 -----------------------
+
+VANISHING_L = """import casadi as ca
+import esiac_sym as es
+x = ca.SX.sym('x', 4)
+system = es.System(name='dd', x=x, f=ca.vertcat(x[1], 0, x[3], 0),
+                   g=ca.vertcat(ca.horzcat(0, 0), ca.horzcat(1, 0), ca.horzcat(0, 0), ca.horzcat(0, 1)),
+                   h=ca.vertcat(x[0], x[2]), domain=([-2, -2, -2, -2], [2, 2, 2, 2]))
+t = ca.SX.sym('t')
+design = es.Design(reference=es.Reference.symbolic(t, ca.vertcat(ca.sin(t), ca.cos(t))),
+                   gains=es.ExplicitGains([[1, 2], [1, 2]]), uncertainty=es.StateDependent(L=ca.vertcat(x[0], x[2])),
+                   switching=es.BoundaryLayer(0.1), mes=es.DiscreteMES(a=[0.05, 0.04], omega=[7.4, 7.5], t_f=2.0),
+                   scenarios=[es.Scenario('s', delta=(0.5, -0.5), x0=(0.1, 0.0, 0.2, 0.0), iterations=2, sil=True)])
+"""
+
+
+def test_spectral_radius_where_the_jacobian_is_not_defined(tmp_path):
+    """At L = 0 d|L|/dx is 0/0 (NaN); rho is taken next to such states and agrees with finite differences."""
+    import numpy as np
+
+    import esiac_sym as es
+    from esiac_sym.synthesis.lie import LinearizationOptions, sample_domain
+    from esiac_sym.verify.closed_loop import build_closed_loop, spectral_radius
+
+    path = tmp_path / "dd.py"
+    path.write_text(VANISHING_L)
+    mf = es.load_model_file(str(path))
+    res = es.design(mf.system, mf.design)
+    cl = build_closed_loop(res, res.spec.scenarios[0])
+    dh = np.array([0.3, -0.2])
+    lo, up = (np.asarray(b, float) for b in res.system.domain)
+    pts = sample_domain(lo, up, LinearizationOptions(random_points=256, grid_points=81, max_corners=16, seed=7))
+    X = np.hstack([np.array(cl.x0)[:, None], pts])
+    taus = np.linspace(0.0, cl.t_f, 5)[np.arange(X.shape[1]) % 5]
+    undefined = [j for j in range(X.shape[1]) if not np.all(np.isfinite(np.array(cl.jac(X[:, j], taus[j], dh, 0))))]
+    assert undefined  # the premise: some sampled state has L = 0 (the centre of the domain)
+    rho = spectral_radius(res, cl, dh)
+    fd, h = 0.0, 1e-6  # central differences of the right-hand side: finite at L = 0 too
+    for j in range(X.shape[1]):
+        J = np.column_stack([(np.array(cl.rhs(X[:, j] + e, taus[j], dh, 0)) - np.array(cl.rhs(X[:, j] - e, taus[j], dh, 0)))
+                             .ravel() / (2 * h) for e in h * np.eye(4)])
+        fd = max(fd, float(np.max(np.abs(np.linalg.eigvals(J)))))
+    assert np.isfinite(rho) and abs(rho - fd) <= 1e-6 * fd
+
+
+@pytest.mark.slow
+def test_software_in_the_loop_with_a_vanishing_L(tmp_path):
+    import shutil
+
+    if not any(shutil.which(c) for c in ("gcc", "cc", "clang")):
+        pytest.skip("no C compiler")
+    (tmp_path / "dd.py").write_text(VANISHING_L)
+    r = subprocess.run(CMD + ["dd.py", "--verify"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "internal error" not in r.stderr and "verification of dd: PASSED" in r.stdout
+    assert "< 1e-12" in r.stdout  # the SIL deviation column: the compiled loop ran

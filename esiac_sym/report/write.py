@@ -4,25 +4,59 @@
 ``timing.json`` (:mod:`~esiac_sym.report.record`) and the figures
 (:mod:`~esiac_sym.report.figures`), written into a temporary sibling and
 swapped in only when complete (:func:`esiac_sym.artifacts.write_folder`).
+``report.json`` is the folder's marker: it names the model and lists every
+file of the folder (``"files"``), so a later run replaces only those.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+from typing import Iterable
 
-from ..artifacts import dumps_json, write_folder
+from ..artifacts import check_folder, dumps_json, write_folder
 from .figures import write_figures
 from .markdown import report_markdown
 from .record import report_record, timing_record
 
-__all__ = ["write_report"]
+__all__ = ["write_report", "check_report_folder", "REPORT_MARKER", "REPORT_FILES"]
 
 _log = logging.getLogger(__name__)
 
+#: The record of a report folder, which lists the folder's files.
+REPORT_MARKER = "report.json"
+#: The files of every report folder (the figures depend on the scenarios).
+REPORT_FILES = ("report.json", "report.md", "timing.json")
+#: Figures written per scenario (``<scenario>_<kind>.png``) before report.json listed the folder's files.
+_LEGACY_FIGURES = ("tracking", "derivatives", "inputs", "cost", "estimates", "iss")
 
-def write_report(vr, out_dir: str) -> str:
-    """Write ``report.md``, ``report.json``, ``timing.json`` and the figures into ``out_dir`` (atomically)."""
+
+def _legacy_report(record: dict) -> Iterable[str]:
+    """The files of a report folder from before report.json listed them: the records and each scenario's figures."""
+    names = set(REPORT_FILES)
+    for s in record.get("scenarios") or ():
+        sc = s.get("scenario") if isinstance(s, dict) else None
+        if isinstance(sc, dict) and isinstance(sc.get("name"), str):
+            names.update(f"{sc['name']}_{kind}.png" for kind in _LEGACY_FIGURES)
+    return names
+
+
+def check_report_folder(out_dir: str, model: str, force: bool = False) -> str:
+    """Raise :class:`~esiac_sym.errors.CodegenError` now if :func:`write_report` would refuse ``out_dir``.
+
+    (Before a verification that takes minutes.) Returns the absolute path.
+    """
+    return check_folder(out_dir, REPORT_FILES, model=model, force=force, marker=REPORT_MARKER,
+                        legacy=_legacy_report)
+
+
+def write_report(vr, out_dir: str, force: bool = False) -> str:
+    """Write ``report.md``, ``report.json``, ``timing.json`` and the figures into ``out_dir`` (atomically).
+
+    ``out_dir`` is replaced only when it holds nothing but an earlier report's
+    files (another model's only with ``force``); see
+    :func:`esiac_sym.artifacts.write_folder`.
+    """
     def fill(tmp: str) -> None:
         figs = {}
         for rep in vr.scenarios:
@@ -31,13 +65,15 @@ def write_report(vr, out_dir: str) -> str:
             except ImportError:  # pragma: no cover - matplotlib is a dependency
                 _log.warning("matplotlib is not installed: no figures")
                 figs[rep.name] = []
+        record = report_record(vr)
+        record["files"] = sorted({f for names in figs.values() for f in names} | set(REPORT_FILES))
         with open(os.path.join(tmp, "report.md"), "w", encoding="utf-8", newline="\n") as fh:
             fh.write(report_markdown(vr, figs))
-        with open(os.path.join(tmp, "report.json"), "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(dumps_json(report_record(vr)))
+        with open(os.path.join(tmp, REPORT_MARKER), "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(dumps_json(record))
         with open(os.path.join(tmp, "timing.json"), "w", encoding="utf-8", newline="\n") as fh:
             fh.write(dumps_json(timing_record(vr)))
 
-    target = write_folder(out_dir, fill)
+    target = write_folder(out_dir, fill, model=vr.model, force=force, marker=REPORT_MARKER, legacy=_legacy_report)
     _log.info("wrote %s", target)
     return target

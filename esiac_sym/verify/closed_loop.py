@@ -11,17 +11,20 @@ start ``t0 = k t_f``. Used by :mod:`esiac_sym.verify.simulate` (integration),
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
-from typing import Tuple
+from typing import Sequence, Tuple
 
 import casadi as ca
 import numpy as np
 
-from ..errors import DesignError
+from ..errors import DesignError, SimulationError
 from ..synthesis.lie import LinearizationOptions, sample_domain
 from .scenario import Scenario
 
 __all__ = ["ClosedLoop", "build_closed_loop", "spectral_radius"]
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -65,12 +68,21 @@ def _as_sx(value, size: int, what: str) -> ca.SX:
     return ca.reshape(v, size, 1)
 
 
-def _call(user, args, size, what):
+def _only(expr: ca.SX, args: Sequence[ca.SX], what: str, allowed: str) -> ca.SX:
+    """``expr`` if it depends on the symbols of ``args`` only; else a DesignError naming the others."""
+    known = [a for arg in args for a in ca.symvar(arg)]
+    extra = [str(v) for v in ca.symvar(expr) if not any(ca.is_equal(v, a) for a in known)]
+    if extra:
+        raise DesignError(f"{what} uses {', '.join(extra)}, but may depend on {allowed} only")
+    return expr
+
+
+def _call(user, args, size, what, allowed):
     try:
         out = user(*args)
     except Exception as exc:  # noqa: BLE001 - user code
         raise DesignError(f"{what} raised {type(exc).__name__}: {exc}") from None
-    return _as_sx(out, size, what)
+    return _only(_as_sx(out, size, what), args, what, allowed)
 
 
 def _initial_state(result, scenario: Scenario) -> Tuple[np.ndarray, str]:
@@ -105,7 +117,8 @@ def _true_delta_b(result, scenario, x, t, dtrue) -> Tuple[ca.SX, str]:
     m = result.system.m
     where = f"scenario {scenario.name}"
     if scenario.delta_b is not None:
-        return _call(scenario.delta_b, (x, t), m, f"{where}: delta_b(x, t)"), "delta_b(x, t) of the scenario"
+        return (_call(scenario.delta_b, (x, t), m, f"{where}: delta_b(x, t)", "the state x and the time t"),
+                "delta_b(x, t) of the scenario")
     c = result.controller
     unc = result.spec.uncertainty
     if c.case == "nominal":
@@ -116,7 +129,7 @@ def _true_delta_b(result, scenario, x, t, dtrue) -> Tuple[ca.SX, str]:
     if c.case == "case3":
         if scenario.eta is None:
             raise DesignError(f"{where}: Case 3 needs eta(t) (eq. affine) or delta_b")
-        eta = _call(scenario.eta, (t,), m, f"{where}: eta(t)")
+        eta = _call(scenario.eta, (t,), m, f"{where}: eta(t)", "the time t")
         return ca.mtimes(D, unc.Q + eta), "Delta b = Delta(t) (Q(x) + eta(t)) (eq. affine)"
     L = unc.L
     if L.shape != (m, 1):
@@ -148,7 +161,8 @@ def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:
     if scenario.delta is None:
         dt_expr = ca.SX.zeros(npar, 1)
     elif callable(scenario.delta):
-        dt_expr = _call(scenario.delta, (tsym,), npar, f"{where}: delta(t)")
+        dt_expr = _call(scenario.delta, (tsym,), npar, f"{where}: delta(t)",
+                        "the time t (an uncertainty that depends on the state is delta_b(x, t))")
     else:
         dt_expr = _as_sx(scenario.delta, npar, f"{where}: delta")
     delta_true = _fn("delta_true", [tsym], [dt_expr], ["t"], ["delta"])
@@ -157,7 +171,7 @@ def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:
     u = c.controller(x, yd, dh)
     db, injection = _true_delta_b(result, scenario, x, tu, dtrue)
     if scenario.delta_f is not None:
-        df = _call(scenario.delta_f, (x, tu), n, f"{where}: delta_f(x, t)")
+        df = _call(scenario.delta_f, (x, tu), n, f"{where}: delta_f(x, t)", "the state x and the time t")
         injection = "Delta f(x, t) of the scenario (state coordinates)"
     else:
         A = result.linearization.A(x)
@@ -186,31 +200,66 @@ def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:
                 names, ["z", "u", "w", "V", "vdot", "vdot_chain", "bound", "delta", "delta_b", "F", "e"])
     tl, tau0 = ca.SX.sym("t"), ca.SX.sym("tau0")
     p = ca.vertcat(dh, t0, tau0)
-    sub = lambda e: ca.substitute(e, tau, tau0 + tl)  # noqa: E731 - integrator time is tau - tau0
+
+    def sub(e):  # the integrator's time is tau - tau0
+        return ca.substitute(e, tau, tau0 + tl)
+
     # J and int |u|^2 ride along as two extra states (one evaluation of u per step, not two)
     acc = ca.SX.sym("acc", 2)
     quad = ca.vertcat(result.cost_integrand(x, yd), ca.sumsqr(u))
     dae = {"x": ca.vertcat(x, acc), "p": p, "t": tl, "ode": sub(ca.vertcat(xdot, quad))}
     x0, src = _initial_state(result, scenario)
     exact_sign = type(c.switching).__name__ == "Sign" and c.case in ("state_dependent", "case2", "case3")
-    return ClosedLoop(dae=dae, rhs=rhs, plant=plant, jac=jac, probe=probe, delta_true=delta_true, x0=tuple(float(v) for v in x0),
-                      x0_source=src, t_f=float(result.cost.t_f), n_params=npar, exact_sign=exact_sign,
-                      injection=injection)
+    return ClosedLoop(dae=dae, rhs=rhs, plant=plant, jac=jac, probe=probe, delta_true=delta_true,
+                      x0=tuple(float(v) for v in x0), x0_source=src, t_f=float(result.cost.t_f), n_params=npar,
+                      exact_sign=exact_sign, injection=injection)
 
 
 def spectral_radius(result, cl: ClosedLoop, delta_hat) -> float:
-    """Largest spectral radius of the closed-loop Jacobian at ``x0`` and sampled states of the domain."""
-    lo, up = result.system.domain
+    """Largest spectral radius of the closed-loop Jacobian at ``x0`` and sampled states of the domain.
+
+    Where the closed loop is not differentiable the Jacobian is not finite:
+    ``|L|`` (Frobenius norm, ``sqrt(sum L_ij^2)``) of eq. ``case2`` at a state
+    where ``L`` vanishes gives ``0 / 0``. There the Jacobian is taken at a state
+    next to it (``1e-6`` of the domain's width away, towards its inside), a
+    one-sided limit of the Jacobians around it; a sample still without one is
+    left out (logged).
+
+    Raises
+    ------
+    SimulationError
+        No sampled state has a finite Jacobian.
+    """
+    lo, up = (np.asarray(b, dtype=float) for b in result.system.domain)
     pts = sample_domain(lo, up, LinearizationOptions(random_points=256, grid_points=81, max_corners=16, seed=7))
     X = np.hstack([np.array(cl.x0)[:, None], pts])
-    N = X.shape[1]
+    n, N = X.shape
     taus = np.linspace(0.0, cl.t_f, 5)[np.arange(N) % 5]
-    Js = np.array(cl.jac.map(N)(X, taus[None, :], np.tile(np.asarray(delta_hat, float)[:, None], (1, N)),
-                                np.zeros((1, N))))
-    n = X.shape[0]
-    rho = 0.0
-    for j in range(N):
-        ev = np.linalg.eigvals(Js[:, j * n:(j + 1) * n])
-        if np.all(np.isfinite(ev)):
-            rho = max(rho, float(np.max(np.abs(ev))))
-    return rho
+    dh = np.asarray(delta_hat, float).ravel()[:, None]
+    jac = cl.jac.map(N)
+
+    def blocks(X):
+        Js = np.array(jac(X, taus[None, :], np.tile(dh, (1, N)), np.zeros((1, N))))
+        return [Js[:, j * n:(j + 1) * n] for j in range(N)]
+
+    Js = blocks(X)
+    bad = [j for j in range(N) if not np.all(np.isfinite(Js[j]))]
+    found = len(bad)
+    rng = np.random.default_rng(11)
+    towards = np.where(X <= 0.5 * (lo + up)[:, None], 1.0, -1.0)  # into the domain
+    for _ in range(3 if bad else 0):
+        near = blocks(X + 1e-6 * (up - lo)[:, None] * rng.uniform(0.5, 1.0, (n, 1)) * towards)
+        for j in [j for j in bad if np.all(np.isfinite(near[j]))]:
+            Js[j] = near[j]
+            bad.remove(j)
+        if not bad:
+            break
+    if found:
+        _log.info("spectral radius: the closed-loop Jacobian is not finite at %d of %d sampled states (not "
+                  "differentiable there, e.g. |L| where L = 0): %d taken next to them, %d left out",
+                  found, N, found - len(bad), len(bad))
+    good = [J for j, J in enumerate(Js) if j not in bad]
+    if not good:
+        raise SimulationError("the closed-loop Jacobian is not finite at any sampled state of the domain, so the "
+                              "RK4 step cannot be chosen; give IntegratorSpec(step=...)")
+    return max(float(np.max(np.abs(np.linalg.eigvals(J)))) for J in good)

@@ -35,11 +35,12 @@ import numpy as np
 from ..errors import DesignError, EsiacError
 from ..synthesis.lie import LinearizationOptions, sample_domain
 from ..synthesis.pipeline import design as run_design
+from .closed_loop import build_closed_loop
 from .scenario import CheckResult, Scenario
 from .simulate import SimulationResult, Simulator
 
 __all__ = ["ScenarioMetrics", "ScenarioReport", "VerificationResult", "compute_metrics", "verify_scenario",
-           "verify_scenarios", "identifiability"]
+           "verify_scenarios", "check_scenarios", "identifiability"]
 
 _log = logging.getLogger(__name__)
 
@@ -96,7 +97,9 @@ class ScenarioMetrics:
 
     def per_iteration(self) -> dict:
         """The per-iteration series, JSON-ready."""
-        lst = lambda a: [float(v) for v in np.asarray(a).ravel()]  # noqa: E731
+        def lst(a):
+            return [float(v) for v in np.asarray(a).ravel()]
+
         return {
             "J": lst(self.J), "J_sampled_trapezoid": lst(self.J_sampled), "effort_int_u2": lst(self.effort),
             "delta_hat": np.asarray(self.delta_hat).tolist(), "delta_true_cycle_mean": np.asarray(self.delta_true).tolist(),
@@ -325,6 +328,51 @@ def _stall_probe(result, scenario: Scenario, sim: Simulator) -> Optional[dict]:
     return out
 
 
+def _scenario_design(result, scenario: Scenario):
+    """The design a scenario runs: ``result``, or its ``variant`` (another ``es.design`` of the same system)."""
+    if not scenario.variant:
+        return result
+    try:
+        spec = dataclasses.replace(result.spec, scenarios=(), **scenario.variant)
+    except TypeError as exc:
+        raise DesignError(f"scenario {scenario.name}: variant names a field Design does not have ({exc})") from None
+    try:
+        return run_design(result.system, spec)
+    except EsiacError as exc:
+        raise type(exc)(f"scenario {scenario.name}: variant: {exc}") from None
+
+
+def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None) -> Tuple[Scenario, ...]:
+    """Check every scenario against the design without simulating; returns the scenarios.
+
+    The list (not empty, :class:`~esiac_sym.verify.scenario.Scenario` objects,
+    unique names), then per scenario its ``variant`` design and its closed loop
+    (:func:`esiac_sym.verify.closed_loop.build_closed_loop`: the sizes of
+    ``x0`` and ``delta``, ``delta`` a function of ``t`` only, ``delta_b``,
+    ``delta_f`` and ``eta`` of the right size and arguments, a symbolic
+    reference, ``x0="reference"`` reachable). Cheap next to one simulated
+    cycle: :func:`esiac_sym.runner.run_model_file` runs it before writing
+    anything, :func:`verify_scenarios` before simulating the first.
+
+    Raises
+    ------
+    DesignError
+        The first problem found, naming the scenario and the quantity.
+    """
+    scen = tuple(result.spec.scenarios if scenarios is None else scenarios)
+    if not scen:
+        raise DesignError(f"{result.name}: the design declares no scenarios; add es.Design(scenarios=[...])")
+    for s in scen:
+        if not isinstance(s, Scenario):
+            raise DesignError(f"{result.name}: scenarios must be es.Scenario, got {type(s).__name__}")
+    names = [s.name for s in scen]
+    if len(set(names)) != len(names):
+        raise DesignError(f"{result.name}: scenario names must be unique, got {names}")
+    for s in scen:
+        build_closed_loop(_scenario_design(result, s), s)
+    return scen
+
+
 def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None, sil=None,
                     probes: bool = True, iterations: Optional[int] = None, first: bool = True) -> ScenarioReport:
     """Simulate and check one scenario (see the module docstring).
@@ -334,13 +382,7 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
     software in the loop (``Scenario.sil``, default: ``first``, the design's
     first scenario).
     """
-    design = result
-    if scenario.variant:
-        try:
-            spec = dataclasses.replace(result.spec, scenarios=(), **scenario.variant)
-        except TypeError as exc:
-            raise DesignError(f"scenario {scenario.name}: variant names a field Design does not have ({exc})") from None
-        design = run_design(result.system, spec)
+    design = _scenario_design(result, scenario)
     sim = Simulator(design, scenario)
     simres = sim.run(iterations, progress)
     metrics = compute_metrics(design, simres)
@@ -379,15 +421,7 @@ def verify_scenarios(result, sil=None, scenarios: Optional[Sequence[Scenario]] =
     :func:`esiac_sym.verify_design` (the public call), which runs this and then
     has the report stage write the report (:func:`esiac_sym.report.write.write_report`).
     """
-    scen = tuple(result.spec.scenarios if scenarios is None else scenarios)
-    if not scen:
-        raise DesignError(f"{result.name}: the design declares no scenarios; add es.Design(scenarios=[...])")
-    for s in scen:
-        if not isinstance(s, Scenario):
-            raise DesignError(f"{result.name}: scenarios must be es.Scenario, got {type(s).__name__}")
-    names = [s.name for s in scen]
-    if len(set(names)) != len(names):
-        raise DesignError(f"{result.name}: scenario names must be unique, got {names}")
+    scen = check_scenarios(result, scenarios)
     if sil is False:
         sil = None
     reports = tuple(verify_scenario(result, s, progress=progress, sil=sil, probes=probes, iterations=iterations,

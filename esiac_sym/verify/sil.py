@@ -96,11 +96,32 @@ def build_compiled(result, closed_loop, tau: np.ndarray, h_max: float, folder: O
     CodegenError
         Generation or compilation failed, or no compiler was found.
     """
+    cc = _compiler(cc)
+    work = work_dir or tempfile.mkdtemp(prefix="esiac_sil_")
+    try:
+        return _build_in(result, closed_loop, tau, h_max, folder, cc, work)
+    except BaseException:
+        if work_dir is None:  # made here: not left behind
+            _discard(work)
+        raise
+
+
+def _discard(path: str) -> None:
+    """Delete a build folder of this module; a failure is logged with the path (it is in the temporary folder)."""
+    try:
+        shutil.rmtree(path)
+    except FileNotFoundError:
+        pass
+    except OSError as exc:
+        _log.warning("could not remove the software-in-the-loop build folder %s: %s", path, exc.strerror or exc)
+
+
+def _build_in(result, closed_loop, tau: np.ndarray, h_max: float, folder: Optional[str], cc: str,
+              work: str) -> CompiledDesign:
+    """:func:`build_compiled` in the build folder ``work``."""
     from ..artifacts import write_folder
     from ..codegen import build as cbuild, generate as codegen
 
-    cc = _compiler(cc)
-    work = work_dir or tempfile.mkdtemp(prefix="esiac_sil_")
     name = result.system.name
     if folder is None:
         folder = write_folder(os.path.join(work, "generated", name), codegen.generate(result))
@@ -257,8 +278,8 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
     if info.step is not None:
         h_max = info.step
     else:
-        rho = spectral_radius(result, symbolic.closed_loop, symbolic.delta_hat[0] if symbolic.iterations
-                               else np.zeros(symbolic.closed_loop.n_params))
+        dh0 = symbolic.delta_hat[0] if symbolic.iterations else np.zeros(symbolic.closed_loop.n_params)
+        rho = spectral_radius(result, symbolic.closed_loop, dh0)
         h_max = float(tau[1] - tau[0]) if rho == 0 else min(float(tau[1] - tau[0]), STEP_FRACTION * RK4_STABILITY / rho)
     try:
         compiled = build_compiled(result, symbolic.closed_loop, tau, h_max, folder=folder)
@@ -273,7 +294,7 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
         c_step = compiled.external("mes_step") if mes is not None and mes.kind == "discrete" else None
     finally:
         if os.name == "posix":  # loaded libraries stay mapped
-            shutil.rmtree(compiled.work_dir, ignore_errors=True)
+            _discard(compiled.work_dir)
         else:  # pragma: no cover
             weakref.finalize(compiled, shutil.rmtree, compiled.work_dir, True)
     t_build = time.perf_counter() - t_start
