@@ -12,9 +12,11 @@ interrupted.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import sys
+import warnings
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_VERIFY_FAILED, EXIT_STALE, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 
@@ -52,7 +54,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-codegen", action="store_true", help="write the design record only, no C code")
     p.add_argument("--no-write", action="store_true", help="design and print only; write nothing")
     p.add_argument("--force", action="store_true",
-                   help="replace the output folder even if it holds foreign files or another model's output")
+                   help="replace an output or report folder that holds another model's output (files esiac-design "
+                        "did not write are never deleted)")
     p.add_argument("--verify", action="store_true",
                    help="simulate the model's scenarios and write the verification report")
     p.add_argument("--reports", metavar="DIR",
@@ -102,6 +105,56 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
             raise SystemExit(_fail(f"{path}: is a directory, not a model file", EXIT_USAGE))
 
 
+class _CasadiToLog:
+    """``sys.stderr`` while a model runs: CasADi's ``WARNING(...)`` messages go to the log, the rest passes.
+
+    CasADi writes a warning in pieces (``"CasADi - "``, the date, ``' WARNING("'``,
+    the text, ``'") ['``, the source, ``"]\n"``); they are gathered up to the
+    closing ``]`` and logged at INFO (``-v`` shows them), so that an error stays
+    one line and a success prints nothing on stderr.
+    """
+
+    def __init__(self, stream, log: logging.Logger):
+        self._stream, self._log, self._buf, self._bol = stream, log, None, True
+
+    def write(self, text: str) -> int:
+        if self._buf is None and self._bol and text.startswith("CasADi - "):
+            self._buf = ""
+        if self._buf is not None:
+            self._buf += text
+            if self._buf.endswith("]\n"):
+                self._log.info("%s", self._buf.strip())
+                self._buf = None
+            return len(text)
+        self._bol = text.endswith("\n")
+        return self._stream.write(text)
+
+    def flush(self) -> None:
+        self._stream.flush()
+
+    def isatty(self) -> bool:  # tqdm asks
+        return self._stream.isatty()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+@contextlib.contextmanager
+def _captured():
+    """Python warnings (SciPy's RuntimeWarning, a model's own) and CasADi warnings into the ``-v`` log."""
+    log = logging.getLogger("esiac_sym.warnings")
+    old = sys.stderr
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sys.stderr = _CasadiToLog(old, log)
+        try:
+            yield
+        finally:
+            sys.stderr = old
+            for w in caught:
+                log.info("%s:%s: %s: %s", w.filename, w.lineno, w.category.__name__, w.message)
+
+
 def _run_one(path: str, args) -> int:
     from esiac_sym import EsiacError
     from esiac_sym.artifacts import dumps_json
@@ -109,15 +162,17 @@ def _run_one(path: str, args) -> int:
     from esiac_sym.runner import run_model_file
 
     try:
-        run = run_model_file(path, out=args.out, write=not args.no_write,
-                             allow_internal_dynamics=args.allow_internal_dynamics, force=args.force,
-                             real=args.real, codegen=not args.no_codegen, verify=args.verify,
-                             reports=args.reports, sil=not args.no_sil, iterations=args.iterations,
-                             check=args.check)
+        with _captured():
+            run = run_model_file(path, out=args.out, write=not args.no_write,
+                                 allow_internal_dynamics=args.allow_internal_dynamics, force=args.force,
+                                 real=args.real, codegen=not args.no_codegen, verify=args.verify,
+                                 reports=args.reports, sil=not args.no_sil, iterations=args.iterations,
+                                 check=args.check)
     except KeyboardInterrupt:
         if args.debug:
             raise
-        return _fail(f"{path}: interrupted; previous output left as it was", EXIT_INTERRUPTED)
+        return _fail(f"{path}: interrupted; every output folder is whole (the previous or the new one)",
+                     EXIT_INTERRUPTED)
     except EsiacError as exc:
         if args.debug:
             raise

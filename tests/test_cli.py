@@ -166,3 +166,31 @@ def test_check_writes_nothing_and_exits_4_when_stale(tmp_path):
     assert "output is stale" in stale.stderr
     assert (folder / "design.json").read_text() == json.dumps(rec, indent=2, sort_keys=True) + "\n"  # untouched
     assert run(str(model), "--check", "--force", cwd=tmp_path).returncode == 2
+
+
+@pytest.mark.slow
+def test_warnings_of_scipy_casadi_and_the_model_go_to_the_verbose_log(tmp_path):
+    model = tmp_path / "w.py"
+    model.write_text(
+        "import warnings\nimport casadi as ca\nimport numpy as np\nimport esiac_sym as es\n"
+        "warnings.warn('careful with this model', RuntimeWarning)\n"
+        "np.log(np.array([-1.0]))  # numpy: invalid value\n"
+        "_x = ca.SX.sym('_x')\n"
+        "ca.integrator('I', 'cvodes', {'x': _x, 'ode': -_x}, {'tf': 1.0})  # CasADi: a deprecation WARNING\n"
+        "x = ca.SX.sym('x', 2)\n"
+        "system = es.System(name='w', x=x, f=ca.vertcat(x[1], -ca.sin(x[0])), g=ca.vertcat(0, 1), h=x[0],\n"
+        "                   domain=([-1, -1], [1, 1]))\n"
+        "design = es.Design(mes=None, uncertainty=None)\n")
+    quiet = run(str(model), "--no-write", cwd=tmp_path)
+    assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
+    loud = run(str(model), "--no-write", "-v", cwd=tmp_path)
+    assert loud.returncode == 0
+    assert "RuntimeWarning: careful with this model" in loud.stderr
+    assert "RuntimeWarning: invalid value encountered in log" in loud.stderr
+    assert "CasADi - " in loud.stderr and "deprecated" in loud.stderr
+    # and an error stays one line, the warnings in the log only
+    bad = tmp_path / "bad.py"
+    bad.write_text(model.read_text().replace("design = es.Design(mes=None, uncertainty=None)",
+                                             "design = es.Design(gains=es.ExplicitGains([[1.0, -1.0]]))"))
+    r = run(str(bad), "--no-write", cwd=tmp_path)
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
