@@ -4,6 +4,9 @@ from __future__ import annotations
 
 __all__ = ["format_summary"]
 
+#: Smoothness statements printed (the design record holds every one).
+_MAX_LISTED = 8
+
 
 def _fmt_vec(values, digits: int = 6) -> str:
     return "[" + ", ".join(f"{v:.{digits}g}" for v in values) + "]"
@@ -25,11 +28,19 @@ def format_summary(res) -> str:
         f"internal dynamics of dimension {lin.internal_dynamics_dim}"
     out.append(f"  relative degree {tuple(rd)}, sum {sum(rd)} (n = {s.n}): {fully}")
     out.append(f"  assumptions checked at {ch.n_samples} points of X (centre, corners, grid, "
-               f"{ch.options.random_points} seeded random) with local search; zero_tol {ch.options.zero_tol:g}, "
-               f"rank_tol {ch.options.rank_tol:g}")
+               f"{ch.options.random_points} seeded random) with local search; zero_tol {ch.options.zero_tol:g} and "
+               f"rank_tol {ch.options.rank_tol:g} (both relative)")
     for tests in ch.zero_tests:
         for t in tests:
             out.append(f"    {t}")
+    smooth = getattr(ch, "smoothness", ())
+    if smooth:
+        out.append(f"  smoothness (Assumption 1): {len(smooth)} non-smooth operation(s) of f, g, h, none reached on X:")
+        out.extend(f"    {t}" for t in smooth[:_MAX_LISTED])
+        if len(smooth) > _MAX_LISTED:
+            out.append(f"    ... and {len(smooth) - _MAX_LISTED} more (design.json lists them all)")
+    for note in getattr(ch, "notes", ()):
+        out.append(f"  note: {note}")
     rank = "nonsingular" if s.m == s.p else f"full row rank {s.m}"
     out.append(f"  decoupling matrix A ({s.m} x {s.p}): {rank} on X; smallest singular value "
                f"{ch.min_sigma:.4g}, worst condition number {ch.worst_condition:.4g} at x = "
