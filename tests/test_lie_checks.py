@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym.synthesis import lie
+from esiac_sym.synthesis import lie, smoothness
 from systems import HAND, random_points
 
 X2 = ca.SX.sym("x", 2)
@@ -291,7 +291,7 @@ def test_the_hadamard_gradient_matches_finite_differences():
 ])
 def test_kink_rules_by_hand(rule, lo, hi, kink):
     """floor is constant on [0, 1), ceil on (0, 1], trunc (fmod) steps at nonzero integers, rint at half-integers."""
-    assert lie._reached(getattr(lie, rule), lo, hi, 0.0) == kink
+    assert smoothness._reached(getattr(smoothness, rule), lo, hi, 0.0) == kink
 
 
 def test_ties_are_ordered_by_sample_and_rounding_flips_do_not_reorder():

@@ -7,6 +7,10 @@ functions and small frozen dataclasses (each with ``to_dict()``).
 
 Modules, in pipeline order
 --------------------------
+sampling
+    ``LinearizationOptions``, the deterministic samples of the domain and numeric evaluation on them.
+smoothness
+    Assumption 1 on the domain: non-smooth or singular operations of ``f``, ``g``, ``h``, finiteness.
 lie
     vector relative degree, ``A(xi)``, ``b(xi)`` by Lie derivatives; the paper's assumptions on the domain.
 gains
