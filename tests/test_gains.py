@@ -95,7 +95,14 @@ def test_default_is_lqr():
 
 
 def test_lqr_bad_weights():
-    with pytest.raises(es.DesignError, match="LQR R must be a positive number"):
-        es.design_gains((2,), es.LQRGains(R=0.0))
+    """Refused where the spec is made; a Q of the wrong size for r_i waits for the design."""
+    with pytest.raises(es.DesignError, match="LQRGains R must be a positive number"):
+        es.LQRGains(R=0.0)
+    with pytest.raises(es.DesignError, match=r"LQRGains R\[1\] must be a positive number"):
+        es.LQRGains(R=[1.0, -2.0])
     with pytest.raises(es.DesignError, match="symmetric positive semidefinite"):
-        es.design_gains((2,), es.LQRGains(Q=[[[1, 0], [0, -1]]]))
+        es.LQRGains(Q=[[[1, 0], [0, -1]]])
+    with pytest.raises(es.DesignError, match="symmetric positive semidefinite"):
+        es.LQRGains(Q=[[1.0, -0.5]])
+    with pytest.raises(es.DesignError, match="LQR Q must be 2 x 2"):
+        es.design_gains((2,), es.LQRGains(Q=[[1.0, 1.0, 1.0]]))

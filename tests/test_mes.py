@@ -72,22 +72,28 @@ def test_continuous_mes_descends_a_quadratic():
     assert abs(float(s[0]) - 1.0) < 0.1
 
 
-@pytest.mark.parametrize("spec, msg", [
-    (es.DiscreteMES(a=[0.1, 0.1], omega=[7.4, 7.4], t_f=4), r"omega_1 = omega_2 = 7.4"),
-    (es.ContinuousMES(a=[0.1, 0.1, 0.1], omega=[1.5, 2.0, 3.5]), r"omega_1 \+ omega_2 = omega_3"),
-    (es.ContinuousMES(a=[0.1, 0.1], omega=[1.0, 2.0]), r"omega_1 \+ omega_1 = omega_2"),
-    (es.DiscreteMES(a=[0.1, -0.1], omega=[7.4, 7.5], t_f=4), r"a_2 = -0.1 must be positive"),
-    (es.DiscreteMES(a=[0.1, 0.0], omega=[7.4, 7.5], t_f=4), r"a_2 = 0 must be positive"),
-    (es.DiscreteMES(a=[0.1, 0.1], omega=[7.4, 7.5], t_f=0), r"t_f .* must be a positive number"),
-    (es.DiscreteMES(a=[0.1, 0.1], omega=[7.4, 7.5], t_f=-4), r"t_f .* must be a positive number"),
-    (es.DiscreteMESGen(alpha=[0.1, 0.1], kappa=[0.1, 0], omega=[9.9, 9.8], t_f=4), r"kappa_2 = 0 must be positive"),
-    (es.DiscreteMES(a=[0.1], omega=[7.4], t_f=4), r"a has 1 entries but delta_hat has 2"),
-    (es.DiscreteMES(a=[0.1, 0.1], omega=[1.0, 1.0 + 2 * math.pi / 4], t_f=4), r"alias to the same sampled"),
-    (es.DiscreteMES(a=[0.1, 0.1], omega=[math.pi / 2, 7.5], t_f=4), r"multiple of 2 pi"),
+@pytest.mark.parametrize("make, msg", [
+    (lambda: es.DiscreteMES(a=[0.1, 0.1], omega=[7.4, 7.4], t_f=4), r"omega_1 = omega_2 = 7.4"),
+    (lambda: es.ContinuousMES(a=[0.1, 0.1, 0.1], omega=[1.5, 2.0, 3.5]), r"omega_1 \+ omega_2 = omega_3"),
+    (lambda: es.ContinuousMES(a=[0.1, 0.1], omega=[1.0, 2.0]), r"omega_1 \+ omega_1 = omega_2"),
+    (lambda: es.DiscreteMES(a=[0.1, -0.1], omega=[7.4, 7.5], t_f=4), r"a_2 = -0.1 must be positive"),
+    (lambda: es.DiscreteMES(a=[0.1, 0.0], omega=[7.4, 7.5], t_f=4), r"a_2 = 0 must be positive"),
+    (lambda: es.DiscreteMES(a=[0.1, 0.1], omega=[7.4, 7.5], t_f=0), r"t_f .* must be a positive number"),
+    (lambda: es.DiscreteMES(a=[0.1, 0.1], omega=[7.4, 7.5], t_f=-4), r"t_f .* must be a positive number"),
+    (lambda: es.DiscreteMESGen(alpha=[0.1, 0.1], kappa=[0.1, 0], omega=[9.9, 9.8], t_f=4), r"kappa_2 = 0 must be positive"),
+    (lambda: es.DiscreteMES(a=[0.1], omega=[7.4], t_f=4), r"a has 1 entries but delta_hat has 2"),
+    (lambda: es.DiscreteMES(a=[0.1, 0.1], omega=[1.0, 1.0 + 2 * math.pi / 4], t_f=4), r"alias to the same sampled"),
+    (lambda: es.DiscreteMES(a=[0.1, 0.1], omega=[math.pi / 2, 7.5], t_f=4), r"multiple of 2 pi"),
 ])
-def test_bad_mes(spec, msg):
-    with pytest.raises(es.DesignError, match=msg):
-        es.build_mes(spec, len(spec.omega) if "omega_3" in msg else 2)
+def test_bad_mes(make, msg):
+    """Refused where the spec is made (all but the count against delta_hat, which needs the design)."""
+    if "delta_hat has" in msg:
+        spec = make()
+        with pytest.raises(es.DesignError, match=msg):
+            es.build_mes(spec, 2)
+    else:
+        with pytest.raises(es.DesignError, match=msg):
+            make()
 
 
 def test_aliasing_check_can_be_disabled():

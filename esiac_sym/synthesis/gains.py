@@ -86,11 +86,22 @@ class LQRGains:
             object.__setattr__(self, "Q", tuple(None if q is None else _weight(q, f"LQRGains Q[{i}]")
                                                 for i, q in enumerate(rows)))
         if isinstance(self.R, (numbers.Real, np.number)) and not isinstance(self.R, (bool, np.bool_)):
-            if not np.isfinite(float(self.R)):
+            if not np.isfinite(float(self.R)) or not float(self.R) > 0:
                 raise DesignError(f"LQRGains R must be a positive number, got {self.R!r}")
             object.__setattr__(self, "R", float(self.R))
         else:
             object.__setattr__(self, "R", check_numbers(self.R, "LQRGains R (a number, or one per output)", DesignError))
+            bad = [i for i, r in enumerate(self.R) if not r > 0]
+            if bad:
+                raise DesignError(f"LQRGains R[{bad[0]}] must be a positive number, got {self.R[bad[0]]!r}")
+        for i, q in enumerate(self.Q or ()):  # each Q_i symmetric positive semidefinite (its size waits for r_i)
+            if q is None:
+                continue
+            Qm = np.diag(np.asarray(q, dtype=float)) if np.ndim(q) == 1 else np.asarray(q, dtype=float)
+            if Qm.ndim != 2 or Qm.shape[0] != Qm.shape[1] or not np.allclose(Qm, Qm.T) \
+                    or np.linalg.eigvalsh(0.5 * (Qm + Qm.T)).min() < -1e-12 * max(1.0, float(np.abs(Qm).max())):
+                raise DesignError(f"LQRGains Q[{i}] must be symmetric positive semidefinite (or nonnegative diagonal "
+                                  "entries)")
 
 
 def _rows(value: Any, what: str, noun: str, example: str) -> list:

@@ -131,10 +131,13 @@ MESSpec = Union[ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen]
 
 
 def _check_spec(spec, vectors: Tuple[str, ...], optional: Tuple[str, ...], t_f_required: bool) -> None:
-    """What an MES spec can say wrong about itself: numbers, finiteness, lengths, types.
+    """What an MES spec can say wrong about itself: numbers, finiteness, lengths, types, signs, frequencies.
 
-    Signs, the frequency conditions and the count against ``delta_hat`` are
-    checked by :func:`build_mes` (messages in the paper's subscripts, ``a_2``).
+    Amplitudes, gains and frequencies must be positive, ``t_f`` too, and the
+    frequencies must meet the lemma's conditions (and, for the discrete
+    variants, the aliasing one) -- all checked here, when the spec is made
+    (messages in the paper's subscripts, ``a_2``). Only the count against
+    ``delta_hat`` waits for :func:`build_mes`, which checks everything again.
     """
     cls = type(spec).__name__
     n = None
@@ -154,6 +157,16 @@ def _check_spec(spec, vectors: Tuple[str, ...], optional: Tuple[str, ...], t_f_r
             raise DesignError(f"{cls}.t_f (cycle time) must be a positive number, got {t_f!r}")
     if not isinstance(getattr(spec, "check_aliasing", True), bool):
         raise DesignError(f"{cls}.check_aliasing must be True or False, got {spec.check_aliasing!r}")
+    for name in vectors:
+        vec = getattr(spec, name)
+        bad = [j for j, v in enumerate(vec) if not v > 0]
+        if bad:
+            raise DesignError(f"MES {name}_{bad[0] + 1} = {vec[bad[0]]:g} must be positive")
+    t_f = _t_f(spec.t_f, t_f_required)
+    if t_f_required:
+        check_frequencies(spec.omega, t_f, spec.check_aliasing, gen=isinstance(spec, DiscreteMESGen))
+    else:
+        check_frequencies(spec.omega)
 
 
 @dataclass(frozen=True)
