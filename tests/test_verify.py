@@ -223,13 +223,16 @@ def test_samples_beyond_the_input_limits_are_counted():
     kw = dict(name="lim", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])), g=ca.vertcat(0, 1), h=x[0],
               domain=([-1.5, -5], [1.5, 5]))
     sc = Scenario("s", x0=(0.5, 0.0), iterations=1, integrator=FAST)
+    from esiac_sym.report.tables import _limit_exceedance
+
     free = verify_scenario(es.design(es.System(**kw), spec), sc, probes=False)
-    assert free.metrics.input_limit_fraction is None
+    assert _limit_exceedance(free) is None
     u = free.metrics.u[0, 0]
     lo, up = -2.0, 3.0
     limited = verify_scenario(es.design(es.System(**kw, input_limits=([lo], [up])), spec), sc, probes=False)
     expected = np.mean((u < lo) | (u > up))
-    assert 0 < expected < 1 and limited.metrics.input_limit_fraction == pytest.approx(expected)
+    (row,) = _limit_exceedance(limited)
+    assert 0 < expected < 1 and row[3] == pytest.approx(expected)
     np.testing.assert_array_equal(limited.metrics.u, free.metrics.u)  # the limits do not saturate the law
 
 

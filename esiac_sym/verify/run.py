@@ -74,8 +74,6 @@ class ScenarioMetrics:
     u: Optional[np.ndarray] = field(default=None, repr=False)
     #: N x m x S: the output tracking error ``y - y_d`` at every sample
     output_error: Optional[np.ndarray] = field(default=None, repr=False)
-    #: share of the samples where some ``u_j`` is beyond the model's ``input_limits`` (None without limits)
-    input_limit_fraction: Optional[float] = None
 
     def cost_change_percent(self, window: int = 10) -> Optional[float]:
         """``100 (mean of J over the last window iterations - J_0) / J_0``: negative when learning lowered J."""
@@ -171,16 +169,8 @@ def compute_metrics(result, sim: SimulationResult) -> ScenarioMetrics:
         xi=o["z"].transpose(1, 0, 2) + xi_ref, xi_ref=xi_ref,
         delta_true_samples=dtrue.transpose(1, 0, 2),
         u=u.transpose(1, 0, 2), output_error=e.transpose(1, 0, 2),
-        input_limit_fraction=_beyond_limits(result.system, u),
     )
 
-
-def _beyond_limits(system, u: np.ndarray) -> Optional[float]:
-    """Share of the samples (of ``u``, p x N x S) where an input is outside ``system.input_limits``."""
-    if system.input_limits is None:
-        return None
-    lo, up = (np.asarray(b, dtype=float)[:, None, None] for b in system.input_limits)
-    return float(np.mean(np.any((u < lo) | (u > up), axis=0)))
 
 
 def identifiability(result, samples: int = 64) -> Tuple[bool, float]:
