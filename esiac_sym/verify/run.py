@@ -172,7 +172,6 @@ def compute_metrics(result, sim: SimulationResult) -> ScenarioMetrics:
     )
 
 
-
 def identifiability(result, samples: int = 64) -> Tuple[bool, float]:
     """Does ``u`` depend on ``delta_hat`` only through ``||Delta^||_F``? ``(True/False, max |u1 - u2|)``.
 
