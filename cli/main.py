@@ -65,6 +65,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--check", action="store_true",
                    help="write nothing; compare the output folder (and with --verify the report) with what this run "
                         "makes, rounding of the last kept digit apart; exit 4 when stale")
+    p.add_argument("--tune-mes", action="store_true",
+                   help="tune the MES on the first scenario (or --tune-scenario) from the model: identifiability, "
+                        "the averaged estimator, a proposal and its closed-loop check; recorded in design.json as "
+                        "a labelled alternative, run as scenario <name>_tuned with --verify")
+    p.add_argument("--tune-iterations", type=int, default=20, metavar="N",
+                   help="--tune-mes: iterations within which the estimate error must fall below 10 %% of |Delta| "
+                        "(default 20)")
+    p.add_argument("--tune-form", choices=("esa", "esa_gen_discrete", "filtered_es", "newton_es"),
+                   help="--tune-mes: the MES form to tune (default: the design's discrete form, else filtered_es)")
+    p.add_argument("--tune-scenario", metavar="NAME", help="--tune-mes: the scenario to tune on (default: the first)")
     p.add_argument("--json", action="store_true", help="print the design record (JSON) instead of the summary")
     p.add_argument("--allow-internal-dynamics", action="store_true",
                    help="accept sum(r_i) < n (internal dynamics): reported, their stability not checked")
@@ -94,6 +104,10 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--out and --reports take one model file")
     if args.iterations is not None and args.iterations < 1:
         parser.error("--iterations must be a positive integer")
+    if args.tune_iterations < 1:
+        parser.error("--tune-iterations must be a positive integer")
+    if (args.tune_form or args.tune_scenario) and not args.tune_mes:
+        parser.error("--tune-form and --tune-scenario go with --tune-mes")
     if args.no_write and args.verify:
         parser.error("--verify writes the report; it cannot be combined with --no-write")
     if args.check and (args.no_write or args.force):
@@ -167,7 +181,8 @@ def _run_one(path: str, args) -> int:
                                  allow_internal_dynamics=args.allow_internal_dynamics, force=args.force,
                                  real=args.real, codegen=not args.no_codegen, verify=args.verify,
                                  reports=args.reports, sil=not args.no_sil, iterations=args.iterations,
-                                 check=args.check)
+                                 check=args.check, tune=args.tune_mes, tune_iterations=args.tune_iterations,
+                                 tune_form=args.tune_form, tune_scenario=args.tune_scenario)
     except KeyboardInterrupt:
         if args.debug:
             raise
@@ -186,6 +201,15 @@ def _run_one(path: str, args) -> int:
         sys.stdout.write(dumps_json(run.result.to_dict()))
     else:
         print(run.result.summary())
+        if run.tuning is not None:
+            if run.tuning.original is not None:
+                print(f"estimator analysis (scenario {run.tuning.scenario}, the design's law):")
+                for f in run.tuning.original.findings:
+                    print(f"  {f}")
+            print(f"estimator analysis (scenario {run.tuning.scenario}, as tuned):")
+            for f in run.tuning.analysis.findings:
+                print(f"  {f}")
+            print("\n".join(run.tuning.lines()))
         if run.output_dir:
             what = "design record" if args.no_codegen else "design record, C code and build files"
             shown = os.path.relpath(run.output_dir)
@@ -208,6 +232,12 @@ def _run_one(path: str, args) -> int:
     if vr is not None:
         stream = sys.stderr if args.json else sys.stdout
         print(summary_table(vr), file=stream)
+        for rep in vr.scenarios:
+            if rep.analysis is not None and rep.analysis.findings:
+                print(f"estimator analysis (scenario {rep.name}; every scenario's in the report):", file=stream)
+                for f in rep.analysis.findings:
+                    print(f"  {f}", file=stream)
+                break
         claims = claims_table(vr)
         if claims:
             print(claims, file=stream)

@@ -26,7 +26,8 @@ from .synthesis.gains import ExplicitGains, Gains, LQRGains, PoleGains, design_g
 from .synthesis.lyapunov import Certificate, error_matrices, lyapunov_certificate
 from .synthesis.reference import Reference, ReferenceModel, build_reference
 from .synthesis.robust import BoundaryLayer, Case1, Case2, Case3, Controller, Sign, StateDependent, build_controller
-from .synthesis.mes import ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, MESModel, build_mes
+from .synthesis.mes import (ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES, MESModel, NewtonMES,
+                            build_mes)
 from .synthesis.cost import CostModel, CustomCost, QuadraticCost, build_cost
 from .synthesis.pipeline import Design, DesignResult, design
 from .verify.scenario import (Claim, CostBelow, CostBounded, CostDecrease, EstimateError, InitialCost, IntegratorSpec,
@@ -34,6 +35,8 @@ from .verify.scenario import (Claim, CostBelow, CostBounded, CostDecrease, Estim
 from .verify.simulate import SimulationResult, simulate
 from .verify.run import VerificationResult
 from .runner import verify_design
+from .tuning.identifiability import analyse_estimator
+from .tuning.tune import tune_mes
 from . import library
 
 __all__ = [
@@ -45,10 +48,11 @@ __all__ = [
     "Certificate", "error_matrices", "lyapunov_certificate",
     "Reference", "ReferenceModel", "build_reference",
     "Sign", "BoundaryLayer", "StateDependent", "Case1", "Case2", "Case3", "Controller", "build_controller",
-    "ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "MESModel", "build_mes",
+    "ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "FilteredMES", "NewtonMES", "MESModel",
+    "build_mes",
     "QuadraticCost", "CustomCost", "CostModel", "build_cost",
     "Design", "DesignResult", "design",
     "Scenario", "IntegratorSpec", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease", "CostBounded",
     "EstimateError", "TrackingErrorBelow", "simulate", "SimulationResult", "verify_design", "VerificationResult",
-    "library",
+    "analyse_estimator", "tune_mes", "library",
 ]

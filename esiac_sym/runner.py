@@ -29,7 +29,8 @@ _log = logging.getLogger(__name__)
 
 def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
                   scenarios: Optional[Sequence[Any]] = None, progress: Optional[bool] = None, write: bool = True,
-                  iterations: Optional[int] = None, probes: bool = True, force: bool = False) -> VerificationResult:
+                  iterations: Optional[int] = None, probes: bool = True, force: bool = False,
+                  analysis: bool = True) -> VerificationResult:
     """Verify ``result`` on its scenarios and write the report.
 
     The verification stage (:func:`esiac_sym.verify.run.verify_scenarios`)
@@ -61,6 +62,12 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
     force : bool
         Replace a report folder that holds another model's report (never
         files the tool did not write).
+    analysis : bool
+        Analyse the estimator of every scenario that has one
+        (:func:`esiac_sym.tuning.identifiability.analyse_estimator`: Hessian,
+        identifiability, the cost assumption, the averaged prediction); the
+        local minimization runs for scenarios of kind ``nominal``, ``faithful``
+        and ``improvement``.
 
     Returns
     -------
@@ -82,9 +89,29 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
         check_report_folder(out_dir, result.name, force=force)
     vr = verify_scenarios(result, sil=sil, scenarios=scenarios, progress=progress, iterations=iterations,
                           probes=probes)
+    if analysis:
+        vr = _with_analyses(vr)
     if write:
         vr = dataclasses.replace(vr, out_dir=write_report(vr, out_dir, force=force))
     return vr
+
+
+def _with_analyses(vr: VerificationResult) -> VerificationResult:
+    """Each scenario report with its estimator analysis (:mod:`esiac_sym.tuning`), when it has an MES."""
+    from .errors import EsiacError
+    from .tuning.identifiability import analyse_estimator
+
+    reps = []
+    for rep in vr.scenarios:
+        an = None
+        if rep.design.mes is not None and rep.design.controller.n_params and rep.simulation.iterations:
+            try:
+                an = analyse_estimator(rep.design, rep.scenario, minimize=rep.scenario.kind != "sensitivity",
+                                       iterations=rep.simulation.iterations)
+            except EsiacError as exc:
+                _log.warning("scenario %s: estimator analysis failed: %s", rep.name, exc)
+        reps.append(dataclasses.replace(rep, analysis=an))
+    return dataclasses.replace(vr, scenarios=tuple(reps))
 
 
 @dataclass(frozen=True)
@@ -94,6 +121,8 @@ class RunResult:
     result: DesignResult
     output_dir: Optional[str]
     verification: Any = None
+    #: with ``tune``: the MES tuning (:class:`esiac_sym.tuning.tune.MESTuning`)
+    tuning: Any = None
     #: with ``check``: what differs from the folders on disk (empty: current), per folder
     differences: Optional[Dict[str, List[str]]] = None
 
@@ -108,7 +137,8 @@ def default_output_dir(name: str) -> str:
     return os.path.join("generated", name)
 
 
-def output_files(result: DesignResult, model_file: str, real: str = "double", codegen: bool = True) -> dict:
+def output_files(result: DesignResult, model_file: str, real: str = "double", codegen: bool = True,
+                 tuning: Any = None) -> dict:
     """Every file of the output folder, name -> text: ``design.json`` and, with ``codegen``, the C code.
 
     ``design.json`` is the design record with ``model_file``, ``files``, the
@@ -125,6 +155,8 @@ def output_files(result: DesignResult, model_file: str, real: str = "double", co
         _log.info("generated %d files of C code and build support (%s)", len(files), real)
     record = result.to_dict()
     record["model_file"] = model_file
+    if tuning is not None:
+        record["mes_tuning"] = tuning.to_dict()
     record["files"] = sorted(set(files) | {"design.json"})
     record["build_products"] = _build_products(files.get("Makefile", ""))
     files["design.json"] = dumps_json(record)
@@ -162,7 +194,9 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
                    allow_internal_dynamics: Optional[bool] = None, force: bool = False,
                    real: str = "double", codegen: bool = True, verify: bool = False,
                    reports: Optional[str] = None, sil: bool = True, iterations: Optional[int] = None,
-                   progress: Optional[bool] = None, check: bool = False) -> RunResult:
+                   progress: Optional[bool] = None, check: bool = False, tune: bool = False,
+                   tune_iterations: int = 20, tune_form: Optional[str] = None,
+                   tune_scenario: Optional[str] = None) -> RunResult:
     """Load ``path``, design, generate the C code and write the folder ``out``.
 
     ``out`` defaults to ``generated/<name>``; it receives ``design.json`` (the
@@ -186,21 +220,31 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     in a temporary folder) and compared with ``out`` (and ``reports``) by
     :func:`esiac_sym.artifacts.compare_files`, which tells a real change from
     a last-digit rounding flip; ``differences`` lists what is stale.
+
+    With ``tune``, the MES is tuned on the first scenario (or ``tune_scenario``)
+    by :func:`esiac_sym.tuning.tune.tune_mes` (``tune_iterations``,
+    ``tune_form``); ``design.json`` records the proposal under ``mes_tuning``
+    as a labelled alternative (the design itself is unchanged) and, with
+    ``verify``, a scenario ``<name>_tuned`` (kind ``improvement``) runs it.
     """
     mf = load_model_file(path)
     spec = mf.design
     if allow_internal_dynamics:
         spec = dataclasses.replace(spec or Design(), allow_internal_dynamics=True)
     result = design(mf.system, spec)
-    if verify:
+    if verify or tune:
         check_scenarios(result)
+    tuning = _tune(result, tune_scenario, tune_iterations, tune_form) if tune else None
+    extra = _tuned_scenarios(result, tuning) if (tuning is not None and verify) else None
     target = None
     report_dir = reports or os.path.join("reports", mf.system.name)
     if check:
-        return _check(result, os.path.basename(path), out or default_output_dir(mf.system.name), report_dir,
-                      real=real, codegen=codegen, verify=verify, sil=sil, iterations=iterations, progress=progress)
+        run = _check(result, os.path.basename(path), out or default_output_dir(mf.system.name), report_dir,
+                     real=real, codegen=codegen, verify=verify, sil=sil, iterations=iterations, progress=progress,
+                     tuning=tuning, scenarios=extra)
+        return dataclasses.replace(run, tuning=tuning)
     if write:
-        files = output_files(result, os.path.basename(path), real=real, codegen=codegen)
+        files = output_files(result, os.path.basename(path), real=real, codegen=codegen, tuning=tuning)
         target = out or default_output_dir(mf.system.name)
         if verify:  # both folders, before either is written
             check_folder(target, sorted(files), model=mf.system.name, force=force, legacy=_legacy_output)
@@ -211,8 +255,38 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     if verify:
         sil_arg = (target if (target and codegen and real == "double") else "auto") if sil else None
         verification = verify_design(result, out_dir=report_dir, sil=sil_arg, iterations=iterations,
-                                     progress=progress, force=force)
-    return RunResult(result=result, output_dir=target, verification=verification)
+                                     progress=progress, force=force, scenarios=extra)
+    return RunResult(result=result, output_dir=target, verification=verification, tuning=tuning)
+
+
+def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Optional[str]):
+    from .errors import DesignError
+    from .tuning.tune import tune_mes
+
+    scen = list(result.spec.scenarios)
+    if name is not None:
+        found = [s for s in scen if s.name == name]
+        if not found:
+            raise DesignError(f"--tune-mes: no scenario {name!r} (the model declares {[s.name for s in scen]})")
+        sc = found[0]
+    else:
+        sc = scen[0]
+    _log.info("tuning the MES on scenario %s", sc.name)
+    return tune_mes(result, sc, iterations=iterations, form=form)
+
+
+def _tuned_scenarios(result: DesignResult, tuning) -> Optional[list]:
+    """The design's scenarios and one that runs the tuned MES (kind ``improvement``)."""
+    scen = list(result.spec.scenarios)
+    if not tuning.feasible:
+        return None
+    base = next(s for s in scen if s.name == tuning.scenario)
+    variant = dict(base.variant or {}, **tuning.variant())
+    tuned = dataclasses.replace(base, name=f"{base.name}_tuned", kind="improvement", variant=variant, claims=(),
+                                sil=False, description=f"The MES tuned by --tune-mes on scenario {base.name} "
+                                f"({tuning.form}; not the paper's numbers): {tuning.spec_text()}"
+                                + (f"; {tuning.law_note}" if tuning.law_note else ""))
+    return scen + [tuned]
 
 
 #: Files of a report folder that differ on every run (wall-clock times): never compared.
@@ -220,9 +294,10 @@ VOLATILE = ("timing.json",)
 
 
 def _check(result: DesignResult, model_file: str, target: str, report_dir: str, real: str, codegen: bool,
-           verify: bool, sil: bool, iterations: Optional[int], progress: Optional[bool]) -> RunResult:
+           verify: bool, sil: bool, iterations: Optional[int], progress: Optional[bool], tuning: Any = None,
+           scenarios: Optional[list] = None) -> RunResult:
     """``run_model_file(check=True)``: compare instead of writing."""
-    files = output_files(result, model_file, real=real, codegen=codegen)
+    files = output_files(result, model_file, real=real, codegen=codegen, tuning=tuning)
     diffs = {target: compare_files(files, target)}
     verification = None
     if verify:
@@ -230,7 +305,7 @@ def _check(result: DesignResult, model_file: str, target: str, report_dir: str, 
             gen = write_output(os.path.join(tmp, "generated"), files, model=result.name)
             sil_arg = (gen if codegen and real == "double" else "auto") if sil else None
             verification = verify_design(result, out_dir=os.path.join(tmp, "report"), sil=sil_arg,
-                                         iterations=iterations, progress=progress)
+                                         iterations=iterations, progress=progress, scenarios=scenarios)
             diffs[report_dir] = compare_files(read_folder(verification.out_dir, VOLATILE), report_dir, VOLATILE)
         verification = dataclasses.replace(verification, out_dir=None)
     return RunResult(result=result, output_dir=None, verification=verification, differences=diffs)

@@ -45,6 +45,16 @@ SCENARIOS = [
                 description="Hypothesis, not the paper's Table 3: Q1 = Q2 = 3.25 (ten times Table 3). With Table 3, "
                             "J_0 is about 0.66, ten times below the reported 'around 7'; this run tests whether the "
                             "reported curves correspond to a tenfold cost."),
+    es.Scenario("tuned_filtered", kind="improvement", delta=DELTA_T, x0="reference", iterations=40,
+                variant={"mes": es.FilteredMES(a=[0.1287, 0.1287], gamma=[3.078, 3.772], omega=[9.9, 9.7], t_f=4.0,
+                                               h=0.5, l=0.5)},
+                criteria=[es.ISSMargin(), es.CostDecrease(10.0, window=10), es.EstimateError(0.33, window=20)],
+                integrator=es.IntegratorSpec(method="rk4", step=0.01),
+                description="Not the paper's estimator: the filtered ES (washout and low-pass, Krstic and Wang 2000) "
+                            "with the numbers `esiac-design examples/manipulator_time_varying.py --tune-mes "
+                            "--tune-form filtered_es` proposes (target 10 % of |Delta| within 20 iterations, which "
+                            "the tuner measured it misses: error 0.13 at iteration 20, at most 0.24 after). "
+                            "Criterion: J falls tenfold and the error stays within 25 % of |Delta| (0.33)."),
 ]
 
 design = es.Design(

@@ -27,7 +27,7 @@ def test_verify_writes_report_and_prints_tables(tmp_path):
     rep = tmp_path / "reports" / "manipulator_time_varying"
     assert (rep / "report.md").exists() and (rep / "paper_cost.png").exists()
     record = json.loads((rep / "report.json").read_text())
-    assert len(record["scenarios"]) == 3
+    assert len(record["scenarios"]) == 4  # the example declares four scenarios
     assert (tmp_path / "generated" / "manipulator_time_varying" / "manifest.json").exists()
 
 

@@ -28,7 +28,7 @@ import esiac_sym as es
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PKG = os.path.join(ROOT, "esiac_sym")
 
-STAGES = ("model", "synthesis", "codegen", "verify", "report", "library")
+STAGES = ("model", "synthesis", "codegen", "verify", "tuning", "report", "library")
 TOP_LEVEL = ("errors", "version", "artifacts", "modelfile", "runner")
 _BASE = {"errors", "version", "artifacts"}
 #: What each part of the package may import (besides itself and third-party packages).
@@ -41,9 +41,10 @@ ALLOWED = {
     "synthesis": _BASE | {"model"},
     "codegen": _BASE | {"model", "synthesis"},
     "verify": _BASE | {"model", "synthesis", "codegen"},
-    "report": _BASE | {"model", "synthesis", "verify"},
+    "tuning": _BASE | {"model", "synthesis", "codegen", "verify"},
+    "report": _BASE | {"model", "synthesis", "verify", "tuning"},
     "modelfile": {"errors", "model", "synthesis"},
-    "runner": _BASE | {"model", "synthesis", "codegen", "verify", "report", "modelfile"},
+    "runner": _BASE | {"model", "synthesis", "codegen", "verify", "tuning", "report", "modelfile"},
 }
 
 
@@ -197,11 +198,12 @@ PUBLIC = [
     "Certificate", "error_matrices", "lyapunov_certificate",
     "Reference", "ReferenceModel", "build_reference",
     "Sign", "BoundaryLayer", "StateDependent", "Case1", "Case2", "Case3", "Controller", "build_controller",
-    "ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "MESModel", "build_mes",
+    "ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "FilteredMES", "NewtonMES", "MESModel", "build_mes",
     "QuadraticCost", "CustomCost", "CostModel", "build_cost",
     "Design", "DesignResult", "design",
     "Scenario", "IntegratorSpec", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease", "CostBounded",
     "EstimateError", "TrackingErrorBelow", "simulate", "SimulationResult", "verify_design", "VerificationResult",
+    "analyse_estimator", "tune_mes",
     "library",
 ]
 

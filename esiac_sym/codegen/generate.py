@@ -198,6 +198,7 @@ def _arg_docs(result, role: str, f: ca.Function, out: bool) -> Tuple[Tuple[str, 
     mes = result.mes
     ref_layout = _layout(result.reference.layout, _reference_units(result))
     init = "" if mes is None else f"; initial value {list(mes.initial_state)}"
+    layout = "" if mes is None or mes.state_layout is None else f"; {mes.state_layout}"
     common = {
         "x": f"state {_layout(sysm.state_names, sysm.state_units)}",
         "yd": f"stacked reference, for each output y_i then its derivatives up to r_i: {ref_layout}",
@@ -209,7 +210,7 @@ def _arg_docs(result, role: str, f: ca.Function, out: bool) -> Tuple[Tuple[str, 
         "J": "learning cost J of the cycle just finished (eq. cost)" if role == "mes_step"
         else "current value of the cost signal J (eq. cost)",
         "k": "iteration (cycle) index k = 0, 1, 2, ... as a real number",
-        "state": f"estimator state ({mes.equation if mes else ''}){init}",
+        "state": f"estimator state ({mes.equation if mes else ''}{layout}){init}",
         "state_next": "estimator state for cycle k + 1",
         "dstate": "time derivative of the estimator state",
     }

@@ -24,7 +24,7 @@ _SWITCHED = ("state_dependent", "case2", "case3")
 # -- the control law ------------------------------------------------------------------------------------------
 def has_switching(controller) -> bool:
     """Does the robust term contain ``phi(w)`` (the exact ``sign`` or a boundary layer)?"""
-    return controller.case in _SWITCHED
+    return controller.case in _SWITCHED and getattr(controller, "switches", True)
 
 
 def exact_sign(controller) -> bool:
@@ -46,6 +46,8 @@ def law_text(controller) -> str:
         return "u = u_n = A^-1 (v_s - b) (eq. norm; no robust term, nothing estimated)"
     if c.case == "case1":
         law = "u_r = -A^-1 (w + delta_hat)"
+    elif getattr(c, "law", "paper") == "certainty_equivalence":
+        law = "u_r = -A^-1 (Delta_hat L + w ||L||^2)"
     elif c.case in ("state_dependent", "case2"):
         law = f"u_r = -A^-1 (w ||L||^2 + ||Delta_hat||_F ||L|| {_phi(c)})"
     elif c.case == "case3":

@@ -213,6 +213,23 @@ def _estimates(rep):
     return fig
 
 
+def _convergence(rep):
+    """Predicted (averaged map) and simulated estimate error per iteration, one figure."""
+    an, m = rep.analysis, rep.metrics
+    N = rep.simulation.iterations
+    k = np.arange(N)
+    fig, ax = _figure(1, 1, 7.0, f"{rep.name}: estimate error, predicted and simulated")
+    a = ax[0][0]
+    a.semilogy(k, np.maximum(m.estimate_error, 1e-12), ".-", color=_FIRST, label="simulated |delta_hat - Delta|")
+    pred = np.asarray(an.prediction[:N], dtype=float)
+    a.semilogy(np.arange(pred.size), np.maximum(pred, 1e-12), "k--", lw=1.2,
+               label=f"predicted |e_k| ({an.averaged.variant} averaged map)")
+    a.legend(loc="best")
+    a.set_ylabel("error")
+    _iteration_axis(a)
+    return fig
+
+
 def _margin_scale(ax, values) -> str:
     """Log scale where the margin is positive over more than a decade; else linear with the zero line."""
     v = np.asarray(values, dtype=float)
@@ -265,6 +282,8 @@ def scenario_figures(rep) -> List[Tuple[str, object]]:
             out.append((f"{tag}_estimates.png", _estimates(rep)))
         if m.iss_margin is not None and m.iss_margin.size:
             out.append((f"{tag}_iss.png", _iss(rep)))
+        if getattr(rep, "analysis", None) is not None and rep.analysis.prediction is not None:
+            out.append((f"{tag}_convergence.png", _convergence(rep)))
     return out
 
 

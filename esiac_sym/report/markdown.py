@@ -84,12 +84,21 @@ def _mes_table(res) -> List[str]:
         return ["MES: none."]
     tu = res.system.time_unit
     labels = parameter_labels(res.controller, res.system.output_names)
-    names = [k for k, _ in mes.params]
+    names = [k for k, v in mes.params if len(v) == mes.n_params and k != "Gamma0"]
+    shared = [(k, v) for k, v in mes.params if k not in names]
     head = ["parameter"] + [f"{k} [rad/{tu}]" if k == "omega" and tu else k for k in names] + ["initial delta_hat"]
     rows = [[labels[i]] + [_f(dict(mes.params)[k][i]) for k in names] + [_f(mes.initial_delta_hat[i])]
             for i in range(mes.n_params)]
+    bounds = getattr(mes, "bounds", None)
+    if bounds is not None:
+        head += ["lo", "hi"]
+        for i, r in enumerate(rows):
+            r += [_f(bounds[0][i]), _f(bounds[1][i])]
     tf = "" if mes.t_f is None else f", one update per cycle of t_f = {_f(mes.t_f)}{' ' + tu if tu else ''}"
-    return [f"MES: {mes.equation}; {mes.kind}, variant `{mes.variant}`{tf}:", ""] + _md_table(head, rows)
+    out = [f"MES: {mes.equation}; {mes.kind}, variant `{mes.variant}`{tf}:", ""] + _md_table(head, rows)
+    if shared:
+        out += ["", "; ".join(f"{k} = {', '.join(_f(x) for x in v)}" for k, v in shared)]
+    return out
 
 
 def _design_lines(res) -> List[str]:
@@ -238,6 +247,26 @@ def _probe_lines(rep) -> List[str]:
     return L
 
 
+def _analysis_lines(rep) -> List[str]:
+    """The estimator analysis (:mod:`esiac_sym.tuning.identifiability`): findings with numbers."""
+    an = rep.analysis
+    if an is None:
+        return []
+    mes = rep.design.mes
+    L = [f"Estimator analysis (cost of one cycle as a function of a constant delta_hat; MES {mes.equation}, "
+         + ", ".join(f"{k} = {_vec(v)}" for k, v in mes.params) + (f", t_f = {_f(mes.t_f)}" if mes.t_f else "")
+         + "):", ""]
+    L += [f"- {f}" for f in an.findings]
+    if an.averaged is not None:
+        L += [f"- averaged map: {an.averaged.derivation}"]
+    if an.prediction is not None and rep.metrics.estimate_error.size:
+        e = rep.metrics.estimate_error
+        k = min(len(an.prediction), e.size) - 1
+        L += [f"- predicted against simulated at iteration {k}: |e| {_f(an.prediction[k])} (averaged map, to the "
+              f"minimizer of J) and |delta_hat - Delta| {_f(e[k])} (simulated; it includes the dither)"]
+    return L + [""]
+
+
 def _scenario_lines(vr, rep, figures) -> List[str]:
     sim, m, cl = rep.simulation, rep.metrics, rep.simulation.closed_loop
     sc, s = rep.scenario, rep.design.system
@@ -266,6 +295,7 @@ def _scenario_lines(vr, rep, figures) -> List[str]:
                    [[r.name, r.measured, r.expected, _verdict(r.passed)] for r in rep.criteria])
     L += [""]
     L += _probe_lines(rep)
+    L += _analysis_lines(rep)
     if rep.sil is not None:
         L += [_sil_text(rep.sil), ""]
     for fname in (figures or {}).get(rep.name, []):

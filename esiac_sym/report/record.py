@@ -101,6 +101,8 @@ def _scenario_record(rep) -> dict:
                                 for lab, d, J, Jr in rep.landscape],
         "identifiability": None if rep.identifiable is None else
         {"u_depends_on_delta_hat_only_through_norm": rep.identifiable[0], "max_u_difference": rep.identifiable[1]},
+        "mes": None if rep.design.mes is None else rep.design.mes.to_dict(),
+        "estimator_analysis": None if rep.analysis is None else rep.analysis.to_dict(),
         "accuracy_probe": rep.accuracy,
         "stall_probe": None if rep.stall is None else {k: v for k, v in rep.stall.items() if k != "wall_s"},
         "sil": None if rep.sil is None else rep.sil.to_dict(),

@@ -22,7 +22,12 @@ reference
 robust
     the nominal and robust ISS controllers (Sec. 3, Sec. 4 cases 1, 2, 3).
 mes
-    the multiparametric extremum-seeking estimators (eqs. ``mes``, ``esa_gen``, ``esa``).
+    the multiparametric extremum-seeking estimators (eqs. ``mes``, ``esa_gen``, ``esa``; beyond the paper the
+    filtered and Newton ES, ``FilteredMES``, ``NewtonMES``) and box bounds on the estimate.
+mes_frequencies
+    the MES frequency conditions (continuous and sampled) and default frequencies.
+averaging
+    the averaged map of every MES variant: effective gains and their signs, convergence rate, stability bound.
 cost
     the learning cost ``J`` (eq. ``cost``) and custom costs.
 pipeline

@@ -1,6 +1,8 @@
-"""Design stage, step 3b: the multiparametric extremum-seeking (MES) estimators of the paper.
+"""Design stage, step 3b: the multiparametric extremum-seeking (MES) estimators.
 
-Four variants, one spec class each; ``i`` runs over the estimated parameters:
+Four variants of the paper and two beyond it, one spec class each; ``i`` runs
+over the estimated parameters, ``k = 0, 1, ...`` over the cycles, ``J(k)`` is
+the cost of cycle ``k``, run with ``D^(k)``:
 
 * :class:`ContinuousMES` -- eq. ``mes``:
   ``x_i' = a_i sin(w_i t + pi/2) J``, ``D^_i = x_i + a_i sin(w_i t - pi/2)``;
@@ -11,20 +13,75 @@ Four variants, one spec class each; ``i`` runs over the estimated parameters:
   ``x_i(k+1) = x_i(k) + a_i t_f sin(w_i t_f k + pi/2) J(k)``,
   ``D^_i(k+1) = x_i(k+1) + a_i sin(w_i t_f k - pi/2)``;
 * :class:`DiscreteMESGen` -- the discrete eq. ``esa_gen`` of the time-varying example (Sec. 5.4):
-  ``D^_i(k+1) = D^_i(k) + t_f (a_i sqrt(w_i) cos(w_i t_f k) - k_i sqrt(w_i) sin(w_i t_f k) J(k))``.
+  ``D^_i(k+1) = D^_i(k) + t_f (a_i sqrt(w_i) cos(w_i t_f k) - k_i sqrt(w_i) sin(w_i t_f k) J(k))``;
+* :class:`FilteredMES` -- *not in the paper*: classical discrete ES with a
+  washout (high-pass) filter on ``J`` and a low-pass filter on the demodulated
+  gradient (Krstic and Wang 2000, Automatica 36(4); Ariyur and Krstic 2003,
+  *Real-Time Optimization by Extremum-Seeking Control*, Wiley). With
+  ``theta_i = w_i t_f`` and the state ``[th (n), xi (n), jf (1)]``::
 
-``J(k)`` is the cost of cycle ``k``, run with ``D^(k)``. The paper starts
-``x_i`` and ``D^_i`` at zero ("zero initial conditions"); both are parameters
-(``x0``, ``delta0``). With ``x0 = 0`` the continuous eq. ``mes`` gives
-``D^(0) = -a``, whereas Sec. 5.2 says ``D^`` starts at zero: the discrete
-variant uses ``delta0`` (default 0) for the first cycle.
+      jk  = J(k) if k = 0 else jf(k)      (the washout starts at the first cost)
+      eta = J(k) - jk                     (high-passed cost)
+      jf(k+1) = jk + h eta
+      xi(k+1) = xi(k) + l (eta sin(theta k) - xi(k))
+      th(k+1) = P(th(k) - gamma .* xi(k+1))
+      D^(k+1) = P(th(k+1) + a .* sin(theta (k+1)))
+
+  ``sin(theta k)`` is the dither that produced ``J(k)``: no lag between the
+  dither and the demodulation. ``0 < h < 2`` (washout), ``0 < l <= 1``
+  (``l = 1``: no low-pass);
+* :class:`NewtonMES` -- *not in the paper*: Newton-based ES with a Hessian
+  estimate and a Riccati filter for its inverse (Ghaffari, Krstic and Nesic
+  2012, "Multivariable Newton-based extremum seeking", Automatica 48(8)),
+  discrete form. State ``[th (n), g (n), Hh (n n), Gam (n n), jf (1)]``, the
+  matrices column-major; ``jk``, ``eta``, ``jf`` as :class:`FilteredMES`,
+  ``s_i = sin(theta_i k)``, ``M_i = (2 / a_i) s_i``,
+  ``N_ii = (16 / a_i^2) (s_i^2 - 1/2)``, ``N_ij = (4 / (a_i a_j)) s_i s_j`` (``i != j``)::
+
+      g(k+1)   = g + l (M eta - g)                  (gradient estimate)
+      Hh(k+1)  = Hh + l (N eta - Hh)                (Hessian estimate)
+      Gam(k+1) = Gam + r (Gam - Gam Hh(k+1) Gam)    (Riccati filter: Gam -> inverse of Hh)
+      th(k+1)  = P(th - gamma Gam(k+1) g(k+1))
+      D^(k+1)  = P(th(k+1) + a .* sin(theta (k+1)))
+
+  The step ``gamma`` (scalar, ``0 < gamma <= 1`` typical) sets the rate
+  independently of the curvature. ``Hh`` starts at ``inv(Gamma0)``, ``Gam`` at
+  ``Gamma0`` (identity by default), ``0 < r < 1``.
+
+The paper starts ``x_i`` and ``D^_i`` at zero ("zero initial conditions"); both
+are parameters (``x0``, ``delta0``). With ``x0 = 0`` the continuous eq. ``mes``
+gives ``D^(0) = -a``, whereas Sec. 5.2 says ``D^`` starts at zero: the discrete
+variants use ``delta0`` (default 0) for the first cycle.
+
+Box bounds (every variant, ``bounds=(lo, hi)``, default none): ``P(v) =
+min(max(v, lo), hi)`` componentwise. A discrete variant projects its
+estimator's centre (``x`` of eq. ``esa``, ``D^`` of ``esa_gen``, ``th``) after
+each update and the estimate it outputs; a continuous law uses the projection
+operator on its centre (``x``, ``D^`` or ``th``): entry ``i`` of the
+derivative is 0 where the centre is at or beyond ``hi_i`` and the derivative
+is positive, or at or below ``lo_i`` and it is negative; its output is
+``P(...)``. Initial centres and estimates are projected. Without bounds the
+expressions are exactly those above.
+
+Every spec also gives the continuous law (``rhs``, ``output``): the law itself,
+or for a discrete variant the continuous law it discretizes -- eq. ``mes`` for
+eq. ``esa``, eq. ``esa_gen`` with ``a = alpha``, ``k = kappa`` for the discrete
+``esa_gen``, and for the filtered and Newton ES their continuous counterparts,
+with every rate divided by ``t_f`` and ``sin(w t)`` for ``sin(theta k)``:
+``jf' = (h / t_f)(J - jf)``, ``xi' = (l / t_f)((J - jf) sin(w t) - xi)``,
+``th' = -(gamma / t_f) xi`` (filtered); ``g' = (l / t_f)(M(t)(J - jf) - g)``,
+``Hh' = (l / t_f)(N(t)(J - jf) - Hh)``, ``Gam' = (r / t_f)(Gam - Gam Hh Gam)``,
+``th' = -(gamma / t_f) Gam g`` (Newton); output ``P(th + a sin(w t))``. The
+continuous washout starts at ``jf = 0`` (no first-cost start).
 
 Checked when a spec is built: every vector a non-empty list of finite real
-numbers, all of one length, ``t_f`` a finite number. Checked by
+numbers, all of one length, ``t_f`` a finite number, the filters' constants in
+range, ``Gamma0`` symmetric positive definite, ``lo_i < hi_i``. Checked by
 :func:`build_mes` (errors otherwise): one entry per estimated parameter;
 positive amplitudes, gains and ``t_f``;
 the frequency conditions of the lemmas, ``w_i != w_j`` and ``w_i + w_j != w_k``
-(``i = j`` included); and, for the discrete variants, the same conditions on
+(``i = j`` included: ``2 w_i != w_k``, which the Hessian demodulation of the
+Newton ES needs too); and, for the discrete variants, the same conditions on
 the *sampled* frequencies ``w_i t_f mod 2 pi`` folded into ``[0, pi]`` (two
 different ``w`` that alias to one sampled frequency cannot be told apart by
 the demodulation), which must also not be 0 (a constant dither). Disable the
@@ -47,11 +104,12 @@ import numpy as np
 
 from ..errors import DesignError
 from ..model.expressions import check_numbers
+from .mes_frequencies import check_frequencies, default_frequencies
 
-__all__ = ["ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "MESSpec", "MESModel",
-           "build_mes", "check_frequencies", "default_frequencies"]
+__all__ = ["ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "FilteredMES", "NewtonMES",
+           "MESSpec", "MESModel", "build_mes", "check_frequencies", "default_frequencies"]
 
-_TWO_PI = 2.0 * math.pi
+Bounds = Optional[Tuple[Sequence[float], Sequence[float]]]
 
 
 @dataclass(frozen=True)
@@ -62,6 +120,7 @@ class ContinuousMES:
     omega: Sequence[float]
     x0: Optional[Sequence[float]] = None
     t_f: Optional[float] = None
+    bounds: Bounds = None
 
     variant = "mes"
     equation = "eq. mes"
@@ -80,6 +139,7 @@ class ContinuousMESGen:
     omega: Sequence[float]
     delta0: Optional[Sequence[float]] = None
     t_f: Optional[float] = None
+    bounds: Bounds = None
 
     variant = "esa_gen"
     equation = "eq. esa_gen"
@@ -99,6 +159,7 @@ class DiscreteMES:
     x0: Optional[Sequence[float]] = None
     delta0: Optional[Sequence[float]] = None
     check_aliasing: bool = True
+    bounds: Bounds = None
 
     variant = "esa"
     equation = "eq. esa (Sec. 5.2)"
@@ -118,6 +179,7 @@ class DiscreteMESGen:
     t_f: float
     delta0: Optional[Sequence[float]] = None
     check_aliasing: bool = True
+    bounds: Bounds = None
 
     variant = "esa_gen_discrete"
     equation = "discrete eq. esa_gen (Sec. 5.4)"
@@ -127,7 +189,94 @@ class DiscreteMESGen:
         _check_spec(self, ("alpha", "kappa", "omega"), ("delta0",), t_f_required=True)
 
 
-MESSpec = Union[ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen]
+@dataclass(frozen=True)
+class FilteredMES:
+    """Discrete ES with washout and low-pass filters (Krstic and Wang 2000; Ariyur and Krstic 2003), not in the paper.
+
+    Parameters
+    ----------
+    a, gamma, omega : sequence of float
+        Dither amplitudes, integrator gains, frequencies [rad per time unit], one per parameter, all positive.
+    t_f : float
+        Cycle time; ``theta_i = omega_i t_f`` rad per cycle.
+    h : float
+        Washout (high-pass) constant, ``0 < h < 2``.
+    l : float
+        Low-pass constant of the demodulated gradient, ``0 < l <= 1`` (1: no low-pass).
+    delta0 : sequence of float, optional
+        Initial centre ``th`` and estimate (zeros).
+    bounds : (lo, hi), optional
+        Box on the estimate (see the module docstring).
+    check_aliasing : bool
+        Check the sampled frequency conditions.
+    """
+
+    a: Sequence[float]
+    gamma: Sequence[float]
+    omega: Sequence[float]
+    t_f: float
+    h: float = 0.5
+    l: float = 1.0  # noqa: E741 (the filter's name in the literature)
+    delta0: Optional[Sequence[float]] = None
+    bounds: Bounds = None
+    check_aliasing: bool = True
+
+    variant = "filtered_es"
+    equation = ("discrete ES with washout and low-pass filters (Krstic and Wang 2000; Ariyur and Krstic 2003), "
+                "not in the paper")
+    kind = "discrete"
+
+    def __post_init__(self) -> None:
+        _check_spec(self, ("a", "gamma", "omega"), ("delta0",), t_f_required=True)
+
+
+@dataclass(frozen=True)
+class NewtonMES:
+    """Newton-based ES with a Riccati filter (Ghaffari, Krstic and Nesic 2012), discrete form, not in the paper.
+
+    Parameters
+    ----------
+    a, omega : sequence of float
+        Dither amplitudes and frequencies, one per parameter, positive.
+    gamma : float
+        Newton step (> 0; ``0 < gamma <= 1`` typical): the rate, independent of the curvature.
+    t_f : float
+        Cycle time.
+    h, l : float
+        Washout (``0 < h < 2``) and low-pass (``0 < l <= 1``) constants, as :class:`FilteredMES`.
+    r : float
+        Riccati filter rate, ``0 < r < 1``.
+    Gamma0 : n x n array, optional
+        Initial inverse-Hessian estimate, symmetric positive definite (identity).
+    delta0, bounds, check_aliasing
+        As :class:`FilteredMES`.
+    """
+
+    a: Sequence[float]
+    gamma: float
+    omega: Sequence[float]
+    t_f: float
+    h: float = 0.5
+    l: float = 1.0  # noqa: E741
+    r: float = 0.1
+    Gamma0: Optional[Sequence[Sequence[float]]] = None
+    delta0: Optional[Sequence[float]] = None
+    bounds: Bounds = None
+    check_aliasing: bool = True
+
+    variant = "newton_es"
+    equation = "Newton-based ES with a Riccati filter (Ghaffari, Krstic and Nesic 2012), not in the paper"
+    kind = "discrete"
+
+    def __post_init__(self) -> None:
+        _check_spec(self, ("a", "omega"), ("delta0",), t_f_required=True)
+
+
+MESSpec = Union[ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES, NewtonMES]
+_DISCRETE = (DiscreteMES, DiscreteMESGen, FilteredMES, NewtonMES)
+_CONTINUOUS = (ContinuousMES, ContinuousMESGen)
+#: The ranges of the filters' constants: (name, what, low, high, high included).
+_SCALARS = (("h", "washout", 0.0, 2.0, False), ("l", "low-pass", 0.0, 1.0, True), ("r", "Riccati rate", 0.0, 1.0, False))
 
 
 def _check_spec(spec, vectors: Tuple[str, ...], optional: Tuple[str, ...], t_f_required: bool) -> None:
@@ -136,7 +285,8 @@ def _check_spec(spec, vectors: Tuple[str, ...], optional: Tuple[str, ...], t_f_r
     Amplitudes, gains and frequencies must be positive, ``t_f`` too, and the
     frequencies must meet the lemma's conditions (and, for the discrete
     variants, the aliasing one) -- all checked here, when the spec is made
-    (messages in the paper's subscripts, ``a_2``). Only the count against
+    (messages in the paper's subscripts, ``a_2``); so are the filters'
+    constants, ``Gamma0`` and the bounds. Only the count against
     ``delta_hat`` waits for :func:`build_mes`, which checks everything again.
     """
     cls = type(spec).__name__
@@ -162,11 +312,61 @@ def _check_spec(spec, vectors: Tuple[str, ...], optional: Tuple[str, ...], t_f_r
         bad = [j for j, v in enumerate(vec) if not v > 0]
         if bad:
             raise DesignError(f"MES {name}_{bad[0] + 1} = {vec[bad[0]]:g} must be positive")
+    if isinstance(spec, NewtonMES):
+        object.__setattr__(spec, "gamma", _scalar(spec.gamma, "gamma", "Newton step", 0.0, math.inf, False))
+        if spec.Gamma0 is not None:
+            object.__setattr__(spec, "Gamma0", tuple(map(tuple, _spd(spec.Gamma0, n))))
+    for name, what, lo, hi, closed in _SCALARS:
+        if hasattr(spec, name):
+            object.__setattr__(spec, name, _scalar(getattr(spec, name), name, what, lo, hi, closed))
+    if spec.bounds is not None:
+        object.__setattr__(spec, "bounds", _bounds(spec.bounds, n))
     t_f = _t_f(spec.t_f, t_f_required)
     if t_f_required:
         check_frequencies(spec.omega, t_f, spec.check_aliasing, gen=isinstance(spec, DiscreteMESGen))
     else:
         check_frequencies(spec.omega)
+
+
+def _scalar(value, name: str, what: str, lo: float, hi: float, closed: bool) -> float:
+    """A filter constant in ``(lo, hi)`` (``(lo, hi]`` when ``closed``), else a DesignError naming it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise DesignError(f"MES {name} ({what}) must be a number, got {value!r}")
+    v = float(value)
+    if not (lo < v and (v <= hi if closed else v < hi)):
+        rng = "positive" if hi == math.inf else f"in {lo:g} < {name} {'<=' if closed else '<'} {hi:g}"
+        raise DesignError(f"MES {name} = {v:g} ({what}) must be {rng}")
+    return v
+
+
+def _spd(value, n: Optional[int]) -> np.ndarray:
+    """``Gamma0`` as an n x n symmetric positive definite array, else a DesignError."""
+    check_numbers(value, "NewtonMES.Gamma0", DesignError)
+    G = np.asarray(value, dtype=float)
+    if n is not None and G.shape != (n, n):
+        raise DesignError(f"NewtonMES.Gamma0 has shape {G.shape} but must be {n} x {n} (one row per parameter)")
+    if not np.allclose(G, G.T, rtol=1e-12, atol=1e-12 * max(1.0, float(np.max(np.abs(G))))):
+        raise DesignError("NewtonMES.Gamma0 must be symmetric")
+    lam = float(np.min(np.linalg.eigvalsh(G)))
+    if not lam > 0:
+        raise DesignError(f"NewtonMES.Gamma0 must be positive definite (smallest eigenvalue {lam:g})")
+    return G
+
+
+def _bounds(value, n: Optional[int]) -> Tuple[Tuple[float, ...], Tuple[float, ...]]:
+    """``(lo, hi)``: two finite vectors of ``n`` entries with ``lo_i < hi_i``, else a DesignError."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise DesignError(f"MES bounds must be a pair (lo, hi) of lists, got {value!r}")
+    lo, hi = (check_numbers(v, f"MES bounds {w}", DesignError) for v, w in zip(value, ("lo", "hi")))
+    for v, w in ((lo, "lo"), (hi, "hi")):
+        if n is not None and len(v) != n:
+            raise DesignError(f"MES bounds {w} has {len(v)} entries but delta_hat has {n} (one per parameter)")
+    if len(lo) != len(hi):
+        raise DesignError(f"MES bounds lo has {len(lo)} entries but hi has {len(hi)}")
+    for i, (u, v) in enumerate(zip(lo, hi)):
+        if not u < v:
+            raise DesignError(f"MES bounds lo_{i + 1} = {u:g} must be below hi_{i + 1} = {v:g}")
+    return lo, hi
 
 
 @dataclass(frozen=True)
@@ -177,8 +377,9 @@ class MESModel:
     ``delta_hat`` is the estimate for cycle ``k + 1``. Every variant has
     ``rhs(t, state, J) -> dstate`` and ``output(t, state) -> delta_hat``: the
     continuous law itself, or for a discrete variant the continuous law it
-    discretizes (eq. ``mes`` for eq. ``esa``; eq. ``esa_gen`` with ``a = alpha``,
-    ``k = kappa`` for the discrete ``esa_gen``), for users who integrate on target.
+    discretizes (see the module docstring), for users who integrate on target.
+    ``bounds``: the box ``(lo, hi)`` on the estimate, or None; ``state_layout``:
+    the blocks of the state when it is more than one vector (new variants), or None.
     """
 
     variant: str
@@ -192,12 +393,14 @@ class MESModel:
     step: Optional[ca.Function] = field(default=None, repr=False)
     rhs: Optional[ca.Function] = field(default=None, repr=False)
     output: Optional[ca.Function] = field(default=None, repr=False)
+    bounds: Optional[Tuple[Tuple[float, ...], Tuple[float, ...]]] = None
+    state_layout: Optional[str] = None
 
     def param(self, name: str) -> Tuple[float, ...]:
         return dict(self.params)[name]
 
     def to_dict(self) -> dict:
-        return {
+        out = {
             "variant": self.variant,
             "equation": self.equation,
             "kind": self.kind,
@@ -207,6 +410,11 @@ class MESModel:
             "initial_state": list(self.initial_state),
             "initial_delta_hat": list(self.initial_delta_hat),
         }
+        if self.bounds is not None:
+            out["bounds"] = {"lo": list(self.bounds[0]), "hi": list(self.bounds[1])}
+        if self.state_layout is not None:
+            out["state_layout"] = self.state_layout
+        return out
 
 
 def _vector(values, n: int, what: str, positive: bool = True) -> Tuple[float, ...]:
@@ -226,119 +434,6 @@ def _vector(values, n: int, what: str, positive: bool = True) -> Tuple[float, ..
     return tuple(float(v) for v in arr)
 
 
-def check_frequencies(omega: Sequence[float], t_f: Optional[float] = None, aliasing: bool = True,
-                      gen: bool = False) -> None:
-    """Raise DesignError unless ``w_i != w_j`` and ``w_i + w_j != w_k`` (and, sampled, the same).
-
-    The first violation in the order ``i <= j``, then ``k`` is reported (one
-    array operation per ``i``: memory O(n^2), fast for hundreds of parameters).
-    """
-    w = np.asarray(omega, dtype=float)
-    tol = 1e-9 * max(1.0, float(np.max(np.abs(w))))
-    n = w.size
-    hit = _first(np.triu(np.abs(w[:, None] - w[None, :]) <= tol, 1))
-    if hit is not None:
-        i, j = hit
-        raise DesignError(
-            f"MES frequencies omega_{i + 1} = omega_{j + 1} = {w[i]:g}; the lemma needs omega_i != omega_j"
-        )
-    for i in range(n):
-        hit = _first(np.abs(w[i] + w[i:, None] - w[None, :]) <= tol)
-        if hit is not None:
-            j, k = hit[0] + i, hit[1]
-            raise DesignError(
-                f"MES frequencies omega_{i + 1} + omega_{j + 1} = omega_{k + 1} "
-                f"({w[i]:g} + {w[j]:g} = {w[k]:g}); the lemma needs omega_i + omega_j != omega_k"
-            )
-    if t_f is None or not aliasing:
-        return
-    theta = np.mod(w * t_f, _TWO_PI)
-    folded = np.minimum(theta, _TWO_PI - theta)
-    atol = 1e-9 * max(1.0, float(np.max(w)) * t_f)
-    for i in range(n):
-        if folded[i] <= atol or (gen and abs(folded[i] - math.pi) <= atol):
-            raise DesignError(
-                f"MES omega_{i + 1} t_f = {w[i] * t_f:g} rad is a multiple of {'pi' if gen else '2 pi'}: the "
-                f"sampled dither is constant (sampled once per cycle of t_f = {t_f:g}); "
-                "change omega or pass check_aliasing=False"
-            )
-    hit = _first(np.triu(np.abs(folded[:, None] - folded[None, :]) <= atol, 1))
-    if hit is not None:
-        i, j = hit
-        raise DesignError(
-            f"MES omega_{i + 1} = {w[i]:g} and omega_{j + 1} = {w[j]:g} alias to the same sampled frequency "
-            f"{folded[i]:.6g} rad/iteration at t_f = {t_f:g}; change omega or pass check_aliasing=False"
-        )
-    for i in range(n):
-        s = np.mod(theta[i] + theta[i:, None], _TWO_PI)  # (j, 1), j >= i
-        near = np.zeros((n - i, n), dtype=bool)
-        for target in (theta[None, :], _TWO_PI - theta[None, :]):
-            d = np.abs(s - target)
-            near |= np.minimum(d, _TWO_PI - d) <= atol
-        hit = _first(near)
-        if hit is not None:
-            j, k = hit[0] + i, hit[1]
-            raise DesignError(
-                f"MES sampled frequencies (omega t_f mod 2 pi, t_f = {t_f:g}) of omega_{i + 1}, "
-                f"omega_{j + 1} add up to that of omega_{k + 1}; change omega or pass check_aliasing=False"
-            )
-
-
-def _first(mask: np.ndarray) -> Optional[Tuple[int, int]]:
-    """The first True entry of a 2-D mask in row-major order, or None."""
-    idx = np.flatnonzero(mask)
-    if idx.size == 0:
-        return None
-    r, c = np.unravel_index(int(idx[0]), mask.shape)
-    return int(r), int(c)
-
-
-#: The band of sampled frequencies ``theta = omega t_f mod 2 pi`` the default frequencies use (rad per cycle).
-_THETA_LOW, _THETA_HIGH = 1.1, 1.9
-#: Largest step between default sampled frequencies (0.4 rad: Table 3's 0.1 rad/s at t_f = 4).
-_THETA_STEP = 0.4
-#: Frequency the default frequencies are placed near (rad/s), as Table 3's 9.9, 9.8.
-_OMEGA_NEAR = 9.8
-
-
-def default_frequencies(n: int, t_f: float) -> Tuple[float, ...]:
-    """Frequencies for ``n`` parameters that pass every check of :func:`check_frequencies` at ``t_f``.
-
-    Construction: the sampled frequencies ``theta_i = theta_hi - i d`` with
-    ``theta_hi = 1.9``, ``d = min(0.4, 0.8 / (n - 1))``, all in
-    ``[1.1, 1.9]`` rad per cycle, and ``omega_i = (2 pi q + theta_i) / t_f``
-    with the integer ``q >= 0`` that puts them near 9.8 rad/s, rounded to the
-    fewest decimals that move each ``theta_i`` by at most ``e = d / 100``. At
-    ``t_f = 4`` this is Table 3's ``9.9, 9.8, 9.7`` for ``n <= 3``, and ``n``
-    points evenly spaced from 9.9 to 9.7 beyond.
-
-    Why every condition holds, for any ``n`` and ``t_f`` (``theta'`` the
-    rounded values, ``|theta' - theta| <= e``):
-
-    * sampled distinct: ``|theta'_i - theta'_j| >= d - 2e > 0``, and each
-      ``theta'`` lies in ``(0, pi)``, so folding into ``[0, pi]`` is the
-      identity; nor is it 0 or ``pi`` (a constant dither);
-    * sampled sums: ``theta'_i + theta'_j`` lies in ``[2.2 - 2e, 3.8 + 2e]``;
-      it misses every ``theta'_k <= 1.9 + e`` (``2 theta_min > theta_max``) and
-      every ``2 pi - theta'_k >= 2 pi - 1.9 - e = 4.38 - e``, and being below
-      ``2 pi`` it does not wrap, so no sum is congruent to ``+-theta'_k``;
-    * continuous: ``omega_i + omega_j - omega_k = (2 pi q + theta'_i + theta'_j
-      - theta'_k) / t_f >= (2.2 - 1.9 - 3e) / t_f > 0``, and distinct
-      ``theta'`` give distinct ``omega``.
-
-    The margins (``d - 2e`` and 0.3 - 3e rad) exceed the checks' tolerances
-    (``1e-9`` relative) unless ``n`` or ``t_f`` is astronomically large; then
-    :func:`check_frequencies` says which condition failed.
-    """
-    if n < 1:
-        return ()
-    d = _THETA_STEP if n == 1 else min(_THETA_STEP, (_THETA_HIGH - _THETA_LOW) / (n - 1))
-    q = max(0, round((_OMEGA_NEAR * t_f - 0.5 * (_THETA_LOW + _THETA_HIGH)) / _TWO_PI))
-    # decimals: a rounding of omega by 0.5 10^-dec moves theta by 0.5 10^-dec t_f <= d / 100
-    dec = max(0, math.ceil(math.log10(50.0 * t_f / d)))
-    return tuple(round((_TWO_PI * q + _THETA_HIGH - i * d) / t_f, dec) for i in range(n))
-
-
 def _t_f(value, required: bool) -> Optional[float]:
     if value is None and not required:
         return None
@@ -353,74 +448,100 @@ def build_mes(spec: MESSpec, n_params: int) -> MESModel:
     Raises
     ------
     DesignError
-        Wrong number of amplitudes/frequencies for ``delta_hat``, non-positive
+        Wrong number of amplitudes/frequencies/bounds for ``delta_hat``, non-positive
         amplitudes, gains or ``t_f``, or violated frequency conditions.
     """
     if n_params < 1:
         raise DesignError("MES needs at least one parameter to estimate (the design has no uncertainty)")
     n = n_params
-    if isinstance(spec, (DiscreteMES, DiscreteMESGen)):
-        t_f = _t_f(spec.t_f, True)
-    elif isinstance(spec, (ContinuousMES, ContinuousMESGen)):
-        t_f = _t_f(spec.t_f, False)
-    else:
+    if not isinstance(spec, _DISCRETE + _CONTINUOUS):
         raise DesignError(
-            "mes must be ContinuousMES, ContinuousMESGen, DiscreteMES or DiscreteMESGen, "
+            "mes must be ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES or NewtonMES, "
             f"got {type(spec).__name__}"
         )
+    t_f = _t_f(spec.t_f, isinstance(spec, _DISCRETE))
     w = _vector(spec.omega, n, "omega")
+    bounds = None if spec.bounds is None else _bounds(spec.bounds, n)
+    P = _projector(bounds)
+    if isinstance(spec, (FilteredMES, NewtonMES)):
+        return _build_filtered(spec, n, t_f, w, bounds, P)
     J = ca.SX.sym("J")
     wv = ca.DM(w)
     if isinstance(spec, DiscreteMES):
         a = _vector(spec.a, n, "a")
         check_frequencies(w, t_f, spec.check_aliasing)
-        x0 = _vector(spec.x0 if spec.x0 is not None else [0.0] * n, n, "x0", positive=False)
-        d0 = _vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False)
+        x0 = P(_vector(spec.x0 if spec.x0 is not None else [0.0] * n, n, "x0", positive=False))
+        d0 = P(_vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False))
         k = ca.SX.sym("k")
         xs = ca.SX.sym("state", n)
         av = ca.DM(a)
-        x_next = xs + av * t_f * ca.sin(wv * t_f * k + math.pi / 2) * J
-        d_next = x_next + av * ca.sin(wv * t_f * k - math.pi / 2)
+        x_next = P(xs + av * t_f * ca.sin(wv * t_f * k + math.pi / 2) * J)
+        d_next = P(x_next + av * ca.sin(wv * t_f * k - math.pi / 2))
         step = ca.Function("mes_step", [k, J, xs], [x_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
-        rhs, out = _continuous("mes", a, None, w, n)
+        rhs, out = _continuous("mes", a, None, w, n, bounds)
         return MESModel(spec.variant, spec.equation, spec.kind, n, (("a", a), ("omega", w)), t_f, x0, d0,
-                        step=step, rhs=rhs, output=out)
+                        step=step, rhs=rhs, output=out, bounds=bounds)
     if isinstance(spec, DiscreteMESGen):
         al = _vector(spec.alpha, n, "alpha")
         ka = _vector(spec.kappa, n, "kappa")
         check_frequencies(w, t_f, spec.check_aliasing, gen=True)
-        d0 = _vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False)
+        d0 = P(_vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False))
         k = ca.SX.sym("k")
         ds = ca.SX.sym("state", n)
         sw = ca.sqrt(wv)
-        d_next = ds + t_f * (ca.DM(al) * sw * ca.cos(wv * t_f * k) - ca.DM(ka) * sw * ca.sin(wv * t_f * k) * J)
+        d_next = P(ds + t_f * (ca.DM(al) * sw * ca.cos(wv * t_f * k) - ca.DM(ka) * sw * ca.sin(wv * t_f * k) * J))
         step = ca.Function("mes_step", [k, J, ds], [d_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
-        rhs, out = _continuous("esa_gen", al, ka, w, n)
+        rhs, out = _continuous("esa_gen", al, ka, w, n, bounds)
         return MESModel(spec.variant, spec.equation, spec.kind, n, (("alpha", al), ("kappa", ka), ("omega", w)),
-                        t_f, d0, d0, step=step, rhs=rhs, output=out)
+                        t_f, d0, d0, step=step, rhs=rhs, output=out, bounds=bounds)
     check_frequencies(w)
     if isinstance(spec, ContinuousMES):
         a = _vector(spec.a, n, "a")
-        x0 = _vector(spec.x0 if spec.x0 is not None else [0.0] * n, n, "x0", positive=False)
-        rhs, out = _continuous("mes", a, None, w, n)
-        d0 = tuple(float(v) for v in np.asarray(x0) - np.asarray(a))
+        x0 = P(_vector(spec.x0 if spec.x0 is not None else [0.0] * n, n, "x0", positive=False))
+        rhs, out = _continuous("mes", a, None, w, n, bounds)
+        d0 = P(tuple(float(v) for v in np.asarray(x0) - np.asarray(a)))
         params = (("a", a), ("omega", w))
     else:
         a = _vector(spec.a, n, "a")
         kk = _vector(spec.k, n, "k")
-        x0 = _vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False)
-        rhs, out = _continuous("esa_gen", a, kk, w, n)
+        x0 = P(_vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False))
+        rhs, out = _continuous("esa_gen", a, kk, w, n, bounds)
         d0 = x0
         params = (("a", a), ("k", kk), ("omega", w))
-    return MESModel(spec.variant, spec.equation, spec.kind, n, params, t_f, x0, d0, rhs=rhs, output=out)
+    return MESModel(spec.variant, spec.equation, spec.kind, n, params, t_f, x0, d0, rhs=rhs, output=out,
+                    bounds=bounds)
 
 
-def _continuous(variant: str, a, k, w, n: int) -> Tuple[ca.Function, ca.Function]:
+def _projector(bounds):
+    """``P``: the identity without bounds, else ``min(max(v, lo), hi)`` on SX vectors and on tuples of floats."""
+    if bounds is None:
+        return lambda v: v
+    lo, hi = (np.asarray(b, dtype=float) for b in bounds)
+
+    def proj(v):
+        if isinstance(v, tuple):
+            return tuple(float(x) for x in np.minimum(np.maximum(np.asarray(v, dtype=float), lo), hi))
+        return ca.fmin(ca.fmax(v, ca.DM(lo)), ca.DM(hi))
+
+    return proj
+
+
+def _freeze_at_bounds(centre: ca.SX, rate: ca.SX, bounds) -> ca.SX:
+    """The projection operator of a continuous law: entry i of ``rate`` is 0 where it would leave the box."""
+    if bounds is None:
+        return rate
+    lo, hi = ca.DM(bounds[0]), ca.DM(bounds[1])
+    out = ca.logic_or(ca.logic_and(centre >= hi, rate > 0), ca.logic_and(centre <= lo, rate < 0))
+    return ca.if_else(out, 0, rate)
+
+
+def _continuous(variant: str, a, k, w, n: int, bounds=None) -> Tuple[ca.Function, ca.Function]:
     """``rhs(t, state, J)`` and ``output(t, state)`` of eq. ``mes`` or eq. ``esa_gen``."""
     t = ca.SX.sym("t")
     s = ca.SX.sym("state", n)
     J = ca.SX.sym("J")
     wv, av = ca.DM(w), ca.DM(a)
+    P = _projector(bounds)
     if variant == "mes":
         rhs = av * ca.sin(wv * t + math.pi / 2) * J
         out = s + av * ca.sin(wv * t - math.pi / 2)
@@ -428,5 +549,90 @@ def _continuous(variant: str, a, k, w, n: int) -> Tuple[ca.Function, ca.Function
         sw = ca.sqrt(wv)
         rhs = av * sw * ca.cos(wv * t) - ca.DM(k) * sw * ca.sin(wv * t) * J
         out = s
-    return (ca.Function("mes_rhs", [t, s, J], [rhs], ["t", "state", "J"], ["dstate"]),
-            ca.Function("mes_output", [t, s], [out], ["t", "state"], ["delta_hat"]))
+    return (ca.Function("mes_rhs", [t, s, J], [_freeze_at_bounds(s, rhs, bounds)], ["t", "state", "J"], ["dstate"]),
+            ca.Function("mes_output", [t, s], [P(out)], ["t", "state"], ["delta_hat"]))
+
+
+def _build_filtered(spec, n: int, t_f: float, w, bounds, P) -> MESModel:
+    """:class:`FilteredMES` and :class:`NewtonMES`: the step, the continuous counterpart and the initial state."""
+    newton = isinstance(spec, NewtonMES)
+    a = _vector(spec.a, n, "a")
+    h = _scalar(spec.h, "h", "washout", 0.0, 2.0, False)
+    lp = _scalar(spec.l, "l", "low-pass", 0.0, 1.0, True)
+    check_frequencies(w, t_f, spec.check_aliasing)
+    d0 = P(_vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False))
+    av, wv = ca.DM(a), ca.DM(w)
+    k, J, t = ca.SX.sym("k"), ca.SX.sym("J"), ca.SX.sym("t")
+    if newton:
+        gamma = _scalar(spec.gamma, "gamma", "Newton step", 0.0, math.inf, False)
+        r = _scalar(spec.r, "r", "Riccati rate", 0.0, 1.0, False)
+        G0 = np.eye(n) if spec.Gamma0 is None else _spd(spec.Gamma0, n)
+        n_s = 2 * n + 2 * n * n + 1
+        initial = d0 + (0.0,) * n + tuple(np.linalg.inv(G0).ravel(order="F")) + tuple(G0.ravel(order="F")) + (0.0,)
+        params = (("a", a), ("gamma", (gamma,)), ("omega", w), ("h", (h,)), ("l", (lp,)), ("r", (r,)),
+                  ("Gamma0", tuple(float(v) for v in G0.ravel())))
+        layout = (f"[theta ({n}), gradient estimate ({n}), Hessian estimate ({n * n}, column-major), "
+                  f"inverse-Hessian estimate ({n * n}, column-major), filtered J (1)]")
+    else:
+        gamma = ca.DM(_vector(spec.gamma, n, "gamma"))
+        n_s = 2 * n + 1
+        initial = d0 + (0.0,) * n + (0.0,)
+        params = (("a", a), ("gamma", tuple(float(v) for v in np.array(gamma).ravel())), ("omega", w), ("h", (h,)),
+                  ("l", (lp,)))
+        layout = f"[theta ({n}), filtered gradient ({n}), filtered J (1)]"
+
+    def blocks(s):
+        th, second, jf = s[:n], s[n:2 * n], s[n_s - 1]
+        if not newton:
+            return th, second, jf
+        nn = n * n
+        return (th, second, ca.reshape(s[2 * n:2 * n + nn], n, n), ca.reshape(s[2 * n + nn:2 * n + 2 * nn], n, n),
+                jf)
+
+    def demod(sn):
+        """``M`` and ``N`` of the Newton ES for the dither sines ``sn``."""
+        M = (2.0 / av) * sn
+        N = ca.SX(n, n)
+        for i in range(n):
+            for j in range(n):
+                N[i, j] = (16.0 / a[i] ** 2) * (sn[i] ** 2 - 0.5) if i == j else (4.0 / (a[i] * a[j])) * sn[i] * sn[j]
+        return M, N
+
+    # the step at cycle k
+    s = ca.SX.sym("state", n_s)
+    b = blocks(s)
+    jk = ca.if_else(k == 0, J, b[-1])
+    eta = J - jk
+    jf_next = jk + h * eta
+    sn = ca.sin(wv * t_f * k)
+    if newton:
+        M, N = demod(sn)
+        g_next = b[1] + lp * (M * eta - b[1])
+        H_next = b[2] + lp * (N * eta - b[2])
+        G_next = b[3] + r * (b[3] - ca.mtimes([b[3], H_next, b[3]]))
+        th_next = P(b[0] - gamma * ca.mtimes(G_next, g_next))
+        s_next = ca.vertcat(th_next, g_next, ca.vec(H_next), ca.vec(G_next), jf_next)
+    else:
+        xi_next = b[1] + lp * (eta * sn - b[1])
+        th_next = P(b[0] - gamma * xi_next)
+        s_next = ca.vertcat(th_next, xi_next, jf_next)
+    d_next = P(th_next + av * ca.sin(wv * t_f * (k + 1)))
+    step = ca.Function("mes_step", [k, J, s], [s_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
+    # the continuous counterpart: rates divided by t_f, sin(w t) for sin(theta k)
+    s = ca.SX.sym("state", n_s)
+    b = blocks(s)
+    e = J - b[-1]
+    sn = ca.sin(wv * t)
+    if newton:
+        M, N = demod(sn)
+        dth = -(gamma / t_f) * ca.mtimes(b[3], b[1])
+        rest = ((lp / t_f) * (M * e - b[1]), ca.vec((lp / t_f) * (N * e - b[2])),
+                ca.vec((r / t_f) * (b[3] - ca.mtimes([b[3], b[2], b[3]]))))
+    else:
+        dth = -(gamma / t_f) * b[1]
+        rest = ((lp / t_f) * (e * sn - b[1]),)
+    ds = ca.vertcat(_freeze_at_bounds(b[0], dth, bounds), *rest, (h / t_f) * e)
+    rhs = ca.Function("mes_rhs", [t, s, J], [ds], ["t", "state", "J"], ["dstate"])
+    out = ca.Function("mes_output", [t, s], [P(b[0] + av * sn)], ["t", "state"], ["delta_hat"])
+    return MESModel(spec.variant, spec.equation, spec.kind, n, params, t_f, tuple(float(v) for v in initial), d0,
+                    step=step, rhs=rhs, output=out, bounds=bounds, state_layout=layout)

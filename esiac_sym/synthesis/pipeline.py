@@ -29,6 +29,7 @@ from typing import Any, Iterable, Mapping, Optional, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
+from ..artifacts import DIAGNOSTIC_DIGITS, round_sig
 from ..errors import DesignError
 from ..model.expressions import check_number
 from ..model.system import System
@@ -37,7 +38,8 @@ from .cost import CostModel, CustomCost, QuadraticCost, build_cost
 from .gains import ExplicitGains, Gains, LQRGains, PoleGains, design_gains
 from .lie import Linearization, LinearizationOptions, linearize
 from .lyapunov import Certificate, lyapunov_certificate
-from .mes import ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, MESModel, build_mes, default_frequencies
+from .mes import (ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES, MESModel, NewtonMES, build_mes,
+                  default_frequencies)
 from .reference import Reference, ReferenceModel, build_reference
 from .robust import BoundaryLayer, Case1, Case3, Controller, Sign, StateDependent, build_controller
 
@@ -109,8 +111,10 @@ class Design:
                      "es.StateDependent, es.Case1, es.Case2, es.Case3 or None (nominal)")
         _of_type(self.switching, "switching", (Sign, BoundaryLayer), "es.Sign() or es.BoundaryLayer(eps)")
         if not _is_default(self.mes):
-            _of_type(self.mes, "mes", (type(None), DiscreteMES, DiscreteMESGen, ContinuousMES, ContinuousMESGen),
-                     "es.DiscreteMES, es.DiscreteMESGen, es.ContinuousMES, es.ContinuousMESGen or None")
+            _of_type(self.mes, "mes", (type(None), DiscreteMES, DiscreteMESGen, ContinuousMES, ContinuousMESGen,
+                                       FilteredMES, NewtonMES),
+                     "es.DiscreteMES, es.DiscreteMESGen, es.ContinuousMES, es.ContinuousMESGen, es.FilteredMES, "
+                     "es.NewtonMES or None")
         _of_type(self.cost, "cost", (type(None), QuadraticCost, CustomCost), "es.QuadraticCost, es.CustomCost or None")
         if self.t_f is not None:
             check_number(self.t_f, "Design.t_f (cycle time)", DesignError, above=0)
@@ -168,9 +172,23 @@ class DesignResult:
             "reference": self.reference.to_dict(),
             "robust": self.controller.to_dict(),
             "mes": None if self.mes is None else self.mes.to_dict(),
+            "mes_averaged": None if self.mes is None else round_sig(self.mes_averaged().to_dict(), DIAGNOSTIC_DIGITS),
             "cost": self.cost.to_dict(),
             "defaults_used": list(self.defaults_used),
+            "warnings": list(self.warnings()),
         }
+
+    def mes_averaged(self):
+        """The averaged map of the MES (:func:`~esiac_sym.synthesis.averaging.averaged_map`), None without MES."""
+        from .averaging import averaged_map
+
+        return None if self.mes is None else averaged_map(self.mes, self.cost.t_f)
+
+    def warnings(self) -> Tuple[str, ...]:
+        """The design's warnings: each MES parameter whose averaged update climbs the cost."""
+        from .averaging import gain_warnings
+
+        return () if self.mes is None else gain_warnings(self.mes_averaged())
 
     def summary(self) -> str:
         """Human-readable design summary (what ``esiac-design`` prints)."""

@@ -12,6 +12,9 @@ spec                  paper            ``u_r`` (``w = Bt' P z``)
 :class:`Case3`        Sec. 4, eq. case3  ``-A^{-1} (w ||Q||^2 + D^ Q + ||D^|| C1 sign(w) + w C1^2)``
 ====================  ===============  ==================================================
 
+Beyond the paper, ``StateDependent``/``Case2`` with ``law="certainty_equivalence"``:
+``u_r = -A^{-1} (D^ L + w ||L||^2)`` (see the last section).
+
 Norms: vectors use the Euclidean norm; matrices (``Delta``, ``L``) the
 Frobenius norm. The Frobenius norm bounds the induced 2-norm from above, so
 ``||Delta b|| <= ||Delta||_2 ||L|| <= ||Delta||_F ||L||`` and the proofs hold
@@ -32,6 +35,37 @@ or 0.25 (sat).
 The ISS bounds on ``dV/dt`` (eq. ``general``) that the theorems' proofs give:
 ``-|z|^2 + |e_D|^2 / 2`` for Sec. 3, Case 1 and Case 2, and (our derivation,
 the paper omits it) ``-|z|^2 + |e_D|^2`` for Case 3 when ``|eta(t)| <= C1``.
+
+Certainty equivalence (not the paper's law)
+-------------------------------------------
+``StateDependent(L, structure, law="certainty_equivalence")`` (and ``Case2``
+alike) is an option beyond the paper, for a *known* structure
+``Delta b = Delta L(xi)`` with ``L`` m x 1 and ``Delta = Delta^(theta)`` of
+the chosen structure. Eq. ``case2`` uses ``Delta^`` only through
+``||Delta^||_F``, so the cost ``J`` cannot tell the entries apart (issue 12);
+this law compensates the estimated term itself and keeps the robust damping::
+
+    u_r = -A^{-1} (D^ L + w ||L||^2),   w = Bt' P z,
+
+smooth (no ``sign``, no chattering, no boundary layer: a ``switching`` given
+with it is accepted and unused). ISS bound, with ``e = Delta - D^``: eq.
+``delta`` gives ``delta = Delta L - D^ L - w ||L||^2 = e L - w ||L||^2``, so
+eq. ``general`` reads::
+
+    dV/dt = -|z|^2 + 2 w' (e L) - 2 |w|^2 ||L||^2
+          <= -|z|^2 + 2 |w| ||e||_2 ||L|| - 2 |w|^2 ||L||^2        (Cauchy-Schwarz)
+          <= -|z|^2 + 2 a ||e||_F - 2 a^2,   a = |w| ||L||           (||e||_2 <= ||e||_F)
+          =  -|z|^2 + ||e||_F^2 / 2 - 2 (a - ||e||_F / 2)^2
+          <= -|z|^2 + ||e||_F^2 / 2,
+
+the same bound as eq. ``case2``'s: ISS from ``e_Delta`` to ``z`` by the
+argument of Theorem ``case2``. It is reached (equality) where ``e L`` is
+parallel to ``w``, ``||e L|| = ||e||_F ||L||`` (e.g. ``e`` of rank one acting
+along ``L``) and ``|w| ||L|| = ||e||_F / 2``. Unlike eq. ``case2`` the law
+needs ``Delta b = Delta L`` exactly, not only the bound of eq. ``upb``; at
+``D^ = Delta`` the uncertainty is cancelled and ``dV/dt = -|z|^2 -
+2 |w|^2 ||L||^2``: a cycle started on the reference (``z(0) = 0``) stays
+there, so ``J = 0``, its smallest value, at the true ``Delta``.
 """
 
 from __future__ import annotations
@@ -52,13 +86,17 @@ __all__ = [
     "Sign", "BoundaryLayer", "Switching",
     "StateDependent", "Case1", "Case2", "Case3", "Uncertainty",
     "Controller", "build_controller", "structure_matrix", "fro",
-    "KAPPA_TANH", "KAPPA_SAT",
+    "KAPPA_TANH", "KAPPA_SAT", "LAWS",
 ]
 
 #: ``max_s (|s| - s tanh(s))``, reached at s = 0.6392: the tanh boundary layer's loss per unit eps.
 KAPPA_TANH = 0.27846454276107374
 #: ``max_s (|s| - s sat(s))`` = 1/4 at s = 1/2.
 KAPPA_SAT = 0.25
+#: The robust laws of :class:`StateDependent`/:class:`Case2`: eq. ``case2`` and certainty equivalence.
+LAWS = ("paper", "certainty_equivalence")
+#: How the certainty-equivalence law is labelled wherever the law is named (summary, design.json, C comments).
+_CE_LABEL = "certainty equivalence (not the paper's law)"
 
 
 @dataclass(frozen=True)
@@ -185,11 +223,17 @@ class StateDependent:
     ``"diagonal"`` (m parameters), ``"full"`` (m^2, row-major), ``"scalar"``
     (1, ``Delta = d I``) or a callable ``theta -> m x m SX`` with ``n_params``.
     The plant's true ``Delta b`` is ``Delta L`` when ``L`` is m x 1.
+
+    ``law`` is ``"paper"`` (eq. ``case2``) or ``"certainty_equivalence"``
+    (not the paper's law, for ``Delta b = Delta L`` with ``L`` m x 1:
+    ``u_r = -A^{-1} (D^ L + w ||L||^2)``, no switching term; see the module
+    docstring for its ISS bound).
     """
 
     L: ca.SX
     structure: Union[str, Callable] = "diagonal"
     n_params: Optional[int] = None
+    law: str = "paper"
 
     case = "state_dependent"
     equation = "Sec. 3, eq. case2"
@@ -197,6 +241,8 @@ class StateDependent:
     def __post_init__(self) -> None:
         object.__setattr__(self, "L", _spec_expr(self.L, f"{self.case} L"))
         _check_structure(self)
+        if not isinstance(self.law, str) or self.law not in LAWS:
+            raise DesignError(f"{self.case} law must be one of {', '.join(repr(v) for v in LAWS)}, got {self.law!r}")
 
 
 @dataclass(frozen=True)
@@ -250,6 +296,9 @@ class Controller:
     ``vdot(x, yd, delta_hat, delta_b) -> dV/dt`` along eq. ``general`` for a
     given true ``Delta b``, and ``iss_bound(x, yd, delta_hat, delta_true)`` ->
     the bound the proof gives (with the boundary layer's term when used).
+    ``law`` is ``"paper"`` or ``"certainty_equivalence"``; ``switches`` says
+    whether ``u_r`` contains ``phi(w)`` (``sign`` or its boundary layer):
+    false for Case 1, the nominal law and certainty equivalence.
     """
 
     case: str
@@ -267,19 +316,25 @@ class Controller:
     structure: str = "vector"
     bound_text: str = ""
     extra: Tuple[Tuple[str, float], ...] = ()
+    law: str = "paper"
+    switches: bool = True
 
     def to_dict(self) -> dict:
-        return {
+        d = {
             "case": self.case,
             "equation": self.equation,
             "n_params": self.n_params,
             "structure": self.structure if isinstance(self.structure, str) else "custom",
-            # Case 1 (eq. case1) and the nominal law have no switching term
-            "switching": None if self.case in ("case1", "nominal") else self.switching.to_dict(),
+            # Case 1 (eq. case1), the nominal law and certainty equivalence have no switching term
+            "switching": self.switching.to_dict() if self.switches else None,
             "matrix_norm": "Frobenius (Euclidean for vectors)",
             "iss_bound": self.bound_text,
             **{k: v for k, v in self.extra},
         }
+        if self.law != "paper":  # the paper's record stays as it was
+            d["law"] = self.law
+            d["law_text"] = f"{_CE_LABEL}: u_r = -A^-1 (Delta_hat L + w ||L||^2)"
+        return d
 
 
 def _right_solve(A: ca.SX, v: ca.SX) -> ca.SX:
@@ -335,6 +390,8 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
     A, b = lin.A_expr, lin.b_expr
 
     extra: Tuple[Tuple[str, float], ...] = ()
+    law = getattr(uncertainty, "law", "paper")
+    switches = uncertainty is not None and not isinstance(uncertainty, Case1) and law == "paper"
     if uncertainty is None:
         case, equation, structure, n_params = "nominal", "eq. norm", "none", 0
         theta = ca.SX.sym("delta_hat", 0)
@@ -384,6 +441,18 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
                 return -ca.sumsqr(z) + ca.sumsqr(D_of(tt) - D_of(th)) + 2 * fro(D_of(th)) * C1 * m * kap
 
             extra = (("C1", C1),)
+        elif law == "certainty_equivalence":
+            L = _check_state_expr(uncertainty.L, x, f"{case} L")
+            if L.shape != (m, 1):
+                raise DesignError(f"{case} L must be m x 1 = {m} x 1 for law='certainty_equivalence' "
+                                  f"(Delta b = Delta L), got {L.size1()} x {L.size2()}")
+            setting = "Sec. 3" if case == "state_dependent" else "Sec. 4 Case 2, Delta(t)"
+            equation = f"{_CE_LABEL} for Delta b = Delta L ({setting})"
+            rho = ca.mtimes(Dh, L) + w * ca.sumsqr(L)
+            bound_text = f"-|z|^2 + |e_Delta|_F^2 / 2 ({_CE_LABEL}; no switching term)"
+
+            def bound(th, tt):
+                return -ca.sumsqr(z) + 0.5 * ca.sumsqr(D_of(tt) - D_of(th))
         else:
             L = _check_state_expr(uncertainty.L, x, f"{case} L")
             nL = fro(L)
@@ -432,4 +501,6 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
         structure=structure if isinstance(structure, str) else "custom",
         bound_text=bound_text,
         extra=extra,
+        law=law,
+        switches=switches,
     )

@@ -67,7 +67,7 @@ def format_summary(res) -> str:
         out.append("controller: nominal only (eq. norm), no uncertainty declared")
     else:
         sw = ctl.switching.to_dict()
-        if ctl.case == "case1":
+        if not getattr(ctl, "switches", ctl.case != "case1"):
             sw_txt = "no switching term"
         elif sw["kind"] == "sign":
             sw_txt = "exact sign (paper; 0 at 0)"
@@ -83,6 +83,12 @@ def format_summary(res) -> str:
         params = ", ".join(f"{k} = {_fmt_vec(v)}" for k, v in m.params)
         tf = f", t_f = {m.t_f:g}" if m.t_f is not None else ""
         out.append(f"MES: {m.equation} ({m.kind}); {params}{tf}; frequency conditions checked")
+        avg = res.mes_averaged()
+        signs = ", ".join(f"{name} = {v:.3g}" for name, v in avg.sign_factor)
+        out.append(f"  averaged (mean step of parameter i per iteration = -c_i dJ/dDelta_i): c = {_fmt_vec(avg.gain, 3)}"
+                   f" + {_fmt_vec(avg.gain_per_j, 3)} Jbar; {signs}")
+        for w in res.warnings():
+            out.append(f"  warning: {w}")
     out.append(f"cost (eq. cost): J = int_0^{res.cost.t_f:g} F(z) dt, F = {res.cost.description}")
     r = res.reference
     if r.kind == "symbolic":

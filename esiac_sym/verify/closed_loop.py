@@ -209,7 +209,7 @@ def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:
     quad = ca.vertcat(result.cost_integrand(x, yd), ca.sumsqr(u))
     dae = {"x": ca.vertcat(x, acc), "p": p, "t": tl, "ode": sub(ca.vertcat(xdot, quad))}
     x0, src = _initial_state(result, scenario)
-    exact_sign = type(c.switching).__name__ == "Sign" and c.case in ("state_dependent", "case2", "case3")
+    exact_sign = type(c.switching).__name__ == "Sign" and c.switches
     return ClosedLoop(dae=dae, rhs=rhs, plant=plant, jac=jac, probe=probe, delta_true=delta_true,
                       x0=tuple(float(v) for v in x0), x0_source=src, t_f=float(result.cost.t_f), n_params=npar,
                       exact_sign=exact_sign, injection=injection)

@@ -217,6 +217,8 @@ class ScenarioReport:
     accuracy: Optional[dict] = None
     sil: Any = None
     stall: Optional[dict] = None
+    #: the estimator analysis of the scenario (:mod:`esiac_sym.tuning`), added by the runner
+    analysis: Any = None
 
     @property
     def passed(self) -> bool:

@@ -1,0 +1,334 @@
+"""Estimator analysis, step 2: is ``Delta`` identifiable from ``J``, and is ``J`` smallest there?
+
+The paper's MES lemmas assume that the cycle cost ``J(Delta_hat)`` has a
+local minimum at the true ``Delta`` (the "cost assumption"): the estimator
+climbs down ``J``, so it converges to the minimizer of ``J``, wherever that is.
+:func:`analyse_estimator` checks the assumption on a scenario, at the true
+parameters of a few cycles (for a time-varying ``Delta(t)``: the first, the
+middle and the last cycle of the run, so along its range):
+
+* the Hessian of ``J`` at ``Delta`` (:mod:`esiac_sym.tuning.landscape`), its
+  eigenvalues and eigenvectors;
+* the input sensitivity Gram matrix ``int (du/dDelta_hat)' (du/dDelta_hat)
+  dtau`` along the cycle run with ``Delta`` (AD of the law, exact also for
+  the ``sign`` law): a direction with zero or relatively tiny eigenvalue
+  (``<= 1e-6`` of the largest) is **not identifiable** -- moving the estimate
+  along it changes neither ``u`` nor, to first order, the trajectory and
+  ``J``;
+* a local minimization of ``J`` over ``Delta_hat`` started at ``Delta``
+  within the box ``Delta +- 2 |Delta|`` (SciPy L-BFGS-B with the AD gradient
+  for a smooth law, Nelder-Mead on the cycle cost for the exact ``sign``),
+  and the distance of its minimizer from ``Delta``: more than ``5 %`` of
+  ``|Delta|`` (``MINIMUM_TOLERANCE``) says the minimum is **not** at
+  ``Delta``; a minimizer on the edge of the box says ``J`` keeps falling
+  that way;
+* the averaged map of the design's MES (:mod:`esiac_sym.synthesis.averaging`)
+  on that Hessian: the predicted error per iteration, its rate, the
+  stability measure and the dither's cost penalty, from the initial
+  estimate.
+
+The findings are sentences with numbers, for the summary and the report.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ..artifacts import DIAGNOSTIC_DIGITS, round_sig
+from ..errors import EsiacError
+from ..verify.scenario import Scenario
+from .landscape import CostDerivatives, CycleCost
+
+__all__ = ["PointAnalysis", "EstimatorAnalysis", "analyse_estimator", "IDENTIFIABILITY_RTOL", "MINIMUM_TOLERANCE"]
+
+_log = logging.getLogger(__name__)
+
+#: A Gram eigenvalue at or below this fraction of the largest: the direction is not identifiable.
+IDENTIFIABILITY_RTOL = 1e-6
+#: The minimizer farther than this fraction of |Delta| from Delta: the minimum is not at Delta.
+MINIMUM_TOLERANCE = 0.05
+#: The local minimization searches the box Delta +- SEARCH_RADIUS |Delta| (a minimizer on its edge: J keeps falling).
+SEARCH_RADIUS = 2.0
+
+
+def _fmt(v, d: int = 3) -> str:
+    return f"{float(v):.{d}g}"
+
+
+def _vec(v, d: int = 3) -> str:
+    return "(" + ", ".join(_fmt(x, d) for x in np.ravel(v)) + ")"
+
+
+def _oriented(vecs: np.ndarray) -> np.ndarray:
+    """Eigenvectors with a deterministic sign: the largest-magnitude entry positive."""
+    out = vecs.copy()
+    for j in range(out.shape[1]):
+        i = int(np.argmax(np.abs(out[:, j]) + 1e-12 * np.arange(out.shape[0])[::-1]))
+        if out[i, j] < 0:
+            out[:, j] = -out[:, j]
+    return out
+
+
+@dataclass(frozen=True)
+class PointAnalysis:
+    """The cost assumption at the true parameters of one cycle."""
+
+    cycle: int
+    delta: Tuple[float, ...]
+    derivatives: CostDerivatives
+    eigenvalues: Tuple[float, ...]
+    eigenvectors: Tuple[Tuple[float, ...], ...]  # columns
+    gram_eigenvalues: Tuple[float, ...]
+    gram_eigenvectors: Tuple[Tuple[float, ...], ...]
+    unidentifiable: Tuple[Tuple[float, ...], ...]  # unit directions
+    minimizer: Optional[Tuple[float, ...]]
+    J_min: Optional[float]
+    distance: Optional[float]
+    minimum_at_delta: Optional[bool]
+    minimizer_method: str
+
+    def to_dict(self) -> dict:
+        d = self.derivatives
+        return round_sig({
+            "cycle": self.cycle, "delta": list(self.delta), "J": d.J, "gradient": list(d.gradient),
+            "hessian": [list(r) for r in d.hessian], "derivatives_method": d.method,
+            "hessian_eigenvalues": list(self.eigenvalues),
+            "hessian_eigenvectors": [list(r) for r in self.eigenvectors],
+            "gram_eigenvalues": list(self.gram_eigenvalues),
+            "gram_eigenvectors": [list(r) for r in self.gram_eigenvectors],
+            "unidentifiable_directions": [list(v) for v in self.unidentifiable],
+            "minimizer": None if self.minimizer is None else list(self.minimizer), "J_min": self.J_min,
+            "minimizer_distance": self.distance, "minimum_at_delta": self.minimum_at_delta,
+            "minimizer_method": self.minimizer_method,
+        }, DIAGNOSTIC_DIGITS)
+
+
+@dataclass(frozen=True)
+class EstimatorAnalysis:
+    """What the model says about the scenario's estimator (see the module docstring)."""
+
+    scenario: str
+    n_params: int
+    smooth: bool
+    points: Tuple[PointAnalysis, ...]
+    delta_hat0: Tuple[float, ...]
+    J0: float
+    averaged: Any = field(default=None, repr=False)
+    prediction: Optional[Tuple[float, ...]] = None
+    predicted_halving: Optional[float] = None
+    rate: Optional[float] = None
+    step_bound: Optional[float] = None
+    dither_penalty: Optional[float] = None
+    drift_per_cycle: float = 0.0
+    findings: Tuple[str, ...] = ()
+    evaluations: int = 0
+
+    @property
+    def first(self) -> PointAnalysis:
+        return self.points[0]
+
+    @property
+    def target(self) -> np.ndarray:
+        """Where the estimator goes: the minimizer of ``J`` at cycle 0 (or ``Delta`` when none was found)."""
+        p = self.first
+        return np.array(p.minimizer if p.minimizer is not None else p.delta)
+
+    @property
+    def identifiable(self) -> bool:
+        return all(not p.unidentifiable for p in self.points)
+
+    @property
+    def minimum_at_delta(self) -> Optional[bool]:
+        vals = [p.minimum_at_delta for p in self.points if p.minimum_at_delta is not None]
+        return None if not vals else all(vals)
+
+    def to_dict(self) -> dict:
+        return {
+            "scenario": self.scenario, "n_params": self.n_params, "smooth_law": self.smooth,
+            "points": [p.to_dict() for p in self.points],
+            "delta_hat0": round_sig(list(self.delta_hat0)), "J0": round_sig(self.J0),
+            "identifiable": self.identifiable, "minimum_at_delta": self.minimum_at_delta,
+            "averaged": None if self.averaged is None else self.averaged.to_dict(),
+            "prediction": None if self.prediction is None else round_sig(list(self.prediction)),
+            "predicted_halving_iteration": round_sig(self.predicted_halving),
+            "rate": round_sig(self.rate), "step_bound": round_sig(self.step_bound),
+            "dither_penalty": round_sig(self.dither_penalty),
+            "drift_per_cycle": round_sig(self.drift_per_cycle),
+            "findings": list(self.findings),
+        }
+
+
+def _minimize(cost: CycleCost, start: np.ndarray, k: int, scale: float):
+    """Local minimizer of ``J(., k)`` from ``start``: ``(x, J, method)`` or ``(None, None, why)``."""
+    from scipy.optimize import minimize  # only this analysis needs SciPy's optimizers
+
+    n = start.size
+    if cost.smooth:
+        def fun(d):
+            return cost.value_and_gradient(d, k)
+
+        box = [(v - SEARCH_RADIUS * scale, v + SEARCH_RADIUS * scale) for v in start]
+        try:
+            r = minimize(fun, start, jac=True, method="L-BFGS-B", bounds=box,
+                         options={"gtol": 1e-12, "ftol": 1e-15, "maxiter": 200})
+        except (RuntimeError, EsiacError) as exc:
+            return None, None, f"L-BFGS-B failed: {exc}"
+        return r.x, float(r.fun), f"L-BFGS-B with the AD gradient ({r.nit} iterations)"
+    simplex = np.vstack([start] + [start + 0.1 * scale * e for e in np.eye(n)])
+
+    def J(d):
+        if np.max(np.abs(d - start)) > SEARCH_RADIUS * scale:
+            return np.inf  # the search region
+        try:
+            return cost.J(d, k)
+        except EsiacError:
+            return np.inf
+
+    r = minimize(J, start, method="Nelder-Mead",
+                 options={"initial_simplex": simplex, "xatol": 1e-3 * scale, "fatol": 0.0, "maxfev": 60 * n})
+    return r.x, float(r.fun), f"Nelder-Mead on the cycle cost ({r.nfev} cycles)"
+
+
+def _point(cost: CycleCost, k: int, minimize: bool) -> PointAnalysis:
+    delta = cost.true_delta(k)
+    der = cost.derivatives(delta, k)
+    H = der.H
+    ev, V = np.linalg.eigh(H)
+    V = _oriented(V)
+    G = cost.input_gram(delta, k)
+    gev, GV = np.linalg.eigh(0.5 * (G + G.T))
+    GV = _oriented(GV)
+    top = max(float(np.max(np.abs(gev))), 1e-300)
+    gev = np.where(np.abs(gev) <= 1e-12 * top, 0.0, gev)  # round-off (its digits differ from CPU to CPU)
+    un = tuple(tuple(float(x) for x in GV[:, j]) for j in range(gev.size) if gev[j] <= IDENTIFIABILITY_RTOL * top)
+    scale = max(float(np.linalg.norm(delta)), 1e-3)
+    xm = Jm = dist = at = None
+    how = "not run"
+    if minimize:
+        xm, Jm, how = _minimize(cost, delta, k, scale)
+        if xm is not None:
+            dist = float(np.linalg.norm(xm - delta))
+            at = bool(dist <= MINIMUM_TOLERANCE * scale)
+            xm = tuple(float(v) for v in xm)
+    return PointAnalysis(cycle=k, delta=tuple(float(v) for v in delta), derivatives=der,
+                         eigenvalues=tuple(float(v) for v in ev), eigenvectors=tuple(map(tuple, V)),
+                         gram_eigenvalues=tuple(float(v) for v in gev), gram_eigenvectors=tuple(map(tuple, GV)),
+                         unidentifiable=un, minimizer=xm, J_min=Jm, distance=dist, minimum_at_delta=at,
+                         minimizer_method=how)
+
+
+def _averaged(result):
+    mes = result.mes
+    if mes is None:
+        return None
+    try:
+        from ..synthesis.averaging import averaged_map
+    except ImportError:  # pragma: no cover - during development
+        return None
+    return averaged_map(mes)
+
+
+def analyse_estimator(result, scenario: Scenario, cycles: Optional[Sequence[int]] = None, minimize: bool = True,
+                      iterations: Optional[int] = None, cost: Optional[CycleCost] = None) -> EstimatorAnalysis:
+    """Check the cost assumption and predict the estimator on ``scenario`` (see the module docstring).
+
+    Parameters
+    ----------
+    result : DesignResult
+        The design the scenario runs (a scenario ``variant`` applied).
+    scenario : Scenario
+    cycles : sequence of int, optional
+        Cycles at which to analyse; default 0 for a constant ``Delta``, and
+        0, the middle and the last cycle for a time-varying one.
+    minimize : bool
+        Run the local minimization.
+    iterations : int, optional
+        Length of the prediction (default the scenario's).
+
+    Raises
+    ------
+    SimulationError
+        A cycle at the true parameters failed.
+    """
+    cost = cost if cost is not None else CycleCost(result, scenario)
+    N = scenario.iterations if iterations is None else int(iterations)
+    if cycles is None:
+        cycles = (0, N // 2, N - 1) if callable(scenario.delta) and N > 2 else (0,)
+    points = tuple(_point(cost, int(k), minimize) for k in dict.fromkeys(cycles))
+    d0 = np.asarray(cost.sim._initial_delta_hat(), dtype=float)
+    if result.mes is not None and result.mes.kind == "continuous":
+        d0 = np.array(result.mes.output(0.0, np.asarray(result.mes.initial_state, float))).ravel()
+    J0 = cost.J(d0, 0)
+    deltas = np.array([cost.true_delta(k) for k in range(0, N, max(1, N // 50))] + [cost.true_delta(N - 1)])
+    drift = float(np.max(np.linalg.norm(np.diff(deltas, axis=0), axis=1)) / max(1, N // 50)) if len(deltas) > 1 else 0.0
+    avg = _averaged(result)
+    first = points[0]
+    target = np.array(first.minimizer if first.minimizer is not None else first.delta)
+    H = first.derivatives.H
+    pred = halving = rate = bound = pen = None
+    if avg is not None:
+        e0 = d0 - target
+        try:
+            pred = tuple(float(v) for v in avg.predict(H, e0, N))
+            halving = avg.halving_iteration(H, e0)
+            rate = float(avg.rate(H))
+            bound = float(avg.step_bound(H))
+            pen = float(avg.dither_penalty(H))
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            _log.info("averaged map: %s", exc)
+    an = EstimatorAnalysis(scenario=scenario.name, n_params=cost.n_params, smooth=cost.smooth, points=points,
+                           delta_hat0=tuple(float(v) for v in d0), J0=float(J0), averaged=avg, prediction=pred,
+                           predicted_halving=halving, rate=rate, step_bound=bound, dither_penalty=pen,
+                           drift_per_cycle=drift, evaluations=cost.evaluations)
+    return _with_findings(an, result)
+
+
+def _with_findings(an: EstimatorAnalysis, result) -> EstimatorAnalysis:
+    import dataclasses
+
+    out = []
+    p = an.first
+    der = p.derivatives
+    out.append(f"J at the true Delta {_vec(p.delta)} (cycle {p.cycle}): {_fmt(der.J)}; gradient {_vec(der.gradient)}; "
+               f"Hessian eigenvalues {_vec(p.eigenvalues)} ({der.method})")
+    if p.unidentifiable:
+        dirs = "; ".join(_vec(v) for v in p.unidentifiable)
+        ge = ", ".join(_fmt(v) for v in p.gram_eigenvalues)
+        out.append(f"not identifiable: moving delta_hat along {dirs} does not change u (input sensitivity "
+                   f"Gram eigenvalues {ge}: the smallest <= {IDENTIFIABILITY_RTOL:g} of the largest), so J "
+                   "cannot tell the estimates along it apart")
+    else:
+        out.append("identifiable: input sensitivity Gram eigenvalues "
+                   f"{_vec(p.gram_eigenvalues)} (smallest / largest = "
+                   f"{_fmt(min(p.gram_eigenvalues) / max(max(p.gram_eigenvalues), 1e-300))})")
+    for q in an.points:
+        if q.minimizer is None:
+            continue
+        where = f"cycle {q.cycle}: " if len(an.points) > 1 else ""
+        if q.minimum_at_delta:
+            out.append(f"{where}J has a local minimum at the true Delta: the minimizer {_vec(q.minimizer)} is "
+                       f"{_fmt(q.distance)} from Delta {_vec(q.delta)} (J_min {_fmt(q.J_min)}; {q.minimizer_method})")
+        else:
+            scale = max(float(np.linalg.norm(q.delta)), 1e-3)
+            edge = np.max(np.abs(np.array(q.minimizer) - np.array(q.delta))) >= (SEARCH_RADIUS - 1e-3) * scale
+            out.append(f"{where}the cost assumption fails: J is not smallest at the true Delta {_vec(q.delta)} "
+                       f"(J = {_fmt(q.derivatives.J)}); a local minimization from it ends at {_vec(q.minimizer)}, "
+                       f"{_fmt(q.distance)} away (J_min {_fmt(q.J_min)}; {q.minimizer_method})"
+                       + (f", on the edge of the searched box Delta +- {SEARCH_RADIUS:g} |Delta|: J keeps falling "
+                          "that way" if edge else ""))
+    if an.averaged is not None and an.prediction is not None:
+        name = an.averaged.variant
+        e = an.prediction
+        txt = (f"averaged {name}: from |e_0| = {_fmt(e[0])} the predicted error is {_fmt(e[-1])} after "
+               f"{len(e) - 1} iterations (rate {_fmt(an.rate, 4)} per iteration")
+        txt += f", halves at iteration {_fmt(an.predicted_halving)})" if an.predicted_halving is not None else \
+            ", does not halve)"
+        out.append(txt + f"; stability measure {_fmt(an.step_bound)} (< 2 needed); dither penalty "
+                   f"{_fmt(an.dither_penalty)} (J_0 = {_fmt(an.J0)})")
+    if an.drift_per_cycle > 0:
+        out.append(f"Delta(t) drifts by up to {_fmt(an.drift_per_cycle)} per cycle")
+    return dataclasses.replace(an, findings=tuple(out))

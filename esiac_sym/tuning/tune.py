@@ -1,0 +1,462 @@
+"""Estimator analysis, step 3: an MES tuned from the model, with its prediction and its check in simulation.
+
+:func:`tune_mes` chooses, for one scenario and one MES form, the sampled
+frequencies, the dither amplitudes and the gains, from the Hessian ``H`` of
+the cycle cost at its minimizer (:mod:`esiac_sym.tuning.identifiability`)
+and the averaged map of the form (:mod:`esiac_sym.synthesis.averaging`):
+
+1. **frequencies**: sampled frequencies ``theta_i = omega_i t_f mod 2 pi``
+   evenly spaced in a band where the form's averaged gain has the descent
+   sign (``cos theta > 0`` for eq. ``esa``: ``[0.6, 1.1]`` rad; ``(0, pi)``
+   for the others: ``[1.1, 1.9]`` rad), and with ``2 theta_min > theta_max``
+   so that no sum of two sampled frequencies meets a third (the lemmas'
+   condition and its aliased form, checked again by ``build_mes``);
+   ``omega_i = (2 pi q + theta_i) / t_f`` with ``q`` putting them near 9.8 rad/s;
+2. **gains**: per-parameter averaged gains ``c_i = mu / H_ii`` (a Jacobi
+   scaling: equal rates on a diagonal ``H``) with one scale ``mu <= 0.3``
+   (averaging needs the estimate to move slowly against the dither);
+3. **dither**: amplitudes ``A_i = s |Delta| / sqrt(n)`` with one scale ``s``;
+   the dither's cost penalty ``sum A_i^2 H_ii / 4`` at most
+   ``penalty_fraction (J_0 - J_*)``;
+4. a grid over ``(mu, s)`` (``mu`` only for eq. ``esa``, whose amplitude is
+   its gain) keeps the pair whose **predicted error envelope** -- the averaged
+   error ``|e_k|`` plus the dither ``|A|`` plus the ``J``-proportional
+   excursion of the form (``j_excursion * J_k``, ``J_k = J_* + e_k' H e_k / 2``)
+   -- stays below ``target |Delta|`` from the earliest iteration, never
+   exceeds ``1.5 |e_0| + target |Delta|`` on the way, and has the stability
+   measure at most 1 (half the bound 2: a margin);
+5. the proposal runs in closed loop (``2 N`` iterations, the scenario's
+   integrator): it **meets its target** when from iteration ``N`` on the
+   estimate error is at most ``target |Delta|`` and ``J_N - J_* <= (J_0 - J_*) / 10``.
+   A proposal that misses is retried with ``mu`` times 0.6 (at most
+   ``attempts`` times); the best one is returned with what it measured.
+
+A direction that is not identifiable cannot be tuned: for a state-dependent
+uncertainty under the paper's eq. ``case2`` (``u`` sees only ``||Delta_hat||``)
+:func:`tune_mes` switches to the certainty-equivalence law
+(``StateDependent(law="certainty_equivalence")``, not the paper's law, labelled)
+unless ``law="paper"`` is asked for, and says so. Nothing is changed in the
+design: the proposal is a labelled alternative (``MESTuning.spec``,
+``MESTuning.variant()`` for a scenario).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Optional, Tuple
+
+import numpy as np
+
+from ..artifacts import DIAGNOSTIC_DIGITS, round_sig
+from ..errors import DesignError
+from ..synthesis import mes as mes_mod
+from ..synthesis.pipeline import design as run_design
+from ..verify.scenario import Scenario
+from ..verify.simulate import simulate
+from .identifiability import EstimatorAnalysis, analyse_estimator
+from .landscape import CycleCost, cycle_mean_delta
+
+__all__ = ["MESTuning", "tune_mes", "FORMS", "tuned_frequencies"]
+
+_log = logging.getLogger(__name__)
+
+#: The MES forms :func:`tune_mes` can tune: variant name -> spec class name.
+FORMS = {"esa": "DiscreteMES", "esa_gen_discrete": "DiscreteMESGen", "filtered_es": "FilteredMES",
+         "newton_es": "NewtonMES"}
+_BANDS = {"esa": (0.6, 1.1)}
+_BAND = (1.1, 1.9)
+_TWO_PI = 2 * math.pi
+#: A form's stability measure must stay at or below this (the bound is 2).
+STABILITY_MARGIN = 1.0
+#: Largest averaged step ``c_i H_ii`` per iteration: averaging needs the estimate to move slowly against the
+#: dither (a dither period is 2 pi / theta = 3 to 10 iterations).
+MU_MAX = 0.3
+
+
+def tuned_frequencies(n: int, t_f: float, band: Tuple[float, float], near: float = 9.8) -> Tuple[float, ...]:
+    """``n`` frequencies whose sampled values ``omega t_f mod 2 pi`` are evenly spaced in ``band`` (rad).
+
+    The construction of :func:`esiac_sym.synthesis.mes.default_frequencies`
+    on another band; ``2 band[0] > band[1]`` keeps every sum of two sampled
+    frequencies off every third.
+    """
+    lo, hi = band
+    d = (hi - lo) / 2 if n == 1 else (hi - lo) / (n - 1)
+    q = max(0, round((near * t_f - 0.5 * (lo + hi)) / _TWO_PI))
+    dec = max(0, math.ceil(math.log10(50.0 * t_f / d)))
+    return tuple(round((_TWO_PI * q + hi - i * d) / t_f, dec) for i in range(n))
+
+
+@dataclass(frozen=True)
+class MESTuning:
+    """A tuned MES for one scenario: the proposal, its prediction and what the closed loop measured."""
+
+    scenario: str
+    form: str
+    spec: Any
+    uncertainty: Any
+    law_note: str
+    feasible: bool
+    reason: str
+    analysis: EstimatorAnalysis = field(repr=False)
+    target: float
+    iterations: int
+    prediction: Tuple[float, ...] = ()
+    predicted_iteration: Optional[int] = None
+    simulated_error: Tuple[float, ...] = ()
+    simulated_J: Tuple[float, ...] = ()
+    J_star: Optional[float] = None
+    met: Optional[bool] = None
+    attempts: Tuple[str, ...] = ()
+    wall_s: float = 0.0
+    #: the analysis under the design's own law, when the tuning switched to another (certainty equivalence)
+    original: Optional[EstimatorAnalysis] = field(default=None, repr=False)
+
+    def variant(self) -> dict:
+        """The design fields a scenario replaces to run the proposal (``Scenario(variant=...)``)."""
+        out = {"mes": self.spec}
+        if self.uncertainty is not None:
+            out["uncertainty"] = self.uncertainty
+        return out
+
+    def spec_text(self) -> str:
+        """The proposal as model-file code (``es.<Class>(...)``), numbers as the record has them."""
+        if self.spec is None:
+            return ""
+        fields = []
+        for f in dataclasses.fields(self.spec):
+            v = getattr(self.spec, f.name)
+            if v is None or f.name == "check_aliasing":
+                continue
+            fields.append(f"{f.name}={_code(v)}")
+        return f"es.{type(self.spec).__name__}({', '.join(fields)})"
+
+    def lines(self) -> list:
+        out = [f"MES tuning for scenario {self.scenario} ({self.form}, not the paper's numbers): target |delta_hat "
+               f"- Delta| <= {self.target:g} |Delta| within {self.iterations} iterations"]
+        if self.law_note:
+            out.append(f"  {self.law_note}")
+        if not self.feasible:
+            out.append(f"  not tunable: {self.reason}")
+            return out
+        out.append(f"  proposal: {self.spec_text()}")
+        if self.prediction:
+            it = "never" if self.predicted_iteration is None else f"from iteration {self.predicted_iteration}"
+            out.append(f"  predicted (averaged map): error envelope below the target {it}; "
+                       f"{_f(self.prediction[min(self.iterations, len(self.prediction) - 1)])} at iteration "
+                       f"{self.iterations}")
+        if self.simulated_error:
+            e = np.asarray(self.simulated_error)
+            N = self.iterations
+            tail = float(np.max(e[N:])) if e.size > N else float(e[-1])
+            out.append(f"  simulated ({len(e)} iterations): |delta_hat - Delta| {_f(e[0])} -> {_f(e[min(N, e.size - 1)])} "
+                       f"at iteration {N}, at most {_f(tail)} from iteration {N} on; J {_f(self.simulated_J[0])} -> "
+                       f"{_f(self.simulated_J[min(N, len(self.simulated_J) - 1)])} (J_* {_f(self.J_star)}): "
+                       f"{'meets' if self.met else 'misses'} the target")
+        if self.reason:
+            out.append(f"  note: {self.reason}")
+        return out
+
+    def to_dict(self) -> dict:
+        spec = None if self.spec is None else {"class": type(self.spec).__name__, **{
+            f.name: _plain(getattr(self.spec, f.name)) for f in dataclasses.fields(self.spec)}}
+        return {
+            "scenario": self.scenario, "form": self.form, "label": "tuned by esiac_sym, not the paper's numbers",
+            "spec": spec, "code": self.spec_text(), "law": self.law_note or None, "feasible": self.feasible,
+            "reason": self.reason, "target_fraction": self.target, "iterations": self.iterations,
+            "prediction": round_sig(list(self.prediction), DIAGNOSTIC_DIGITS),
+            "predicted_iteration": self.predicted_iteration,
+            "simulated_error": round_sig(list(self.simulated_error), DIAGNOSTIC_DIGITS),
+            "simulated_J": round_sig(list(self.simulated_J), DIAGNOSTIC_DIGITS),
+            "J_star": round_sig(self.J_star), "met": self.met, "attempts": list(self.attempts),
+            "analysis": self.analysis.to_dict(),
+            "analysis_under_the_design_law": None if self.original is None else self.original.to_dict(),
+        }
+
+
+def _f(v) -> str:
+    return "n/a" if v is None else f"{float(v):.3g}"
+
+
+def _plain(v):
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    return v
+
+
+def _code(v) -> str:
+    if isinstance(v, (tuple, list)):
+        return "[" + ", ".join(_code(x) for x in v) + "]"
+    if isinstance(v, float):
+        return repr(float(f"{v:.6g}"))
+    return repr(v)
+
+
+def _sig(v: float, d: int = 4) -> float:
+    return float(f"{v:.{d}g}")
+
+
+def _spec(form: str, t_f: float, omega, c, A, d0, H, bounds=None, lowpass: float = 1.0):
+    """The MES spec of ``form`` with averaged gains ``c`` and dither amplitudes ``A`` (numbers to 4 digits)."""
+    w = np.asarray(omega, float)
+    th = np.mod(w * t_f, _TWO_PI)
+    cls = getattr(mes_mod, FORMS[form])
+    delta0 = [float(v) for v in d0]
+    extra = {"bounds": bounds} if bounds is not None else {}
+    if form == "esa":
+        a = np.sqrt(2 * c / (t_f * np.cos(th)))
+        return cls(a=[_sig(v) for v in a], omega=list(w), t_f=t_f, delta0=delta0, x0=delta0, **extra)
+    if form == "esa_gen_discrete":
+        alpha = 2 * A * np.sin(th / 2) / (t_f * np.sqrt(w))
+        kappa = 4 * c * np.tan(th / 2) / (t_f ** 2 * alpha * w)
+        return cls(alpha=[_sig(v) for v in alpha], kappa=[_sig(v) for v in kappa], omega=list(w), t_f=t_f,
+                   delta0=delta0, **extra)
+    h = 0.5
+    z = np.exp(1j * th)
+    reg = np.real((z - 1) / (z - 1 + h))
+    if form == "filtered_es":
+        gamma = 2 * c / (A * reg)
+        return cls(a=[_sig(v) for v in A], gamma=[_sig(v) for v in gamma], omega=list(w), t_f=t_f, h=h, l=lowpass,
+                   delta0=delta0, **extra)
+    # newton_es: Newton step gamma on the preconditioned gradient, Gamma0 the inverse model Hessian
+    mu = float(np.mean(c * np.diag(H)))
+    G0 = np.linalg.inv(H)
+    G0 = 0.5 * (G0 + G0.T)
+    return cls(a=[_sig(v) for v in A], gamma=_sig(min(mu, 1.0)), omega=list(w), t_f=t_f, h=h, l=lowpass, r=0.05,
+               Gamma0=[[_sig(v, 6) for v in row] for row in G0], delta0=delta0, **extra)
+
+
+def _envelope(avg, H, e0, N: int, J_star: float, spec=None) -> np.ndarray:
+    """Predicted bound on ``|delta_hat_k - Delta_*|``: averaged error + dither + J-proportional excursion.
+
+    The excursions: ``j_excursion * J_k`` for the forms without a filter on
+    ``J``; for the washout forms, the step ``gamma eta`` that a change of the
+    mean cost ``J_k - J_(k-1)`` makes through the washout (the averaged map
+    assumes a slowly varying mean: this is what that costs while it falls).
+    """
+    e = np.asarray(avg.predict(H, e0, N), dtype=float)
+    # the quadratic model's J_k along the averaged error (its size is what the excursion scales with)
+    Jk = J_star + 0.5 * float(np.max(np.linalg.eigvalsh(H))) * e ** 2 + avg.dither_penalty(H)
+    A = float(np.linalg.norm(avg.dither_amplitude))
+    exc = float(np.linalg.norm(avg.j_excursion)) * Jk
+    gamma = getattr(spec, "gamma", None)
+    if gamma is not None:
+        g = float(np.linalg.norm(np.atleast_1d(gamma)))
+        if hasattr(spec, "Gamma0"):  # Newton: gamma Gam M eta, |M| = 2 / a
+            g *= float(np.linalg.norm(np.asarray(spec.Gamma0, float), 2)) * 2 / float(np.min(spec.a))
+        exc = exc + g * np.abs(np.diff(Jk, prepend=Jk[0]))
+    return e + A + exc
+
+
+def _first_below(env: np.ndarray, level: float) -> Optional[int]:
+    above = np.flatnonzero(env > level)
+    if above.size == 0:
+        return 0
+    k = int(above[-1]) + 1
+    return k if k < env.size else None
+
+
+def _design_of(result, scenario: Scenario):
+    if not scenario.variant:
+        return result
+    spec = dataclasses.replace(result.spec, scenarios=(), **scenario.variant)
+    return run_design(result.system, spec)
+
+
+def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[str] = None, target: float = 0.1,
+             penalty_fraction: float = 0.05, law: Optional[str] = None, simulate_check: bool = True,
+             attempts: int = 8) -> MESTuning:
+    """Tune an MES for ``scenario`` from the model (see the module docstring).
+
+    Parameters
+    ----------
+    result : DesignResult
+    scenario : Scenario
+        The true plant (``delta``, ``x0``) the estimator is tuned on.
+    iterations : int
+        The error must fall below ``target |Delta|`` within this many iterations.
+    form : {"esa", "esa_gen_discrete", "filtered_es", "newton_es"}, optional
+        Default: the design's discrete form, or ``"filtered_es"``.
+    target : float
+        Fraction of ``|Delta|``.
+    penalty_fraction : float
+        Largest dither penalty as a fraction of ``J_0 - J_*``.
+    law : {None, "paper", "certainty_equivalence"}
+        For a state-dependent uncertainty: None switches to certainty
+        equivalence when ``Delta_hat`` is not identifiable under the paper's law.
+    simulate_check : bool
+        Run the proposal in closed loop and retry (``attempts``) when it misses.
+
+    Returns
+    -------
+    MESTuning
+
+    Raises
+    ------
+    DesignError
+        Bad arguments, a design without an MES or parameters.
+    SimulationError
+        A cycle of the analysis failed.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:
+        raise DesignError(f"tune_mes iterations must be a positive int, got {iterations!r}")
+    if not (isinstance(target, (int, float)) and 0 < target < 1):
+        raise DesignError(f"tune_mes target must be a fraction of |Delta| in (0, 1), got {target!r}")
+    if law not in (None, "paper", "certainty_equivalence"):
+        raise DesignError(f"tune_mes law must be None, 'paper' or 'certainty_equivalence', got {law!r}")
+    design = _design_of(result, scenario)
+    if design.mes is None or design.controller.n_params == 0:
+        raise DesignError(f"{design.name}: the design estimates no parameters; nothing to tune")
+    if form is None:
+        form = design.mes.variant if design.mes.variant in FORMS else "filtered_es"
+    if form not in FORMS:
+        raise DesignError(f"tune_mes form must be one of {', '.join(FORMS)}, got {form!r}")
+    analysis = analyse_estimator(design, scenario, iterations=2 * iterations)
+    law_note, unc, original = "", None, None
+    spec_unc = design.spec.uncertainty
+    if not analysis.identifiable and law != "paper" and getattr(spec_unc, "law", None) == "paper":
+        unc = dataclasses.replace(spec_unc, law="certainty_equivalence")
+        sc = dataclasses.replace(scenario, variant=dict(scenario.variant or {}, uncertainty=unc))
+        law_note = ("switched to the certainty-equivalence law (StateDependent(law='certainty_equivalence'), not the "
+                    "paper's law): under eq. case2 delta_hat is not identifiable (" + _unidentified(analysis) + ")")
+        design = _design_of(result, sc)
+        scenario = sc
+        original = analysis
+        analysis = analyse_estimator(design, scenario, iterations=2 * iterations)
+    elif law == "certainty_equivalence" and getattr(spec_unc, "law", None) == "paper":
+        unc = dataclasses.replace(spec_unc, law="certainty_equivalence")
+        scenario = dataclasses.replace(scenario, variant=dict(scenario.variant or {}, uncertainty=unc))
+        design = _design_of(result, scenario)
+        law_note = "certainty-equivalence law (not the paper's), as asked"
+        analysis = analyse_estimator(design, scenario, iterations=2 * iterations)
+    base = dict(scenario=scenario.name, form=form, uncertainty=unc, law_note=law_note, analysis=analysis,
+                target=float(target), iterations=iterations, original=original)
+    if not analysis.identifiable:
+        return MESTuning(spec=None, feasible=False, reason=_unidentified(analysis) + "; no tuning can make the "
+                         "estimate converge to Delta along it", wall_s=time.perf_counter() - t_start, **base)
+    p0 = analysis.first
+    star = analysis.target
+    delta = np.array(p0.delta)
+    cost = CycleCost(design, scenario)
+    H = cost.derivatives(star, 0).H
+    if np.min(np.linalg.eigvalsh(H)) <= 0:
+        return MESTuning(spec=None, feasible=False, reason=f"the cost's Hessian at its minimizer is not positive "
+                         f"definite (eigenvalues {np.linalg.eigvalsh(H).tolist()})", wall_s=time.perf_counter() - t_start,
+                         **base)
+    J_star = float(cost.J(star, 0))
+    J0 = analysis.J0
+    d0 = np.asarray(analysis.delta_hat0, float)
+    e0 = d0 - star
+    n = d0.size
+    t_f = float(design.cost.t_f)
+    omega = tuned_frequencies(n, t_f, _BANDS.get(form, _BAND))
+    scale = float(np.linalg.norm(delta))
+    level = target * scale
+    Hd = np.diag(H)
+    from ..synthesis.averaging import averaged_map
+
+    cands = []
+    s_grid = [None] if form == "esa" else list(np.geomspace(0.004, 0.3, 12))
+    l_grid = (1.0,) if form in ("esa", "esa_gen_discrete") else (1.0, 0.5, 0.25)
+    for mu in np.geomspace(1e-3, MU_MAX, 25):
+        for s in s_grid:
+            for lp in l_grid:
+                c = mu / Hd
+                A = np.full(n, 0.0 if s is None else s * scale / math.sqrt(n))
+                try:
+                    spec = _spec(form, t_f, omega, c, A, d0, H, lowpass=lp)
+                    avg = averaged_map(mes_mod.build_mes(spec, n))
+                except (DesignError, ValueError, ZeroDivisionError, np.linalg.LinAlgError):
+                    continue
+                if avg.step_bound(H) > STABILITY_MARGIN or avg.rate(H) >= 1:
+                    continue
+                if avg.dither_penalty(H) > penalty_fraction * max(J0 - J_star, 0.0):
+                    continue
+                env = _envelope(avg, H, e0, 2 * iterations, J_star, spec)
+                if float(np.max(env)) > 1.5 * float(np.linalg.norm(e0)) + level:
+                    continue  # a predicted excursion beyond the start: the quadratic model and averaging fail there
+                k = _first_below(env, level)
+                key = (k if k is not None and k <= iterations else 10 ** 6, float(np.max(env[iterations:])))
+                cands.append((key, float(mu), s, lp, spec, env))
+    if not cands:
+        return MESTuning(spec=None, feasible=False, reason="no gain keeps the averaged map stable with the dither "
+                         "penalty below its bound", wall_s=time.perf_counter() - t_start, **base)
+    cands.sort(key=lambda c: c[0])
+    (k_pred, _), mu, s, lp, spec, env = cands[0]
+    tried = []
+    result_sim = None
+    if simulate_check:
+        # the best predictions, one per low-pass setting and dither scale first: the closed loop decides among them
+        shortlist, seen = [], set()
+        for cnd in cands:
+            tag = (cnd[2], cnd[3])
+            if tag not in seen:
+                seen.add(tag)
+                shortlist.append(cnd)
+            if len(shortlist) >= attempts:
+                break
+        for (_, mu, s, lp, spec, env) in shortlist:
+            met, err, Js = _check(design, scenario, spec, iterations, J_star, J0, level)
+            tail = float(np.max(err[iterations:])) if len(err) > iterations else float("inf")
+            tried.append(f"mu = {mu:.3g}, dither {0.0 if s is None else s:.3g} |Delta|, l = {lp:g}: "
+                         f"{'meets' if met else 'misses'} the target (max error from iteration {iterations} on: "
+                         f"{tail:.3g})")
+            if result_sim is None or (met and not result_sim[0]) or \
+                    (met == result_sim[0] and _worse(result_sim[1], err, iterations)):
+                result_sim = (met, err, Js, spec, env)
+        met, err, Js, spec, env = result_sim
+    k_pred = _first_below(env, level)
+    reason = ""
+    if k_pred is None or k_pred > iterations:
+        when = "never" if k_pred is None else f"at iteration {k_pred}"
+        reason = f"the averaged map predicts the target is reached {when} within {2 * iterations}: {_limit(form)}"
+    if not analysis.minimum_at_delta and analysis.minimum_at_delta is not None:
+        reason = (reason + "; " if reason else "") + "J is not smallest at Delta: the estimate goes to the minimizer"
+    return MESTuning(spec=spec, feasible=True, reason=reason, prediction=tuple(float(v) for v in env),
+                     predicted_iteration=k_pred,
+                     simulated_error=() if result_sim is None else tuple(float(v) for v in err),
+                     simulated_J=() if result_sim is None else tuple(float(v) for v in Js), J_star=J_star,
+                     met=None if result_sim is None else bool(met), attempts=tuple(tried),
+                     wall_s=time.perf_counter() - t_start, **base)
+
+
+def _worse(old_err, new_err, N) -> bool:
+    return float(np.max(new_err[N:])) < float(np.max(old_err[N:]))
+
+
+def _limit(form: str) -> str:
+    if form in ("esa", "esa_gen_discrete"):
+        return ("this form has no filter on J: its update is proportional to J itself, so the estimate makes an "
+                "excursion proportional to J each cycle (j_excursion of the averaged map); a faster gain makes it "
+                "larger, a larger dither costs J")
+    return "the dither needed to measure the gradient and the stability margin bound the rate"
+
+
+def _unidentified(an: EstimatorAnalysis) -> str:
+    dirs = [v for p in an.points for v in p.unidentifiable]
+    return "direction " + ", ".join("(" + ", ".join(f"{x:.3g}" for x in v) + ")" for v in dirs[:2]) + \
+        " of delta_hat does not change u"
+
+
+def _check(design, scenario: Scenario, spec, N: int, J_star: float, J0: float, level: float):
+    """Run ``spec`` in closed loop for ``2 N`` iterations: ``(met, |delta_hat_k - Delta_k|, J_k)``."""
+    sc = dataclasses.replace(scenario, variant=None, iterations=2 * N, name=scenario.name + "_tuned")
+    d = dataclasses.replace(design.spec, scenarios=(), mes=spec)
+    tuned = run_design(design.system, d)
+    sim = simulate(tuned, sc, progress=False)
+    if sim.iterations == 0:
+        return False, np.array([np.inf]), np.array([np.inf])
+    true = np.array([cycle_mean_delta(sim.closed_loop, sim.tau, k, sc.time) for k in range(sim.iterations)])
+    err = np.linalg.norm(sim.delta_hat - true, axis=1)
+    J = sim.J
+    if sim.iterations < 2 * N:  # a fault: the missing iterations count as infinitely wrong
+        err = np.concatenate([err, np.full(2 * N - sim.iterations, np.inf)])
+        J = np.concatenate([J, np.full(2 * N - sim.iterations, np.inf)])
+    ok = sim.fault is None and sim.iterations == 2 * N and float(np.max(err[N:])) <= level and \
+        J[N] - J_star <= (J0 - J_star) / 10
+    return bool(ok), err, J
