@@ -72,6 +72,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--tune-iterations", type=int, default=20, metavar="N",
                    help="--tune-mes: iterations within which the estimate error must fall below 10 %% of |Delta| "
                         "(default 20)")
+    p.add_argument("--tune-target", type=float, default=0.1, metavar="F",
+                   help="--tune-mes: the estimate error to reach, as a fraction of |Delta| (default 0.1)")
     p.add_argument("--tune-form", choices=("esa", "esa_gen_discrete", "filtered_es", "newton_es"),
                    help="--tune-mes: the MES form to tune (default: the design's discrete form, else filtered_es)")
     p.add_argument("--tune-scenario", metavar="NAME", help="--tune-mes: the scenario to tune on (default: the first)")
@@ -106,8 +108,10 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--iterations must be a positive integer")
     if args.tune_iterations < 1:
         parser.error("--tune-iterations must be a positive integer")
-    if (args.tune_form or args.tune_scenario) and not args.tune_mes:
-        parser.error("--tune-form and --tune-scenario go with --tune-mes")
+    if not 0 < args.tune_target < 1:
+        parser.error("--tune-target must be a fraction of |Delta| in (0, 1)")
+    if (args.tune_form or args.tune_scenario or args.tune_target != 0.1) and not args.tune_mes:
+        parser.error("--tune-form, --tune-target and --tune-scenario go with --tune-mes")
     if args.no_write and args.verify:
         parser.error("--verify writes the report; it cannot be combined with --no-write")
     if args.check and (args.no_write or args.force):
@@ -182,7 +186,8 @@ def _run_one(path: str, args) -> int:
                                  real=args.real, codegen=not args.no_codegen, verify=args.verify,
                                  reports=args.reports, sil=not args.no_sil, iterations=args.iterations,
                                  check=args.check, tune=args.tune_mes, tune_iterations=args.tune_iterations,
-                                 tune_form=args.tune_form, tune_scenario=args.tune_scenario)
+                                 tune_form=args.tune_form, tune_scenario=args.tune_scenario,
+                                 tune_target=args.tune_target)
     except KeyboardInterrupt:
         if args.debug:
             raise

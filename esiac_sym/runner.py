@@ -196,7 +196,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
                    reports: Optional[str] = None, sil: bool = True, iterations: Optional[int] = None,
                    progress: Optional[bool] = None, check: bool = False, tune: bool = False,
                    tune_iterations: int = 20, tune_form: Optional[str] = None,
-                   tune_scenario: Optional[str] = None) -> RunResult:
+                   tune_scenario: Optional[str] = None, tune_target: float = 0.1) -> RunResult:
     """Load ``path``, design, generate the C code and write the folder ``out``.
 
     ``out`` defaults to ``generated/<name>``; it receives ``design.json`` (the
@@ -223,7 +223,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
 
     With ``tune``, the MES is tuned on the first scenario (or ``tune_scenario``)
     by :func:`esiac_sym.tuning.tune.tune_mes` (``tune_iterations``,
-    ``tune_form``); ``design.json`` records the proposal under ``mes_tuning``
+    ``tune_form``, ``tune_target``); ``design.json`` records the proposal under ``mes_tuning``
     as a labelled alternative (the design itself is unchanged) and, with
     ``verify``, a scenario ``<name>_tuned`` (kind ``improvement``) runs it.
     """
@@ -234,7 +234,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     result = design(mf.system, spec)
     if verify or tune:
         check_scenarios(result)
-    tuning = _tune(result, tune_scenario, tune_iterations, tune_form) if tune else None
+    tuning = _tune(result, tune_scenario, tune_iterations, tune_form, tune_target) if tune else None
     extra = _tuned_scenarios(result, tuning) if (tuning is not None and verify) else None
     target = None
     report_dir = reports or os.path.join("reports", mf.system.name)
@@ -259,7 +259,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     return RunResult(result=result, output_dir=target, verification=verification, tuning=tuning)
 
 
-def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Optional[str]):
+def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Optional[str], target: float = 0.1):
     from .errors import DesignError
     from .tuning.tune import tune_mes
 
@@ -272,7 +272,7 @@ def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Opti
     else:
         sc = scen[0]
     _log.info("tuning the MES on scenario %s", sc.name)
-    return tune_mes(result, sc, iterations=iterations, form=form)
+    return tune_mes(result, sc, iterations=iterations, form=form, target=target)
 
 
 def _tuned_scenarios(result: DesignResult, tuning) -> Optional[list]:

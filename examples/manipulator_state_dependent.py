@@ -38,6 +38,20 @@ SCENARIOS = [
                 variant={"switching": es.BoundaryLayer(1e-3)}, criteria=CRITERIA,
                 description="Not the paper's law: sign replaced by tanh(s / 1e-3) (no chattering, smooth, so the "
                             "adaptive BDF integrates it); the ISS bound gains the layer's term."),
+    # Beyond the paper: `esiac-design examples/manipulator_state_dependent.py --tune-mes --tune-form filtered_es`
+    # finds delta_hat not identifiable under eq. case2, switches to the certainty-equivalence law and proposes:
+    es.Scenario("tuned_ce", kind="improvement", delta=(-1.0, -3.0), x0="reference", iterations=40,
+                variant={"uncertainty": es.StateDependent(L=arm.G, structure="diagonal", law="certainty_equivalence"),
+                         "mes": es.FilteredMES(a=[0.02071, 0.1423], gamma=[109.4, 921.3], omega=[9.9, 9.7], t_f=4.0,
+                                               h=0.5, l=1.0)},
+                criteria=[es.ISSMargin(), es.CostDecrease(2.0, window=10)],
+                description="Not the paper's law: certainty equivalence, u_r = -A^-1 (Delta_hat G + w ||G||^2) "
+                            "(ISS bound -|z|^2 + |e_Delta|^2 / 2), under which J depends on each entry of delta_hat, "
+                            "with the filtered ES (Krstic and Wang 2000) --tune-mes proposes. It misses the tuner's "
+                            "target (10 % of |Delta| = 0.316 from iteration 20): the cost's Hessian at Delta is "
+                            "ill-conditioned (eigenvalues 0.021 and 0.00045: D2 acts through the small gravity torque "
+                            "of link 2), and the gain the slow direction needs amplifies the washout's response to "
+                            "the falling J."),
 ]
 
 design = es.Design(

@@ -45,16 +45,26 @@ SCENARIOS = [
                 description="Hypothesis, not the paper's Table 3: Q1 = Q2 = 3.25 (ten times Table 3). With Table 3, "
                             "J_0 is about 0.66, ten times below the reported 'around 7'; this run tests whether the "
                             "reported curves correspond to a tenfold cost."),
+    # Beyond the paper: estimators tuned by `esiac-design examples/manipulator_time_varying.py --tune-mes
+    # --tune-form FORM` (20 iterations; the numbers it prints, run as the paper's equations with them)
+    es.Scenario("tuned_esa_gen", kind="improvement", delta=DELTA_T, x0="reference", iterations=40,
+                variant={"mes": es.DiscreteMESGen(alpha=[0.01468, 0.009534], kappa=[0.1159, 0.0799], omega=[9.9, 9.7],
+                                                  t_f=4.0)},
+                criteria=[es.ISSMargin(), es.CostDecrease(10.0, window=10), es.EstimateError(0.333, window=20)],
+                integrator=es.IntegratorSpec(method="rk4", step=0.01),
+                description="Table 3's estimator (the discrete eq. esa_gen) with the numbers of --tune-mes "
+                            "--tune-form esa_gen_discrete --tune-target 0.25: target from iteration 20 on "
+                            "|delta_hat - Delta| <= 0.25 |Delta| = 0.333 and J_20 - J_* <= (J_0 - J_*) / 10."),
     es.Scenario("tuned_filtered", kind="improvement", delta=DELTA_T, x0="reference", iterations=40,
-                variant={"mes": es.FilteredMES(a=[0.1287, 0.1287], gamma=[3.078, 3.772], omega=[9.9, 9.7], t_f=4.0,
-                                               h=0.5, l=0.5)},
-                criteria=[es.ISSMargin(), es.CostDecrease(10.0, window=10), es.EstimateError(0.33, window=20)],
+                variant={"mes": es.FilteredMES(a=[0.1045, 0.1045], gamma=[3.591, 4.4], omega=[9.9, 9.7], t_f=4.0,
+                                               h=0.5, l=0.25)},
+                criteria=[es.ISSMargin(), es.CostDecrease(10.0, window=10), es.EstimateError(0.333, window=20)],
                 integrator=es.IntegratorSpec(method="rk4", step=0.01),
                 description="Not the paper's estimator: the filtered ES (washout and low-pass, Krstic and Wang 2000) "
-                            "with the numbers `esiac-design examples/manipulator_time_varying.py --tune-mes "
-                            "--tune-form filtered_es` proposes (target 10 % of |Delta| within 20 iterations, which "
-                            "the tuner measured it misses: error 0.13 at iteration 20, at most 0.24 after). "
-                            "Criterion: J falls tenfold and the error stays within 25 % of |Delta| (0.33)."),
+                            "with the numbers of --tune-mes --tune-form filtered_es (target 10 % of |Delta| = 0.133 "
+                            "from iteration 20, which it misses: the dither it needs to measure the gradient against "
+                            "the washout's response to the falling J is itself about 0.15). Criterion: J falls "
+                            "tenfold and the error stays within 25 % of |Delta| (0.333)."),
 ]
 
 design = es.Design(

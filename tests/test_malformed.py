@@ -197,8 +197,12 @@ def test_sigint_while_writing_keeps_previous_output(tmp_path):
         p = subprocess.Popen(CMD + [str(model)], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         time.sleep(delay)
         p.send_signal(signal.SIGINT)
-        p.communicate(timeout=60)
-        assert p.returncode in (0, 1, 130, -signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+        err = err.decode(errors="replace")
+        # a SIGINT that lands while the interpreter itself starts (a loaded machine: the delay runs out before
+        # `site` is imported) is Python's fatal error and abort, before any of the tool's code runs
+        early = p.returncode == -signal.SIGABRT and "Fatal Python error" in err and "init" in err
+        assert p.returncode in (0, 1, 130, -signal.SIGINT) or early, (delay, p.returncode, err[-400:])
         assert _snapshot(out).keys() == good.keys()
         assert sorted(e for e in os.listdir(out.parent) if e.startswith(".")) == []
 

@@ -323,7 +323,11 @@ def report_markdown(vr, figures=None) -> str:
               "One row per claim of Sec. 5 and scenario; 'reproduced' applies the stated check literally. "
               "Scenarios of kind faithful (the paper's set-up as stated) are named alone, the others with their "
               "kind.", ""]
-        L += _md_table(["claim (paper)", "source", "scenario", "measured", "check", "reproduced", "reason / note"],
-                       rows)
+        head = ["claim (paper)", "source", "scenario", "measured", "check", "reproduced", "reason / note"]
+        if len(rows[0]) > len(head):
+            head.append("tuned runs (same check)")
+            L += ["The last column applies each claim's check to the scenarios that run a tuned estimator "
+                  "(kind improvement, not the paper's numbers).", ""]
+        L += _md_table(head, rows)
         L += [""]
     return "\n".join(L) + "\n"

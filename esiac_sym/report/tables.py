@@ -226,11 +226,26 @@ def _claim_label(rep) -> str:
     return rep.name + ("" if rep.scenario.kind == "faithful" else f" ({rep.scenario.kind})")
 
 
+def tuned_scenarios(vr) -> list:
+    """The scenarios that run a tuned estimator: kind ``improvement`` with an ``mes`` in their ``variant``."""
+    return [rep for rep in vr.scenarios if rep.scenario.kind == "improvement" and rep.scenario.variant
+            and "mes" in rep.scenario.variant]
+
+
 def _claims_rows(vr):
+    """One row per claim and scenario; with tuned runs, a last column: the same check on each of them."""
     rows = []
+    tuned = tuned_scenarios(vr)
     for rep in vr.scenarios:
         for claim, r in rep.claims:
             note = "; ".join([claim.note] * bool(claim.note) + _auto_reasons(vr, rep, claim, r))
-            rows.append([claim.text, claim.source, _claim_label(rep), r.measured, r.expected,
-                         "yes" if r.passed else "no", note])
+            row = [claim.text, claim.source, _claim_label(rep), r.measured, r.expected,
+                   "yes" if r.passed else "no", note]
+            if tuned:
+                cells = []
+                for t in tuned:
+                    tr = claim.check.evaluate(t.metrics)
+                    cells.append(f"{t.name}: {tr.measured} ({'yes' if tr.passed else 'no'})")
+                row.append("; ".join(cells))
+            rows.append(row)
     return rows

@@ -38,15 +38,20 @@ from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..artifacts import DIAGNOSTIC_DIGITS, round_sig
+from ..artifacts import round_sig
 from ..errors import EsiacError
 from ..verify.scenario import Scenario
 from .landscape import CostDerivatives, CycleCost
 
-__all__ = ["PointAnalysis", "EstimatorAnalysis", "analyse_estimator", "IDENTIFIABILITY_RTOL", "MINIMUM_TOLERANCE"]
+__all__ = ["PointAnalysis", "EstimatorAnalysis", "analyse_estimator", "IDENTIFIABILITY_RTOL", "MINIMUM_TOLERANCE",
+           "ANALYSIS_DIGITS"]
 
 _log = logging.getLogger(__name__)
 
+#: Significant digits of the analysis in the records: the local minimization's path (Nelder-Mead on a
+#: chattering cost) and central differences amplify last-bit differences of J, so fewer than the 6 of
+#: the other diagnostics.
+ANALYSIS_DIGITS = 4
 #: A Gram eigenvalue at or below this fraction of the largest: the direction is not identifiable.
 IDENTIFIABILITY_RTOL = 1e-6
 #: The minimizer farther than this fraction of |Delta| from Delta: the minimum is not at Delta.
@@ -104,7 +109,7 @@ class PointAnalysis:
             "minimizer": None if self.minimizer is None else list(self.minimizer), "J_min": self.J_min,
             "minimizer_distance": self.distance, "minimum_at_delta": self.minimum_at_delta,
             "minimizer_method": self.minimizer_method,
-        }, DIAGNOSTIC_DIGITS)
+        }, ANALYSIS_DIGITS)
 
 
 @dataclass(frozen=True)
@@ -147,7 +152,7 @@ class EstimatorAnalysis:
         return None if not vals else all(vals)
 
     def to_dict(self) -> dict:
-        return {
+        return round_sig({
             "scenario": self.scenario, "n_params": self.n_params, "smooth_law": self.smooth,
             "points": [p.to_dict() for p in self.points],
             "delta_hat0": round_sig(list(self.delta_hat0)), "J0": round_sig(self.J0),
@@ -159,7 +164,7 @@ class EstimatorAnalysis:
             "dither_penalty": round_sig(self.dither_penalty),
             "drift_per_cycle": round_sig(self.drift_per_cycle),
             "findings": list(self.findings),
-        }
+        }, ANALYSIS_DIGITS)
 
 
 def _minimize(cost: CycleCost, start: np.ndarray, k: int, scale: float):

@@ -25,11 +25,15 @@ and the averaged map of the form (:mod:`esiac_sym.synthesis.averaging`):
    -- stays below ``target |Delta|`` from the earliest iteration, never
    exceeds ``1.5 |e_0| + target |Delta|`` on the way, and has the stability
    measure at most 1 (half the bound 2: a margin);
-5. the proposal runs in closed loop (``2 N`` iterations, the scenario's
-   integrator): it **meets its target** when from iteration ``N`` on the
-   estimate error is at most ``target |Delta|`` and ``J_N - J_* <= (J_0 - J_*) / 10``.
-   A proposal that misses is retried with ``mu`` times 0.6 (at most
-   ``attempts`` times); the best one is returned with what it measured.
+5. the best predictions (``attempts``, one per dither scale, low-pass and
+   dither shape -- equal amplitudes, or amplitudes ``~ H_ii^(-1/2)``: equal
+   cost per parameter) run in closed loop (``2 N`` iterations, the scenario's
+   integrator); a proposal **meets its target** when from iteration ``N`` on
+   the estimate error is at most ``target |Delta|`` and ``J_N - J_* <= (J_0 -
+   J_*) / 10``. While none does, a seeded random search in closed loop
+   perturbs the best measured (``refine`` runs: ``mu`` and ``s`` by factors
+   up to 2.5, the low-pass); the best measured is returned with what it
+   measured and every run tried. The prediction is the averaged map's for it.
 
 A direction that is not identifiable cannot be tuned: for a state-dependent
 uncertainty under the paper's eq. ``case2`` (``u`` sees only ``||Delta_hat||``)
@@ -269,7 +273,7 @@ def _design_of(result, scenario: Scenario):
 
 def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[str] = None, target: float = 0.1,
              penalty_fraction: float = 0.05, law: Optional[str] = None, simulate_check: bool = True,
-             attempts: int = 8) -> MESTuning:
+             attempts: int = 8, refine: int = 24) -> MESTuning:
     """Tune an MES for ``scenario`` from the model (see the module docstring).
 
     Parameters
@@ -289,7 +293,9 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
         For a state-dependent uncertainty: None switches to certainty
         equivalence when ``Delta_hat`` is not identifiable under the paper's law.
     simulate_check : bool
-        Run the proposal in closed loop and retry (``attempts``) when it misses.
+        Run the ``attempts`` best predictions in closed loop, then (``refine``
+        runs at most, until one meets the target) a seeded random search around
+        the best measured.
 
     Returns
     -------
@@ -363,52 +369,90 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
     cands = []
     s_grid = [None] if form == "esa" else list(np.geomspace(0.004, 0.3, 12))
     l_grid = (1.0,) if form in ("esa", "esa_gen_discrete") else (1.0, 0.5, 0.25)
+    shapes = ("equal",) if form == "esa" else ("equal", "curvature")
+
+    def make(mu, s, lp, shape):
+        """The spec, its averaged map and its predicted envelope for one choice; None when it breaks a bound."""
+        c = mu / Hd
+        if s is None:
+            A = np.zeros(n)
+        else:
+            w = np.ones(n) if shape == "equal" else 1.0 / np.sqrt(Hd)
+            A = s * scale * w / np.linalg.norm(w)
+        try:
+            spec = _spec(form, t_f, omega, c, A, d0, H, lowpass=lp)
+            avg = averaged_map(mes_mod.build_mes(spec, n))
+        except (DesignError, ValueError, ZeroDivisionError, np.linalg.LinAlgError):
+            return None
+        if avg.step_bound(H) > STABILITY_MARGIN or avg.rate(H) >= 1:
+            return None
+        if avg.dither_penalty(H) > penalty_fraction * max(J0 - J_star, 0.0):
+            return None
+        env = _envelope(avg, H, e0, 2 * iterations, J_star, spec)
+        return spec, env
+
     for mu in np.geomspace(1e-3, MU_MAX, 25):
         for s in s_grid:
             for lp in l_grid:
-                c = mu / Hd
-                A = np.full(n, 0.0 if s is None else s * scale / math.sqrt(n))
-                try:
-                    spec = _spec(form, t_f, omega, c, A, d0, H, lowpass=lp)
-                    avg = averaged_map(mes_mod.build_mes(spec, n))
-                except (DesignError, ValueError, ZeroDivisionError, np.linalg.LinAlgError):
-                    continue
-                if avg.step_bound(H) > STABILITY_MARGIN or avg.rate(H) >= 1:
-                    continue
-                if avg.dither_penalty(H) > penalty_fraction * max(J0 - J_star, 0.0):
-                    continue
-                env = _envelope(avg, H, e0, 2 * iterations, J_star, spec)
-                if float(np.max(env)) > 1.5 * float(np.linalg.norm(e0)) + level:
-                    continue  # a predicted excursion beyond the start: the quadratic model and averaging fail there
-                k = _first_below(env, level)
-                key = (k if k is not None and k <= iterations else 10 ** 6, float(np.max(env[iterations:])))
-                cands.append((key, float(mu), s, lp, spec, env))
+                for shape in shapes:
+                    made = make(mu, s, lp, shape)
+                    if made is None:
+                        continue
+                    spec, env = made
+                    if float(np.max(env)) > 1.5 * float(np.linalg.norm(e0)) + level:
+                        continue  # a predicted excursion beyond the start: the quadratic model and averaging fail
+                    k = _first_below(env, level)
+                    key = (k if k is not None and k <= iterations else 10 ** 6, float(np.max(env[iterations:])))
+                    cands.append((key, float(mu), s, lp, shape, spec, env))
     if not cands:
         return MESTuning(spec=None, feasible=False, reason="no gain keeps the averaged map stable with the dither "
                          "penalty below its bound", wall_s=time.perf_counter() - t_start, **base)
     cands.sort(key=lambda c: c[0])
-    (k_pred, _), mu, s, lp, spec, env = cands[0]
+    (k_pred, _), mu, s, lp, shape, spec, env = cands[0]
     tried = []
     result_sim = None
     if simulate_check:
-        # the best predictions, one per low-pass setting and dither scale first: the closed loop decides among them
+        # the best predictions, one per (dither scale, low-pass, dither shape) first; then a local random search
+        # in closed loop around the best measured (the measurements decide among what the model allows)
         shortlist, seen = [], set()
         for cnd in cands:
-            tag = (cnd[2], cnd[3])
+            tag = (cnd[2], cnd[3], cnd[4])
             if tag not in seen:
                 seen.add(tag)
-                shortlist.append(cnd)
+                shortlist.append(cnd[1:5])
             if len(shortlist) >= attempts:
                 break
-        for (_, mu, s, lp, spec, env) in shortlist:
-            met, err, Js = _check(design, scenario, spec, iterations, J_star, J0, level)
-            tail = float(np.max(err[iterations:])) if len(err) > iterations else float("inf")
-            tried.append(f"mu = {mu:.3g}, dither {0.0 if s is None else s:.3g} |Delta|, l = {lp:g}: "
-                         f"{'meets' if met else 'misses'} the target (max error from iteration {iterations} on: "
-                         f"{tail:.3g})")
-            if result_sim is None or (met and not result_sim[0]) or \
-                    (met == result_sim[0] and _worse(result_sim[1], err, iterations)):
-                result_sim = (met, err, Js, spec, env)
+        rng = np.random.default_rng(12)
+        best_choice = None
+
+        def score(met, err):
+            return (not met, float(np.max(err[iterations:])) if len(err) > iterations else float("inf"))
+
+        def run(choice):
+            nonlocal result_sim, best_choice
+            made = make(*choice)
+            if made is None:
+                return
+            spec_c, env_c = made
+            met, err, Js = _check(design, scenario, spec_c, iterations, J_star, J0, level)
+            mu_c, s_c, lp_c, sh_c = choice
+            tried.append(f"mu = {mu_c:.3g}, dither {0.0 if s_c is None else s_c:.3g} |Delta| ({sh_c}), "
+                         f"l = {lp_c:g}: {'meets' if met else 'misses'} the target (max error from iteration "
+                         f"{iterations} on: {score(met, err)[1]:.3g})")
+            if result_sim is None or score(met, err) < score(result_sim[0], result_sim[1]):
+                result_sim = (met, err, Js, spec_c, env_c)
+                best_choice = choice
+
+        for choice in shortlist:
+            run(choice)
+        for _ in range(refine):
+            if result_sim is not None and result_sim[0]:
+                break
+            mu_c, s_c, lp_c, sh_c = best_choice
+            mu_n = min(MU_MAX, mu_c * 10 ** rng.uniform(-0.4, 0.4))
+            s_n = None if s_c is None else min(0.3, s_c * 10 ** rng.uniform(-0.4, 0.4))
+            lp_n = lp_c if len(l_grid) == 1 else float(rng.choice(l_grid + (0.1,)))
+            run((mu_n, s_n, lp_n, str(rng.choice(shapes))))
         met, err, Js, spec, env = result_sim
     k_pred = _first_below(env, level)
     reason = ""

@@ -1,0 +1,71 @@
+"""``esiac-design --tune-mes``: the diagnosis, the proposal and its closed-loop check, recorded as an alternative."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+import esiac_sym as es
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def run(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "esiac_cli.main", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.mark.slow
+def test_tune_mes_switches_law_when_not_identifiable_and_records_the_proposal(tmp_path):
+    shutil.copy(os.path.join(ROOT, "examples", "manipulator_state_dependent.py"), tmp_path)
+    r = run("manipulator_state_dependent.py", "--tune-mes", "--tune-form", "filtered_es", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = r.stdout
+    assert "not identifiable" in out and "cost assumption fails" in out
+    assert "switched to the certainty-equivalence law" in out
+    assert "proposal: es.FilteredMES(" in out
+    rec = json.loads((tmp_path / "generated" / "manipulator_state_dependent" / "design.json").read_text())
+    tun = rec["mes_tuning"]
+    assert tun["label"].startswith("tuned by esiac_sym") and tun["spec"]["class"] == "FilteredMES"
+    assert tun["analysis_under_the_design_law"]["identifiable"] is False
+    assert tun["analysis"]["identifiable"] is True
+    # the design itself keeps the paper's MES
+    assert rec["mes"]["variant"] == "esa"
+    # the proposal's numbers run as a scenario reproduce the simulated errors the tuner recorded
+    spec = es.FilteredMES(**{k: v for k, v in tun["spec"].items() if k != "class" and v is not None})
+    mf = es.load_model_file(os.path.join(ROOT, "examples", "manipulator_state_dependent.py"))
+    res = es.design(mf.system, mf.design)
+    import dataclasses
+
+    unc = dataclasses.replace(mf.design.uncertainty, law="certainty_equivalence")
+    d = es.design(mf.system, dataclasses.replace(mf.design, scenarios=(), uncertainty=unc, mes=spec))
+    sim = es.simulate(d, dataclasses.replace(mf.design.scenarios[0], iterations=10), progress=False)
+    import numpy as np
+
+    err = np.linalg.norm(sim.delta_hat - np.array([-1.0, -3.0]), axis=1)
+    assert np.allclose(err, tun["simulated_error"][:10], rtol=1e-4)
+    assert res.mes.variant == "esa"
+
+
+def test_tune_options_need_tune_mes(tmp_path):
+    shutil.copy(os.path.join(ROOT, "examples", "manipulator_time_varying.py"), tmp_path)
+    r = run("manipulator_time_varying.py", "--tune-form", "filtered_es", cwd=tmp_path)
+    assert r.returncode == 2 and "go with --tune-mes" in r.stderr
+    r = run("manipulator_time_varying.py", "--tune-mes", "--tune-target", "1.5", cwd=tmp_path)
+    assert r.returncode == 2 and "--tune-target" in r.stderr
+
+
+def test_tune_mes_rejects_bad_arguments():
+    mf = es.load_model_file(os.path.join(ROOT, "examples", "manipulator_time_varying.py"))
+    res = es.design(mf.system, mf.design)
+    with pytest.raises(es.DesignError, match="form must be one of"):
+        es.tune_mes(res, mf.design.scenarios[0], form="gradient")
+    with pytest.raises(es.DesignError, match="iterations must be a positive int"):
+        es.tune_mes(res, mf.design.scenarios[0], iterations=0)
+    with pytest.raises(es.DesignError, match="target must be a fraction"):
+        es.tune_mes(res, mf.design.scenarios[0], target=2.0)
