@@ -27,7 +27,10 @@ def test_verify_writes_report_and_prints_tables(tmp_path):
     rep = tmp_path / "reports" / "manipulator_time_varying"
     assert (rep / "report.md").exists() and (rep / "paper_cost.png").exists()
     record = json.loads((rep / "report.json").read_text())
-    assert len(record["scenarios"]) == 4  # the example declares four scenarios
+    import esiac_sym as es
+
+    declared = es.load_model_file(model).design.scenarios
+    assert [s["scenario"]["name"] for s in record["scenarios"]] == [s.name for s in declared]
     assert (tmp_path / "generated" / "manipulator_time_varying" / "manifest.json").exists()
 
 
