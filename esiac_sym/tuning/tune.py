@@ -161,9 +161,26 @@ class MESTuning:
                        f"at iteration {N}, at most {_f(tail)} from iteration {N} on; J {_f(self.simulated_J[0])} -> "
                        f"{_f(self.simulated_J[min(N, len(self.simulated_J) - 1)])} (J_* {_f(self.J_star)}): "
                        f"{'meets' if self.met else 'misses'} the target")
+        an = self.analysis
+        if an.drift_per_cycle > 0 and self.spec is not None:
+            rate = self._rate()
+            if rate is not None and rate < 1:
+                out.append(f"  tracking: Delta(t) drifts by up to {_f(an.drift_per_cycle)} per cycle; at the averaged "
+                           f"rate {rate:.3g} per iteration the estimate lags by about drift / (1 - rate) = "
+                           f"{_f(an.drift_per_cycle / (1 - rate))}")
         if self.reason:
             out.append(f"  note: {self.reason}")
         return out
+
+    def _rate(self) -> Optional[float]:
+        """The averaged map's contraction per iteration for the proposal, on the analysis's Hessian."""
+        from ..synthesis.averaging import averaged_map
+
+        try:
+            avg = averaged_map(mes_mod.build_mes(self.spec, self.analysis.n_params))
+            return float(avg.rate(self.analysis.first.derivatives.H))
+        except (DesignError, ValueError, np.linalg.LinAlgError):
+            return None
 
     def to_dict(self) -> dict:
         spec = None if self.spec is None else {"class": type(self.spec).__name__, **{
