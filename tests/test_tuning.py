@@ -117,3 +117,16 @@ def test_averaged_map_predicts_the_paper_time_varying_halving(examples):
     assert below.size, "the simulated error never halves"
     assert an.predicted_halving is not None
     assert abs(an.predicted_halving - below[0]) <= 0.3 * below[0]
+
+
+@pytest.mark.slow
+def test_averaged_map_and_simulation_agree_the_paper_state_dependent_estimate_does_not_halve(examples):
+    """Table 2 under eq. case2: the map predicts no halving (parameter 1 climbs, J flat along the tangent)."""
+    res, scen = examples["sd"]
+    rep_sc = dataclasses.replace(scen[0], sil=False)
+    an = analyse_estimator(res, rep_sc, minimize=False)
+    assert an.predicted_halving is None
+    assert an.averaged.climbs == (0,)
+    sim = simulate(res, rep_sc, progress=False)
+    err = np.linalg.norm(sim.delta_hat - np.array([-1.0, -3.0]), axis=1)
+    assert np.min(err) > err[0] / 2
