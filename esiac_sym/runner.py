@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import tempfile
 from typing import Any, Dict, List, Optional, Sequence
 
+import numpy as np
+
 from .artifacts import check_folder, compare_files, dumps_json, read_folder, write_folder
 from .modelfile import load_model_file
 from .report.write import check_report_folder, write_report
@@ -282,10 +284,16 @@ def _tuned_scenarios(result: DesignResult, tuning) -> Optional[list]:
         return None
     base = next(s for s in scen if s.name == tuning.scenario)
     variant = dict(base.variant or {}, **tuning.variant())
+    delta_norm = float(np.linalg.norm(tuning.analysis.first.delta))
     tuned = dataclasses.replace(base, name=f"{base.name}_tuned", kind="improvement", variant=variant, claims=(),
-                                sil=False, description=f"The MES tuned by --tune-mes on scenario {base.name} "
+                                sil=False, iterations=2 * tuning.iterations,
+                                criteria=tuning.criteria(delta_norm),
+                                description=f"The MES tuned by --tune-mes on scenario {base.name} "
                                 f"({tuning.form}; not the paper's numbers): {tuning.spec_text()}"
-                                + (f"; {tuning.law_note}" if tuning.law_note else ""))
+                                + (f"; {tuning.law_note}" if tuning.law_note else "")
+                                + f". Criteria: what the tuning promised (the estimate error within "
+                                f"{tuning.target:g} |Delta| from iteration {tuning.iterations} on, J ten times lower), "
+                                "not the base scenario's")
     return scen + [tuned]
 
 

@@ -120,6 +120,14 @@ class MESTuning:
     #: the analysis under the design's own law, when the tuning switched to another (certainty equivalence)
     original: Optional[EstimatorAnalysis] = field(default=None, repr=False)
 
+    def criteria(self, delta_norm: float) -> tuple:
+        """What the proposal promised, as criteria: the ISS certificate, the error target from iteration
+        ``iterations`` on (a run of ``2 iterations``), and ``J`` ten times lower."""
+        from ..verify.scenario import CostDecrease, EstimateError, ISSMargin
+
+        return (ISSMargin(), CostDecrease(10.0, window=10),
+                EstimateError(self.target * delta_norm, window=self.iterations))
+
     def variant(self) -> dict:
         """The design fields a scenario replaces to run the proposal (``Scenario(variant=...)``)."""
         out = {"mes": self.spec}
@@ -157,10 +165,12 @@ class MESTuning:
             e = np.asarray(self.simulated_error)
             N = self.iterations
             tail = float(np.max(e[N:])) if e.size > N else float(e[-1])
+            Jmax = float(np.max(self.simulated_J))
             out.append(f"  simulated ({len(e)} iterations): |delta_hat - Delta| {_f(e[0])} -> {_f(e[min(N, e.size - 1)])} "
                        f"at iteration {N}, at most {_f(tail)} from iteration {N} on; J {_f(self.simulated_J[0])} -> "
                        f"{_f(self.simulated_J[min(N, len(self.simulated_J) - 1)])} (J_* {_f(self.J_star)}): "
-                       f"{'meets' if self.met else 'misses'} the target")
+                       f"{'meets' if self.met else 'misses'} the target; largest J {_f(Jmax)} "
+                       f"({_f(Jmax / self.simulated_J[0])} J_0)")
         an = self.analysis
         if an.drift_per_cycle > 0 and self.spec is not None:
             rate = self._rate()
@@ -509,7 +519,13 @@ def _check(design, scenario: Scenario, spec, N: int, J_star: float, J0: float, l
     sc = dataclasses.replace(scenario, variant=None, iterations=2 * N, name=scenario.name + "_tuned")
     d = dataclasses.replace(design.spec, scenarios=(), mes=spec)
     tuned = run_design(design.system, d)
-    sim = simulate(tuned, sc, progress=False)
+    sim_log = logging.getLogger("esiac_sym.verify.simulate")
+    log_level = sim_log.level
+    sim_log.setLevel(logging.ERROR)  # a trial that diverges is a result here, not a warning for the user
+    try:
+        sim = simulate(tuned, sc, progress=False)
+    finally:
+        sim_log.setLevel(log_level)
     if sim.iterations == 0:
         return False, np.array([np.inf]), np.array([np.inf])
     true = np.array([cycle_mean_delta(sim.closed_loop, sim.tau, k, sc.time) for k in range(sim.iterations)])
