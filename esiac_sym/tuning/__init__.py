@@ -23,5 +23,7 @@ the model, design (``synthesis``), codegen and verify stages; never report.
 
 from .landscape import CostDerivatives, CycleCost
 from .identifiability import EstimatorAnalysis, PointAnalysis, analyse_estimator
+from .tune import MESTuning, tune_mes
 
-__all__ = ["CostDerivatives", "CycleCost", "EstimatorAnalysis", "PointAnalysis", "analyse_estimator"]
+__all__ = ["CostDerivatives", "CycleCost", "EstimatorAnalysis", "PointAnalysis", "analyse_estimator", "MESTuning",
+           "tune_mes"]
