@@ -230,10 +230,8 @@ def _averaged(result):
     mes = result.mes
     if mes is None:
         return None
-    try:
-        from ..synthesis.averaging import averaged_map
-    except ImportError:  # pragma: no cover - during development
-        return None
+    from ..synthesis.averaging import averaged_map
+
     return averaged_map(mes)
 
 
@@ -264,9 +262,8 @@ def analyse_estimator(result, scenario: Scenario, cycles: Optional[Sequence[int]
     if cycles is None:
         cycles = (0, N // 2, N - 1) if callable(scenario.delta) and N > 2 else (0,)
     points = tuple(_point(cost, int(k), minimize) for k in dict.fromkeys(cycles))
-    d0 = np.asarray(cost.sim._initial_delta_hat(), dtype=float)
-    if result.mes is not None and result.mes.kind == "continuous":
-        d0 = np.array(result.mes.output(0.0, np.asarray(result.mes.initial_state, float))).ravel()
+    # the estimate of cycle 0 (for a continuous MES its output at t = 0, which is initial_delta_hat)
+    d0 = np.asarray(result.mes.initial_delta_hat if result.mes is not None else np.zeros(cost.n_params), float)
     J0 = cost.J(d0, 0)
     deltas = np.array([cost.true_delta(k) for k in range(0, N, max(1, N // 50))] + [cost.true_delta(N - 1)])
     drift = float(np.max(np.linalg.norm(np.diff(deltas, axis=0), axis=1)) / max(1, N // 50)) if len(deltas) > 1 else 0.0

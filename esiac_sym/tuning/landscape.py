@@ -18,12 +18,11 @@ numbers the learning run sees) and differentiates it:
   chattering RK4 cost moves by about 1e-6 relative, a smaller step measures
   that noise).
 
-:meth:`CycleCost.gram` is the sensitivity Gram matrix ``int (dz/dDelta_hat)' W
-(dz/dDelta_hat) dtau`` (``W`` half the Hessian of ``F`` at ``z = 0``): the
-Hessian of ``J`` where the tracking error vanishes, and the local
-identifiability of ``Delta_hat`` from the tracking error (a direction it
-maps to zero leaves every trajectory unchanged). It is computed by central
-differences of the sampled error trajectories for every law.
+:meth:`CycleCost.input_gram` is the input sensitivity Gram matrix ``int
+(du/dDelta_hat)' (du/dDelta_hat) dtau`` along a cycle (AD of the law, exact
+for the ``sign`` law too): a direction it maps to zero changes neither ``u``
+nor, to first order, the trajectory, so ``Delta_hat`` is not identifiable
+along it.
 """
 
 from __future__ import annotations
@@ -99,12 +98,8 @@ class CycleCost:
         self.smooth = not cl.exact_sign
         scale = max(1.0, float(np.linalg.norm(self.true_delta(0))))
         self.fd_step = float(fd_step) if fd_step is not None else FD_STEP_FRACTION * scale
-        self._ad = self._jg = None
+        self._ad = self._jg = self._du = None
         self.evaluations = 0
-        F = result.cost.F
-        nz = F.size1_in(0)
-        zs = ca.SX.sym("z", nz)
-        self._W = 0.5 * np.array(ca.evalf(ca.substitute(ca.hessian(F(zs), zs)[0], zs, ca.DM.zeros(nz))))
 
     # -- values ---------------------------------------------------------------------------------------------
     def J(self, delta_hat, k: int = 0) -> float:
@@ -196,7 +191,7 @@ class CycleCost:
         """
         d = np.asarray(delta_hat, dtype=float).ravel()
         sim, res = self.sim, self.result
-        if getattr(self, "_du", None) is None:
+        if self._du is None:
             x = res.system.x
             yd = ca.SX.sym("yd", res.reference.size)
             dh = ca.SX.sym("delta_hat", self.n_params)
@@ -214,31 +209,3 @@ class CycleCost:
             B = Jm[:, j * d.size:(j + 1) * d.size]
             G += w[j] * (B.T @ B)
         return G
-
-    def gram(self, delta_hat, k: int = 0, step: Optional[float] = None) -> np.ndarray:
-        """Sensitivity Gram matrix ``int S' W S dtau``, ``S = dz/dDelta_hat`` by central differences of ``z``."""
-        d = np.asarray(delta_hat, dtype=float).ravel()
-        h = (1e-4 * max(1.0, float(np.linalg.norm(d)))) if self.smooth else (self.fd_step if step is None else step)
-        sim, cl = self.sim, self.sim.cl
-        S = sim.tau.size
-        probe = cl.probe.map(S)
-
-        def z_of(dd):
-            X, _, _ = sim.cycle(k, dd)
-            self.evaluations += 1
-            out = probe(X, sim.tau[None, :], np.tile(dd[:, None], (1, S)), np.full((1, S), k * cl.t_f))
-            return np.array(out[0])
-
-        n = d.size
-        sens = []
-        for i in range(n):
-            e = np.zeros(n)
-            e[i] = h
-            sens.append((z_of(d + e) - z_of(d - e)) / (2 * h))
-        w = np.diff(sim.tau)
-        G = np.zeros((n, n))
-        for i in range(n):
-            for j in range(i, n):
-                prod = np.einsum("as,ab,bs->s", sens[i], self._W, sens[j])
-                G[i, j] = G[j, i] = float((0.5 * (prod[1:] + prod[:-1]) * w).sum())
-        return 2.0 * G  # the Hessian of J = int F(z): 2 int S' W S, W = Hess F / 2

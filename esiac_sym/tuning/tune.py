@@ -60,6 +60,7 @@ from ..errors import DesignError
 from ..synthesis import mes as mes_mod
 from ..synthesis.pipeline import design as run_design
 from ..verify.scenario import Scenario
+from ..verify.run import scenario_design
 from ..verify.simulate import simulate
 from .identifiability import EstimatorAnalysis, analyse_estimator
 from .landscape import CycleCost, cycle_mean_delta
@@ -291,13 +292,6 @@ def _first_below(env: np.ndarray, level: float) -> Optional[int]:
     return k if k < env.size else None
 
 
-def _design_of(result, scenario: Scenario):
-    if not scenario.variant:
-        return result
-    spec = dataclasses.replace(result.spec, scenarios=(), **scenario.variant)
-    return run_design(result.system, spec)
-
-
 def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[str] = None, target: float = 0.1,
              penalty_fraction: float = 0.05, law: Optional[str] = None, simulate_check: bool = True,
              attempts: int = 8, refine: int = 24) -> MESTuning:
@@ -342,31 +336,31 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
         raise DesignError(f"tune_mes target must be a fraction of |Delta| in (0, 1), got {target!r}")
     if law not in (None, "paper", "certainty_equivalence"):
         raise DesignError(f"tune_mes law must be None, 'paper' or 'certainty_equivalence', got {law!r}")
-    design = _design_of(result, scenario)
+    design = scenario_design(result, scenario)
     if design.mes is None or design.controller.n_params == 0:
         raise DesignError(f"{design.name}: the design estimates no parameters; nothing to tune")
     if form is None:
         form = design.mes.variant if design.mes.variant in FORMS else "filtered_es"
     if form not in FORMS:
         raise DesignError(f"tune_mes form must be one of {', '.join(FORMS)}, got {form!r}")
-    analysis = analyse_estimator(design, scenario, iterations=2 * iterations)
     law_note, unc, original = "", None, None
     spec_unc = design.spec.uncertainty
-    if not analysis.identifiable and law != "paper" and getattr(spec_unc, "law", None) == "paper":
-        unc = dataclasses.replace(spec_unc, law="certainty_equivalence")
-        sc = dataclasses.replace(scenario, variant=dict(scenario.variant or {}, uncertainty=unc))
-        law_note = ("switched to the certainty-equivalence law (StateDependent(law='certainty_equivalence'), not the "
-                    "paper's law): under eq. case2 delta_hat is not identifiable (" + _unidentified(analysis) + ")")
-        design = _design_of(result, sc)
-        scenario = sc
-        original = analysis
-        analysis = analyse_estimator(design, scenario, iterations=2 * iterations)
-    elif law == "certainty_equivalence" and getattr(spec_unc, "law", None) == "paper":
+    if law == "certainty_equivalence" and getattr(spec_unc, "law", None) == "paper":  # asked: switch first
         unc = dataclasses.replace(spec_unc, law="certainty_equivalence")
         scenario = dataclasses.replace(scenario, variant=dict(scenario.variant or {}, uncertainty=unc))
-        design = _design_of(result, scenario)
+        design = scenario_design(result, scenario)
         law_note = "certainty-equivalence law (not the paper's), as asked"
-        analysis = analyse_estimator(design, scenario, iterations=2 * iterations)
+    cost = CycleCost(design, scenario)
+    analysis = analyse_estimator(design, scenario, iterations=2 * iterations, cost=cost)
+    if not analysis.identifiable and law is None and getattr(spec_unc, "law", None) == "paper":
+        unc = dataclasses.replace(spec_unc, law="certainty_equivalence")
+        scenario = dataclasses.replace(scenario, variant=dict(scenario.variant or {}, uncertainty=unc))
+        law_note = ("switched to the certainty-equivalence law (StateDependent(law='certainty_equivalence'), not the "
+                    "paper's law): under eq. case2 delta_hat is not identifiable (" + _unidentified(analysis) + ")")
+        design = scenario_design(result, scenario)
+        original = analysis
+        cost = CycleCost(design, scenario)
+        analysis = analyse_estimator(design, scenario, iterations=2 * iterations, cost=cost)
     base = dict(scenario=scenario.name, form=form, uncertainty=unc, law_note=law_note, analysis=analysis,
                 target=float(target), iterations=iterations, original=original)
     if not analysis.identifiable:
@@ -375,7 +369,6 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
     p0 = analysis.first
     star = analysis.target
     delta = np.array(p0.delta)
-    cost = CycleCost(design, scenario)
     H = cost.derivatives(star, 0).H
     if np.min(np.linalg.eigvalsh(H)) <= 0:
         return MESTuning(spec=None, feasible=False, reason=f"the cost's Hessian at its minimizer is not positive "

@@ -40,7 +40,7 @@ from .scenario import CheckResult, Scenario
 from .simulate import SimulationResult, Simulator
 
 __all__ = ["ScenarioMetrics", "ScenarioReport", "VerificationResult", "compute_metrics", "verify_scenario",
-           "verify_scenarios", "check_scenarios", "identifiability"]
+           "verify_scenarios", "check_scenarios", "identifiability", "scenario_design"]
 
 _log = logging.getLogger(__name__)
 
@@ -319,7 +319,7 @@ def _stall_probe(result, scenario: Scenario, sim: Simulator) -> Optional[dict]:
     return out
 
 
-def _scenario_design(result, scenario: Scenario):
+def scenario_design(result, scenario: Scenario):
     """The design a scenario runs: ``result``, or its ``variant`` (another ``es.design`` of the same system)."""
     if not scenario.variant:
         return result
@@ -360,7 +360,7 @@ def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None) -> T
     if len(set(names)) != len(names):
         raise DesignError(f"{result.name}: scenario names must be unique, got {names}")
     for s in scen:
-        build_closed_loop(_scenario_design(result, s), s)
+        build_closed_loop(scenario_design(result, s), s)
     return scen
 
 
@@ -373,7 +373,7 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
     software in the loop (``Scenario.sil``, default: ``first``, the design's
     first scenario).
     """
-    design = _scenario_design(result, scenario)
+    design = scenario_design(result, scenario)
     sim = Simulator(design, scenario)
     simres = sim.run(iterations, progress)
     metrics = compute_metrics(design, simres)
