@@ -223,9 +223,9 @@ def _convergence(rep):
     a.semilogy(k, np.maximum(m.estimate_error, 1e-12), ".-", color=_FIRST, label="simulated |delta_hat - Delta|")
     pred = np.asarray(an.prediction[:N], dtype=float)
     a.semilogy(np.arange(pred.size), np.maximum(pred, 1e-12), "k--", lw=1.2,
-               label=f"predicted |e_k| ({an.averaged.variant} averaged map)")
+               label=f"predicted |e_k|, to the minimizer of J ({an.averaged.variant} averaged map)")
     a.legend(loc="best")
-    a.set_ylabel("error")
+    a.set_ylabel("estimate error (Euclidean, all parameters)")
     _iteration_axis(a)
     return fig
 
