@@ -74,7 +74,9 @@ def two(tmp_path_factory, t):
                   cost=es.QuadraticCost(weights=(1.0, 1.0)),
                   scenarios=[es.Scenario("sign", delta=[0.3, -0.2], iterations=3),
                              es.Scenario("bl", kind="improvement", delta=[0.3, -0.2], iterations=3,
-                                         variant={"switching": es.BoundaryLayer(0.01)})])
+                                         variant={"switching": es.BoundaryLayer(0.01)}),
+                             es.Scenario("rk4", kind="sensitivity", delta=[0.3, -0.2], iterations=2,
+                                         integrator=es.IntegratorSpec(method="rk4"))])
     res = es.design(system, d)
     out = str(tmp_path_factory.mktemp("two") / "rep")
     vr = es.verify_design(res, out_dir=out, sil=None, iterations=3, probes=False)
@@ -143,11 +145,17 @@ def test_switched_laws_name_the_sign_or_the_boundary_layer(two):
     res, vr = two
     md = _md(vr)
     integ = _section(md, "Integration")
-    sign, bl = vr.scenarios
-    assert sign.simulation.integrator.method == "rk4" and bl.simulation.integrator.method == "cvodes"
+    sign, bl, rk4 = vr.scenarios
+    assert sign.simulation.integrator.method == "implicit_sign" and bl.simulation.integrator.method == "cvodes"
     line = _bullet(integ, "sign")
     rho = sign.simulation.integrator.rho
-    assert "exact sign(w)" in line and "fixed-step RK4" in line and "eq. case2" in line
+    assert "exact sign(w)" in line and "set-valued" in line and "Filippov" in line and "eq. case2" in line
+    opts = dict(sign.simulation.integrator.options)
+    assert f"rho = {rho:.4g} 1/s" in line and f"order {opts['order']}" in line
+    assert f"{opts['steps_per_cycle']} macro-steps per cycle" in line
+    line = _bullet(integ, "rk4")  # set in the scenario: the explicit fixed step below the stability limit
+    rho = rk4.simulation.integrator.rho
+    assert "exact sign(w)" in line and "fixed-step RK4" in line and "set in the scenario" in line
     assert f"rho = {rho:.4g} 1/s" in line and f"2.785 / rho = {2.785 / rho:.4g} s" in line
     line = _bullet(integ, "bl")
     assert "tanh(w / 0.01)" in line and "CVODES" in line and "rho" not in line and "sign(w) of" not in line

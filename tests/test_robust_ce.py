@@ -201,8 +201,11 @@ def test_closed_loop_cost_vanishes_at_the_true_delta(ce, designs, model, capsys)
     assert sim.info.method == "cvodes" and not sim.cl.exact_sign  # smooth: chosen automatically
     assert max(Js) < 1e-6
     psim, pJs, pwalls = _cycles(designs["state_dependent"], sc, TRUE)
-    assert psim.cl.exact_sign and psim.info.method == "rk4"  # the paper's law, unchanged
-    assert min(pJs) > 1e-5
+    assert psim.cl.exact_sign and psim.info.method == "implicit_sign"  # the paper's law, unchanged
+    # under the paper's law the loop slides from z(0) = 0 at the true Delta (Filippov J = 0) and just as well at
+    # the swapped estimate of the same norm: J cannot tell them apart, certainty equivalence can (below)
+    assert max(abs(v) for v in pJs) < 1e-8 * 0.011
+    assert abs(psim.cycle(0, np.array((-3.0, -1.0)))[1]) < 1e-8 * 0.011
     # J tells the entries apart: each one moved alone, and the swapped estimate of the same norm, cost more
     for dh in ((-0.7, -3.0), (-1.0, -2.7), (-3.0, -1.0)):
         assert sim.cycle(0, np.array(dh))[1] > 1e3 * max(max(Js), 1e-12)

@@ -167,11 +167,16 @@ def _hand_closed_loop(delta_hat, delta_true, P):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("delta_hat,horizon", [((0.0, 0.0), T_F), ((0.05, 0.04), 1.0)])
-def test_sign_loop_matches_scipy_radau(designs, delta_hat, horizon):
+@pytest.mark.parametrize("method", ["auto", "rk4"])
+def test_sign_loop_matches_scipy_radau(designs, delta_hat, horizon, method):
     res = designs["state_dependent"]
-    sc = Scenario("radau", delta=(-1.0, -3.0), x0=(0.0, 0.0, 0.0, 0.0), iterations=1)
+    sc = Scenario("radau", delta=(-1.0, -3.0), x0=(0.0, 0.0, 0.0, 0.0), iterations=1,
+                  integrator=IntegratorSpec(method=method))
     sim = Simulator(res, sc)
-    assert sim.info.method == "rk4" and sim.info.step < 2.785 / 2.2e4  # the stiff |G|^2 loop, exact sign
+    if method == "rk4":
+        assert sim.info.step < 2.785 / 2.2e4  # the stiff |G|^2 loop, exact sign
+    else:  # the exact sign of eq. case2: the set-valued implicit step, one macro-step per sample interval
+        assert sim.info.method == "implicit_sign" and sim.info.step == pytest.approx(sim.tau[1] - sim.tau[0])
     X, J, _ = sim.cycle(0, delta_hat)
     _, _, P = _hand_error_matrices()
     n = int(round(horizon / (sim.tau[1] - sim.tau[0])))
@@ -251,7 +256,8 @@ def test_cvodes_on_the_exact_sign_stalls_and_is_reported(designs):
     assert run.fault.time is not None and run.fault.time < 0.5
     assert "rk4" in run.fault.hint and "BoundaryLayer" in run.fault.hint
     ok = simulate(rs, Scenario("fixed", delta=(-1.0, -3.0), iterations=1), progress=False)
-    assert ok.fault is None and ok.integrator.method == "rk4"
+    assert ok.fault is None and ok.integrator.method == "implicit_sign"
+    assert abs(ok.J[0]) < 1e-8 * 0.011  # sliding from z(0) = 0 at the true parameters: the Filippov J is 0
 
 
 def test_collocation_on_the_exact_sign_fails_with_a_hint(designs):

@@ -17,6 +17,7 @@ import pytest
 
 import esiac_sym as es
 from esiac_sym.tuning import CycleCost, analyse_estimator
+from esiac_sym.tuning.identifiability import flat_at_delta
 from esiac_sym.verify.simulate import simulate
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -85,10 +86,13 @@ def test_state_dependent_eq_case2_direction_not_identifiable_and_minimum_not_at_
     tangent = np.array([3.0, -1.0]) / np.sqrt(10.0)  # perpendicular to Delta = (-1, -3)
     assert abs(abs(np.dot(p.unidentifiable[0], tangent)) - 1) < 1e-6
     assert not an.identifiable
-    assert p.minimum_at_delta is False and p.distance > 1.0
-    assert p.J_min < p.derivatives.J
+    # the Filippov solution (set-valued integrator) slides from z(0) = 0 at the true Delta: J = 0 there and on a
+    # whole region around it (the "~0 over the region ||Delta_hat|| >= 1"), so no strict minimum at Delta
+    assert an.J0 == pytest.approx(0.011, rel=0.01)
+    assert abs(p.derivatives.J) <= 1e-8 * an.J0 and abs(p.J_min) <= 1e-8 * an.J0
+    assert flat_at_delta(an, p) and p.minimum_at_delta is False and p.distance > 0.05 * np.sqrt(10.0)
     assert any("not identifiable" in f for f in an.findings)
-    assert any("cost assumption fails" in f for f in an.findings)
+    assert any("J is flat at the true Delta" in f and "cost assumption" in f for f in an.findings)
     assert p.derivatives.method.startswith("central differences")
 
 

@@ -88,15 +88,27 @@ def _options_text(info) -> str:
     return ""
 
 
-_NAMES = {"cvodes": "CVODES adaptive BDF with Newton iterations", "rk4": "fixed-step RK4",
+_NAMES = {"implicit_sign": "the set-valued implicit step of the sign, extrapolated",
+          "cvodes": "CVODES adaptive BDF with Newton iterations", "rk4": "fixed-step RK4",
           "rk45": "adaptive explicit Runge-Kutta 5(4)", "rosenbrock": "Rosenbrock (linearly implicit)",
           "collocation": "implicit Radau collocation on a fixed grid"}
+
+
+def _implicit_sign_text(info, tu: str) -> str:
+    o = dict(info.options)
+    u = f" {tu}" if tu else ""
+    h0 = f", graded from {_f(o['h0'])}{u} at the cycle's start" if o.get("h0") else ""
+    return (f"the set-valued implicit step of the sign (Acary and Brogliato 2010) with the stiff part linearly "
+            f"implicit, extrapolated to order {o.get('order')} (macro-step {_f(info.step)}{u}{h0}, "
+            f"{o.get('steps_per_cycle')} macro-steps per cycle" + (", compiled to C" if info.jit else "") + ")")
 
 
 def _integrator_long(rep) -> str:
     """``fixed-step RK4 (casadi 'erk', step 6.27e-05 s, compiled to C)``."""
     info = rep.simulation.integrator
     tu = rep.design.system.time_unit
+    if info.method == "implicit_sign":
+        return _implicit_sign_text(info, tu)
     opts = _options_text(info) + (f" {tu}" if info.step is not None and tu else "")
     return f"{_NAMES.get(info.method, info.method)} (casadi '{info.plugin}'" + (f", {opts}" if opts else "") + \
         (", compiled to C" if info.jit else "") + ")"
@@ -109,6 +121,9 @@ def integrator_short(rep) -> str:
     opts = _options_text(info)
     if info.step is not None and tu:
         opts += f" {tu}"
+    if info.method == "implicit_sign":
+        return f"implicit_sign (set-valued sign, order {dict(info.options).get('order')}), macro-{opts}" + \
+            (", compiled to C" if info.jit else "")
     return f"{info.method} (casadi '{info.plugin}')" + (f", {opts}" if opts else "") + \
         (", compiled to C" if info.jit else "")
 
@@ -126,6 +141,11 @@ def _integration_sentence(rep) -> str:
         loop = "the loop is smooth: " + ("the nominal law has no robust term" if c.case == "nominal" else
                                          f"{c.equation} has no switching term" if not has_switching(c) else
                                          f"{_phi(c)} replaces the sign")
+    elif info.method == "implicit_sign":
+        loop = (f"the robust term switches with the exact sign(w) of {c.equation}: treated as the set-valued Sgn(w), "
+                "the step slides on w = 0 instead of chattering around it and converges to the Filippov solution "
+                "(an adaptive step collapses once the loop slides; an explicit fixed step chatters and needs a step "
+                "below the stability limit of the stiff loop)")
     else:
         loop = (f"the robust term switches with the exact sign(w) of {c.equation}, which has no derivative: once "
                 "the loop slides, adaptive and implicit steps collapse")
@@ -158,7 +178,8 @@ def integration_lines(vr) -> List[str]:
     groups: dict = {}
     for rep in vr.scenarios:
         groups.setdefault(_integration_sentence(rep), []).append(rep.name)
-    out = ["Each cycle is one call of a `casadi.integrator`, built once per scenario; the integrator of each "
+    out = ["Each cycle is one call of a CasADi function (a `casadi.integrator`, or the set-valued step "
+           "of `esiac_sym.verify.stiff`), built once per scenario; the integrator of each "
            "scenario follows from its controller.", ""]
     out += [f"- {', '.join(f'`{n}`' for n in names)}: {text}" for text, names in groups.items()]
     for rep in vr.scenarios:

@@ -10,9 +10,11 @@ file of the folder (``"files"``), so a later run replaces only those.
 
 from __future__ import annotations
 
+import importlib
 import logging
+import multiprocessing
 import os
-from typing import Iterable
+from typing import Dict, Iterable, List
 
 from ..artifacts import check_folder, dumps_json, write_folder
 from .figures import write_figures
@@ -50,6 +52,48 @@ def check_report_folder(out_dir: str, model: str, force: bool = False) -> str:
                         legacy=_legacy_report)
 
 
+_FIGURE_JOBS: tuple = ()
+
+
+def _figure_job(i: int) -> List[str]:
+    rep, folder = _FIGURE_JOBS[i]
+    return write_figures(rep, folder)
+
+
+def _all_figures(reps, folder: str) -> Dict[str, List[str]]:
+    """Every scenario's figures, written into ``folder``: one scenario per process on the available cores.
+
+    Rendering (matplotlib's text layout) is most of a report's time; the scenarios' figures are independent, so
+    forked workers (POSIX; they inherit the reports, nothing is pickled but the file names) draw them side by side.
+    The files are the same bytes either way.
+    """
+    global _FIGURE_JOBS
+    try:
+        importlib.import_module("matplotlib.figure")  # imported once here, not in every worker
+    except ImportError:  # pragma: no cover - matplotlib is a dependency
+        _log.warning("matplotlib is not installed: no figures")
+        return {rep.name: [] for rep in reps}
+    jobs = tuple((rep, folder) for rep in reps)
+    workers = min(len(jobs), _cores())
+    if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
+        _FIGURE_JOBS = jobs
+        try:
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                names = pool.map(_figure_job, range(len(jobs)), chunksize=1)
+        finally:
+            _FIGURE_JOBS = ()
+    else:
+        names = [write_figures(rep, folder) for rep, folder in jobs]
+    return {rep.name: n for rep, n in zip(reps, names)}
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
 def write_report(vr, out_dir: str, force: bool = False) -> str:
     """Write ``report.md``, ``report.json``, ``timing.json`` and the figures into ``out_dir`` (atomically).
 
@@ -58,13 +102,7 @@ def write_report(vr, out_dir: str, force: bool = False) -> str:
     :func:`esiac_sym.artifacts.write_folder`.
     """
     def fill(tmp: str) -> None:
-        figs = {}
-        for rep in vr.scenarios:
-            try:
-                figs[rep.name] = write_figures(rep, tmp)
-            except ImportError:  # pragma: no cover - matplotlib is a dependency
-                _log.warning("matplotlib is not installed: no figures")
-                figs[rep.name] = []
+        figs = _all_figures(vr.scenarios, tmp)
         record = report_record(vr)
         record["files"] = sorted({f for names in figs.values() for f in names} | set(REPORT_FILES))
         with open(os.path.join(tmp, "report.md"), "w", encoding="utf-8", newline="\n") as fh:

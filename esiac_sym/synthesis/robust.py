@@ -318,6 +318,9 @@ class Controller:
     extra: Tuple[Tuple[str, float], ...] = ()
     law: str = "paper"
     switches: bool = True
+    #: ``(x, yd, delta_hat) -> (u_c, U, s)`` with ``u = u_c + U sign(s)`` exactly, when the law switches with the
+    #: exact sign (``s = w = Bt' P z``); None otherwise. Used by the set-valued integrator of the stiff loop.
+    switched: Optional[ca.Function] = field(default=None, repr=False)
 
     def to_dict(self) -> dict:
         d = {
@@ -351,6 +354,10 @@ def _check_state_expr(expr, x: ca.SX, what: str) -> ca.SX:
     except ModelError as exc:
         raise DesignError(str(exc)) from None
     return expr
+
+
+def _function(nm, ins, inames, outs, onames) -> ca.Function:
+    return ca.Function(nm, ins, outs, inames, onames)
 
 
 def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: ReferenceModel,
@@ -428,6 +435,7 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
         Dh = D_of(theta)
         kap = switching.kappa_eps
         phi = switching.apply(w)
+        lam = ca.SX.sym("lambda", m)  # phi(w) as a symbol: u is affine in it (the structure of the stiff loop)
         if isinstance(uncertainty, Case3):
             Q = _check_state_expr(uncertainty.Q, x, "Case 3 Q")
             if Q.shape != (m, 1):
@@ -435,6 +443,7 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
             C1 = check_number(uncertainty.C1, "Case 3 C1 (bound on |eta|)", DesignError, above=0)
             nQ2 = ca.sumsqr(Q)
             rho = w * nQ2 + ca.mtimes(Dh, Q) + fro(Dh) * C1 * phi + w * C1 ** 2
+            rho_lam = w * nQ2 + ca.mtimes(Dh, Q) + fro(Dh) * C1 * lam + w * C1 ** 2
             bound_text = "-|z|^2 + |e_Delta|_F^2" + (" + 2 |D^|_F C1 m kappa eps" if kap else "")
 
             def bound(th, tt):
@@ -457,6 +466,7 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
             L = _check_state_expr(uncertainty.L, x, f"{case} L")
             nL = fro(L)
             rho = w * ca.sumsqr(L) + fro(Dh) * nL * phi
+            rho_lam = w * ca.sumsqr(L) + fro(Dh) * nL * lam
             bound_text = "-|z|^2 + |e_Delta|_F^2 / 2" + (" + 2 |D^|_F |L| m kappa eps" if kap else "")
 
             def bound(th, tt):
@@ -467,15 +477,27 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
         )
 
     mech = lin.mechanical
+
+    def u_of(rh):
+        if mech is not None and system.p == m:
+            # A^{-1} v = M Abar^{-1} v and b = c + A fM: u = M Abar^{-1} (v_s - c - rho) - fM, no M^{-1}
+            return mech.apply(ca.solve(mech.Abar, vs - mech.c - rh))
+        return _right_solve(A, vs - b - rh)
+
     if mech is not None and system.p == m:
-        # A^{-1} v = M Abar^{-1} v and b = c + A fM: u = M Abar^{-1} (v_s - c - rho) - fM, no M^{-1}
         u_n = mech.apply(ca.solve(mech.Abar, vs - mech.c))
         u_r = -ca.mtimes(mech.M, ca.solve(mech.Abar, rho))
-        u = mech.apply(ca.solve(mech.Abar, vs - mech.c - rho))
     else:
         u_n = _right_solve(A, vs - b)
         u_r = -_right_solve(A, rho)
-        u = _right_solve(A, vs - b - rho)
+    u = u_of(rho)
+    switched = None
+    if switches and isinstance(switching, Sign):
+        # u = u_c + U sign(w) exactly (u is affine in sign(w)): what a set-valued (implicit) step needs
+        u_lam = u_of(rho_lam)
+        zero = ca.DM.zeros(m, 1)
+        switched = _function("switched", [x, yd, theta], ["x", "yd", "delta_hat"],
+                         [ca.substitute(u_lam, lam, zero), ca.jacobian(u_lam, lam), w], ["u_c", "U", "s"])
     delta_b = ca.SX.sym("delta_b", m)
     delta_true = ca.SX.sym("delta_true", n_params)
     delta = delta_b - rho  # eq. delta, with A u_r = -A A^{-1} rho = -rho (A A^+ = I when p > m)
@@ -503,4 +525,5 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
         extra=extra,
         law=law,
         switches=switches,
+        switched=switched,
     )

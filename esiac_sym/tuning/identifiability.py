@@ -56,6 +56,11 @@ ANALYSIS_DIGITS = 4
 IDENTIFIABILITY_RTOL = 1e-6
 #: The minimizer farther than this fraction of |Delta| from Delta: the minimum is not at Delta.
 MINIMUM_TOLERANCE = 0.05
+#: |J| at or below this fraction of J_0 is zero within the integration's accuracy (the set-valued integrator of the
+#: exact sign: J of a sliding cycle from z(0) = 0 is 0, computed to about 1e-9 J_0).
+J_FLOOR = 1e-8
+#: Every Hessian eigenvalue below this fraction of J_0 / |Delta|^2: J is flat at Delta (no strict minimum there).
+FLAT_RTOL = 1e-6
 #: The local minimization searches the box Delta +- SEARCH_RADIUS |Delta| (a minimizer on its edge: J keeps falling).
 SEARCH_RADIUS = 2.0
 
@@ -289,14 +294,31 @@ def analyse_estimator(result, scenario: Scenario, cycles: Optional[Sequence[int]
     return _with_findings(an, result)
 
 
+def flat_at_delta(an: EstimatorAnalysis, p: PointAnalysis) -> bool:
+    """J and its curvature at Delta vanish (within the integration's accuracy): no strict local minimum there."""
+    scale = max(float(np.linalg.norm(p.delta)), 1e-3)
+    J0 = abs(an.J0)
+    return J0 > 0 and abs(p.derivatives.J) <= J_FLOOR * J0 and \
+        max(abs(v) for v in p.eigenvalues) * scale ** 2 <= FLAT_RTOL * J0
+
+
 def _with_findings(an: EstimatorAnalysis, result) -> EstimatorAnalysis:
     import dataclasses
 
     out = []
     p = an.first
     der = p.derivatives
-    out.append(f"J at the true Delta {_vec(p.delta)} (cycle {p.cycle}): {_fmt(der.J)}; gradient {_vec(der.gradient)}; "
+    floor = J_FLOOR * abs(an.J0)
+
+    def fJ(v):
+        return _fmt(v) + (f" (0 within the integration's accuracy, |J| <= {_fmt(floor)})" if abs(v) <= floor else "")
+
+    out.append(f"J at the true Delta {_vec(p.delta)} (cycle {p.cycle}): {fJ(der.J)}; gradient {_vec(der.gradient)}; "
                f"Hessian eigenvalues {_vec(p.eigenvalues)} ({der.method})")
+    if flat_at_delta(an, p):
+        out.append(f"J is flat at the true Delta, so the cost assumption fails: J and every curvature vanish there "
+                   f"(|Hessian eigenvalue| |Delta|^2 <= {FLAT_RTOL:g} J_0), J has no strict local minimum at Delta "
+                   "and cannot lead the estimate to it")
     if p.unidentifiable:
         dirs = "; ".join(_vec(v) for v in p.unidentifiable)
         ge = ", ".join(_fmt(v) for v in p.gram_eigenvalues)
@@ -317,9 +339,14 @@ def _with_findings(an: EstimatorAnalysis, result) -> EstimatorAnalysis:
         else:
             scale = max(float(np.linalg.norm(q.delta)), 1e-3)
             edge = np.max(np.abs(np.array(q.minimizer) - np.array(q.delta))) >= (SEARCH_RADIUS - 1e-3) * scale
+            if flat_at_delta(an, q) and abs(q.J_min) <= floor:
+                out.append(f"{where}a local minimization from the true Delta {_vec(q.delta)} ends at "
+                           f"{_vec(q.minimizer)}, {_fmt(q.distance)} away, where J is as small (J_min {fJ(q.J_min)}; "
+                           f"{q.minimizer_method}): J is flat around Delta, so its minimum does not single Delta out")
+                continue
             out.append(f"{where}the cost assumption fails: J is not smallest at the true Delta {_vec(q.delta)} "
-                       f"(J = {_fmt(q.derivatives.J)}); a local minimization from it ends at {_vec(q.minimizer)}, "
-                       f"{_fmt(q.distance)} away (J_min {_fmt(q.J_min)}; {q.minimizer_method})"
+                       f"(J = {fJ(q.derivatives.J)}); a local minimization from it ends at {_vec(q.minimizer)}, "
+                       f"{_fmt(q.distance)} away (J_min {fJ(q.J_min)}; {q.minimizer_method})"
                        + (f", on the edge of the searched box Delta +- {SEARCH_RADIUS:g} |Delta|: J keeps falling "
                           "that way" if edge else ""))
     if an.averaged is not None and an.prediction is not None:

@@ -14,6 +14,8 @@ closed_loop
     the closed loop of plant, controller and cost as CasADi expressions.
 simulate
     the learning iterations: one integrator per scenario, the MES between cycles, faults.
+stiff
+    the set-valued (implicit) step of a loop that switches with the exact sign, extrapolated.
 sil
     software in the loop: the same loop with the compiled C controller and MES.
 run

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import Sequence, Tuple
+from typing import Optional, Sequence, Tuple
 
 import casadi as ca
 import numpy as np
@@ -52,6 +52,9 @@ class ClosedLoop:
     n_params: int
     exact_sign: bool
     injection: str
+    #: ``(x, tau, delta_hat, t0) -> (F, G, s, F_cost, u_c, U)`` with ``xdot = F + G sign(s)`` and
+    #: ``u = u_c + U sign(s)`` exactly, for a law that switches with the exact sign; None otherwise.
+    switched: Optional[ca.Function] = field(default=None, repr=False)
 
 
 def _fn(nm, ins, outs, names_in, names_out):
@@ -210,9 +213,16 @@ def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:
     dae = {"x": ca.vertcat(x, acc), "p": p, "t": tl, "ode": sub(ca.vertcat(xdot, quad))}
     x0, src = _initial_state(result, scenario)
     exact_sign = type(c.switching).__name__ == "Sign" and c.switches
+    switched = None
+    if exact_sign and c.switched is not None:
+        uc, U, s = c.switched(x, yd, dh)
+        switched = _fn("switched_loop", args,
+                       [system.f + ca.mtimes(system.g, uc) + df, ca.mtimes(system.g, U), s,
+                        result.cost_integrand(x, yd), uc, U],
+                       names, ["F", "G", "s", "F_cost", "u_c", "U"])
     return ClosedLoop(dae=dae, rhs=rhs, plant=plant, jac=jac, probe=probe, delta_true=delta_true,
                       x0=tuple(float(v) for v in x0), x0_source=src, t_f=float(result.cost.t_f), n_params=npar,
-                      exact_sign=exact_sign, injection=injection)
+                      exact_sign=exact_sign, injection=injection, switched=switched)
 
 
 def spectral_radius(result, cl: ClosedLoop, delta_hat) -> float:

@@ -56,7 +56,7 @@ __all__ = [
 ]
 
 #: Integration methods (see :class:`IntegratorSpec`).
-METHODS = ("auto", "cvodes", "rk4", "rk45", "rosenbrock", "collocation")
+METHODS = ("auto", "implicit_sign", "cvodes", "rk4", "rk45", "rosenbrock", "collocation")
 _TIME = ("global", "cycle")
 _KINDS = ("nominal", "faithful", "sensitivity", "improvement")
 #: Window (iterations) of the default learning criterion: mean J of the last 10 iterations <= J_0.
@@ -69,22 +69,31 @@ class IntegratorSpec:
 
     Parameters
     ----------
-    method : {"auto", "cvodes", "rk4", "rk45", "rosenbrock", "collocation"}
+    method : {"auto", "implicit_sign", "cvodes", "rk4", "rk45", "rosenbrock", "collocation"}
+        ``"implicit_sign"``: for a law that switches with the exact ``sign``
+        (eq. ``case2``, ``case3``): the set-valued implicit step of the sign
+        (chattering-free, converges to the Filippov solution; Acary and
+        Brogliato 2010), the stiff high-gain term linearly implicit,
+        extrapolated to order 4 over each macro-step ``step`` (default: the
+        sample interval), graded steps at the cycle's start
+        (:mod:`esiac_sym.verify.stiff`).
         ``"cvodes"``: adaptive BDF with Newton (stiff, smooth loops).
-        ``"rk4"``: classical RK4 with a fixed step (CasADi ``erk``); the only
-        choice that steps through the exact ``sign`` of eq. ``case2``, which
-        has no derivative for a Newton iteration and makes adaptive steps
-        collapse in sliding mode. ``"rk45"``: adaptive explicit 5(4) pair.
-        ``"rosenbrock"``: linearly implicit, L-stable, adaptive or fixed
+        ``"rk4"``: classical RK4 with a fixed step (CasADi ``erk``), which
+        steps through the exact ``sign`` of eq. ``case2`` (chattering around
+        the sliding surface instead of sliding on it) below the explicit
+        stability limit of the stiff loop. ``"rk45"``: adaptive explicit 5(4)
+        pair. ``"rosenbrock"``: linearly implicit, L-stable, adaptive or fixed
         (``step``); for stiff smooth loops. ``"collocation"``: fixed-grid
         implicit Radau (fails on the exact ``sign``: Newton does not converge).
-        ``"auto"``: ``"rk4"`` when the controller switches with the exact
-        ``sign`` (its step below the explicit stability limit of the stiff
-        loop), ``"cvodes"`` otherwise.
+        The exact ``sign`` has no derivative for a Newton iteration and makes
+        adaptive steps collapse in sliding mode.
+        ``"auto"``: ``"implicit_sign"`` when the controller switches with the
+        exact ``sign``, ``"cvodes"`` otherwise.
     rtol, atol : float
         Tolerances of the adaptive methods (cost quadrature included).
     step : float, optional
-        Fixed step of ``rk4``/``rosenbrock``/``collocation``. Default for
+        Fixed step of ``rk4``/``rosenbrock``/``collocation``, macro-step of
+        ``implicit_sign`` (at most the sample interval). Default for
         ``rk4``: half the RK4 stability limit ``2.785 / rho``, ``rho`` the
         largest spectral radius of the closed-loop Jacobian over ``x0`` and
         sampled states of the model's domain, and at most one sample interval.

@@ -275,7 +275,7 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
     folder = sil if isinstance(sil, str) and sil != "auto" else None
     info = symbolic.integrator
     tau = symbolic.tau
-    if info.step is not None:
+    if info.step is not None and info.method == "rk4":
         h_max = info.step
     else:
         dh0 = symbolic.delta_hat[0] if symbolic.iterations else np.zeros(symbolic.closed_loop.n_params)

@@ -46,7 +46,8 @@ from typing import Optional, Tuple
 import casadi as ca
 import numpy as np
 
-from ..errors import SimulationError
+from ..errors import DesignError, SimulationError
+from . import stiff
 from .closed_loop import ClosedLoop, build_closed_loop, spectral_radius
 from .scenario import Scenario
 
@@ -177,7 +178,12 @@ class Simulator:
         method = spec.method
         rho = None
         if method == "auto":
-            if cl.exact_sign:
+            if cl.exact_sign and cl.switched is not None:
+                method, reason = stiff.METHOD, (
+                    f"exact sign of the robust term ({self.result.controller.equation}): the set-valued implicit step "
+                    "(no chattering, converges to the Filippov solution), the stiff high-gain term linearly implicit, "
+                    f"extrapolated to order {stiff.ORDER} where the loop is smooth")
+            elif cl.exact_sign:
                 method, reason = "rk4", (f"exact sign of the robust term ({self.result.controller.equation}): adaptive "
                                          "steps collapse in sliding mode, so fixed-step RK4 below the loop's "
                                          "stability limit")
@@ -185,8 +191,12 @@ class Simulator:
                 method, reason = "cvodes", "smooth closed loop: adaptive BDF (CVODES), stiff-capable"
         else:
             reason = "chosen in the scenario"
+        if method == stiff.METHOD and cl.switched is None:
+            raise DesignError(f"scenario {self.scenario.name}: integrator method {stiff.METHOD!r} needs a robust law "
+                              f"that switches with the exact sign (eq. case2 or case3 with Sign()); "
+                              f"{self.result.controller.equation} does not")
         h = step if step is not None else spec.step
-        if method in ("rk4", "rosenbrock", "collocation") or h is not None:
+        if method in ("rk4", "rosenbrock", "collocation", stiff.METHOD) or h is not None:
             rho = spectral_radius(self.result, cl, self._initial_delta_hat())
         if method == "rk4" and h is None:
             h = dt if rho == 0 else min(dt, STEP_FRACTION * RK4_STABILITY / rho)
@@ -194,13 +204,17 @@ class Simulator:
                 f"; step = sample interval {h:.3g} s"
         elif method == "collocation" and h is None:
             h = dt
+        elif method == stiff.METHOD:
+            h = dt if h is None else min(float(h), dt)
+            reason += f"; macro-step {h:.3g} s, graded from {stiff.H0_FRACTION:g} / rho = " + \
+                f"{stiff.H0_FRACTION / rho:.3g} s at the cycle's start (rho = {rho:.4g} 1/s)" if rho else ""
         if jit is None:
-            jit = spec.jit if spec.jit is not None else method in ("rk4", "rk45")
+            jit = spec.jit if spec.jit is not None else method in ("rk4", "rk45", stiff.METHOD)
         if not isinstance(self._dae(), dict):
             jit = False  # already compiled
         cc = _compiler() if jit else None
         jit = bool(jit and cc)
-        opts, plugin = self._options(method, h, dt)
+        opts, plugin = self._options(method, h, dt, rho)
         I = None
         if jit:
             tmp = tempfile.mkdtemp(prefix="esiac_jit_")
@@ -210,11 +224,24 @@ class Simulator:
                              "the CasADi virtual machine (set TMPDIR to a plain path to compile)", tmp)
                 shutil.rmtree(tmp, ignore_errors=True)
                 jit = False
+        if method == stiff.METHOD:
+            fn, nsteps = stiff.cycle_function(cl.switched, len(cl.x0), self.result.system.m, cl.n_params, self.tau,
+                                              h, opts["h0"])
+            opts["steps_per_cycle"] = nsteps
+
+            def construct(o):
+                if not o:
+                    return fn
+                return ca.Function("cycle", [fn.mx_in(i) for i in range(fn.n_in())],
+                                   fn.call([fn.mx_in(i) for i in range(fn.n_in())]), fn.name_in(), fn.name_out(), o)
+        else:
+            def construct(o):
+                return ca.integrator("cycle", plugin, self._dae(), 0.0, self.tau, dict(opts, **o))
         if jit:
-            jopts = dict(opts, jit=True, compiler="shell", jit_cleanup=False,
+            jopts = dict(jit=True, compiler="shell", jit_cleanup=False,
                          jit_options={"flags": ["-O2"], "compiler": cc, "directory": tmp + os.sep, "cleanup": False})
             try:
-                I = ca.integrator("cycle", plugin, self._dae(), 0.0, self.tau, jopts)
+                I = construct(jopts)
             except RuntimeError as exc:
                 _log.warning("JIT compilation failed (%s); using the CasADi virtual machine", str(exc)[-200:])
                 jit = False
@@ -224,7 +251,7 @@ class Simulator:
                 else:  # pragma: no cover - the library stays mapped until the integrator is gone
                     weakref.finalize(self, shutil.rmtree, tmp, True)
         if I is None:
-            I = ca.integrator("cycle", plugin, self._dae(), 0.0, self.tau, opts)
+            I = construct({})
         info = IntegratorInfo(method=method, plugin=plugin, options=tuple(sorted(opts.items())),
                               step=None if h is None else float(h), reason=reason, rho=rho, jit=jit)
         return info, I
@@ -233,8 +260,11 @@ class Simulator:
         """The DAE the integrator integrates (the symbolic closed loop; :mod:`esiac_sym.verify.sil` swaps it)."""
         return self.cl.dae
 
-    def _options(self, method, h, dt):
+    def _options(self, method, h, dt, rho=None):
         spec = self.scenario.integrator
+        if method == stiff.METHOD:
+            h0 = stiff.H0_FRACTION / rho if rho else None
+            return {"step": float(h), "order": stiff.ORDER, "h0": h0, "growth": stiff.GROWTH}, "esiac_sym"
         adaptive = {"reltol": self._rtol, "abstol": self._atol, "max_num_steps": spec.max_num_steps}
         if method == "cvodes":
             return dict(adaptive, disable_internal_warnings=True), "cvodes"
@@ -296,8 +326,13 @@ class Simulator:
         integrator stopped on finite values) or ``""`` (not reproduced within 30 s).
         """
         if self._localizer is None:
-            opts, plugin = self._options(self.info.method, self.info.step, self.tau[1] - self.tau[0])
-            self._localizer = ca.integrator("probe", plugin, self._dae(), 0.0, self.tau[1] - self.tau[0], opts)
+            if self.info.method == stiff.METHOD:
+                self._localizer, _ = stiff.cycle_function(
+                    self.cl.switched, len(self.cl.x0), self.result.system.m, self.cl.n_params, self.tau[:2],
+                    self.info.step, dict(self.info.options)["h0"], final_only=True)
+            else:
+                opts, plugin = self._options(self.info.method, self.info.step, self.tau[1] - self.tau[0])
+                self._localizer = ca.integrator("probe", plugin, self._dae(), 0.0, self.tau[1] - self.tau[0], opts)
         n = self._x0aug.size - 2
         x = self._x0aug.copy()
         deadline = time.perf_counter() + 30.0
