@@ -255,6 +255,8 @@ def reference_function(result, role: str):
 
     if role == "controller":
         return result.controller.controller
+    if role == "switching_parts":
+        return result.controller.switched
     if role == "reference":
         return result.reference.generator
     if role == "cost_integrand":

@@ -312,7 +312,10 @@ def test_manifest_drives_every_function(designs, libraries, folders, name):
     roles = {e["role"] for e in man["functions"].values()}
     expected = {"controller", "cost_integrand"} | ({"reference"} if res.reference.generator is not None else set())
     expected |= {"mes_step", "mes_rhs"} if res.mes.kind == "discrete" else {"mes_rhs"}
+    # the exact-sign laws (eq. case2 here) also give u = u_c + U sign(s) in parts; Case 1 has no switching term
+    expected |= {"switching_parts"} if res.controller.switched is not None else set()
     assert roles == expected
+    assert ("switching_parts" in roles) == (name == "manipulator_state_dependent")
     lib = libraries(name, "double", COMPILERS[0])
     for sym, entry in man["functions"].items():
         assert sym.startswith(name + "_")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import json
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -152,7 +153,8 @@ def test_the_shell_check_is_not_vacuous(src, n):
 def test_casadi_jit_gets_no_shell_metacharacters(tmp_path, monkeypatch):
     """CasADi's JIT ("shell" compiler) builds an unquoted command line: a TMPDIR with ';' could run commands.
 
-    Before the check, ``TMPDIR='.../a;touch PWNED;b'`` created the file PWNED in the working directory.
+    Before the check, ``TMPDIR='.../a;touch PWNED;b'`` created the file PWNED in the working directory. The closed
+    loop is now compiled by esiac_sym.verify.jit with an argument vector (no shell): such a folder is just a name.
     """
     import tempfile
 
@@ -170,9 +172,10 @@ def test_casadi_jit_gets_no_shell_metacharacters(tmp_path, monkeypatch):
     mf = es.load_model_file(os.path.join(ROOT, "examples", "manipulator_time_varying.py"))
     res = es.design(mf.system, mf.design)
     sc = Scenario("jit", delta=(1.0, 1.0), iterations=1, integrator=IntegratorSpec(method="rk4", step=0.01, jit=True))
+    monkeypatch.setenv("ESIAC_CACHE_DIR", str(evil / "cache;touch PWNED2"))
     sim = Simulator(res, sc)
-    assert sim.info.jit is False and not (tmp_path / "PWNED").exists() and os.listdir(evil) == []
-    X, J, _ = sim.cycle(0, [0.1, 0.2])  # still simulates, in CasADi's virtual machine
-    assert J > 0
-    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # a plain path: compiled
-    assert Simulator(res, sc).info.jit is True
+    assert sim.info.jit is True and not (tmp_path / "PWNED").exists() and not (tmp_path / "PWNED2").exists()
+    assert sim.library.startswith(str(evil)) and os.path.exists(sim.library)
+    X, J, _ = sim.cycle(0, [0.1, 0.2])
+    ref = Simulator(res, dataclasses.replace(sc, integrator=IntegratorSpec(method="rk4", step=0.01, jit=False)))
+    assert ref.info.jit is False and abs(ref.cycle(0, [0.1, 0.2])[1] - J) <= 1e-12 * J  # the VM agrees

@@ -231,12 +231,15 @@ def replay_example(ctx: Context, digits: Optional[int] = None) -> List[str]:
         return dict(zip([a for a, _, _ in g.outputs], outs))
 
     ctrl, ref, cost = ctx.by_role("controller"), ctx.by_role("reference"), ctx.by_role("cost_integrand")
+    parts = ctx.by_role("switching_parts")
     vals = {"x": inp["x"], "yd": inp["yd"], "delta_hat": inp["delta_hat"]}
     for t in _EXAMPLE_TIMES:
         vals["t"] = np.array([t])
         if ref is not None:
             vals["yd"] = call(ref, vals)["yd"]
         call(ctrl, vals)
+        if parts is not None:
+            call(parts, vals)
         call(cost, vals)
     state = inp["state"]
     step, rhs = ctx.by_role("mes_step"), ctx.by_role("mes_rhs")
@@ -319,7 +322,8 @@ def example(ctx: Context) -> str:
         out.append("    t[0] = times[i];")
     if ref is not None:
         out += call(ref, "    ")
-    out += call(ctrl, "    ") + call(cost, "    ") + ["  }"]
+    parts = ctx.by_role("switching_parts")
+    out += call(ctrl, "    ") + (call(parts, "    ") if parts is not None else []) + call(cost, "    ") + ["  }"]
     if has_mes:
         out.append(f"  for (i = 0; i < {len(_EXAMPLE_J)}; ++i) {{")
         out.append("    J[0] = costs[i];")

@@ -26,6 +26,9 @@ nothing re-derived):
 role               C symbol                                    source
 =================  ==========================================  ===================================
 ``controller``     ``<name>_controller``                        ``result.controller.controller``, eq. full
+``switching_parts`` ``<name>_switching_parts``                  ``result.controller.switched``: ``u_c``,
+                                                               ``U``, ``s`` with ``u = u_c + U sign(s)``
+                                                               (exact-sign laws only)
 ``mes_step``       ``<name>_mes_step``                          ``result.mes.step`` (discrete MES)
 ``mes_rhs``        ``<name>_mes_rhs``                           ``result.mes.rhs`` with ``.output`` as
                                                                a second output ``delta_hat``
@@ -73,7 +76,7 @@ __all__ = ["ROLES", "REALS", "CASADI_INT", "GeneratedFunction", "c_functions", "
 _log = logging.getLogger(__name__)
 
 #: Roles of the generated functions, in header order.
-ROLES = ("controller", "reference", "cost_integrand", "mes_step", "mes_rhs")
+ROLES = ("controller", "switching_parts", "reference", "cost_integrand", "mes_step", "mes_rhs")
 #: Accepted values of ``real``.
 REALS = ("double", "float")
 #: C type of CasADi's integer arguments (work sizes, sparsity): CasADi's default.
@@ -213,6 +216,9 @@ def _arg_docs(result, role: str, f: ca.Function, out: bool) -> Tuple[Tuple[str, 
         "state": f"estimator state ({mes.equation if mes else ''}{layout}){init}",
         "state_next": "estimator state for cycle k + 1",
         "dstate": "time derivative of the estimator state",
+        "u_c": f"the control without the switching term (sign(s) = 0) {_layout(sysm.input_names, sysm.input_units)}",
+        "U": "column-major p x m matrix multiplying sign(s): u = u_c + U sign(s) exactly",
+        "s": "switching function s = w = Bt' P z (one entry per output)",
     }
     if role == "mes_step":
         common["delta_hat"] = "estimate for cycle k + 1: the controller's delta_hat during the next cycle"
@@ -249,6 +255,11 @@ def c_functions(result, optimize: bool = True) -> Tuple[GeneratedFunction, ...]:
         ("controller", _renamed(ctrl.controller, f"{name}_controller", optimize=optimize),
          f"u = u_n + u_r (eq. full): nominal eq. norm plus the robust term of {ctrl.equation}"),
     ]
+    if ctrl.switched is not None:
+        found.append(("switching_parts", _renamed(ctrl.switched, f"{name}_switching_parts", optimize=optimize),
+                      f"the parts of the exact-sign law of {ctrl.equation}, u = u_c + U sign(s): what a set-valued "
+                      "(implicit) discretization of the sign needs (the software-in-the-loop twin of the Filippov "
+                      "integrator runs on it)"))
     if result.reference.generator is not None:
         found.append(("reference", _renamed(result.reference.generator, f"{name}_reference", optimize=optimize),
                       "the reference y_d(t) and its derivatives, stacked as the controller's yd"))

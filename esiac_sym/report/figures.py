@@ -37,7 +37,7 @@ __all__ = ["scenario_figures", "write_figures"]
 _RC = {
     "font.size": 9.0, "axes.titlesize": 9.5, "axes.labelsize": 9.0, "xtick.labelsize": 8.0, "ytick.labelsize": 8.0,
     "legend.fontsize": 8.0, "figure.titlesize": 10.5, "axes.formatter.useoffset": True,
-    "axes.formatter.limits": (-3, 4), "axes.formatter.use_mathtext": True, "lines.linewidth": 1.3,
+    "axes.formatter.limits": (-3, 4), "axes.formatter.use_mathtext": False, "lines.linewidth": 1.3,
     "axes.grid": True, "grid.alpha": 0.3, "savefig.dpi": 100, "figure.dpi": 100,
 }
 _ROW_HEIGHT = 2.0  # inches per row of axes
@@ -51,10 +51,19 @@ def _figure(rows: int, cols: int, width: float, title: str, sharex: bool = True)
 
     chars = int(_TITLE_CHARS_PER_INCH * width)  # a long bound or name is wrapped, not clipped
     lines = [ln for part in title.split("\n") for ln in textwrap.wrap(part, width=chars)]
-    fig = Figure(figsize=(width, 0.9 + 0.2 * (len(lines) - 1) + _ROW_HEIGHT * rows), layout="constrained")
+    height = 0.9 + 0.2 * (len(lines) - 1) + _ROW_HEIGHT * rows
+    fig = Figure(figsize=(width, height))
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False, sharex=sharex)
-    fig.suptitle("\n".join(lines))
+    # fixed margins in inches (matplotlib's constrained layout measures every label twice: two thirds of a
+    # figure's time): room for the tick labels and a label on the left and between columns, the title on top
+    top, bottom, left, right = 0.45 + 0.2 * (len(lines) - 1), 0.5, 1.0, 0.2
+    gap_w, gap_h = 0.95, (0.2 if sharex else 0.8)
+    aw = (width - left - right - (cols - 1) * gap_w) / cols
+    ah = (height - top - bottom - (rows - 1) * gap_h) / rows
+    fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height, top=1 - top / height,
+                        wspace=gap_w / aw, hspace=gap_h / ah)
+    fig.suptitle("\n".join(lines), y=1 - 0.08 / height, va="top")
     return fig, axes
 
 
@@ -225,7 +234,7 @@ def _convergence(rep):
     a.semilogy(np.arange(pred.size), np.maximum(pred, 1e-12), "k--", lw=1.2,
                label=f"predicted |e_k|, to the minimizer of J ({an.averaged.variant} averaged map)")
     a.legend(loc="best")
-    a.set_ylabel("estimate error (Euclidean, all parameters)")
+    a.set_ylabel("estimate error (Euclidean)")
     _iteration_axis(a)
     return fig
 

@@ -308,7 +308,8 @@ class AveragedMap:
         Hm = self._H(H)
         return float(np.sum(np.square(self.dither_amplitude) * np.diag(Hm)) / 4.0)
 
-    def predict(self, H, e0, iterations: int, j_star: float = 0.0, order: int = 2) -> np.ndarray:
+    def predict(self, H, e0, iterations: int, j_star: float = 0.0, order: int = 2,
+                stop_at: Optional[float] = None) -> np.ndarray:
         """``|e_k|`` (Euclidean), ``k = 0..iterations``, of the averaged estimate on ``J = e' H e / 2 + j_star``.
 
         ``e_0 = |e0|``, the estimate's own error; from it the mean starts at ``e0 + start_offset +
@@ -316,7 +317,8 @@ class AveragedMap:
         low-pass state at zero. The linear map is :meth:`matrices`; the paper's forms add ``-diag(c1) (e' H e / 2)
         H e`` (their gain grows with ``J``), updated each iteration. The estimate is the parameter state without
         dither for eqs. ``esa``, ``mes`` and the filtered variants (``x``, ``th``), and ``D^`` itself for the
-        ``esa_gen`` forms.
+        ``esa_gen`` forms. ``stop_at``: return the sequence up to the first ``|e_k| <= stop_at`` (shorter).
+        A state that no longer changes (to 1e-15 relative) keeps its value to the end.
         """
         Hm = self._H(H)
         e0 = np.asarray(e0, dtype=float).ravel()
@@ -336,16 +338,23 @@ class AveragedMap:
             nxt = Phi @ s
             if c1H is not None:
                 nxt -= 0.5 * float(e @ Hm @ e) * (c1H @ e)
+            still = bool(np.all(np.abs(nxt - s) <= 1e-15 * np.abs(s)))
             s = nxt
             out[k] = float(np.linalg.norm(s[:n]))
             if not math.isfinite(out[k]) or out[k] > 1e150:
                 out[k:] = math.inf
                 break
+            if stop_at is not None and out[k] <= stop_at:
+                return out[:k + 1]
+            if still:  # a fixed point of the map (no gain, or converged to the last bit)
+                out[k:] = out[k]
+                break
         return out
 
     def halving_iteration(self, H, e0, j_star: float = 0.0, order: int = 2) -> Optional[float]:
         """First ``k`` (linear interpolation between iterations) with ``|e_k| <= |e0| / 2``; None if not within 10000."""
-        errs = self.predict(H, e0, HALVING_HORIZON, j_star, order)
+        e0 = np.asarray(e0, dtype=float).ravel()
+        errs = self.predict(H, e0, HALVING_HORIZON, j_star, order, stop_at=0.5 * float(np.linalg.norm(e0)))
         return _halving(errs)
 
     def to_dict(self) -> dict:

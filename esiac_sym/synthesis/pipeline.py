@@ -197,7 +197,7 @@ class DesignResult:
         return format_summary(self)
 
 
-def design(system: System, spec: Optional[Design] = None) -> DesignResult:
+def design(system: System, spec: Optional[Design] = None, *, reuse: Optional["DesignResult"] = None) -> DesignResult:
     """Run the design pipeline on ``system`` with the choices in ``spec``.
 
     Parameters
@@ -205,6 +205,9 @@ def design(system: System, spec: Optional[Design] = None) -> DesignResult:
     system : System
     spec : Design, optional
         Default ``Design()``.
+    reuse : DesignResult, optional
+        An earlier design of the same ``system`` object: its linearization (step 1, the costly one) is taken
+        when ``spec`` asks for the same linearization options (a scenario's variant of a design).
 
     Returns
     -------
@@ -223,7 +226,11 @@ def design(system: System, spec: Optional[Design] = None) -> DesignResult:
     if not isinstance(spec, Design):
         raise DesignError(f"design must be an esiac_sym.Design, got {type(spec).__name__}")
     defaults = []
-    lin = linearize(system, allow_internal_dynamics=spec.allow_internal_dynamics, options=spec.linearization)
+    if reuse is not None and reuse.system is system and reuse.spec.linearization == spec.linearization and \
+            reuse.spec.allow_internal_dynamics == spec.allow_internal_dynamics:
+        lin = reuse.linearization
+    else:
+        lin = linearize(system, allow_internal_dynamics=spec.allow_internal_dynamics, options=spec.linearization)
     rd = lin.relative_degree
     if spec.gains is None:
         defaults.append("gains: LQR on each integrator chain (Q = I, R = 1)")

@@ -209,34 +209,91 @@ def _not_finite(what: str, value, point) -> LinearizationError:
                               "of the domain (Assumption 1; restrict the domain or fix the expression)")
 
 
+def _spg(objective, x0: np.ndarray, lo: np.ndarray, up: np.ndarray, maxiter: int, ftol: float,
+         gtol: float) -> Tuple[float, np.ndarray]:
+    """Spectral projected gradient on the box ``[lo, up]`` (Birgin, Martinez and Raydan 2000, SPG2).
+
+    Barzilai-Borwein steps along the projected gradient, a nonmonotone Armijo line search (memory 10) with
+    safeguarded quadratic backtracking. Stops when the projected gradient step is below ``gtol`` (absolute,
+    infinity norm, in the box's unit scale), the value changes by less than ``ftol`` relative, or after
+    ``maxiter`` iterations. Non-finite values are rejected by the line search.
+    """
+    width = np.where(up > lo, up - lo, 1.0)
+
+    def proj(z):
+        return np.minimum(np.maximum(z, lo), up)
+
+    x = proj(np.asarray(x0, dtype=float))
+    f, g = objective(x)
+    if not np.isfinite(f) or not np.all(np.isfinite(g)):
+        return np.inf, x
+    best_f, best_x = f, x
+    d = proj(x - g) - x
+    alpha = 1.0 / max(float(np.max(np.abs(d / width))), 1e-30)
+    alpha = min(max(alpha, 1e-30), 1e30)
+    hist = [f]
+    for _ in range(maxiter):
+        d = proj(x - alpha * g) - x
+        if float(np.max(np.abs(d / width))) <= gtol:
+            break
+        gd = float(g @ d)
+        if not gd < 0:
+            break
+        fmax, lam = max(hist), 1.0
+        while True:
+            xn = x + lam * d
+            fn, gn = objective(xn)
+            if np.isfinite(fn) and np.all(np.isfinite(gn)) and fn <= fmax + 1e-4 * lam * gd:
+                break
+            if np.isfinite(fn):
+                den = fn - f - lam * gd
+                lt = -0.5 * lam * lam * gd / den if den > 0 else 0.5 * lam
+                lam = lt if 0.1 * lam <= lt <= 0.9 * lam else 0.5 * lam
+            else:
+                lam *= 0.5
+            if lam < 1e-20:
+                return best_f, best_x
+        s_, y_ = xn - x, gn - g
+        sy = float(s_ @ y_)
+        alpha = min(max(float(s_ @ s_) / sy, 1e-30), 1e30) if sy > 0 else 1e30
+        f_old = f
+        x, f, g = xn, fn, gn
+        if f < best_f:
+            best_f, best_x = f, x
+        hist = (hist + [f])[-10:]
+        if abs(f_old - f) <= ftol * max(abs(f), abs(f_old), 1e-300):
+            break
+    return best_f, best_x
+
+
 def _refine_min(objective, starts: List[np.ndarray], lo, up, iters: int = 200,
                 polish_below: float = 1e-6) -> Tuple[float, np.ndarray]:
     """Bounded local minimization of ``objective`` (``z -> (value, gradient)``) from each start; best value and point.
 
-    A quick L-BFGS-B pass with default tolerances from every start; the best
-    result is polished with tolerances at the floating-point floor only when it
-    came below ``polish_below`` (a candidate zero), which keeps the common case
-    (a function far from zero) cheap. Non-finite values count as no result.
+    A quick pass (:func:`_spg`, 50 iterations, default tolerances) from every
+    start; the best result is polished with tolerances at the floating-point
+    floor only when it came below ``polish_below`` (a candidate zero), which
+    keeps the common case (a function far from zero) cheap. Non-finite values
+    count as no result. (NumPy only: importing SciPy's optimizers was half of
+    a design's time.)
     """
-    from scipy.optimize import minimize
+    lo, up = np.asarray(lo, dtype=float), np.asarray(up, dtype=float)
 
-    bounds = list(zip(lo, up))
-
-    def run(x0, opts):
+    def run(x0, maxiter, ftol, gtol):
         try:
             with np.errstate(all="ignore"):
-                res = minimize(objective, x0, jac=True, method="L-BFGS-B", bounds=bounds, options=opts)
-            return float(res.fun), np.clip(np.asarray(res.x, dtype=float), lo, up)
+                v, xv = _spg(objective, x0, lo, up, maxiter, ftol, gtol)
+            return float(v), np.clip(np.asarray(xv, dtype=float), lo, up)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return np.inf, x0
 
     best_v, best_x = np.inf, starts[0]
     for x0 in starts:
-        v, xv = run(x0, {"maxiter": 50})
+        v, xv = run(x0, 50, 1e-9, 1e-8)
         if np.isfinite(v) and v < best_v:
             best_v, best_x = v, xv
     if best_v < polish_below:
-        v, xv = run(best_x, {"maxiter": iters, "ftol": 1e-300, "gtol": 1e-300})
+        v, xv = run(best_x, iters, 0.0, 0.0)
         if np.isfinite(v) and v < best_v:
             best_v, best_x = v, xv
     return best_v, best_x

@@ -16,6 +16,8 @@ simulate
     the learning iterations: one integrator per scenario, the MES between cycles, faults.
 stiff
     the set-valued (implicit) step of a loop that switches with the exact sign, extrapolated.
+jit
+    closed loops compiled to C once: a compile cache keyed by the generated source.
 sil
     software in the loop: the same loop with the compiled C controller and MES.
 run

@@ -24,6 +24,7 @@ the same loop runs with the compiled C controller and MES (:mod:`esiac_sym.verif
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
 import time
@@ -319,18 +320,34 @@ def _stall_probe(result, scenario: Scenario, sim: Simulator) -> Optional[dict]:
     return out
 
 
+_VARIANTS: "collections.OrderedDict" = collections.OrderedDict()
+
+
 def scenario_design(result, scenario: Scenario):
-    """The design a scenario runs: ``result``, or its ``variant`` (another ``es.design`` of the same system)."""
+    """The design a scenario runs: ``result``, or its ``variant`` (another ``es.design`` of the same system).
+
+    A variant is designed once per ``result`` (its verification, analysis, tuning and probes share it) and
+    reuses the linearization of ``result``.
+    """
     if not scenario.variant:
         return result
     try:
         spec = dataclasses.replace(result.spec, scenarios=(), **scenario.variant)
     except TypeError as exc:
         raise DesignError(f"scenario {scenario.name}: variant names a field Design does not have ({exc})") from None
+    key = (id(result), repr(spec))
+    hit = _VARIANTS.get(key)
+    if hit is not None and hit[0] is result:
+        _VARIANTS.move_to_end(key)
+        return hit[1]
     try:
-        return run_design(result.system, spec)
+        out = run_design(result.system, spec, reuse=result)
     except EsiacError as exc:
         raise type(exc)(f"scenario {scenario.name}: variant: {exc}") from None
+    _VARIANTS[key] = (result, out)
+    while len(_VARIANTS) > 32:
+        _VARIANTS.popitem(last=False)
+    return out
 
 
 def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None) -> Tuple[Scenario, ...]:

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..errors import CodegenError
 from .closed_loop import spectral_radius
+from . import jit, stiff
 from .simulate import RK4_STABILITY, STEP_FRACTION, SimulationResult
 
 __all__ = ["CompiledDesign", "SILResult", "build_compiled", "run_sil", "SIL_RTOL", "SIL_ATOL"]
@@ -43,6 +44,10 @@ _log = logging.getLogger(__name__)
 #: Default pass thresholds: relative on J, absolute (plus relative) on states and estimates.
 SIL_RTOL = 1e-6
 SIL_ATOL = 1e-6
+#: The generated controller against its generated switching parts (the same expressions, arranged differently).
+CONTROLLER_RTOL = 1e-12
+#: Samples with an |s_i| at or below this fraction of the largest are on the switching surface: not compared.
+SLIDING_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -72,7 +77,8 @@ def _compiler(cc: Optional[str]) -> str:
 
 
 def build_compiled(result, closed_loop, tau: np.ndarray, h_max: float, folder: Optional[str] = None,
-                   cc: Optional[str] = None, work_dir: Optional[str] = None) -> CompiledDesign:
+                   cc: Optional[str] = None, work_dir: Optional[str] = None,
+                   stiff_options: Optional[dict] = None) -> CompiledDesign:
     """Generate (or take ``folder``), compile the C of ``result`` and link it with the SIL right-hand side.
 
     Parameters
@@ -84,6 +90,9 @@ def build_compiled(result, closed_loop, tau: np.ndarray, h_max: float, folder: O
         Sample times of a cycle.
     h_max : float
         Largest RK4 step.
+    stiff_options : dict, optional
+        The ``implicit_sign`` integrator's options (``step``, ``h0``, ``order``) of the scenario's run: both
+        twins then take its set-valued step, the compiled one on ``<name>_switching_parts``.
     folder : str, optional
         An already generated folder (``generated/<name>``); default: generate into ``work_dir``.
     cc : str, optional
@@ -99,11 +108,16 @@ def build_compiled(result, closed_loop, tau: np.ndarray, h_max: float, folder: O
     cc = _compiler(cc)
     work = work_dir or tempfile.mkdtemp(prefix="esiac_sil_")
     try:
-        return _build_in(result, closed_loop, tau, h_max, folder, cc, work)
+        return _build_in(result, closed_loop, tau, h_max, folder, cc, work, stiff_options)
     except BaseException:
         if work_dir is None:  # made here: not left behind
             _discard(work)
         raise
+
+
+def _read(path: str) -> bytes:
+    with open(path, "rb") as fh:
+        return fh.read()
 
 
 def _discard(path: str) -> None:
@@ -117,7 +131,7 @@ def _discard(path: str) -> None:
 
 
 def _build_in(result, closed_loop, tau: np.ndarray, h_max: float, folder: Optional[str], cc: str,
-              work: str) -> CompiledDesign:
+              work: str, stiff_options: Optional[dict] = None) -> CompiledDesign:
     """:func:`build_compiled` in the build folder ``work``."""
     from ..artifacts import write_folder
     from ..codegen import build as cbuild, generate as codegen
@@ -134,28 +148,51 @@ def _build_in(result, closed_loop, tau: np.ndarray, h_max: float, folder: Option
     for need in ("controller", "reference", "cost_integrand"):
         if need not in roles:
             raise CodegenError(f"{folder}: the generated code has no {need} (roles: {', '.join(roles)})")
-    # the library exactly as a user builds it (strict flags): its functions define the SIL graph
-    shared = cbuild.build_shared(folder, cc, out_dir=work)
+    # the library exactly as a user builds it (strict flags): its functions define the SIL graph. Both libraries
+    # are kept in the compile cache (esiac_sym.verify.jit) under the hash of their sources, flags and compiler.
     flags = tuple(cbuild.compiler_flags(man["real"], "-O2"))
-    objs = []
-    for src in man["sources"]:
-        obj = os.path.join(work, os.path.splitext(os.path.basename(src))[0] + ".o")
-        cbuild.compile_sources([os.path.join(folder, src)], obj, cc, flags, [folder], shared=True, compile_only=True)
-        objs.append(obj)
+    sources = [os.path.join(folder, src) for src in man["sources"]]
+    texts = [_read(path) for path in sources]
+    base = [jit.compiler_id(cc).encode(), " ".join(flags).encode()] + texts
+    shared, _ = jit.cached(f"lib{name}", [b"user library"] + base,
+                           lambda out: cbuild.compile_sources(sources, out, cc, flags, [folder], shared=True))
     ext = {r: ca.external(f"{name}_{r}", shared) for r in ("reference", "controller", "cost_integrand")}
     cg = ca.CodeGenerator("esiac_sil.c", {"with_header": False, "casadi_real": "double",
                                           "casadi_int": man.get("int", "long long int")})
-    for dae, kind in zip(_dae_pair(result, closed_loop, ext), ("compiled", "symbolic")):
-        cg.add(_rk4_cycle(f"esiac_sil_{kind}", dae, result.system.n + 2, result.controller.n_params + 2, tau, h_max))
+    implicit = stiff_options is not None
+    if implicit:
+        if "switching_parts" not in roles:
+            raise CodegenError(f"{folder}: the generated code has no switching_parts, which the software-in-the-loop "
+                               "twin of the set-valued integrator needs (generate it again with this version)")
+        ext["switching_parts"] = ca.external(f"{name}_switching_parts", shared)
+        for loop, kind in zip(_switched_pair(result, closed_loop, ext), ("compiled", "symbolic")):
+            fn, _ = stiff.cycle_function(loop, result.system.n, result.system.m, result.controller.n_params, tau,
+                                         stiff_options["step"], stiff_options["h0"], order=stiff_options["order"],
+                                         jacobian_loop=closed_loop.switched, name=f"esiac_sil_{kind}_cycle")
+            x0, p = ca.MX.sym("x0", result.system.n + 2), ca.MX.sym("p", result.controller.n_params + 2)
+            cg.add(ca.Function(f"esiac_sil_{kind}", [x0, p], [fn(x0, ca.MX(0, 1), p)], ["x0", "p"], ["X"]))
+    else:
+        for dae, kind in zip(_dae_pair(result, closed_loop, ext), ("compiled", "symbolic")):
+            cg.add(_rk4_cycle(f"esiac_sil_{kind}", dae, result.system.n + 2, result.controller.n_params + 2, tau,
+                              h_max))
     cg.generate(work + os.sep)
-    glue = os.path.join(work, "esiac_sil.o")
-    cbuild.compile_sources([os.path.join(work, "esiac_sil.c")], glue, cc, ["-O2"], shared=True, compile_only=True)
-    lib = os.path.join(work, f"libesiac_sil_{name}.so")
-    cbuild.compile_sources(objs + [glue], lib, cc, ["-O2"], shared=True)
-    _log.info("SIL: built %s with %s %s", lib, cc, " ".join(flags))
+    glue_src = os.path.join(work, "esiac_sil.c")
+
+    def link(out):
+        objs = []
+        for src in sources + [glue_src]:
+            obj = os.path.join(work, os.path.splitext(os.path.basename(src))[0] + ".o")
+            cbuild.compile_sources([src], obj, cc, flags if src != glue_src else ["-O2"], [folder], shared=True,
+                                   compile_only=True)
+            objs.append(obj)
+        cbuild.compile_sources(objs, out, cc, ["-O2"], shared=True)
+
+    lib, hit = jit.cached(f"libesiac_sil_{name}", [b"sil library", _read(glue_src)] + base, link)
+    _log.info("SIL: %s %s with %s %s", "loaded" if hit else "built", lib, cc, " ".join(flags))
+    step = float(stiff_options["step"]) if implicit else \
+        float(tau[1] - tau[0]) / max(1, int(np.ceil((tau[1] - tau[0]) / h_max - 1e-9)))
     return CompiledDesign(name=name, library=lib, shared=shared, folder=folder, work_dir=work, compiler=cc,
-                          flags=flags, roles=roles, step=float(tau[1] - tau[0]) / max(1, int(np.ceil(
-                              (tau[1] - tau[0]) / h_max - 1e-9))))
+                          flags=flags, roles=roles, step=step)
 
 
 def _sil_rhs(result, cl, ext) -> ca.Function:
@@ -198,6 +235,27 @@ def _rk4_cycle(name: str, dae: ca.Function, nx: int, npar: int, tau: np.ndarray,
     xs0 = ca.MX.sym("x0", nx)
     X = ca.horzcat(xs0, acc(ca.vertcat(xs0, tau[0]), p)[:nx, :])
     return ca.Function(name, [xs0, p], [X], ["x0", "p"], ["X"])
+
+
+def _switched_pair(result, cl, ext):
+    """``(x, tau, delta_hat, t0) -> (F, G, s, F_cost, u_c, U)`` on the generated C and on CasADi (``cl.switched``).
+
+    The compiled one evaluates ``<name>_reference``, ``<name>_switching_parts`` and ``<name>_cost_integrand``;
+    the plant ``f + g u + Delta f`` is the symbolic model in both.
+    """
+    n, m, npar = result.system.n, result.system.m, result.controller.n_params
+    xs, us = ca.SX.sym("x", n), ca.SX.sym("u", result.system.p)
+    ts, t0s = ca.SX.sym("tau"), ca.SX.sym("t0")
+    gfn = ca.Function("esiac_sil_g", [xs, ts, t0s], [ca.jacobian(cl.plant(xs, us, ts, t0s), us)])
+    x, tau, dh, t0 = ca.MX.sym("x", n), ca.MX.sym("tau"), ca.MX.sym("delta_hat", npar), ca.MX.sym("t0")
+    yd = ext["reference"](tau)
+    uc, U, s = ext["switching_parts"](x, yd, dh)
+    U = ca.reshape(U, result.system.p, m)
+    compiled = ca.Function("esiac_sil_loop_compiled", [x, tau, dh, t0],
+                           [cl.plant(x, uc, tau, t0), ca.mtimes(gfn(x, tau, t0), U), s,
+                            ext["cost_integrand"](x, yd), uc, U],
+                           ["x", "tau", "delta_hat", "t0"], ["F", "G", "s", "F_cost", "u_c", "U"])
+    return compiled, cl.switched
 
 
 def _dae_pair(result, cl, ext):
@@ -275,6 +333,8 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
     folder = sil if isinstance(sil, str) and sil != "auto" else None
     info = symbolic.integrator
     tau = symbolic.tau
+    implicit = info.method == stiff.METHOD
+    stiff_options = dict(dict(info.options), step=info.step) if implicit else None
     if info.step is not None and info.method == "rk4":
         h_max = info.step
     else:
@@ -282,7 +342,7 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
         rho = spectral_radius(result, symbolic.closed_loop, dh0)
         h_max = float(tau[1] - tau[0]) if rho == 0 else min(float(tau[1] - tau[0]), STEP_FRACTION * RK4_STABILITY / rho)
     try:
-        compiled = build_compiled(result, symbolic.closed_loop, tau, h_max, folder=folder)
+        compiled = build_compiled(result, symbolic.closed_loop, tau, h_max, folder=folder, stiff_options=stiff_options)
     except CodegenError as exc:
         if sil == "auto":
             _log.warning("software in the loop skipped: %s", exc)
@@ -292,6 +352,9 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
         cyc = {k: ca.external(f"esiac_sil_{k}", compiled.library) for k in ("compiled", "symbolic")}
         mes = result.mes
         c_step = compiled.external("mes_step") if mes is not None and mes.kind == "discrete" else None
+        if implicit:  # the generated controller itself, at every sample of the compiled twin
+            S = tau.size
+            c_maps = {r: compiled.external(r).map(S) for r in ("controller", "switching_parts", "reference")}
     finally:
         if os.name == "posix":  # loaded libraries stay mapped
             _discard(compiled.work_dir)
@@ -306,6 +369,9 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
     dh = {k: np.asarray(mes.initial_delta_hat if mes is not None else np.zeros(cl.n_params), float) for k in cyc}
     dx = dj = dd = dmain = 0.0
     ok, fault, note, cache = True, None, "", {}
+    du, checked, skipped = 0.0, 0, 0
+    if implicit:
+        yd_all = np.array(c_maps["reference"](tau[None, :]))
     t_run = time.perf_counter()
     for k in range(N):
         X = {}
@@ -322,6 +388,10 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
         dmain = max(dmain, float(np.max(np.abs(Xs[:n] - symbolic.X[k]))))
         ok = ok and bool(np.all(np.abs(Xc[:n] - Xs[:n]) <= atol + rtol * np.abs(Xs[:n])) and abs(Jc - Js) <= rtol * abs(Js)
                          and np.all(np.abs(dh["compiled"] - dh["symbolic"]) <= atol + rtol * np.abs(dh["symbolic"])))
+        if implicit:
+            d_k, c_k, s_k = _controller_check(c_maps, Xc[:n], yd_all, dh["compiled"], result.system.p)
+            du, checked, skipped = max(du, d_k), checked + c_k, skipped + s_k
+            ok = ok and d_k <= CONTROLLER_RTOL
         if mes is None:
             continue
         if mes.kind == "discrete":
@@ -334,11 +404,37 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
             for kind, J in (("compiled", Jc), ("symbolic", Js)):
                 st[kind], dh[kind] = _continuous_mes(result, cl, k, st[kind], J, cache)
     run_time = time.perf_counter() - t_run
+    if implicit:
+        o = stiff_options
+        how = (f"implicit_sign (the set-valued step of the sign, order {o['order']}, macro-step {compiled.step:.4g} s "
+               "aligned with the samples); the compiled twin on the generated switching_parts")
+        check = (f"the generated controller against the generated switching_parts u_c + U sign(s) at {checked} "
+                 f"samples of the compiled twin: largest relative difference {du:.1e} (limit {CONTROLLER_RTOL:g})"
+                 + (f"; {skipped} samples on the switching surface (|s_i| <= {SLIDING_TOL:g} max |s|, where sign(s) "
+                    "rounds either way) not compared" if skipped else ""))
+        note = check if not note else note + "; " + check
+    else:
+        how = f"rk4, fixed step {compiled.step:.4g} s aligned with the samples"
     return SILResult(iterations=N, max_deviation=max(dx, dd), max_state_deviation=dx, max_J_relative_deviation=dj,
                      max_delta_hat_deviation=dd, max_deviation_from_run=dmain, step=compiled.step, passed=ok,
-                     rtol=rtol, atol=atol, compiler=compiled.compiler, flags=compiled.flags,
-                     integrator=f"rk4, fixed step {compiled.step:.4g} s aligned with the samples",
+                     rtol=rtol, atol=atol, compiler=compiled.compiler, flags=compiled.flags, integrator=how,
                      fault=fault, note=note, timing=(("build_s", t_build), ("run_s", run_time)))
+
+
+def _controller_check(maps, X, yd, dh, p: int) -> Tuple[float, int, int]:
+    """``(largest relative |u - (u_c + U sign(s))|, samples compared, samples skipped)`` over the samples ``X``."""
+    S = X.shape[1]
+    D = np.tile(np.asarray(dh, float)[:, None], (1, S))
+    u = np.array(maps["controller"](X, yd, D))
+    uc, U, s = (np.array(v) for v in maps["switching_parts"](X, yd, D))
+    m = s.shape[0]
+    scale = max(float(np.max(np.abs(s))), 1e-300)
+    off = np.all(np.abs(s) > SLIDING_TOL * scale, axis=0)
+    U3 = U.reshape(p, S, m).transpose(0, 2, 1)  # the map stacks the p x m blocks side by side: p x (S m)
+    parts = uc + np.einsum("ijk,jk->ik", U3, np.sign(s))
+    err = np.abs(u - parts)[:, off]
+    ref = np.maximum(np.abs(u)[:, off], 1.0)
+    return (float(np.max(err / ref)) if err.size else 0.0), int(np.count_nonzero(off)), int(S - np.count_nonzero(off))
 
 
 def _continuous_mes(result, cl, k, state, J, cache):

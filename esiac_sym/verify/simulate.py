@@ -33,13 +33,9 @@ scenario: :class:`SimulationResult` keeps the completed iterations and a
 from __future__ import annotations
 
 import logging
-import os
-import re
 import shutil
 import sys
-import tempfile
 import time
-import weakref
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
@@ -47,7 +43,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import DesignError, SimulationError
-from . import stiff
+from . import jit as jit_mod, stiff
 from .closed_loop import ClosedLoop, build_closed_loop, spectral_radius
 from .scenario import Scenario
 
@@ -63,8 +59,6 @@ RK4_STABILITY = 2.785
 STEP_FRACTION = 0.5
 #: A state beyond this (absolute) is a divergence.
 DIVERGENCE = 1e6
-#: Paths CasADi's JIT may put into its shell command line unquoted.
-_SHELL_SAFE = re.compile(r"[A-Za-z0-9_./+-]+")
 
 
 @dataclass(frozen=True)
@@ -215,43 +209,23 @@ class Simulator:
         cc = _compiler() if jit else None
         jit = bool(jit and cc)
         opts, plugin = self._options(method, h, dt, rho)
-        I = None
-        if jit:
-            tmp = tempfile.mkdtemp(prefix="esiac_jit_")
-            if not (_SHELL_SAFE.fullmatch(tmp) and _SHELL_SAFE.fullmatch(cc)):
-                # CasADi's "shell" compiler runs one unquoted command line (system()) with this folder in it
-                _log.warning("JIT skipped: the temporary folder %r has characters a shell would interpret; using "
-                             "the CasADi virtual machine (set TMPDIR to a plain path to compile)", tmp)
-                shutil.rmtree(tmp, ignore_errors=True)
-                jit = False
         if method == stiff.METHOD:
-            fn, nsteps = stiff.cycle_function(cl.switched, len(cl.x0), self.result.system.m, cl.n_params, self.tau,
-                                              h, opts["h0"])
+            I, nsteps = stiff.cycle_function(cl.switched, len(cl.x0), self.result.system.m, cl.n_params, self.tau,
+                                             h, opts["h0"])
             opts["steps_per_cycle"] = nsteps
-
-            def construct(o):
-                if not o:
-                    return fn
-                return ca.Function("cycle", [fn.mx_in(i) for i in range(fn.n_in())],
-                                   fn.call([fn.mx_in(i) for i in range(fn.n_in())]), fn.name_in(), fn.name_out(), o)
         else:
-            def construct(o):
-                return ca.integrator("cycle", plugin, self._dae(), 0.0, self.tau, dict(opts, **o))
-        if jit:
-            jopts = dict(jit=True, compiler="shell", jit_cleanup=False,
-                         jit_options={"flags": ["-O2"], "compiler": cc, "directory": tmp + os.sep, "cleanup": False})
+            I = ca.integrator("cycle", plugin, self._dae(), 0.0, self.tau, opts)
+        self.library = None
+        if jit:  # compiled once per generated source (esiac_sym.verify.jit), then loaded from the cache
             try:
-                I = construct(jopts)
-            except RuntimeError as exc:
-                _log.warning("JIT compilation failed (%s); using the CasADi virtual machine", str(exc)[-200:])
+                fn, hit, where = jit_mod.compile_function(I, cc)
+            except RuntimeError as exc:  # e.g. a plugin CasADi cannot code-generate
+                fn, hit, where = None, False, " ".join(str(exc).split())[-200:]
+            if fn is None:
+                _log.warning("compiling the closed loop failed (%s); using the CasADi virtual machine", where)
                 jit = False
-            finally:
-                if os.name == "posix":
-                    shutil.rmtree(tmp, ignore_errors=True)
-                else:  # pragma: no cover - the library stays mapped until the integrator is gone
-                    weakref.finalize(self, shutil.rmtree, tmp, True)
-        if I is None:
-            I = construct({})
+            else:
+                I, self.library, self.cache_hit = fn, where, hit
         info = IntegratorInfo(method=method, plugin=plugin, options=tuple(sorted(opts.items())),
                               step=None if h is None else float(h), reason=reason, rho=rho, jit=jit)
         return info, I

@@ -91,25 +91,37 @@ def step_grid(tau: Sequence[float], H: float, h0: Optional[float], growth: float
     return grid, idx
 
 
-def _substep(n: int, m: int, npar: int, loop: ca.Function, sweeps: int) -> ca.Function:
-    """One set-valued linearly implicit Euler step with frozen Jacobians (see the module docstring)."""
-    xa, tt, h = ca.SX.sym("xa", n + 2), ca.SX.sym("tt"), ca.SX.sym("h")
-    dh, t0 = ca.SX.sym("delta_hat", npar), ca.SX.sym("t0")
+def _solve_step(n: int, m: int, sweeps: int) -> ca.Function:
+    """The algebra of one step: ``(x, h, F, G, s, J, F_tau, S, s_tau) -> (x_next, lambda)`` (see the module docstring)."""
+    x, h = ca.SX.sym("x", n), ca.SX.sym("h")
+    F, G, s = ca.SX.sym("F", n), ca.SX.sym("G", n, m), ca.SX.sym("s", m)
     Jx, Ft, S, st = ca.SX.sym("Jx", n, n), ca.SX.sym("Ft", n), ca.SX.sym("S", m, n), ca.SX.sym("st", m)
-    x = xa[:n]
-    F, G, s, Fc, uc, U = loop(x, tt, dh, t0)
     W = ca.SX.eye(n) - h * Jx
     sol = ca.solve(W, ca.horzcat(h * (F + h * Ft), h * G))
     d0, D = sol[:, 0], sol[:, 1:]
     a = s + h * st + ca.mtimes(S, d0)
     B = -ca.mtimes(S, D)
     lam = [ca.SX(0)] * m
-    for _ in range(sweeps):
+    for _ in range(sweeps):  # projected Gauss-Seidel on lambda in Sgn(a - B lambda)
         for i in range(m):
             r = a[i] - sum((B[i, j] * lam[j] for j in range(m) if j != i), ca.SX(0))
             lam[i] = ca.if_else(B[i, i] > 0, ca.fmin(1, ca.fmax(-1, r / ca.fmax(B[i, i], 1e-300))), ca.sign(r))
     lv = ca.vertcat(*lam)
-    xn = x + d0 + ca.mtimes(D, lv)
+    return ca.Function("esiac_implicit_sign_solve", [x, h, F, G, s, Jx, Ft, S, st], [x + d0 + ca.mtimes(D, lv), lv])
+
+
+def _substep(n: int, m: int, npar: int, loop: ca.Function, sweeps: int) -> ca.Function:
+    """One set-valued linearly implicit Euler step with frozen Jacobians (see the module docstring).
+
+    ``loop`` may be an SX function (inlined) or an MX one (e.g. calling compiled C through ``casadi.external``).
+    """
+    sym = ca.SX if loop.is_a("SXFunction") else ca.MX
+    xa, tt, h = sym.sym("xa", n + 2), sym.sym("tt"), sym.sym("h")
+    dh, t0 = sym.sym("delta_hat", npar), sym.sym("t0")
+    Jx, Ft, S, st = sym.sym("Jx", n, n), sym.sym("Ft", n), sym.sym("S", m, n), sym.sym("st", m)
+    x = xa[:n]
+    F, G, s, Fc, uc, U = loop(x, tt, dh, t0)
+    xn, lv = _solve_step(n, m, sweeps)(x, h, F, G, s, Jx, Ft, S, st)
     _, _, _, Fn, ucn, Un = loop(xn, tt + h, dh, t0)
     u0 = uc + ca.mtimes(U, lv)
     u1 = ucn + ca.mtimes(Un, lv)
@@ -125,10 +137,11 @@ def _jacobians(n: int, npar: int, loop: ca.Function) -> ca.Function:
                        [ca.jacobian(F, x), ca.jacobian(F, tt), ca.jacobian(s, x), ca.jacobian(s, tt)])
 
 
-def _macro(n: int, m: int, npar: int, loop: ca.Function, order: int, sweeps: int) -> ca.Function:
+def _macro(n: int, m: int, npar: int, loop: ca.Function, order: int, sweeps: int,
+           jacobian_loop: ca.Function) -> ca.Function:
     """One macro-step ``([xa; tau], H, delta_hat, t0) -> [xa; tau + H]``, extrapolated over ``1..order`` substeps."""
     sub = _substep(n, m, npar, loop, sweeps)
-    jac = _jacobians(n, npar, loop)
+    jac = _jacobians(n, npar, jacobian_loop)
     z, H = ca.MX.sym("z", n + 3), ca.MX.sym("H")
     dh, t0 = ca.MX.sym("delta_hat", npar), ca.MX.sym("t0")
     xa, tt = z[:n + 2], z[n + 2]
@@ -148,17 +161,21 @@ def _macro(n: int, m: int, npar: int, loop: ca.Function, order: int, sweeps: int
 
 def cycle_function(switched_loop: ca.Function, n: int, m: int, npar: int, tau: Sequence[float], H: float,
                    h0: Optional[float], order: int = ORDER, sweeps: Optional[int] = None,
-                   final_only: bool = False) -> Tuple[ca.Function, int]:
+                   final_only: bool = False, jacobian_loop: Optional[ca.Function] = None,
+                   name: str = "cycle") -> Tuple[ca.Function, int]:
     """The cycle ``(x0, z0, p) -> xf`` on the samples ``tau`` (or their last, ``final_only``) and its step count.
 
-    ``switched_loop`` is :attr:`esiac_sym.verify.closed_loop.ClosedLoop.switched`; ``x0`` has ``J`` and
-    ``int |u|^2`` appended (``n + 2``), ``p = [delta_hat, t0, tau0]``, the time of sample ``j`` is
-    ``tau0 + tau_j``.
+    ``switched_loop`` is :attr:`esiac_sym.verify.closed_loop.ClosedLoop.switched` (or the same outputs computed by
+    compiled C, an MX function); ``x0`` has ``J`` and ``int |u|^2`` appended (``n + 2``), ``p = [delta_hat, t0,
+    tau0]``, the time of sample ``j`` is ``tau0 + tau_j``. ``jacobian_loop`` (an SX function, default
+    ``switched_loop``) gives the Jacobians of the linearly implicit step: any bounded approximation keeps the
+    method convergent, so a loop of compiled C (no derivatives) takes its symbolic twin's.
     """
     sweeps = (1 if m == 1 else 2 * m) if sweeps is None else sweeps
     tau = np.asarray(tau, float)
     grid, idx = step_grid(tau - tau[0], H, h0)
-    step = _macro(n, m, npar, switched_loop, order, sweeps)
+    step = _macro(n, m, npar, switched_loop, order, sweeps,
+                  switched_loop if jacobian_loop is None else jacobian_loop)
     acc = step.mapaccum("esiac_implicit_sign_steps", len(grid))
     x0, z0, p = ca.MX.sym("x0", n + 2), ca.MX.sym("z0", 0), ca.MX.sym("p", npar + 2)
     dh, t0, tau0 = p[:npar], p[npar], p[npar + 1]
@@ -168,4 +185,4 @@ def cycle_function(switched_loop: ca.Function, n: int, m: int, npar: int, tau: S
     else:
         allz = ca.horzcat(ca.vertcat(x0, tau0 + tau[0]), Z)
         xf = allz[:n + 2, idx]
-    return ca.Function("cycle", [x0, z0, p], [xf], ["x0", "z0", "p"], ["xf"]), len(grid)
+    return ca.Function(name, [x0, z0, p], [xf], ["x0", "z0", "p"], ["xf"]), len(grid)

@@ -33,10 +33,12 @@ extern "C" {
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
+#define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
+#define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -71,7 +73,8 @@ CASADI_SYMBOL_EXPORT int manipulator_state_dependent_casadi_real_size(void) { re
 static const casadi_int casadi_s0[3] = {4, 1, 1};
 static const casadi_int casadi_s1[3] = {6, 1, 1};
 static const casadi_int casadi_s2[3] = {2, 1, 1};
-static const casadi_int casadi_s3[3] = {1, 1, 1};
+static const casadi_int casadi_s3[3] = {2, 2, 1};
+static const casadi_int casadi_s4[3] = {1, 1, 1};
 
 /* manipulator_state_dependent_controller:(x[4],yd[6],delta_hat[2])->(u[2]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
@@ -254,8 +257,199 @@ CASADI_SYMBOL_EXPORT int manipulator_state_dependent_controller_work_bytes(casad
   return 0;
 }
 
-/* manipulator_state_dependent_reference:(t)->(yd[6]) */
+/* manipulator_state_dependent_switching_parts:(x[4],yd[6],delta_hat[2])->(u_c[2],U[2x2],s[2]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
+  casadi_real a84, a85, a86, a87, a88;
+  a00=3.3333333333333335e+00;
+  a01=5.;
+  a02=1.2500000000000000e+00;
+  a03=arg[0]? arg[0][1] : 0;
+  a04=cos(a03);
+  a27=sin(a03);
+  a05=(a02+a04);
+  a06=(a01*a05);
+  a07=(a00+a06);
+  a08=4.1666666666666669e-01;
+  a09=(a07+a08);
+  a10=arg[1]? arg[1][2] : 0;
+  a11=arg[0]? arg[0][0] : 0;
+  a12=arg[1]? arg[1][0] : 0;
+  a13=(a11-a12);
+  a14=arg[0]? arg[0][2] : 0;
+  a15=arg[1]? arg[1][1] : 0;
+  a16=(a14-a15);
+  a17=(a13+a16);
+  a18=(a10-a17);
+  a19=5.0000000000000000e-01;
+  a20=(a19*a13);
+  a21=(a20+a16);
+  a22=49.;
+  a23=cos(a11);
+  a26=sin(a11);
+  a24=(a22*a23);
+  a25=(a23*a04);
+  a28=(a26*a27);
+  a29=(a25-a28);
+  a30=(a29+a23);
+  a31=(a22*a30);
+  a32=(a24+a31);
+  a33=casadi_sq(a32);
+  a34=2.4500000000000000e+01;
+  a35=(a34*a29);
+  a36=casadi_sq(a35);
+  a37=(a33+a36);
+  a38=(a21*a37);
+  a39=(a18-a38);
+  a40=(a09*a39);
+  a41=2.5000000000000000e+00;
+  a42=(a41*a04);
+  a43=(a42+a02);
+  a44=(a43+a08);
+  a45=arg[1]? arg[1][5] : 0;
+  a46=arg[1]? arg[1][3] : 0;
+  a47=(a03-a46);
+  a48=arg[0]? arg[0][3] : 0;
+  a49=arg[1]? arg[1][4] : 0;
+  a50=(a48-a49);
+  a51=(a47+a50);
+  a52=(a45-a51);
+  a53=(a19*a47);
+  a54=(a53+a50);
+  a55=(a54*a37);
+  a56=(a52-a55);
+  a57=(a44*a56);
+  a58=(a40+a57);
+  a59=(a41*a27);
+  a60=(a59*a48);
+  a61=(a60*a14);
+  a62=(a59*a14);
+  a63=(a62+a60);
+  a64=(a63*a48);
+  a65=(a61+a64);
+  a66=(a32-a65);
+  a67=(a58+a66);
+  if (res[0]!=0) res[0][0]=a67;
+  a68=(a44*a39);
+  a69=1.6666666666666667e+00;
+  a70=(a69*a56);
+  a71=(a68+a70);
+  a72=(a62*a14);
+  a73=(a72+a35);
+  a74=(a71+a73);
+  if (res[0]!=0) res[0][1]=a74;
+  a75=arg[2]? arg[2][0] : 0;
+  a76=casadi_sq(a75);
+  a77=arg[2]? arg[2][1] : 0;
+  a78=casadi_sq(a77);
+  a79=(a76+a78);
+  a80=sqrt(a79);
+  a81=sqrt(a37);
+  a82=(a80*a81);
+  a83=(a09*a82);
+  a84=(-a83);
+  if (res[1]!=0) res[1][0]=a84;
+  a85=(a44*a82);
+  a86=(-a85);
+  if (res[1]!=0) res[1][1]=a86;
+  if (res[1]!=0) res[1][2]=a86;
+  a87=(a69*a82);
+  a88=(-a87);
+  if (res[1]!=0) res[1][3]=a88;
+  if (res[2]!=0) res[2][0]=a21;
+  if (res[2]!=0) res[2][1]=a54;
+  (void)iw; (void)w; (void)mem;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_switching_parts(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f1(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_switching_parts_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_switching_parts_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_switching_parts_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_switching_parts_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_state_dependent_switching_parts_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_state_dependent_switching_parts_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real manipulator_state_dependent_switching_parts_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_switching_parts_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "x";
+    case 1: return "yd";
+    case 2: return "delta_hat";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_switching_parts_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "u_c";
+    case 1: return "U";
+    case 2: return "s";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_switching_parts_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s0;
+    case 1: return casadi_s1;
+    case 2: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_switching_parts_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s3;
+    case 2: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_switching_parts_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_switching_parts_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* manipulator_state_dependent_reference:(t)->(yd[6]) */
+static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
   a00=1.;
@@ -283,7 +477,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_reference(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f1(arg, res, iw, w, mem);
+  return casadi_f2(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_reference_checkout(void) {
@@ -326,7 +520,7 @@ CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_reference_name_out(
 
 CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_reference_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s3;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -355,7 +549,7 @@ CASADI_SYMBOL_EXPORT int manipulator_state_dependent_reference_work_bytes(casadi
 }
 
 /* manipulator_state_dependent_cost_integrand:(x[4],yd[6])->(F) */
-static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   a00=5.;
@@ -388,7 +582,7 @@ static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_cost_integrand(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f2(arg, res, iw, w, mem);
+  return casadi_f3(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_cost_integrand_checkout(void) {
@@ -440,7 +634,7 @@ CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_cost_integran
 
 CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_cost_integrand_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s3;
+    case 0: return casadi_s4;
     default: return 0;
   }
 }
@@ -462,7 +656,7 @@ CASADI_SYMBOL_EXPORT int manipulator_state_dependent_cost_integrand_work_bytes(c
 }
 
 /* manipulator_state_dependent_mes_step:(k,J,state[2])->(state_next[2],delta_hat[2]) */
-static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30;
@@ -506,7 +700,7 @@ static int casadi_f3(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f3(arg, res, iw, w, mem);
+  return casadi_f4(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_step_checkout(void) {
@@ -552,8 +746,8 @@ CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_mes_step_name_out(c
 
 CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_mes_step_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s3;
-    case 1: return casadi_s3;
+    case 0: return casadi_s4;
+    case 1: return casadi_s4;
     case 2: return casadi_s2;
     default: return 0;
   }
@@ -584,7 +778,7 @@ CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_step_work_bytes(casadi_
 }
 
 /* manipulator_state_dependent_mes_rhs:(t,state[2],J)->(dstate[2],delta_hat[2]) */
-static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26;
@@ -624,7 +818,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_rhs_checkout(void) {
@@ -670,9 +864,9 @@ CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_mes_rhs_name_out(ca
 
 CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_mes_rhs_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s3;
+    case 0: return casadi_s4;
     case 1: return casadi_s2;
-    case 2: return casadi_s3;
+    case 2: return casadi_s4;
     default: return 0;
   }
 }
@@ -718,6 +912,20 @@ int manipulator_state_dependent_controller_eval(const manipulator_state_dependen
   arg[2] = delta_hat;
   res[0] = u;
   return manipulator_state_dependent_controller(arg, res, iw, w, 0);
+}
+
+int manipulator_state_dependent_switching_parts_eval(const manipulator_state_dependent_real x[4], const manipulator_state_dependent_real yd[6], const manipulator_state_dependent_real delta_hat[2], manipulator_state_dependent_real u_c[2], manipulator_state_dependent_real U[4], manipulator_state_dependent_real s[2]) {
+  const manipulator_state_dependent_real* arg[manipulator_state_dependent_switching_parts_SZ_ARG];
+  manipulator_state_dependent_real* res[manipulator_state_dependent_switching_parts_SZ_RES];
+  manipulator_state_dependent_int iw[manipulator_state_dependent_switching_parts_SZ_IW > 0 ? manipulator_state_dependent_switching_parts_SZ_IW : 1];
+  manipulator_state_dependent_real w[manipulator_state_dependent_switching_parts_SZ_W > 0 ? manipulator_state_dependent_switching_parts_SZ_W : 1];
+  arg[0] = x;
+  arg[1] = yd;
+  arg[2] = delta_hat;
+  res[0] = u_c;
+  res[1] = U;
+  res[2] = s;
+  return manipulator_state_dependent_switching_parts(arg, res, iw, w, 0);
 }
 
 int manipulator_state_dependent_reference_eval(const manipulator_state_dependent_real t[1], manipulator_state_dependent_real yd[6]) {

@@ -61,6 +61,39 @@ int manipulator_state_dependent_controller_work_bytes(manipulator_state_dependen
 int manipulator_state_dependent_controller_eval(const manipulator_state_dependent_real x[4], const manipulator_state_dependent_real yd[6], const manipulator_state_dependent_real delta_hat[2], manipulator_state_dependent_real u[2]);
 
 /* --------------------------------------------------------------------------
+ * manipulator_state_dependent_switching_parts (role switching_parts): the parts of the exact-sign law of Sec. 3, eq. case2, u = u_c + U sign(s): what a set-valued (implicit) discretization of the sign needs (the software-in-the-loop twin of the Filippov integrator runs on it)
+ *
+ *   inputs   arg[0]  x[4]          state [q1 (rad), q2 (rad), dq1 (rad/s), dq2 (rad/s)]
+ *            arg[1]  yd[6]         stacked reference, for each output y_i then its derivatives up to r_i: [q1 (rad), q1' (rad/s), q1'' (rad/s^2), q2 (rad), q2' (rad/s), q2'' (rad/s^2)]
+ *            arg[2]  delta_hat[2]  diagonal of the 2x2 estimate Delta^ = diag(delta_hat)
+ *   outputs  res[0]  u_c[2]        the control without the switching term (sign(s) = 0) [tau1 (N m), tau2 (N m)]
+ *            res[1]  U[4]          column-major p x m matrix multiplying sign(s): u = u_c + U sign(s) exactly
+ *            res[2]  s[2]          switching function s = w = Bt' P z (one entry per output)
+ *   work     sz_arg 3, sz_res 3, sz_iw 0, sz_w 0 (lengths of arg, res, iw, w)
+ *   returns  0 on success. A NULL arg[i] reads as zeros; a NULL res[i] is not written.
+ */
+int manipulator_state_dependent_switching_parts(const manipulator_state_dependent_real** arg, manipulator_state_dependent_real** res, manipulator_state_dependent_int* iw, manipulator_state_dependent_real* w, int mem);
+int manipulator_state_dependent_switching_parts_checkout(void);
+void manipulator_state_dependent_switching_parts_release(int mem);
+void manipulator_state_dependent_switching_parts_incref(void);
+void manipulator_state_dependent_switching_parts_decref(void);
+manipulator_state_dependent_int manipulator_state_dependent_switching_parts_n_in(void);
+manipulator_state_dependent_int manipulator_state_dependent_switching_parts_n_out(void);
+manipulator_state_dependent_real manipulator_state_dependent_switching_parts_default_in(manipulator_state_dependent_int i);
+const char* manipulator_state_dependent_switching_parts_name_in(manipulator_state_dependent_int i);
+const char* manipulator_state_dependent_switching_parts_name_out(manipulator_state_dependent_int i);
+const manipulator_state_dependent_int* manipulator_state_dependent_switching_parts_sparsity_in(manipulator_state_dependent_int i);
+const manipulator_state_dependent_int* manipulator_state_dependent_switching_parts_sparsity_out(manipulator_state_dependent_int i);
+int manipulator_state_dependent_switching_parts_work(manipulator_state_dependent_int *sz_arg, manipulator_state_dependent_int* sz_res, manipulator_state_dependent_int *sz_iw, manipulator_state_dependent_int *sz_w);
+int manipulator_state_dependent_switching_parts_work_bytes(manipulator_state_dependent_int *sz_arg, manipulator_state_dependent_int* sz_res, manipulator_state_dependent_int *sz_iw, manipulator_state_dependent_int *sz_w);
+#define manipulator_state_dependent_switching_parts_SZ_ARG 3
+#define manipulator_state_dependent_switching_parts_SZ_RES 3
+#define manipulator_state_dependent_switching_parts_SZ_IW 0
+#define manipulator_state_dependent_switching_parts_SZ_W 0
+/* manipulator_state_dependent_switching_parts with plain arrays, each of the length above (a scalar too); work arrays on the stack. */
+int manipulator_state_dependent_switching_parts_eval(const manipulator_state_dependent_real x[4], const manipulator_state_dependent_real yd[6], const manipulator_state_dependent_real delta_hat[2], manipulator_state_dependent_real u_c[2], manipulator_state_dependent_real U[4], manipulator_state_dependent_real s[2]);
+
+/* --------------------------------------------------------------------------
  * manipulator_state_dependent_reference (role reference): the reference y_d(t) and its derivatives, stacked as the controller's yd
  *
  *   inputs   arg[0]  t[1]   time (s)
