@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import logging
 import os
 import sys
@@ -80,6 +81,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the design record (JSON) instead of the summary")
     p.add_argument("--allow-internal-dynamics", action="store_true",
                    help="accept sum(r_i) < n (internal dynamics): reported, their stability not checked")
+    p.add_argument("--jobs", type=int, metavar="N",
+                   help="model files processed side by side (default: one per core, at most one per file; 1: one "
+                        "after the other); the output is printed in the order of the files either way")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
     p.add_argument("--debug", action="store_true", help="show the traceback of an error")
     p.add_argument("--version", action="version", version=_version())
@@ -106,6 +110,8 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--out and --reports take one model file")
     if args.iterations is not None and args.iterations < 1:
         parser.error("--iterations must be a positive integer")
+    if args.jobs is not None and args.jobs < 1:
+        parser.error("--jobs must be a positive integer")
     if args.tune_iterations < 1:
         parser.error("--tune-iterations must be a positive integer")
     if not 0 < args.tune_target < 1:
@@ -262,6 +268,9 @@ def main(argv=None) -> int:
         _usage(parser, args)
     except SystemExit as exc:
         return int(exc.code)
+    jobs = _jobs(args)
+    if jobs > 1:
+        return _run_parallel(args, jobs)
     worst = EXIT_OK
     for i, path in enumerate(args.model):
         if i:
@@ -270,6 +279,91 @@ def main(argv=None) -> int:
         if code == EXIT_INTERRUPTED:
             return code
         worst = max(worst, code) if code != EXIT_OK else worst
+    return worst
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def _jobs(args) -> int:
+    """How many model files run at once: ``--jobs``, else one per core (at most one per file); 1 without fork."""
+    import multiprocessing
+
+    n = len(args.model)
+    if n < 2 or args.debug or "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    return max(1, min(n, args.jobs if args.jobs is not None else _cores()))
+
+
+def _child(path: str, args, conn) -> None:
+    """One model file in a forked process: its exit code and everything it printed, sent back whole."""
+    out, err = io.StringIO(), io.StringIO()
+    sys.stdout, sys.stderr = out, err
+    for h in logging.getLogger().handlers:  # -v log lines go with the file's other output
+        if isinstance(h, logging.StreamHandler):
+            h.setStream(err)
+    try:
+        code = _run_one(path, args)
+    except BaseException as exc:  # noqa: BLE001 - reported by the parent
+        code = _fail(f"{path}: internal error {type(exc).__name__}: {exc} (rerun with --debug)", EXIT_ERROR)
+    sys.stdout.flush()
+    conn.send((code, out.getvalue(), err.getvalue()))
+    conn.close()
+
+
+def _run_parallel(args, jobs: int) -> int:
+    """The model files side by side in forked processes (``jobs`` at a time), printed in their order.
+
+    Each file's outputs are its own folders, written atomically as in a sequential run; the exit code is the
+    worst of the files' (130 when any was interrupted).
+    """
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    sys.stdout.flush()
+    sys.stderr.flush()
+    results: dict = {}
+    running: list = []
+    pending = list(enumerate(args.model))
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                i, path = pending.pop(0)
+                recv, send = ctx.Pipe(duplex=False)
+                proc = ctx.Process(target=_child, args=(path, args, send))
+                proc.start()
+                send.close()
+                running.append((i, path, proc, recv))
+            i, path, proc, recv = running.pop(0)
+            try:
+                results[i] = recv.recv()
+            except EOFError:  # the child died without reporting (killed)
+                results[i] = (EXIT_ERROR, "", f"esiac-design: error: {path}: the worker process ended "
+                                              f"(exit {proc.exitcode}) without a result\n")
+            proc.join()
+    except KeyboardInterrupt:
+        for _, _, proc, _ in running:
+            proc.join(30)
+        print("esiac-design: error: interrupted; every output folder is whole (the previous or the new one)",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    worst = EXIT_OK
+    for i in range(len(args.model)):
+        code, out, err = results[i]
+        if i:
+            print()
+        sys.stdout.write(out)
+        sys.stdout.flush()
+        sys.stderr.write(err)
+        sys.stderr.flush()
+        if code == EXIT_INTERRUPTED:
+            worst = EXIT_INTERRUPTED
+        elif worst != EXIT_INTERRUPTED and code != EXIT_OK:
+            worst = max(worst, code)
     return worst
 
 

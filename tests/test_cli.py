@@ -194,3 +194,29 @@ def test_warnings_of_scipy_casadi_and_the_model_go_to_the_verbose_log(tmp_path):
                                              "design = es.Design(gains=es.ExplicitGains([[1.0, -1.0]]))"))
     r = run(str(bad), "--no-write", cwd=tmp_path)
     assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def _tiny(path, name, gain="1.0", bad=False):
+    body = ("import casadi as ca\nimport esiac_sym as es\nx = ca.SX.sym('x', 2)\n"
+            f"system = es.System(name={name!r}, x=x, f=ca.vertcat(x[1], -{gain} * ca.sin(x[0])), "
+            "g=ca.vertcat(0, 1), h=x[0], domain=([-1, -1], [1, 1]))\n")
+    if bad:
+        body += "system = 3\n"
+    path.write_text(body)
+    return str(path)
+
+
+def test_several_model_files_run_side_by_side_and_print_in_their_order(tmp_path):
+    """--jobs 2 (forked workers) prints exactly what --jobs 1 prints, file by file, with the worst exit code."""
+    a = _tiny(tmp_path / "a.py", "plant_a")
+    b = _tiny(tmp_path / "b.py", "plant_b", gain="2.0")
+    bad = _tiny(tmp_path / "c.py", "plant_c", bad=True)
+    seq = run(a, b, "--jobs", "1", "--no-write", cwd=tmp_path)
+    par = run(a, b, "--jobs", "2", "--no-write", cwd=tmp_path)
+    assert seq.returncode == par.returncode == 0
+    assert par.stdout == seq.stdout and par.stderr == seq.stderr == ""
+    assert par.stdout.index("model plant_a") < par.stdout.index("model plant_b")
+    mixed = run(bad, a, "--jobs", "2", "--no-write", cwd=tmp_path)
+    assert mixed.returncode == 1 and "model plant_a" in mixed.stdout
+    assert mixed.stderr.count("esiac-design: error:") == 1 and "c.py" in mixed.stderr
+    assert run(a, "--jobs", "0", cwd=tmp_path).returncode == 2

@@ -12,9 +12,11 @@ per output) and ``Q = I``, so ``P`` is block diagonal too; each block is solved
 again in exact rational arithmetic (:func:`exact_lyapunov_block`, the entries of
 ``At`` are binary fractions) and rounded once to the nearest double. The
 residual ``max |At' P + P At + I|`` of that ``P`` is computed exactly as well.
-``control.lyap``'s solution is kept as the independent check: the two must agree
-to ``1e-9`` relative. Blocks above :data:`EXACT_MAX_BLOCK` rows (a relative
-degree above 12) keep ``control.lyap``'s ``P`` rounded to 12 significant digits.
+That residual certifies ``P`` on its own; ``control.lyap`` (python-control)
+solves only blocks above :data:`EXACT_MAX_BLOCK` rows (a relative degree
+above 12), its ``P`` rounded to 12 significant digits, so a design imports
+SciPy's linear algebra only then. The tests check that the exact solution and
+``control.lyap``'s agree to ``1e-9`` relative.
 
 ``import control`` costs over a second (its ``__init__`` imports matplotlib
 and scipy.signal) for one call of ``control.lyap``. :func:`control_lyap`
@@ -50,6 +52,10 @@ __all__ = ["Certificate", "error_matrices", "lyapunov_certificate", "control_lya
 RESIDUAL_TOL = 1e-10
 #: Largest block (relative degree) solved in exact rational arithmetic.
 EXACT_MAX_BLOCK = 12
+#: How P was found (the design record's ``lyapunov.method``).
+METHOD_EXACT = "exact rational solution of each block, residual computed exactly"
+METHOD_LAPACK = ("exact rational solution of each block up to 12 rows, control.lyap (rounded to 12 digits) above; "
+                 "residual computed exactly")
 
 
 @dataclass(frozen=True)
@@ -61,7 +67,7 @@ class Certificate:
     P: np.ndarray
     eigenvalues: Tuple[float, ...]
     residual: float
-    method: str = "control.lyap, refined exactly"
+    method: str = "exact"
 
     def to_dict(self) -> dict:
         return {
@@ -205,23 +211,20 @@ def lyapunov_certificate(relative_degree: Sequence[int], gains: Gains) -> Certif
     """
     At, Bt = error_matrices(relative_degree, gains.K)
     n = At.shape[0]
-    P = control_lyap(At.T, np.eye(n))
-    asym = float(np.max(np.abs(P - P.T)))
-    if asym > 1e-9 * max(1.0, float(np.max(np.abs(P)))):
-        raise DesignError(f"Lyapunov solution P is not symmetric (max |P - P'| = {asym:.3g})")
-    P = 0.5 * (P + P.T)
-    P_lapack, P, k = P, np.zeros((n, n)), 0
+    P, k = np.zeros((n, n)), 0
+    lapack = False
     for r in relative_degree:
         blk = slice(k, k + int(r))
-        if int(r) <= EXACT_MAX_BLOCK:
+        if int(r) <= EXACT_MAX_BLOCK:  # certified by the exact residual below; control.lyap not needed
             P[blk, blk] = np.array([[float(v) for v in row] for row in exact_lyapunov_block(At[blk, blk])])
         else:
-            P[blk, blk] = np.vectorize(lambda v: float(f"{v:.11e}"))(P_lapack[blk, blk])
+            lapack = True
+            Pb = control_lyap(At[blk, blk].T, np.eye(int(r)))
+            asym = float(np.max(np.abs(Pb - Pb.T)))
+            if asym > 1e-9 * max(1.0, float(np.max(np.abs(Pb)))):
+                raise DesignError(f"Lyapunov solution P is not symmetric (max |P - P'| = {asym:.3g})")
+            P[blk, blk] = np.vectorize(lambda v: float(f"{v:.11e}"))(0.5 * (Pb + Pb.T))
         k += int(r)
-    gap = float(np.max(np.abs(P - P_lapack)))
-    if gap > 1e-9 * max(1.0, float(np.max(np.abs(P)))):
-        raise DesignError(f"Lyapunov solution: control.lyap and the exact solution differ by {gap:.3g} "
-                          "(gains badly conditioned)")
     residual = _exact_residual(At, P)
     if residual > RESIDUAL_TOL:
         raise DesignError(
@@ -231,4 +234,5 @@ def lyapunov_certificate(relative_degree: Sequence[int], gains: Gains) -> Certif
     eig = np.linalg.eigvalsh(P)
     if eig.min() <= 0:
         raise DesignError(f"Lyapunov solution P is not positive definite (smallest eigenvalue {eig.min():.3g})")
-    return Certificate(At=At, Bt=Bt, P=P, eigenvalues=tuple(float(e) for e in eig), residual=residual)
+    method = METHOD_LAPACK if lapack else METHOD_EXACT
+    return Certificate(At=At, Bt=Bt, P=P, eigenvalues=tuple(float(e) for e in eig), residual=residual, method=method)
