@@ -31,6 +31,8 @@ OPTS = (("-O2", ["-O2"]), ("-O3 -march=native", ["-O3", "-march=native"]))
 _NAME = "manipulator_time_varying"
 _PLAIN = "plain_tv"
 TARGET_RATIO = 1.3
+#: Issue 13's target at gcc -O2.
+TARGET_RATIO_13 = 1.05
 
 
 def design_example(name: str = _NAME):
@@ -299,6 +301,11 @@ def run(quick: bool = False) -> Section:
                          "and CMakeLists pass by default, lets it fuse them: see that row)")
             sec.verdicts.append(f"{cc} `{olabel}`: generated controller {r:.2f}x hand C (net of the loop "
                                 f"{rn:.2f}x); target <= {TARGET_RATIO}x: {verdict(r <= TARGET_RATIO)}{cause}")
+            if cc == "gcc" and olabel == "-O2":
+                sec.verdicts.append(f"gcc `-O2`: generated controller {r:.2f}x hand C; issue 13 target <= "
+                                    f"{TARGET_RATIO_13}x: {verdict(r <= TARGET_RATIO_13)} (two libm sincos calls are "
+                                    "most of both; the ratio moves by a few per cent from run to run on this "
+                                    "shared machine)")
         sec.data = {"ratios": ratios, "ops": ops, "python": [(a, b) for a, b, _ in py], "max_diff": max_diff}
     finally:
         shutil.rmtree(work, ignore_errors=True)

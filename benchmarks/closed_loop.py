@@ -33,6 +33,8 @@ __all__ = ["run", "TARGET_S", "TARGET_SPEEDUP", "RTOL_J"]
 TARGET_S = 0.1
 TARGET_SPEEDUP = 10.0
 RTOL_J = 1e-6
+#: Issue 13: the time-varying example's 100 iterations within this factor of the exact solution's time.
+TARGET_EXACT_RATIO = 15.0
 ITERATIONS = 100
 
 
@@ -226,6 +228,10 @@ def run(quick: bool = False) -> Section:
                                 f"{verdict(speed >= TARGET_SPEEDUP)}; J within {_rel(sim['J'], ref):.1e} of the exact "
                                 f"solution: {verdict(_rel(sim['J'], ref) <= RTOL_J)}; the exact solution itself "
                                 f"takes {rows[-1][1]['run'] * 1e3:.1f} ms")
+            exact_s = rows[-1][1]["run"]
+            sec.verdicts.append(f"{name}: simulator {sim['run']:.3f} s for 100 iterations, {sim['run'] / exact_s:.1f}x "
+                                f"the exact solution's {exact_s * 1e3:.1f} ms; issue 13 target within "
+                                f"{TARGET_EXACT_RATIO:g}x: {verdict(sim['run'] <= TARGET_EXACT_RATIO * exact_s)}")
             cv_row = next((r for lbl, r in rows if lbl == "simulator, CVODES"), None)
             sec.verdicts.append(f"{name}: counting the one-time build, {sim['build'] + sim['run']:.2f} s against the "
                                 f"{TARGET_S:g} s target: {verdict(sim['build'] + sim['run'] <= TARGET_S)} (the build "

@@ -20,9 +20,11 @@ from typing import Dict, List
 
 from ._common import EXAMPLES, ROOT, Section, Table, median, run_child, verdict
 
-__all__ = ["run", "TARGET_S"]
+__all__ = ["run", "TARGET_S", "TARGET_DESIGN_S"]
 
 TARGET_S = 3.0
+#: Issue 13: process start to C written, per example.
+TARGET_DESIGN_S = 0.5
 _STAGES = ("interpreter start", "imports", "model file", "linearization", "gains + Lyapunov",
            "controller, MES, cost", "code generation", "write files", "other (summary, record, exit)")
 
@@ -111,6 +113,9 @@ def run(quick: bool = False) -> Section:
                                f"{min(total):.2f} .. {max(total):.2f}", f"{max(rss) / 1024:.0f} MiB", verdict(ok)])
             sec.verdicts.append(f"{name}: design + compile {median(total):.2f} s (design {median(d):.2f} s, "
                                 f"compile {median(c):.2f} s); target <= {TARGET_S:g} s: {verdict(ok)}")
+            sec.verdicts.append(f"{name}: design, process start to C written, {median(d):.2f} s (min "
+                                f"{min(d):.2f}); issue 13 target <= {TARGET_DESIGN_S:g} s: "
+                                f"{verdict(median(d) <= TARGET_DESIGN_S)}")
             sec.memory.append([f"`esiac-design` {name}", "peak RSS of the process (wait4)", f"{max(rss) / 1024:.0f} MiB"])
             rows = [_breakdown(model, os.path.join(work, name + "_bd")) for _ in range(reps)]
             cols[name] = {k: median([r[k] for r in rows]) for k in rows[0] if k != "heavy"}

@@ -22,7 +22,6 @@ import shutil
 import tempfile
 import time
 
-import casadi as ca
 import numpy as np
 
 from ._common import Section, Table, median, verdict
@@ -43,22 +42,14 @@ def _stiff_fn(sim, H, order):
     h0 = stiff.H0_FRACTION / sim.info.rho
     fn, steps = stiff.cycle_function(cl.switched, len(cl.x0), sim.result.system.m, cl.n_params, sim.tau, H, h0,
                                      order=order)
-    tmp = tempfile.mkdtemp(prefix="esiac_bench_")
-    try:  # compiled like the simulator's own loops
-        ins = [fn.mx_in(i) for i in range(fn.n_in())]
-        fn = ca.Function("cycle", ins, fn.call(ins), fn.name_in(), fn.name_out(),
-                         {"jit": True, "compiler": "shell", "jit_cleanup": False,
-                          "jit_options": {"flags": ["-O2"], "compiler": "gcc", "directory": tmp + os.sep,
-                                          "cleanup": False}})
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    from esiac_sym.verify import jit
+
+    compiled, _, _ = jit.compile_function(fn, shutil.which("gcc") or "cc")  # as the simulator compiles its loops
+    fn = compiled if compiled is not None else fn
     return fn, steps
 
 
 def run(quick: bool = False) -> Section:
-    from esiac_sym.verify.scenario import IntegratorSpec
-    from esiac_sym.verify.simulate import Simulator
-
     t0 = time.perf_counter()
     sec = Section(7, "The stiff loop at its own time scale (issue 13, target 2)",
                   "the state-dependent example's `paper` and `at_rest` scenarios (eq. case2, L = G, exact sign), "
@@ -67,18 +58,41 @@ def run(quick: bool = False) -> Section:
                   "the Filippov solution, estimated by `implicit_sign` at a quarter of its macro-step; RK4 at an "
                   "eighth of its default step on cycle 0 (smooth) as the independent check. Target: 100 iterations "
                   f"at least {TARGET_SPEEDUP:g}x faster than RK4 at equal or better accuracy.")
+    cache = tempfile.mkdtemp(prefix="esiac_bench_cache_")  # an empty compile cache: the builds compile
+    old_cache = os.environ.get("ESIAC_CACHE_DIR")
+    os.environ["ESIAC_CACHE_DIR"] = cache
+    try:
+        _sections(sec, quick)
+    finally:
+        if old_cache is None:
+            os.environ.pop("ESIAC_CACHE_DIR", None)
+        else:
+            os.environ["ESIAC_CACHE_DIR"] = old_cache
+        shutil.rmtree(cache, ignore_errors=True)
+    sec.seconds = time.perf_counter() - t0
+    return sec
+
+
+def _sections(sec: Section, quick: bool) -> None:
+    from esiac_sym.verify.scenario import IntegratorSpec
+    from esiac_sym.verify.simulate import Simulator
+
     res = design_example("manipulator_state_dependent")
     reps = 1 if quick else 3
     for name in ("paper", "at_rest"):
         scen = next(s for s in res.spec.scenarios if s.name == name)
-        default = Simulator(res, scen)
+        t = time.perf_counter()
+        default = Simulator(res, scen)  # the first build of this loop: compiled (the cache is empty)
+        imp_build = time.perf_counter() - t
         dt = float(default.tau[1] - default.tau[0])
         ref_sim = Simulator(res, scen, step=dt / 4)
         ref = ref_sim.run(ITERATIONS, progress=False)
         dh = ref.delta_hat
         Jref = {k: ref.J[k] for k in CHECK}
         rk4_spec = dataclasses.replace(scen, integrator=IntegratorSpec(method="rk4"))
+        t = time.perf_counter()
         rk4 = Simulator(res, rk4_spec)
+        rk4_build = time.perf_counter() - t
         fine = Simulator(res, rk4_spec, step=rk4.info.step / 8)
         J_fine0 = fine.cycle(0, dh[0])[1]
         rows = []
@@ -92,10 +106,8 @@ def run(quick: bool = False) -> Section:
             err = max(abs(cycle(k, dh[k]) - Jref[k]) / abs(Jref[k]) for k in CHECK)
             rows.append((label, how, build, median(times), err))
 
-        t = time.perf_counter()
-        rk4 = Simulator(res, rk4_spec)
         measure("rk4 (before issue 13)", f"fixed step {rk4.info.step:.3g} s, compiled",
-                lambda k, d: rk4.cycle(k, d)[1], lambda: rk4.run(ITERATIONS, progress=False), time.perf_counter() - t)
+                lambda k, d: rk4.cycle(k, d)[1], lambda: rk4.run(ITERATIONS, progress=False), rk4_build)
         for H in (2.5e-4, 1e-4):
             t = time.perf_counter()
             fn, steps = _stiff_fn(default, H, 1)
@@ -107,12 +119,10 @@ def run(quick: bool = False) -> Section:
 
             measure(f"implicit Euler, set-valued sign (order 1), step {H:g} s", f"{steps} steps per cycle, compiled",
                     cyc, lambda cyc=cyc: [cyc(k, dh[k]) for k in range(ITERATIONS)], b)
-        t = time.perf_counter()
-        imp = Simulator(res, scen)
+        imp = default
         measure("implicit_sign (default now)", f"order {dict(imp.info.options)['order']}, macro-step "
                 f"{imp.info.step:g} s, {dict(imp.info.options)['steps_per_cycle']} macro-steps, compiled",
-                lambda k, d: imp.cycle(k, d)[1], lambda: imp.run(ITERATIONS, progress=False),
-                time.perf_counter() - t)
+                lambda k, d: imp.cycle(k, d)[1], lambda: imp.run(ITERATIONS, progress=False), imp_build)
         base = rows[0]
         tab = Table(f"manipulator_state_dependent `{name}`: {ITERATIONS} iterations",
                     ["method", "how", "build (s)", f"{ITERATIONS} iterations (s)", "x faster than RK4",
@@ -134,6 +144,4 @@ def run(quick: bool = False) -> Section:
     sec.notes.append("The plain implicit Euler converges to the same limit but only at first order: at the steps "
                      "shown it is either less accurate or slower than the extrapolated step; the extrapolation is "
                      "what lets the step follow the loop's slow time scale (the sample interval) instead of the "
-                     "stiff mode's.")
-    sec.seconds = time.perf_counter() - t0
-    return sec
+                     "stiff mode's. Builds are measured with an empty compile cache (each compiles its loop once).")
