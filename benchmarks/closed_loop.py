@@ -45,16 +45,17 @@ def _simulator(res, scenario, runs: int, iterations: int = ITERATIONS, **options
     build = time.perf_counter() - t
     times, J = [], None
     peak = 0
-    for i in range(runs):
-        tracemalloc.start()
+    for i in range(runs):  # timed without tracemalloc (it slows every allocation: 2.5x on this loop)
         t = time.perf_counter()
         r = sim.run(iterations, progress=False)
         times.append(time.perf_counter() - t)
-        peak = max(peak, tracemalloc.get_traced_memory()[1])
-        tracemalloc.stop()
         if r.fault is not None:
             raise RuntimeError(f"simulator fault: {r.fault}")
         J = r.J
+    tracemalloc.start()  # one more run for the peak memory
+    sim.run(iterations, progress=False)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
     info = sim.info
     how = f"{info.method} ({info.plugin})" + (f", step {info.step:.3g} s" if info.step else "") + \
         (f", rtol {scenario.integrator.rtol:g}, atol {scenario.integrator.atol:g}"

@@ -249,8 +249,8 @@ def _refined(result, scenario: Scenario, sim: Simulator) -> Tuple[Optional[Simul
     """A second integrator for the accuracy probe: half the fixed step, or tolerances / 100."""
     info = sim.info
     try:
-        if info.step is not None:
-            return (Simulator(result, scenario, step=info.step / 2, jit=info.jit),
+        if info.step is not None:  # a few cycles: CasADi's virtual machine, not a compile of its own
+            return (Simulator(result, scenario, step=info.step / 2, jit=False),
                     f"step halved to {info.step / 2:.3g} s")
         sp = scenario.integrator
         return (Simulator(result, scenario, rtol=sp.rtol / 100, atol=sp.atol / 100),

@@ -160,6 +160,7 @@ class Simulator:
         self._x0aug = np.concatenate([self.cl.x0, [0.0, 0.0]])
         self.info, self._I = self._build(spec, jit, step)
         self._mes_int = None
+        self._mes_buf = None
         self._localizer = None
         self._eval = None
         self.build_time = time.perf_counter() - t_start
@@ -403,8 +404,19 @@ class Simulator:
         if mes is None:
             return state, dh
         if mes.kind == "discrete":
-            s_next, nxt = mes.step(k, J, state)
-            return np.array(s_next).ravel(), np.array(nxt).ravel()
+            if self._mes_buf is None:  # evaluated in place, as the cycle (no DM conversions)
+                self._mes_buf, self._mes_eval = mes.step.buffer()
+                self._mes_in = [np.zeros(mes.step.numel_in(i)) for i in range(mes.step.n_in())]
+                self._mes_out = [np.zeros(mes.step.numel_out(i)) for i in range(mes.step.n_out())]
+                for i, a in enumerate(self._mes_in):
+                    self._mes_buf.set_arg(i, memoryview(a))
+                for i, a in enumerate(self._mes_out):
+                    self._mes_buf.set_res(i, memoryview(a))
+            self._mes_in[0][:] = k
+            self._mes_in[1][:] = J
+            self._mes_in[2][:] = np.asarray(state, dtype=float).ravel()
+            self._mes_eval()
+            return self._mes_out[0].copy(), self._mes_out[1].copy()
         return self._mes_continuous(k, state, J)
 
     def run(self, iterations: Optional[int] = None, progress: Optional[bool] = None) -> SimulationResult:
