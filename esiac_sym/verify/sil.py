@@ -154,8 +154,19 @@ def _build_in(result, closed_loop, tau: np.ndarray, h_max: float, folder: Option
     sources = [os.path.join(folder, src) for src in man["sources"]]
     texts = [_read(path) for path in sources]
     base = [jit.compiler_id(cc).encode(), " ".join(flags).encode()] + texts
+    made: list = []
+
+    def objects() -> list:
+        """The generated sources compiled once (strict flags, position independent) for both libraries."""
+        if not made:
+            for src in sources:
+                obj = os.path.join(work, os.path.splitext(os.path.basename(src))[0] + ".o")
+                cbuild.compile_sources([src], obj, cc, flags, [folder], shared=True, compile_only=True)
+                made.append(obj)
+        return made
+
     shared, _ = jit.cached(f"lib{name}", [b"user library"] + base,
-                           lambda out: cbuild.compile_sources(sources, out, cc, flags, [folder], shared=True))
+                           lambda out: cbuild.compile_sources(objects(), out, cc, ["-O2"], shared=True))
     ext = {r: ca.external(f"{name}_{r}", shared) for r in ("reference", "controller", "cost_integrand")}
     cg = ca.CodeGenerator("esiac_sil.c", {"with_header": False, "casadi_real": "double",
                                           "casadi_int": man.get("int", "long long int")})
@@ -179,13 +190,9 @@ def _build_in(result, closed_loop, tau: np.ndarray, h_max: float, folder: Option
     glue_src = os.path.join(work, "esiac_sil.c")
 
     def link(out):
-        objs = []
-        for src in sources + [glue_src]:
-            obj = os.path.join(work, os.path.splitext(os.path.basename(src))[0] + ".o")
-            cbuild.compile_sources([src], obj, cc, flags if src != glue_src else ["-O2"], [folder], shared=True,
-                                   compile_only=True)
-            objs.append(obj)
-        cbuild.compile_sources(objs, out, cc, ["-O2"], shared=True)
+        glue = os.path.join(work, "esiac_sil.o")
+        cbuild.compile_sources([glue_src], glue, cc, ["-O2"], [folder], shared=True, compile_only=True)
+        cbuild.compile_sources(objects() + [glue], out, cc, ["-O2"], shared=True)
 
     lib, hit = jit.cached(f"libesiac_sil_{name}", [b"sil library", _read(glue_src)] + base, link)
     _log.info("SIL: %s %s with %s %s", "loaded" if hit else "built", lib, cc, " ".join(flags))
