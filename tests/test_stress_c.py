@@ -275,11 +275,14 @@ def test_sanitizers_and_valgrind_catch_planted_bugs(models, folders, tmp_path):
     import re
 
     def oob(src):  # read x[4] (one past the end of the 4-entry state)
-        return re.sub(r"arg\[0\]\[3\]", "arg[0][4]", src, count=1)
+        out = re.sub(r"arg0\[3\]", "arg0[4]", src, count=1)
+        assert out != src
+        return out
 
     def cast(src):  # convert the first state entry to int: undefined for |x| >= 2^31
-        return re.sub(r"(a\d+)=arg\[0\]\? arg\[0\]\[0\] : 0;", r"\1=(casadi_real)(int)(arg[0]? arg[0][0] : 0);", src,
-                      count=1)
+        out = re.sub(r"(a\d+)=arg0\[0\];", r"\1=(casadi_real)(int)(arg0[0]);", src, count=1)
+        assert out != src
+        return out
 
     for edit, needle in ((oob, b"heap-buffer-overflow"), (cast, b"runtime error")):
         folder = _planted(folders[name, "double"], tmp_path / edit.__name__, edit)

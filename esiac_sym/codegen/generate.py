@@ -366,6 +366,7 @@ def generate_source(name: str, functions, real: str = "double",
     src = post.silence_unused_parameters(src)
     if pair_trig:
         src = post.pair_sincos(src)
+    src = post.hoist_argument_checks(src, zeros=f"{name}_casadi_zeros")
     if real == "float":
         src = post.to_single(src)
     post.check_calls(src, ("casadi_", f"{name}_"))

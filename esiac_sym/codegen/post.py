@@ -238,3 +238,40 @@ def pair_sincos(src: str) -> str:
     unchanged. Returns ``src`` with the pairs adjacent.
     """
     return _BODY.sub(lambda m: m.group(0).replace(m.group(1), _pair_body(m.group(1)), 1), src)
+
+
+_READ = re.compile(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
+_DECL = re.compile(r"^  casadi_real a\d+[^;]*;$")
+def hoist_argument_checks(src: str, zeros: str = "casadi_zeros") -> str:
+    """One NULL check per input argument instead of one per element read.
+
+    CasADi reads every input element as ``arg[i]? arg[i][j] : 0`` (a NULL
+    argument reads as zeros). Each function body gets ``const casadi_real*
+    const argi = arg[i] ? arg[i] : zeros;`` after its declarations and reads
+    ``argi[j]``: the same values (``zeros`` names a static array of zeros as
+    long as the longest read), with the test made once.
+    """
+    longest = [0]
+
+    def body(match: re.Match) -> str:
+        text = match.group(1)
+        used = {}
+        for i, j in _READ.findall(text):
+            used[int(i)] = max(used.get(int(i), 0), int(j) + 1)
+        if not used:
+            return match.group(0)
+        longest[0] = max(longest[0], max(used.values()))
+        lines = _READ.sub(lambda m: f"arg{m.group(1)}[{m.group(2)}]", text).split("\n")
+        k = 0
+        while k < len(lines) and _DECL.match(lines[k]):
+            k += 1
+        heads = [f"  const casadi_real* const arg{i} = arg[{i}] ? arg[{i}] : {zeros};" for i in sorted(used)]
+        new = "\n".join(lines[:k] + heads + lines[k:])
+        return match.group(0).replace(text, new, 1)
+
+    out = _BODY.sub(body, src)
+    if not longest[0]:
+        return src
+    first = re.search(r"^static int casadi_f\d+\(", out, re.M)
+    zeros = f"static const casadi_real {zeros}[{longest[0]}] = {{0}};\n\n"
+    return out[:first.start()] + zeros + out[first.start():]
