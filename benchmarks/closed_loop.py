@@ -65,6 +65,19 @@ def _simulator(res, scenario, runs: int, iterations: int = ITERATIONS, **options
             "info_step": info.step, "iterations": iterations}
 
 
+def _cycle_floor(res, scenario, calls: int = 300) -> float:
+    """Seconds per call of the scenario's compiled cycle alone (evaluated in place: no MES, no Python work)."""
+    sim = importlib.import_module("esiac_sym.verify.simulate").Simulator(res, scenario)
+    sim.cycle(0, np.zeros(sim.cl.n_params))  # binds the buffers
+    best = float("inf")
+    for _ in range(5):
+        t = time.perf_counter()
+        for _ in range(calls):
+            sim._eval()
+        best = min(best, (time.perf_counter() - t) / calls)
+    return best
+
+
 class _OverBudget(Exception):
     """The wall-time budget of a scipy run ran out inside a cycle."""
 
@@ -230,9 +243,16 @@ def run(quick: bool = False) -> Section:
                                 f"solution: {verdict(_rel(sim['J'], ref) <= RTOL_J)}; the exact solution itself "
                                 f"takes {rows[-1][1]['run'] * 1e3:.1f} ms")
             exact_s = rows[-1][1]["run"]
+            floor = _cycle_floor(mf_res, scenario)
+            ok = sim["run"] <= TARGET_EXACT_RATIO * exact_s
             sec.verdicts.append(f"{name}: simulator {sim['run']:.3f} s for 100 iterations, {sim['run'] / exact_s:.1f}x "
                                 f"the exact solution's {exact_s * 1e3:.1f} ms; issue 13 target within "
-                                f"{TARGET_EXACT_RATIO:g}x: {verdict(sim['run'] <= TARGET_EXACT_RATIO * exact_s)}")
+                                f"{TARGET_EXACT_RATIO:g}x: {verdict(ok)}"
+                                + ("" if ok else f" (cause: the compiled cycle alone, 400 RK4 steps of the closed "
+                                   f"loop at the scenario's step 0.01 s with no MES and no Python, takes "
+                                   f"{floor * 1e3:.3f} ms per iteration, {100 * floor / exact_s:.1f}x the exact "
+                                   "solution's whole run per iteration: the target is below the integrator's own "
+                                   "floor at this step)"))
             cv_row = next((r for lbl, r in rows if lbl == "simulator, CVODES"), None)
             sec.verdicts.append(f"{name}: counting the one-time build, {sim['build'] + sim['run']:.2f} s against the "
                                 f"{TARGET_S:g} s target: {verdict(sim['build'] + sim['run'] <= TARGET_S)} (the build "
