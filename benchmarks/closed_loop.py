@@ -274,7 +274,7 @@ def run(quick: bool = False) -> Section:
                                     f"did not finish cycle {lsoda['cycles']} within {lsoda['measured']:.0f} s (the "
                                     "exact sign chatters once delta_hat != 0), so the simulator is more than "
                                     f"{speed:.1f}x faster: the 10x target can be neither met nor missed on this "
-                                    "budget; the absolute time is the problem (see the notes)")
+                                    "budget")
             else:
                 sec.verdicts.append(f"{name}: simulator {sim['run']:.2f} s for 100 iterations ({sim['how']}); "
                                     f"{speed:.1f}x faster than LSODA (target >= {TARGET_SPEEDUP:g}x): "
