@@ -103,8 +103,9 @@ class IntegratorSpec:
         Adaptive methods: most steps per sample interval before the cycle is
         declared stalled (CVODES "too much work").
     jit : bool, optional
-        Compile the closed loop to C for the run (needs a C compiler);
-        default: for fixed-step explicit methods when ``gcc``/``cc`` is found.
+        Compile the closed loop to C for the run (needs a C compiler; once per
+        generated source, :mod:`esiac_sym.verify.jit`); default: for
+        ``implicit_sign``, ``rk4`` and ``rk45`` when ``gcc``/``cc`` is found.
     max_wall_time : float
         Seconds a scenario may run; checked between cycles.
     """

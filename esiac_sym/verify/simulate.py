@@ -7,18 +7,24 @@ cycles the MES updates ``delta_hat`` (eq. ``esa`` or the discrete eq.
 quadrature state. Every cycle starts from the scenario's ``x0`` and runs the
 tracking task over ``tau in [0, t_f]``.
 
-One ``casadi.integrator`` is built per scenario and reused for every cycle:
-the cycle's ``delta_hat``, its start time ``k t_f`` and a time offset are
-parameters. The methods (:class:`~esiac_sym.verify.scenario.IntegratorSpec`):
+One cycle function (a ``casadi.integrator``, or the set-valued step of
+:mod:`esiac_sym.verify.stiff`) is built per scenario and reused for every
+cycle: the cycle's ``delta_hat``, its start time ``k t_f`` and a time offset
+are parameters. Fixed-step loops are code-generated and compiled once
+(:mod:`esiac_sym.verify.jit`, a cache keyed by the generated source). The
+methods (:class:`~esiac_sym.verify.scenario.IntegratorSpec`):
 
 * the exact ``sign`` of eq. ``case2`` has no derivative a Newton iteration
   could use and, once the loop slides, makes an adaptive step collapse:
   CVODES stops with "too much work" (bounded by ``max_num_steps`` per sample
-  interval) and the implicit collocation's Newton fails. ``"auto"`` integrates
-  such loops with fixed-step RK4, its step below the explicit stability limit
+  interval) and the implicit collocation's Newton fails; an explicit fixed
+  step chatters around the sliding surface below the stability limit
   ``2.785 / rho`` of the stiff loop (the robust term ``Bt' P z |L|^2`` of eq.
   ``case2`` with ``L = G`` is a gain of about ``|G|^2 = 2.2e4`` for the
-  manipulator, so ``h ~ 1e-4``), compiled to C when a compiler is found;
+  manipulator, so ``h ~ 1e-4``). ``"auto"`` integrates such loops with
+  ``"implicit_sign"``: the set-valued implicit step of the sign, which slides
+  on the surface and converges to the Filippov solution, extrapolated to order
+  4 so that one macro-step spans a sample interval; ``"rk4"`` on request;
 * smooth loops (Case 1, a boundary layer) go to CVODES (BDF, stiff).
 
 Continuous MES (eqs. ``mes``, ``esa_gen``) are read as sampled data: the
@@ -216,7 +222,7 @@ class Simulator:
             opts["steps_per_cycle"] = nsteps
         else:
             I = ca.integrator("cycle", plugin, self._dae(), 0.0, self.tau, opts)
-        self.library = None
+        self.library, self.cache_hit = None, False
         if jit:  # compiled once per generated source (esiac_sym.verify.jit), then loaded from the cache
             try:
                 fn, hit, where = jit_mod.compile_function(I, cc)
