@@ -134,3 +134,33 @@ def test_averaged_map_and_simulation_agree_the_paper_state_dependent_estimate_do
     sim = simulate(res, rep_sc, progress=False)
     err = np.linalg.norm(sim.delta_hat - np.array([-1.0, -3.0]), axis=1)
     assert np.min(err) > err[0] / 2
+
+
+def test_spec_search_keeps_the_best_measured_and_its_own_prediction(monkeypatch):
+    """The last tuning stage: seeded perturbations of the filtered ES's own numbers, kept only when the closed
+    loop measures them better, with the averaged prediction of the spec kept (not of the one it replaced)."""
+    from esiac_sym.tuning import tune
+
+    start = es.FilteredMES(a=[0.1, 0.1], gamma=[2.0, 2.0], omega=[9.9, 9.7], t_f=4.0, h=0.5, l=0.25)
+    target = np.array([0.05, 0.3])  # the "closed loop" of this test: error = distance of a from target
+
+    def fake_check(design, scenario, spec, N, J_star, J0, level):
+        e = float(np.linalg.norm(np.log(np.asarray(spec.a)) - np.log(target)))
+        return e < 0.05, np.full(2 * N, e), np.full(2 * N, 1.0)
+
+    monkeypatch.setattr(tune, "_check", fake_check)
+    m0, e0, J = fake_check(None, None, start, 5, 0.0, 1.0, 0.1)
+
+    def score(met, err):
+        return (not met, float(np.max(err[5:])))
+
+    tried = []
+    found = tune._spec_search(None, None, (m0, e0, J, start, "old"), 5, 0.0, 1.0, 0.1, 60,
+                              np.random.default_rng(13), score, tried, lambda s: ("env of", s.a))
+    assert found is not None and len(tried) <= 60
+    met, err, _, spec, env = found
+    assert err[0] < e0[0] and env == ("env of", spec.a)  # better, and its own prediction
+    assert 0.1 <= spec.h <= 1.9 and spec.l in (1.0, 0.5, 0.25, 0.1) and tuple(spec.omega) == (9.9, 9.7)
+    again = tune._spec_search(None, None, (m0, e0, J, start, "old"), 5, 0.0, 1.0, 0.1, 60,
+                              np.random.default_rng(13), score, [], lambda s: ("env of", s.a))
+    assert again[3] == spec  # seeded: the same search every time

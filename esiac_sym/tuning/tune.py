@@ -294,7 +294,7 @@ def _first_below(env: np.ndarray, level: float) -> Optional[int]:
 
 def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[str] = None, target: float = 0.1,
              penalty_fraction: float = 0.05, law: Optional[str] = None, simulate_check: bool = True,
-             attempts: int = 8, refine: int = 24) -> MESTuning:
+             attempts: int = 8, refine: int = 24, search: int = 160) -> MESTuning:
     """Tune an MES for ``scenario`` from the model (see the module docstring).
 
     Parameters
@@ -316,7 +316,10 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
     simulate_check : bool
         Run the ``attempts`` best predictions in closed loop, then (``refine``
         runs at most, until one meets the target) a seeded random search around
-        the best measured.
+        the best measured, in the averaged map's parameters; then, for the
+        filtered ES, ``search`` more closed-loop runs at most of a seeded random
+        search in the spec's own numbers (each ``a_i`` and ``gamma_i``, ``h``,
+        ``l``; frequencies kept), which the averaged map ties together.
 
     Returns
     -------
@@ -473,6 +476,18 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
             s_n = None if s_c is None else min(0.3, s_c * 10 ** rng.uniform(-0.4, 0.4))
             lp_n = lp_c if len(l_grid) == 1 else float(rng.choice(l_grid + (0.1,)))
             run((mu_n, s_n, lp_n, str(rng.choice(shapes))))
+        if form == "filtered_es" and result_sim is not None and not result_sim[0]:
+            def envelope(spec_c):  # the averaged map's prediction for a spec outside the grid
+                try:
+                    return _envelope(averaged_map(mes_mod.build_mes(spec_c, n)), H, e0, 2 * iterations, J_star,
+                                     spec_c)
+                except (DesignError, ValueError, np.linalg.LinAlgError):
+                    return None
+
+            found = _spec_search(design, scenario, result_sim, iterations, J_star, J0, level, search,
+                                 np.random.default_rng(13), score, tried, envelope)
+            if found is not None:
+                result_sim = found
         met, err, Js, spec, env = result_sim
     k_pred = _first_below(env, level)
     reason = ""
@@ -487,6 +502,39 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
                      simulated_J=() if result_sim is None else tuple(float(v) for v in Js), J_star=J_star,
                      met=None if result_sim is None else bool(met), attempts=tuple(tried),
                      wall_s=time.perf_counter() - t_start, **base)
+
+
+def _spec_search(design, scenario, best, N: int, J_star: float, J0: float, level: float, budget: int, rng, score,
+                 tried: list, envelope):
+    """Seeded random search in the filtered ES's own numbers around the best measured spec (see :func:`tune_mes`).
+
+    Each trial perturbs every ``a_i`` by a factor ``10^U(-0.3, 0.3)``, every ``gamma_i`` by ``10^U(-0.5, 0.5)``,
+    ``h`` by ``U(-0.3, 0.3)`` (kept in ``[0.1, 1.9]``) and draws ``l`` from ``{1, 0.5, 0.25, 0.1}`` half of the
+    time; it is run in closed loop like the other checks. Returns the new best ``(met, err, J, spec, env)`` or None.
+    """
+    met, err, Js, spec, env = best
+    found = None
+    for _ in range(budget):
+        if met:
+            break
+        a = [_sig(v * 10 ** rng.uniform(-0.3, 0.3)) for v in spec.a]
+        g = [_sig(v * 10 ** rng.uniform(-0.5, 0.5)) for v in spec.gamma]
+        h = _sig(float(np.clip(spec.h + rng.uniform(-0.3, 0.3), 0.1, 1.9)))
+        lp = float(rng.choice((1.0, 0.5, 0.25, 0.1))) if rng.uniform() < 0.5 else spec.l
+        try:
+            cand = dataclasses.replace(spec, a=a, gamma=g, h=h, l=lp)
+        except DesignError:
+            continue
+        m2, e2, J2 = _check(design, scenario, cand, N, J_star, J0, level)
+        tried.append(f"filtered ES a = {a}, gamma = {g}, h = {h:g}, l = {lp:g}: {'meets' if m2 else 'misses'} the "
+                     f"target (max error from iteration {N} on: {score(m2, e2)[1]:.3g})")
+        if score(m2, e2) < score(met, err):
+            env_c = envelope(cand)
+            if env_c is None:
+                continue
+            met, err, Js, spec, env = m2, e2, J2, cand, env_c
+            found = (met, err, Js, spec, env)
+    return found
 
 
 def _worse(old_err, new_err, N) -> bool:
@@ -511,7 +559,7 @@ def _check(design, scenario: Scenario, spec, N: int, J_star: float, J0: float, l
     """Run ``spec`` in closed loop for ``2 N`` iterations: ``(met, |delta_hat_k - Delta_k|, J_k)``."""
     sc = dataclasses.replace(scenario, variant=None, iterations=2 * N, name=scenario.name + "_tuned")
     d = dataclasses.replace(design.spec, scenarios=(), mes=spec)
-    tuned = run_design(design.system, d)
+    tuned = run_design(design.system, d, reuse=design)
     sim_log = logging.getLogger("esiac_sym.verify.simulate")
     log_level = sim_log.level
     sim_log.setLevel(logging.ERROR)  # a trial that diverges is a result here, not a warning for the user
