@@ -29,15 +29,16 @@ CRITERIA = [es.ISSMargin(), es.CostBounded(1.5), es.CostDecrease(1.0, window=10)
 SCENARIOS = [
     es.Scenario("paper", kind="faithful", delta=(-1.0, -3.0), x0="reference", iterations=100,
                 criteria=CRITERIA, claims=CLAIMS,
-                description="Table 2 and eq. robot_case2 as stated, the exact sign of eq. case2 (integrated with "
-                            "fixed-step RK4 below the stability limit of the |G|^2 gain); x0 on the reference."),
+                description="Table 2 and eq. robot_case2 as stated, the exact sign of eq. case2 (integrated as the "
+                            "set-valued Sgn: the Filippov solution, no numerical chattering); x0 on the reference."),
     es.Scenario("at_rest", kind="sensitivity", delta=(-1.0, -3.0), x0=(0.0, 0.0, 0.0, 0.0), iterations=100,
                 criteria=CRITERIA, claims=CLAIMS,
                 description="As `paper` but every cycle starts at rest at q = 0 (the paper does not state x0)."),
     es.Scenario("boundary_layer", kind="improvement", delta=(-1.0, -3.0), x0="reference", iterations=100,
                 variant={"switching": es.BoundaryLayer(1e-3)}, criteria=CRITERIA,
-                description="Not the paper's law: sign replaced by tanh(s / 1e-3) (no chattering, smooth, so the "
-                            "adaptive BDF integrates it); the ISS bound gains the layer's term."),
+                description="Not the paper's law: sign replaced by tanh(s / 1e-3) (smooth, so the adaptive BDF "
+                            "integrates it; a sampled implementation does not chatter either); the ISS bound gains the "
+                            "layer's term."),
     # Beyond the paper: `esiac-design examples/manipulator_state_dependent.py --tune-mes --tune-form filtered_es`
     # finds delta_hat not identifiable under eq. case2, switches to the certainty-equivalence law and proposes:
     es.Scenario("tuned_ce", kind="improvement", delta=(-1.0, -3.0), x0="reference", iterations=40,
