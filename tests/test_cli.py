@@ -92,7 +92,8 @@ def test_missing_file_and_directory_exit_2(tmp_path):
 def test_help_documents_every_option():
     r = run("--help")
     assert r.returncode == 0
-    for opt in ("--out", "--real", "--no-codegen", "--no-write", "--force", "--json", "--allow-internal-dynamics", "--verbose", "--debug", "--version"):
+    for opt in ("--out", "--real", "--no-codegen", "--no-write", "--force", "--json", "--allow-internal-dynamics",
+                "--verbose", "--debug", "--version", "--jobs"):
         assert opt in r.stdout
     assert "exit codes" in r.stdout
 
