@@ -56,14 +56,14 @@ SCENARIOS = [
                             "--tune-form esa_gen_discrete --tune-target 0.25: target from iteration 20 on "
                             "|delta_hat - Delta| <= 0.25 |Delta| = 0.333 and J_20 - J_* <= (J_0 - J_*) / 10."),
     es.Scenario("tuned_filtered", kind="improvement", delta=DELTA_T, x0="reference", iterations=40,
-                variant={"mes": es.FilteredMES(a=[0.1099, 0.1257], gamma=[1.821, 4.946], omega=[9.9, 9.7], t_f=4.0,
-                                               h=0.3306, l=0.25)},
+                variant={"mes": es.FilteredMES(a=[0.09986, 0.09546], gamma=[2.422, 4.17], omega=[9.9, 9.7],
+                                               t_f=4.0, h=0.9062, l=0.5)},
                 criteria=[es.ISSMargin(), es.CostDecrease(10.0, window=10), es.EstimateError(0.333, window=20)],
                 integrator=es.IntegratorSpec(method="rk4", step=0.01),
                 description="Not the paper's estimator: the filtered ES (washout and low-pass, Krstic and Wang 2000) "
                             "with the numbers of --tune-mes --tune-form filtered_es (target 10 % of |Delta| = 0.133 "
-                            "from iteration 20, which it misses at 18 %: the dither it needs to measure the gradient "
-                            "against the washout's response to the falling J is itself about 0.17). Criterion: J "
+                            "from iteration 20, which it misses at 11 %: the dither it needs to measure the gradient "
+                            "against the washout's response to the falling J is itself about 0.14). Criterion: J "
                             "falls tenfold and the error stays within 25 % of |Delta| (0.333)."),
 ]
 

@@ -508,19 +508,22 @@ def _spec_search(design, scenario, best, N: int, J_star: float, J0: float, level
                  tried: list, envelope):
     """Seeded random search in the filtered ES's own numbers around the best measured spec (see :func:`tune_mes`).
 
-    Each trial perturbs every ``a_i`` by a factor ``10^U(-0.3, 0.3)``, every ``gamma_i`` by ``10^U(-0.5, 0.5)``,
-    ``h`` by ``U(-0.3, 0.3)`` (kept in ``[0.1, 1.9]``) and draws ``l`` from ``{1, 0.5, 0.25, 0.1}`` half of the
-    time; it is run in closed loop like the other checks. Returns the new best ``(met, err, J, spec, env)`` or None.
+    The first half of the trials search wide around the best so far (every ``a_i`` times ``10^U(-1, 1)``, every
+    ``gamma_i`` times ``10^U(-1.5, 1.5)``, ``h`` from ``U(0.2, 1.6)``, ``l`` from ``{1, 0.5, 0.25, 0.1}``), the
+    second half near it (``10^U(-0.3, 0.3)``, ``10^U(-0.5, 0.5)``, ``h + U(-0.3, 0.3)`` kept in ``[0.1, 1.9]``, a
+    new ``l`` half of the time); each is run in closed loop like the other checks. Returns the new best
+    ``(met, err, J, spec, env)`` or None.
     """
     met, err, Js, spec, env = best
     found = None
-    for _ in range(budget):
+    for trial in range(budget):
         if met:
             break
-        a = [_sig(v * 10 ** rng.uniform(-0.3, 0.3)) for v in spec.a]
-        g = [_sig(v * 10 ** rng.uniform(-0.5, 0.5)) for v in spec.gamma]
-        h = _sig(float(np.clip(spec.h + rng.uniform(-0.3, 0.3), 0.1, 1.9)))
-        lp = float(rng.choice((1.0, 0.5, 0.25, 0.1))) if rng.uniform() < 0.5 else spec.l
+        wide = trial < budget // 2  # first far from the best (another basin), then near it
+        a = [_sig(v * 10 ** rng.uniform(*((-1.0, 1.0) if wide else (-0.3, 0.3)))) for v in spec.a]
+        g = [_sig(v * 10 ** rng.uniform(*((-1.5, 1.5) if wide else (-0.5, 0.5)))) for v in spec.gamma]
+        h = _sig(float(rng.uniform(0.2, 1.6) if wide else np.clip(spec.h + rng.uniform(-0.3, 0.3), 0.1, 1.9)))
+        lp = float(rng.choice((1.0, 0.5, 0.25, 0.1))) if wide or rng.uniform() < 0.5 else spec.l
         try:
             cand = dataclasses.replace(spec, a=a, gamma=g, h=h, l=lp)
         except DesignError:
