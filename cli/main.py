@@ -282,21 +282,16 @@ def main(argv=None) -> int:
     return worst
 
 
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
-
-
 def _jobs(args) -> int:
     """How many model files run at once: ``--jobs``, else one per core (at most one per file); 1 without fork."""
     import multiprocessing
 
+    from esiac_sym.artifacts import available_cores
+
     n = len(args.model)
     if n < 2 or args.debug or "fork" not in multiprocessing.get_all_start_methods():
         return 1
-    return max(1, min(n, args.jobs if args.jobs is not None else _cores()))
+    return max(1, min(n, args.jobs if args.jobs is not None else available_cores()))
 
 
 def _child(path: str, args, conn) -> None:

@@ -35,7 +35,8 @@ from typing import Callable, Dict, Iterable, Mapping, Optional, Sequence, Set, T
 from .errors import CodegenError
 
 __all__ = ["write_folder", "check_folder", "dumps_json", "MARKER", "DIAGNOSTIC_DIGITS", "ROUNDOFF_FLOOR",
-           "EXACT_DIGITS", "round_sig", "roundoff", "compare_numbers", "compare_texts", "compare_files", "read_folder"]
+           "EXACT_DIGITS", "round_sig", "roundoff", "compare_numbers", "compare_texts", "compare_files", "read_folder",
+           "available_cores"]
 
 #: Significant digits of every floating-point diagnostic written to a file.
 DIAGNOSTIC_DIGITS = 6
@@ -552,3 +553,11 @@ def _swap(tmp: str, real: str, shown: str, written: list, model: Optional[str], 
     if reason:
         raise CodegenError(f"{shown}: written, but the previous output, moved aside to {old}, could not be removed "
                            f"({reason}): remove it by hand")
+
+
+def available_cores() -> int:
+    """Cores this process may run on (its CPU affinity; ``os.cpu_count()`` where that is not known)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1

@@ -16,7 +16,7 @@ import multiprocessing
 import os
 from typing import Dict, Iterable, List
 
-from ..artifacts import check_folder, dumps_json, write_folder
+from ..artifacts import available_cores, check_folder, dumps_json, write_folder
 from .figures import write_figures
 from .markdown import report_markdown
 from .record import report_record, timing_record
@@ -74,7 +74,7 @@ def _all_figures(reps, folder: str) -> Dict[str, List[str]]:
         _log.warning("matplotlib is not installed: no figures")
         return {rep.name: [] for rep in reps}
     jobs = tuple((rep, folder) for rep in reps)
-    workers = min(len(jobs), _cores())
+    workers = min(len(jobs), available_cores())
     if workers > 1 and "fork" in multiprocessing.get_all_start_methods():
         _FIGURE_JOBS = jobs
         try:
@@ -85,13 +85,6 @@ def _all_figures(reps, folder: str) -> Dict[str, List[str]]:
     else:
         names = [write_figures(rep, folder) for rep, folder in jobs]
     return {rep.name: n for rep, n in zip(reps, names)}
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
 
 
 def write_report(vr, out_dir: str, force: bool = False) -> str:

@@ -81,6 +81,10 @@ def _folder() -> str:
     return _FALLBACK["dir"]
 
 
+class _CompileError(Exception):
+    """The compiler rejected a generated source (its output is the message)."""
+
+
 def cached(name: str, parts, build) -> Tuple[str, bool]:
     """A file of the cache keyed by ``parts`` (bytes), made by ``build(path)`` when missing: ``(path, hit)``.
 
@@ -114,30 +118,23 @@ def compile_function(fn: ca.Function, cc: str) -> Tuple[Optional[ca.Function], b
         cg.generate(tmp + os.sep)
         with open(os.path.join(tmp, f"{name}.c"), "rb") as fh:
             source = fh.read()
-    key = hashlib.sha256(b"\0".join([source, compiler_id(cc).encode(), " ".join(FLAGS).encode(),
-                                     ca.__version__.encode()])).hexdigest()[:32]
-    folder = _folder()
-    lib = os.path.join(folder, f"{name}_{key}.so")
-    hit = os.path.exists(lib)
-    if not hit:
-        fd, src = tempfile.mkstemp(dir=folder, prefix=f".{name}_", suffix=".c")
-        part = src[:-2] + ".so"
+
+    def build(out: str) -> None:
+        fd, src = tempfile.mkstemp(dir=os.path.dirname(out), prefix=f".{name}_", suffix=".c")
         try:
             with os.fdopen(fd, "wb") as fh:
                 fh.write(source)
-            proc = subprocess.run([cc, *FLAGS, src, "-o", part, "-lm"], stdout=subprocess.PIPE,
+            proc = subprocess.run([cc, *FLAGS, src, "-o", out, "-lm"], stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, text=True, check=False)
-            if proc.returncode != 0:
-                return None, False, f"{cc} failed: {proc.stdout.strip()[-300:]}"
-            os.replace(part, lib)
-        except OSError as exc:
-            return None, False, f"{exc}"
         finally:
-            for path in (src, part):
-                try:
-                    os.remove(path)
-                except OSError:
-                    pass
+            os.remove(src)
+        if proc.returncode != 0:
+            raise _CompileError(f"{cc} failed: {proc.stdout.strip()[-300:]}")
+
+    try:
+        lib, hit = cached(name, [source, compiler_id(cc).encode(), " ".join(FLAGS).encode()], build)
+    except (_CompileError, OSError) as exc:
+        return None, False, f"{exc}"
     try:
         return ca.external(name, lib), hit, lib
     except RuntimeError as exc:

@@ -255,16 +255,15 @@ def _switched_pair(result, cl, ext):
     The compiled one evaluates ``<name>_reference``, ``<name>_switching_parts`` and ``<name>_cost_integrand``;
     the plant ``f + g u + Delta f`` is the symbolic model in both.
     """
-    n, m, npar = result.system.n, result.system.m, result.controller.n_params
-    xs, us = ca.SX.sym("x", n), ca.SX.sym("u", result.system.p)
-    ts, t0s = ca.SX.sym("tau"), ca.SX.sym("t0")
-    gfn = ca.Function("esiac_sil_g", [xs, ts, t0s], [ca.jacobian(cl.plant(xs, us, ts, t0s), us)])
+    system = result.system
+    n, m, npar = system.n, system.m, result.controller.n_params
+    gfn = ca.Function("esiac_sil_g", [system.x], [system.g])  # the plant is affine in u: f + g u + Delta f
     x, tau, dh, t0 = ca.MX.sym("x", n), ca.MX.sym("tau"), ca.MX.sym("delta_hat", npar), ca.MX.sym("t0")
     yd = ext["reference"](tau)
     uc, U, s = ext["switching_parts"](x, yd, dh)
-    U = ca.reshape(U, result.system.p, m)
+    U = ca.reshape(U, system.p, m)
     compiled = ca.Function("esiac_sil_loop_compiled", [x, tau, dh, t0],
-                           [cl.plant(x, uc, tau, t0), ca.mtimes(gfn(x, tau, t0), U), s,
+                           [cl.plant(x, uc, tau, t0), ca.mtimes(gfn(x), U), s,
                             ext["cost_integrand"](x, yd), uc, U],
                            ["x", "tau", "delta_hat", "t0"], ["F", "G", "s", "F_cost", "u_c", "U"])
     return compiled, cl.switched
