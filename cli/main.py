@@ -61,7 +61,14 @@ def _parser() -> argparse.ArgumentParser:
                    help="simulate the model's scenarios and write the verification report")
     p.add_argument("--reports", metavar="DIR",
                    help="report folder for --verify (default: reports/<model name>; one model only)")
-    p.add_argument("--no-sil", action="store_true", help="--verify without the compiled C in the loop")
+    p.add_argument("--no-sil", action="store_true",
+                   help="--verify without the compiled C in the loop (neither the SIL nor the sampled runtime run)")
+    p.add_argument("--fmu", action="store_true",
+                   help="also write <out>.fmu: the runtime as an FMI 2.0 co-simulation FMU (C sources inside, a "
+                        "binary for this machine)")
+    p.add_argument("--pil", action="store_true",
+                   help="run the runtime on QEMU's Cortex-M4F model (needs arm-none-eabi-gcc and qemu-system-arm) and "
+                        "write reports/pil/<model name>/")
     p.add_argument("--iterations", type=int, metavar="N", help="--verify: override every scenario's iteration count")
     p.add_argument("--check", action="store_true",
                    help="write nothing; compare the output folder (and with --verify the report) with what this run "
@@ -118,8 +125,10 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--tune-target must be a fraction of |Delta| in (0, 1)")
     if (args.tune_form or args.tune_scenario or args.tune_target != 0.1) and not args.tune_mes:
         parser.error("--tune-form, --tune-target and --tune-scenario go with --tune-mes")
-    if args.no_write and args.verify:
-        parser.error("--verify writes the report; it cannot be combined with --no-write")
+    if args.no_write and (args.verify or args.fmu or args.pil):
+        parser.error("--verify, --fmu and --pil write files; they cannot be combined with --no-write")
+    if args.check and (args.fmu or args.pil):
+        parser.error("--check writes nothing; it cannot be combined with --fmu or --pil")
     if args.check and (args.no_write or args.force):
         parser.error("--check writes nothing; it cannot be combined with --no-write or --force")
     for path in args.model:
@@ -193,7 +202,7 @@ def _run_one(path: str, args) -> int:
                                  reports=args.reports, sil=not args.no_sil, iterations=args.iterations,
                                  check=args.check, tune=args.tune_mes, tune_iterations=args.tune_iterations,
                                  tune_form=args.tune_form, tune_scenario=args.tune_scenario,
-                                 tune_target=args.tune_target)
+                                 tune_target=args.tune_target, fmu=args.fmu, pil=args.pil)
     except KeyboardInterrupt:
         if args.debug:
             raise
@@ -225,6 +234,10 @@ def _run_one(path: str, args) -> int:
             what = "design record" if args.no_codegen else "design record, C code and build files"
             shown = os.path.relpath(run.output_dir)
             print(f"wrote {run.output_dir if shown.startswith('..') else shown}/ ({what})")
+        if run.fmu:
+            print(f"wrote {os.path.relpath(run.fmu)} (FMI 2.0 co-simulation FMU of the runtime)")
+        if run.pil:
+            print(f"wrote {os.path.relpath(run.pil)}/ (the runtime on the Cortex-M4F model)")
     vr = run.verification
     if run.differences is not None:
         if vr is not None:

@@ -18,7 +18,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .artifacts import check_folder, compare_files, dumps_json, read_folder, write_folder
+from .artifacts import check_folder, compare_files, dumps_json, read_folder, round_sig, write_folder
 from .modelfile import load_model_file
 from .report.write import check_report_folder, write_report
 from .synthesis.pipeline import Design, DesignResult, design
@@ -127,6 +127,9 @@ class RunResult:
     tuning: Any = None
     #: with ``check``: what differs from the folders on disk (empty: current), per folder
     differences: Optional[Dict[str, List[str]]] = None
+    #: with ``fmu``: the FMU written; with ``pil``: the processor-in-the-loop report folder
+    fmu: Optional[str] = None
+    pil: Optional[str] = None
 
     @property
     def current(self) -> bool:
@@ -198,7 +201,8 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
                    reports: Optional[str] = None, sil: bool = True, iterations: Optional[int] = None,
                    progress: Optional[bool] = None, check: bool = False, tune: bool = False,
                    tune_iterations: int = 20, tune_form: Optional[str] = None,
-                   tune_scenario: Optional[str] = None, tune_target: float = 0.1) -> RunResult:
+                   tune_scenario: Optional[str] = None, tune_target: float = 0.1, fmu: bool = False,
+                   pil: bool = False) -> RunResult:
     """Load ``path``, design, generate the C code and write the folder ``out``.
 
     ``out`` defaults to ``generated/<name>``; it receives ``design.json`` (the
@@ -228,6 +232,12 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     ``tune_form``, ``tune_target``); ``design.json`` records the proposal under ``mes_tuning``
     as a labelled alternative (the design itself is unchanged) and, with
     ``verify``, a scenario ``<name>_tuned`` (kind ``improvement``) runs it.
+
+    With ``fmu``, the runtime is also packaged as an FMI 2.0 co-simulation FMU,
+    ``<out>.fmu`` beside the output folder (:func:`esiac_sym.codegen.fmu.design_fmu`;
+    its binary is for this machine). With ``pil``, the runtime runs on the
+    Cortex-M4F model in QEMU (:func:`run_pil`) and ``reports/pil/<name>/`` gets
+    its report.
     """
     mf = load_model_file(path)
     spec = mf.design
@@ -258,7 +268,48 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
         sil_arg = (target if (target and codegen and real == "double") else "auto") if sil else None
         verification = verify_design(result, out_dir=report_dir, sil=sil_arg, iterations=iterations,
                                      progress=progress, force=force, scenarios=extra)
-    return RunResult(result=result, output_dir=target, verification=verification, tuning=tuning)
+    fmu_path = pil_dir = None
+    if fmu:
+        from .codegen.fmu import design_fmu
+
+        where = target or default_output_dir(mf.system.name)
+        fmu_path = str(design_fmu(result, os.path.normpath(where) + ".fmu", real))
+        _log.info("wrote %s", fmu_path)
+    if pil:
+        pil_dir = run_pil(result, os.path.join(os.path.dirname(os.path.normpath(report_dir)) or ".", "pil",
+                                               mf.system.name), force=force)
+    return RunResult(result=result, output_dir=target, verification=verification, tuning=tuning, fmu=fmu_path,
+                     pil=pil_dir)
+
+
+def run_pil(result: DesignResult, folder: str, force: bool = False) -> str:
+    """The runtime on the Cortex-M4F model: report ``folder/report.md`` and ``report.json``; the folder.
+
+    The inputs are the states of a host sampled run of the design's first scenario that has one (a cycle and
+    40 samples of the next, so one MES update runs); float and double builds.
+    """
+    from .errors import DesignError
+    from .report.pil import pil_markdown
+    from .verify import target as vtarget
+    from .verify.run import scenario_design
+    from .verify.sampled import run_sampled
+    from .verify.simulate import Simulator
+
+    scen = [s for s in result.spec.scenarios if s.sample_period is not False and not s.variant]
+    if not scen:
+        raise DesignError("--pil: no scenario of the design's own law runs sampled (sample_period False everywhere)")
+    sc = dataclasses.replace(scen[0], iterations=2)
+    des = scenario_design(result, sc)
+    sm = run_sampled(des, sc, Simulator(des, sc).run(2, False), keep_samples=True)
+    if sm.iterations < 2:
+        raise DesignError(f"--pil: the sampled run of scenario {sc.name} stopped: {sm.fault}")
+    ops = [(vtarget.OP_STEP, j * sm.T_s, x, None) for j, x in enumerate(sm.X[0])]
+    ops += [(vtarget.OP_STEP, j * sm.T_s, x, None) for j, x in enumerate(sm.X[1][:40])]
+    rep = vtarget.pil_report(des, ops)
+    rep = dict(round_sig(rep, 6), model=result.system.name, scenario=sc.name, T_s=sm.T_s,
+               files=["report.json", "report.md"])
+    files = {"report.json": dumps_json(rep), "report.md": pil_markdown(rep)}
+    return write_folder(folder, files, model=result.system.name, force=force, marker="report.json")
 
 
 def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Optional[str], target: float = 0.1):

@@ -32,8 +32,10 @@ SCENARIOS = [
                 description="Table 2 and eq. robot_case2 as stated, the exact sign of eq. case2 (integrated as the "
                             "set-valued Sgn: the Filippov solution, no numerical chattering); x0 on the reference."),
     es.Scenario("at_rest", kind="sensitivity", delta=(-1.0, -3.0), x0=(0.0, 0.0, 0.0, 0.0), iterations=100,
-                criteria=CRITERIA, claims=CLAIMS,
-                description="As `paper` but every cycle starts at rest at q = 0 (the paper does not state x0)."),
+                criteria=CRITERIA, claims=CLAIMS, sample_period=5e-5,
+                description="As `paper` but every cycle starts at rest at q = 0 (the paper does not state x0). "
+                            "The runtime runs sampled at 50 us here: from rest the tracking errors are large and "
+                            "at the design's 100 us the sampled loop diverges in the first cycle."),
     es.Scenario("boundary_layer", kind="improvement", delta=(-1.0, -3.0), x0="reference", iterations=100,
                 variant={"switching": es.BoundaryLayer(1e-3)}, criteria=CRITERIA,
                 description="Not the paper's law: sign replaced by tanh(s / 1e-3) (smooth, so the adaptive BDF "
@@ -61,6 +63,9 @@ design = es.Design(
     uncertainty=es.StateDependent(L=arm.G, structure="diagonal"),  # Delta = diag(D1, D2), L = G
     switching=es.Sign(),  # the paper's exact sign
     mes=es.DiscreteMES(a=[0.05, 0.04], omega=[7.4, 7.5], t_f=4.0),  # Table 2
+    # the runtime's sample period: the robust term's gain (about |G|^2 = 2.2e4 1/s) makes the loop diverge when sampled
+    # at 1 ms or 250 us (benchmarks section 9); at 100 us it tracks as the continuous loop does
+    sample_period=1e-4,
     cost=es.QuadraticCost(weights=(5.0, 5.0)),  # Table 2: Q1 = Q2 = 5
     scenarios=SCENARIOS,
 )

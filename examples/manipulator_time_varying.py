@@ -45,6 +45,12 @@ SCENARIOS = [
                 description="Hypothesis, not the paper's Table 3: Q1 = Q2 = 3.25 (ten times Table 3). With Table 3, "
                             "J_0 is about 0.66, ten times below the reported 'around 7'; this run tests whether the "
                             "reported curves correspond to a tenfold cost."),
+    es.Scenario("saturated", kind="sensitivity", delta=DELTA_T, x0="reference", iterations=20,
+                saturation=([-90.0, -90.0], [90.0, 90.0]), rate_limit=[2000.0, 2000.0],
+                description="The runtime's limits exercised: in the sampled run the runtime saturates u at "
+                            "+-90 N m (u_1 peaks near 112 N m in `paper`) and limits its rate to 2000 N m/s; the "
+                            "continuous-time run (the same as `paper`'s first 20 iterations) has no limits, so the "
+                            "sampled-versus-continuous difference is the limits' effect on J and the estimates."),
     # Beyond the paper: estimators tuned by `esiac-design examples/manipulator_time_varying.py --tune-mes
     # --tune-form FORM` (20 iterations; the numbers it prints, run as the paper's equations with them)
     es.Scenario("tuned_esa_gen", kind="improvement", delta=DELTA_T, x0="reference", iterations=40,

@@ -214,7 +214,8 @@ def stack_usage(folder: str, out_dir: str, opt: str) -> Dict[str, StackUse]:
         text = open(ci, encoding="utf-8").read()
         for m in _NODE.finditer(text):
             b = _BYTES.search(m.group("label"))
-            nodes[m.group("title")] = (int(b.group(1)), b.group(2)) if b else (None, "")
+            if b or m.group("title") not in nodes:  # another unit's external reference keeps the defined frame
+                nodes[m.group("title")] = (int(b.group(1)), b.group(2)) if b else (None, "")
         for m in _EDGE.finditer(text):
             edges.setdefault(m.group("src"), set()).add(m.group("dst"))
     by_name = {}
@@ -263,6 +264,10 @@ def reference_function(result, role: str):
         return result.cost_integrand
     if role == "mes_step":
         return result.mes.step
+    if role == "mes_update":
+        from esiac_sym.synthesis.mes import parametric_step
+
+        return parametric_step(result.mes).function
     if role == "mes_rhs":
         mes = result.mes
         t, s, J = (ca.SX.sym(n, mes.rhs.numel_in(i)) for i, n in enumerate(("t", "state", "J")))
@@ -284,6 +289,11 @@ def typical(result, role: str, name: str, size: int, rng) -> np.ndarray:
         return rng.uniform(-5.0, 20.0, size) if role == "reference" else rng.uniform(0.0, 400.0, size)
     if name == "J":
         return rng.uniform(0.0, 10.0, size)
+    if name == "p" and role == "mes_update":  # the design's constants, perturbed by up to 20 %; the box as designed
+        from esiac_sym.synthesis.mes import parametric_step
+
+        v = np.array(parametric_step(result.mes).values)
+        return np.where(np.isfinite(v), v * rng.uniform(0.8, 1.2, size), v)
     return rng.uniform(-5.0, 5.0, size)
 
 
@@ -322,6 +332,8 @@ def make_batch(result, man: dict, n_random: int = 200, seed: int = 0) -> Batch:
             kind = "edge" if np.isfinite(v) else "nonfinite"
             base = draw()
             for k, (nm, s) in enumerate(names):
+                if nm == "p" and e["role"] == "mes_update":
+                    continue  # the runtime's configuration: its init refuses edge and non-finite constants
                 for j in range(s):
                     add(i, base, "base")
                     ins = [a.copy() for a in base]

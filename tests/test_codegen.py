@@ -115,6 +115,12 @@ def _sample(res, role: str, f: ca.Function, rng, real: str):
                 rng.uniform(0.0, 13.0 if real == "float" else 400.0, (N_POINTS, 1))
         elif name == "J":
             v = rng.uniform(0.0, 10.0, (N_POINTS, 1))
+        elif name == "p" and role == "mes_update":  # the runtime's MES constants: the design's, within 20 %
+            from esiac_sym.synthesis.mes import parametric_step
+
+            p0 = np.array(parametric_step(res.mes).values)
+            # no box: +-1e30 rather than +-inf, whose 0 * inf in the input sensitivity would read as 0 below
+            v = np.where(np.isfinite(p0), p0 * rng.uniform(0.8, 1.2, (N_POINTS, size)), np.sign(p0) * 1e30)
         else:  # yd given at run time, delta_hat, state
             v = rng.uniform(-5.0, 5.0, (N_POINTS, size))
         out.append(v.astype(np.float32).astype(float) if real == "float" else v)
@@ -311,7 +317,7 @@ def test_manifest_drives_every_function(designs, libraries, folders, name):
     assert np.allclose(man["P"], res.certificate.P, rtol=0, atol=0)
     roles = {e["role"] for e in man["functions"].values()}
     expected = {"controller", "cost_integrand"} | ({"reference"} if res.reference.generator is not None else set())
-    expected |= {"mes_step", "mes_rhs"} if res.mes.kind == "discrete" else {"mes_rhs"}
+    expected |= {"mes_step", "mes_update", "mes_rhs"} if res.mes.kind == "discrete" else {"mes_rhs"}
     # the exact-sign laws (eq. case2 here) also give u = u_c + U sign(s) in parts; Case 1 has no switching term
     expected |= {"switching_parts"} if res.controller.switched is not None else set()
     assert roles == expected
@@ -332,7 +338,7 @@ def test_expected_files_and_determinism(designs, folders):
     first, second = codegen.generate(res), codegen.generate(_design(name))
     assert first == second
     assert sorted(first) == sorted([f"{name}.c", f"{name}.h", f"example_{name}.c", "Makefile", "CMakeLists.txt",
-                                    "manifest.json", "README.md"])
+                                    "manifest.json", "README.md", f"{name}_esiac.c", f"{name}_esiac.h"])
     for text in first.values():
         assert ROOT not in text and "/tmp" not in text and os.path.expanduser("~") + "/" not in text
         assert not re.search(r"\b20\d\d-\d\d-\d\d\b|\d\d:\d\d:\d\d", text)
@@ -341,8 +347,11 @@ def test_expected_files_and_determinism(designs, folders):
 
 
 def test_float_source_has_no_double_literal_or_call(folders):
-    for name in MODELS:
-        src = open(os.path.join(folders[name, "float"], f"{name}.c"), encoding="utf-8").read()
+    for name, suffix in ((m, s) for m in MODELS for s in ("", "_esiac")):  # the functions, then the runtime
+        path = os.path.join(folders[name, "float"], f"{name}{suffix}.c")
+        if suffix and not os.path.exists(path):  # no discrete MES: no runtime
+            continue
+        src = open(path, encoding="utf-8").read()
         code = "".join(text for is_code, text in post.split_code(src) if is_code)
         assert not re.search(r"(?<![\w.])(\d+\.\d*|\.\d+)([eE][+-]?\d+)?(?![\w.])", code)
         calls = set(re.findall(r"(?<![\w.])([a-z][a-z0-9]*)\s*\(", code))

@@ -37,6 +37,7 @@ import pytest
 import esiac_sym as es
 from esiac_sym.artifacts import write_folder
 from esiac_sym.codegen import files as cfiles, generate as codegen
+from esiac_sym.codegen.runtime import runtime_layout
 
 import systems
 from cdriver import need, reference_function
@@ -180,14 +181,16 @@ def _parse(lines):
 def _close(got: np.ndarray, want: np.ndarray, real: str) -> bool:
     if got.shape != want.shape:
         return False
-    scale = np.maximum(1.0, np.abs(want)) if real == "double" else max(1.0, float(np.abs(want).max(initial=0.0)))
-    return bool(np.all(np.abs(got - want) <= TOLERANCE[real] * scale))  # NaN anywhere fails
+    finite = np.abs(want[np.isfinite(want)])
+    scale = np.maximum(1.0, np.abs(want)) if real == "double" else max(1.0, float(finite.max(initial=0.0)))
+    both_nan = np.isnan(got) & np.isnan(want)  # the runtime's J before its first cycle ends
+    return bool(np.all((np.abs(got - want) <= TOLERANCE[real] * scale) | both_nan))  # any other NaN fails
 
 
 def _expected(res, real: str):
     funcs = codegen.c_functions(res)
     ctx = cfiles.Context(name=res.system.name, real=real, funcs=funcs, work={}, registers={}, tool_version="",
-                         casadi_version="", result=res)
+                         casadi_version="", result=res, runtime=runtime_layout(res))
     return ctx, cfiles.replay_example(ctx, digits=17)
 
 
@@ -200,6 +203,8 @@ def check_output(res, real: str, text: str) -> None:
     for n, ((sym, g_in, g_out), (_, w_in, w_out)) in enumerate(zip(got, want)):
         for (a, c), (b, y) in zip(g_in + g_out, w_in + w_out):
             assert a == b and _close(c, y, real), f"call {n} {sym}: {a}={c.tolist()}, the design gives {y.tolist()}"
+        if sym == f"{res.system.name}_esiac_step":  # the runtime: compared with PyRuntime above
+            continue
         f = reference_function(res, roles[sym])  # the design's function at the inputs the program printed
         outs = f(*[ca.DM(v.reshape(-1, 1)) for _, v in g_in])
         outs = [outs] if f.n_out() == 1 else outs

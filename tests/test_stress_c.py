@@ -154,7 +154,9 @@ def test_nan_reaches_exactly_the_outputs_that_depend_on_it(models, sanitized, ke
         assert np.array_equal(out.bits[k][0][~dep], out.bits[k - 1][0][~dep]), (sym, lab)
         assert np.all(np.isfinite(y_base))
         checked += 1
-    assert checked == sum(a["size"] for _, e in fns for a in e["inputs"])
+    # every input entry, but the runtime's MES constants (mes_update's p: its init refuses non-finite ones)
+    assert checked == sum(a["size"] for _, e in fns for a in e["inputs"]
+                          if not (e["role"] == "mes_update" and a["name"] == "p"))
 
 
 @pytest.mark.parametrize("key", [k for k in BUILDS if k[1] == "double"], ids=lambda k: "-".join(k))

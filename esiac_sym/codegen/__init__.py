@@ -17,6 +17,11 @@ files
     the other files of the folder: header, build files, example, manifest, README.
 build
     compile the generated C with the system's compilers (argument lists, no shell) and load it.
+runtime
+    the embedded runtime ``<name>_esiac.c``: the whole adaptive loop per sample in one context, and its
+    semantics in Python (``PyRuntime``).
+fmu
+    the runtime as an FMI 2.0 co-simulation FMU (``--fmu``).
 
 May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`,
 the model and design (``synthesis``) stages; never verify or report.

@@ -39,6 +39,8 @@ class Context:
     casadi_version: str
     result: object = field(repr=False)
     uses_sign: bool = False
+    #: The runtime's :class:`~esiac_sym.codegen.runtime.RuntimeLayout`, or None (no discrete MES).
+    runtime: object = field(default=None, repr=False)
 
     @property
     def rt(self) -> str:
@@ -258,7 +260,51 @@ def replay_example(ctx: Context, digits: Optional[int] = None) -> List[str]:
         vals["delta_hat"] = call(rhs, {"t": vals["t"], "J": np.array([_EXAMPLE_J[-1]]), "state": state})["delta_hat"]
     if step is not None or rhs is not None:
         call(ctrl, vals)
+    if ctx.runtime is not None:
+        lines += _replay_runtime(ctx, inp, fmt)
     return lines
+
+
+def _replay_runtime(ctx: Context, inp, fmt: str) -> List[str]:
+    """The runtime lines of the example, from the design's functions (x held, the default configuration).
+
+    Vectorized over the cycle's samples (the default configuration has no rate limit, and with ``x`` held
+    ``u`` and ``F`` depend on the sample only through ``yd(t)``); the semantics are
+    :class:`~esiac_sym.codegen.runtime.PyRuntime`'s (the tests compare both with the C).
+    """
+    import math
+
+    lay, real, out, res = ctx.runtime, ctx.real, [], ctx.result
+    x = _cast(inp["x"], real)
+    T_s = float(_cast([lay.T_s], real)[0])
+    N = lay.samples
+    ts = _cast(np.arange(N) * T_s, real)
+    if lay.symbolic_reference:
+        yd = np.array(res.reference.generator.map(N)(ts[None, :]), dtype=float)
+    else:
+        yd = np.tile(_cast(inp["yd"], real)[:, None], (1, N))
+    F = np.array(res.cost_integrand.map(N)(np.tile(x[:, None], (1, N)), yd), dtype=float).ravel()
+    J = T_s * (F.sum() - 0.5 * F[0] + 0.5 * F[-1])
+    p = np.concatenate([lay.mes_values, lay.lo, lay.hi])
+    d0 = np.clip(np.asarray(lay.delta0, dtype=float), lay.lo, lay.hi)
+    _, d1 = (np.asarray(v, dtype=float).ravel() for v in lay.step.function(0.0, J, np.asarray(lay.mes_state0), p))
+    lo, hi = np.asarray(lay.u_min), np.asarray(lay.u_max)
+
+    def u_at(j, d):
+        ydj = yd[:, j % N]
+        return np.clip(np.asarray(res.controller.controller(x, ydj, d), dtype=float).ravel(), lo, hi)
+
+    for j in _example_runtime_samples(ctx):
+        end = j == N - 1
+        d_in = d0 if j < N else d1
+        st = 1 if end else 0
+        vals = [("status", [float(st)]), ("u", u_at(j, d_in)), ("delta_hat", d1 if j >= N - 1 else d0),
+                ("J", [J if j >= N - 1 else math.nan]), ("cycles", [1.0 if j >= N - 1 else 0.0])]
+        t = float(ts[j % N])
+        text = f"{ctx.name}_esiac_step t=[{fmt % t}] x=[{', '.join(fmt % v for v in x)}] ->"
+        text += "".join(f" {a}=[{', '.join(fmt % v for v in _cast(o, real))}]" for a, o in vals)
+        out.append(text)
+    return out
 
 
 def _variables(ctx: Context) -> Dict[str, int]:
@@ -281,6 +327,8 @@ def example(ctx: Context) -> str:
     has_mes = step is not None or rhs is not None
     digits = 9 if real == "float" else 17
     sizes = _variables(ctx)
+    called = {a for g in ctx.funcs if g.role != "mes_update" for a, _, _ in g.inputs + g.outputs}
+    sizes = {a: s for a, s in sizes.items() if a in called}  # mes_update is the runtime's (called below through it)
     out = [
         f"/* example_{n}.c: runs {n}'s controller, cost, reference and MES on fixed inputs and prints",
         " * every call as 'symbol input=[...] ... -> output=[...]' with all digits (README.md lists the",
@@ -288,6 +336,7 @@ def example(ctx: Context) -> str:
         "#include <stdio.h>",
         "",
         f'#include "{n}.h"',
+    ] + ([f'#include "{n}_esiac.h"'] if ctx.runtime is not None else []) + [
         "",
         f"static void print_vector(const char* name, const {rt}* v, int size) {{",
         "  int i;",
@@ -340,8 +389,57 @@ def example(ctx: Context) -> str:
             out.append(f"  t[0] = {format_number(0.0, real)};")
             out += call(rhs, "  ")
         out += call(ctrl, "  ")
+    if ctx.runtime is not None:
+        out += _example_runtime(ctx, digits)
     out += ["  return status;", "}", ""]
     return "\n".join(out)
+
+
+def _example_runtime_samples(ctx: Context) -> Tuple[int, ...]:
+    """The samples of the example's runtime run it prints: the first, a cycle's last two, the next cycle's first."""
+    n = ctx.runtime.samples
+    return tuple(sorted({0, max(n - 2, 0), n - 1, n}))
+
+
+def _example_runtime(ctx: Context, digits: int) -> List[str]:
+    """The example's runtime part: the design's configuration, x fixed, one cycle and one sample more."""
+    n, rt, lay = ctx.name, ctx.rt, ctx.runtime
+    p = f"{n}_esiac_"
+    N = n.upper()
+    yd = "NULL" if lay.symbolic_reference else "yd"
+    shown = " || ".join(f"j == {j}" for j in _example_runtime_samples(ctx))
+    return [
+        "  {  /* the runtime: the design's configuration, x held, one cycle (its last sample runs the MES",
+        "      * update) and one sample more; the reference is the model's own when it is generated */",
+        f"    {p}config cfg;",
+        f"    {p}ctx ctx;",
+        f"    {rt} ur[{N}_ESIAC_NU], tj[1], cost[1], cycles[1], code[1];",
+        "    int j;",
+        f"    {p}config_default(&cfg);",
+        f"    if ({p}init(&ctx, &cfg) != {N}_ESIAC_OK) return 1;",
+        f"    for (j = 0; j <= {lay.samples}; ++j) {{",
+        "      int st;",
+        f"      tj[0] = ({rt})(j % {lay.samples}) * cfg.T_s;",
+        f"      st = {p}step(&ctx, tj[0], x, {yd}, ur);",
+        "      if (st < 0) status = 1;",
+        f"      if ({shown}) {{",
+        f"        code[0] = ({rt})st;",
+        f"        cost[0] = {p}last_cost(&ctx);",
+        f"        cycles[0] = ({rt}){p}cycles(&ctx);",
+        f'        printf("{p}step");',
+        '        print_vector("t", tj, 1);',
+        f'        print_vector("x", x, {lay.nx});',
+        '        printf(" ->");',
+        '        print_vector("status", code, 1);',
+        f'        print_vector("u", ur, {lay.nu});',
+        f'        print_vector("delta_hat", {p}delta_hat(&ctx), {lay.ndelta});',
+        '        print_vector("J", cost, 1);',
+        '        print_vector("cycles", cycles, 1);',
+        '        printf("\\n");',
+        "      }",
+        "    }",
+        "  }",
+    ]
 
 
 def _flags(ctx: Context) -> str:
@@ -354,6 +452,12 @@ def _flags(ctx: Context) -> str:
 def makefile(ctx: Context) -> str:
     """A POSIX-make Makefile: ``lib<name>.a``, ``example_<name>``, ``run``, ``clean``."""
     n = ctx.name
+    objs, headers, rt_rule = f"{n}.o", f"{n}.h", ""
+    if ctx.runtime is not None:
+        objs += f" {n}_esiac.o"
+        headers += f" {n}_esiac.h"
+        rt_rule = (f"\n{n}_esiac.o: {n}_esiac.c {n}_esiac.h {n}.h\n"
+                   f"\t$(CC) $(CPPFLAGS) $(CFLAGS) -c -o {n}_esiac.o {n}_esiac.c\n")
     return f"""# Builds lib{n}.a and example_{n} (generated by esiac_sym; do not edit).
 # Override as usual: make CC=clang CFLAGS="-O3 -mcpu=cortex-m4" AR=arm-none-eabi-ar
 CC ?= cc
@@ -365,18 +469,18 @@ all: lib{n}.a example_{n}
 
 {n}.o: {n}.c {n}.h
 \t$(CC) $(CPPFLAGS) $(CFLAGS) -c -o {n}.o {n}.c
+{rt_rule}
+lib{n}.a: {objs}
+\t$(AR) rcs lib{n}.a {objs}
 
-lib{n}.a: {n}.o
-\t$(AR) rcs lib{n}.a {n}.o
-
-example_{n}: example_{n}.c {n}.h lib{n}.a
+example_{n}: example_{n}.c {headers} lib{n}.a
 \t$(CC) $(CPPFLAGS) $(CFLAGS) -o example_{n} example_{n}.c lib{n}.a $(LDFLAGS) $(LDLIBS)
 
 run: example_{n}
 \t./example_{n}
 
 clean:
-\trm -f {n}.o lib{n}.a example_{n}
+\trm -f {objs} lib{n}.a example_{n}
 
 .PHONY: all run clean
 """
@@ -394,7 +498,7 @@ project({n} LANGUAGES C)
 
 option({n}_BUILD_EXAMPLE "Build example_{n}" ON)
 
-add_library({n} STATIC {n}.c)
+add_library({n} STATIC {n}.c{f" {n}_esiac.c" if ctx.runtime is not None else ""})
 set_target_properties({n} PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
 target_include_directories({n} PUBLIC ${{CMAKE_CURRENT_SOURCE_DIR}})
 if(NOT MSVC)
@@ -420,6 +524,60 @@ def _stack_bytes(ctx: Context, g, index: int) -> int:
     w = ctx.work[g.symbol]
     regs = ctx.registers.get(index, 0)
     return regs * size + w["sz_w"] * size + w["sz_iw"] * 8 + (w["sz_arg"] + w["sz_res"]) * 8
+
+
+def _runtime_rows(ctx: Context) -> str:
+    if ctx.runtime is None:
+        return ""
+    n = ctx.name
+    return (f"\n| `{n}_esiac.h`, `{n}_esiac.c` | the runtime: the whole adaptive loop (controller, cycle cost, MES "
+            "update, saturation, fault handling) in one fixed-size context, called once per sample |")
+
+
+def _readme_runtime(ctx: Context) -> str:
+    """The README's runtime section (None without a discrete MES)."""
+    lay = ctx.runtime
+    if lay is None:
+        return ""
+    from .runtime import STATUS
+
+    n, rt = ctx.name, ctx.rt
+    p = f"{n}_esiac_"
+    codes = "\n".join(f"| `{n.upper()}_ESIAC_{nm}` | {v} | {m} |" for nm, v, m in STATUS)
+    yd = "NULL" if lay.symbolic_reference else "yd"
+    return f"""
+## The runtime (`{n}_esiac.h`)
+
+The adaptive loop as a target runs it: one `{p}ctx` per controlled system ({lay.context_bytes(ctx.real)} bytes, no
+pointers, no heap, no globals), configured by a `{p}config` whose defaults are the design's (T_s =
+{lay.T_s:g}, {lay.samples} samples per cycle of t_f = {lay.t_f:g}, the MES constants of {lay.variant}, which can be
+retuned at run time without regenerating, the initial estimate, a box on delta_hat, saturation and rate limit of u):
+
+```c
+{p}config cfg;
+{p}ctx ctx;
+{rt} u[{n.upper()}_ESIAC_NU];
+{p}config_default(&cfg);            /* the design's values; change any entry here */
+if ({p}init(&ctx, &cfg) != {n.upper()}_ESIAC_OK) {{ /* a bad entry, or T_s not dividing t_f */ }}
+/* every T_s: the time in the cycle, the measured state */
+int status = {p}step(&ctx, tau, x, {yd}, u);   /* apply u until the next sample */
+```
+
+Each step evaluates the reference (when `yd` is NULL), the controller with the cycle's estimate, the
+saturation `[u_min, u_max]` and the rate limit `|du/dt| <= du_max`, and accumulates the cost integrand;
+the cycle's last sample completes `J` by the trapezoid rule over the cycle's samples (the last interval at
+its start value: `J = T_s (sum F_j - F_0/2 + F_(N-1)/2)`) and runs the MES update once (`{n}_mes_update`, the
+estimator's constants read from the configuration); the new estimate applies from the next sample.
+`{p}hold` freezes learning, `{p}reset` restarts from the configuration; `{p}delta_hat`, `{p}last_cost` and
+`{p}cycles` read the state. The status of each step:
+
+| code | value | meaning |
+|---|---|---|
+{codes}
+
+`manifest.json`'s `runtime` entry holds the same (names, sizes, T_s, samples per cycle, status codes), so a
+program can drive the runtime from the manifest alone.
+"""
 
 
 def readme(ctx: Context) -> str:
@@ -488,7 +646,8 @@ design of model `{n}` (case `{r.controller.case}`, {r.controller.equation}). Do 
 | `{n}.c` | CasADi's generated code, post-processed for strict warnings{single_note} |
 | `example_{n}.c` | a few controller and MES steps on fixed inputs, printed |
 | `Makefile`, `CMakeLists.txt` | build `lib{n}.a` and `example_{n}` |
-| `manifest.json` | the model's units and input limits; per C symbol: role, inputs, outputs (name, size), work sizes |
+| `manifest.json` | the model's units and input limits; per C symbol: role, inputs, outputs (name, size), work sizes |\
+{_runtime_rows(ctx)}
 
 ## Build
 
@@ -543,7 +702,7 @@ be different arrays).
 ## Semantics
 
 {sign_note}
-{single}
+{single}{_readme_runtime(ctx)}
 ## Expected output
 
 `example_{n}` prints every call with all digits; the design (CasADi in Python) gives, to

@@ -69,14 +69,15 @@ import casadi as ca
 from ..artifacts import dumps_json
 from ..errors import CodegenError
 from ..version import __version__
-from . import files as cfiles, post, trig
+from ..synthesis.mes import parametric_step
+from . import files as cfiles, post, runtime as cruntime, trig
 
 __all__ = ["ROLES", "REALS", "CASADI_INT", "GeneratedFunction", "c_functions", "generate", "generate_source"]
 
 _log = logging.getLogger(__name__)
 
 #: Roles of the generated functions, in header order.
-ROLES = ("controller", "switching_parts", "reference", "cost_integrand", "mes_step", "mes_rhs")
+ROLES = ("controller", "switching_parts", "reference", "cost_integrand", "mes_step", "mes_update", "mes_rhs")
 #: Accepted values of ``real``.
 REALS = ("double", "float")
 #: C type of CasADi's integer arguments (work sizes, sparsity): CasADi's default.
@@ -210,7 +211,7 @@ def _arg_docs(result, role: str, f: ca.Function, out: bool) -> Tuple[Tuple[str, 
         "y": f"output y {_layout(sysm.output_names, sysm.output_units)}",
         "t": f"time ({sysm.time_unit})" if sysm.time_unit else "time (the model's time unit)",
         "F": "integrand F(z) of the learning cost J = int_0^t_f F dt (eq. cost); accumulate it over a cycle",
-        "J": "learning cost J of the cycle just finished (eq. cost)" if role == "mes_step"
+        "J": "learning cost J of the cycle just finished (eq. cost)" if role in ("mes_step", "mes_update")
         else "current value of the cost signal J (eq. cost)",
         "k": "iteration (cycle) index k = 0, 1, 2, ... as a real number",
         "state": f"estimator state ({mes.equation if mes else ''}{layout}){init}",
@@ -220,7 +221,15 @@ def _arg_docs(result, role: str, f: ca.Function, out: bool) -> Tuple[Tuple[str, 
         "U": "column-major p x m matrix multiplying sign(s): u = u_c + U sign(s) exactly",
         "s": "switching function s = w = Bt' P z (one entry per output)",
     }
-    if role == "mes_step":
+    if role == "mes_update":
+        lay = parametric_step(mes)
+        blocks, off = [], 0
+        for nm, size in lay.layout:
+            blocks.append(f"{nm} [{off}..{off + size - 1}]" if size > 1 else f"{nm} [{off}]")
+            off += size
+        common["p"] = (f"the estimator's constants, then the box on delta_hat (-inf/inf: none): {', '.join(blocks)}; "
+                       f"the design's values {[float(v) for v in lay.values]}")
+    if role in ("mes_step", "mes_update"):
         common["delta_hat"] = "estimate for cycle k + 1: the controller's delta_hat during the next cycle"
     elif role == "mes_rhs":
         common["delta_hat"] = "current estimate (dither included): the controller's delta_hat at time t"
@@ -270,6 +279,11 @@ def c_functions(result, optimize: bool = True) -> Tuple[GeneratedFunction, ...]:
         found.append(("mes_step", _renamed(mes.step, f"{name}_mes_step", optimize=optimize),
                       f"one iteration of the MES estimator, {mes.equation}: called once per cycle of t_f = "
                       f"{mes.t_f:g} with the cost J of the cycle"))
+    if mes is not None and mes.step is not None and mes.kind == "discrete":
+        found.append(("mes_update", _renamed(parametric_step(mes).function, f"{name}_mes_update", optimize=optimize),
+                      "mes_step with the estimator's constants and the box on delta_hat as an input p: what the "
+                      f"runtime ({name}_esiac.c) calls, so that its configuration retunes the MES without "
+                      "regenerating; with the design's p it computes what mes_step computes"))
     if mes is not None and mes.rhs is not None:
         if mes.output is None:
             raise CodegenError("the continuous MES has a right-hand side but no output function")
@@ -439,6 +453,7 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
     _check_real(real)
     name = result.system.name
     funcs = c_functions(result, optimize)
+    layout = cruntime.runtime_layout(result)
     src, work, decls = generate_source(name, [g.function for g in funcs], real, pair_trig=optimize)
     # scalar locals a function needs with register reuse (CasADi's live variables): its stack estimate; the
     # code itself may be generated without reuse (pair_trig), which the C compiler's allocation undoes
@@ -446,7 +461,7 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
     src += cfiles.wrappers(name, funcs)
     ctx = cfiles.Context(name=name, real=real, funcs=funcs, work=work, registers=regs,
                          tool_version=__version__, casadi_version=ca.__version__, result=result,
-                         uses_sign="casadi_sign(" in src)
+                         uses_sign="casadi_sign(" in src, runtime=layout)
     manifest = {
         "model": name,
         "relative_degree": [int(r) for r in result.linearization.relative_degree],
@@ -456,8 +471,9 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
         "real": real,
         "int": CASADI_INT,
         "header": f"{name}.h",
-        "sources": [f"{name}.c"],
+        "sources": [f"{name}.c"] + ([f"{name}_esiac.c"] if layout is not None else []),
         "functions": {g.symbol: g.manifest_entry(work[g.symbol]) for g in funcs},
+        "runtime": cruntime.runtime_manifest(name, layout, real),
         "generator": {"esiac_sym": __version__, "casadi": ca.__version__},
     }
     files = {
@@ -469,5 +485,7 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
         "manifest.json": dumps_json(manifest),
         "README.md": cfiles.readme(ctx),
     }
+    if layout is not None:
+        files.update(cruntime.runtime_files(ctx, layout))
     _log.info("generated C for %s (%s): %s", name, real, ", ".join(g.symbol for g in funcs))
     return files

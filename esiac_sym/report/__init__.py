@@ -19,6 +19,8 @@ markdown
     ``report.md``.
 write
     :func:`~esiac_sym.report.write.write_report`: the whole folder.
+pil
+    the processor-in-the-loop report (``reports/pil/<name>/report.md``).
 
 May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`
 and the model, design (``synthesis``) and verify stages (it reads their data); nothing imports it but

@@ -197,6 +197,34 @@ def _at_most(v) -> str:
     return "less than " + t[2:] if t.startswith("<") else "at most " + t
 
 
+def _sampled_text(sm, model: str) -> str:
+    """The sampled run (the compiled runtime at T_s with a zero-order hold) in one paragraph."""
+    r = sm.replay
+    head = (f"Sampled run (as a target runs it): the compiled runtime `{model}_esiac_step` every T_s = {sm.T_s:g} "
+            f"({sm.samples_per_cycle} samples per cycle, u held between samples; the plant by RK4, {sm.substeps} "
+            f"step(s) per sample), computing J (trapezoid over the samples) and updating delta_hat itself; "
+            f"{sm.iterations} iterations.")
+    if sm.fault:
+        head += f" **It stopped**: {sm.fault}."
+    if r.get("cycles_compared"):
+        ok = "within" if r["passed"] else "**outside**"
+        head += (f" Against the design's CasADi functions on the recorded states ({r['cycles_compared']} cycles): "
+                 f"u {_ro(r['max_u_deviation'])}, J {_ro(r['max_J_deviation'])} (relative), delta_hat "
+                 f"{_ro(r['max_delta_hat_deviation'])}, {ok} the SIL tolerance.")
+    v = sm.versus_continuous
+    if v:
+        head += (f" The effect of sampling, against the continuous-time run: J differs by at most "
+                 f"{_f(100 * v['J_relative_difference_max'])} % (median {_f(100 * v['J_relative_difference_median'])} "
+                 f"%; iteration 0: {_f0(v['J_continuous_first'])} continuous, {_f0(v['J_sampled_first'])} sampled), "
+                 f"delta_hat by at most {_ro(v['delta_hat_difference_max'])}.")
+    sat, rl = sm.limits.get("saturation_fraction", []), sm.limits.get("rate_limit_fraction", [])
+    if any(sat) or any(rl):
+        head += (f" Limits acted on {', '.join(_f(100 * f) + ' %' for f in sat)} of the samples (saturation, per "
+                 f"input) and {', '.join(_f(100 * f) + ' %' for f in rl)} (rate limit).")
+    codes = ", ".join(f"{k} {v}" for k, v in sorted(sm.status_counts.items()))
+    return head + (f" Status codes: {codes}." if codes else "")
+
+
 def _sil_text(sil) -> str:
     ok = "within" if sil.passed else "**outside**"
     extra = (f" The compiled loop stopped: {sil.fault}." if sil.fault else "") + \
@@ -298,6 +326,8 @@ def _scenario_lines(vr, rep, figures) -> List[str]:
     L += _analysis_lines(rep)
     if rep.sil is not None:
         L += [_sil_text(rep.sil), ""]
+    if rep.sampled is not None:
+        L += [_sampled_text(rep.sampled, vr.model), ""]
     for fname in (figures or {}).get(rep.name, []):
         L += [f"![{fname}]({fname})", ""]
     return L
@@ -313,7 +343,9 @@ def report_markdown(vr, figures=None) -> str:
     L += ["## Summary", "", "```", summary_table(vr), "```", "",
           f"J change: mean J of the last {COST_WINDOW} iterations (all when fewer) against J_0; |d^-d|: the "
           "estimate error |delta_hat - Delta| (last iteration, and its change from the first); min ISS margin: "
-          "the smallest bound - dV/dt over all samples (>= 0: the certificate holds).", ""]
+          "the smallest bound - dV/dt over all samples (>= 0: the certificate holds); sampled dJ: the largest "
+          "relative difference in J between the sampled run of the compiled runtime and the continuous-time run "
+          "(fault: the sampled loop diverged).", ""]
     L += ["## Integration", ""] + integration_lines(vr) + [""]
     for rep in vr.scenarios:
         L += _scenario_lines(vr, rep, figures)

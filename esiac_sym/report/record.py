@@ -106,6 +106,7 @@ def _scenario_record(rep) -> dict:
         "accuracy_probe": rep.accuracy,
         "stall_probe": None if rep.stall is None else {k: v for k, v in rep.stall.items() if k != "wall_s"},
         "sil": None if rep.sil is None else rep.sil.to_dict(),
+        "sampled": None if rep.sampled is None else rep.sampled.to_dict(),
         "per_iteration": m.per_iteration(),
         "mes_state_final": np.asarray(sim.mes_state[-1]).tolist() if len(sim.mes_state) else [],
         "delta_hat_next": np.asarray(sim.delta_hat_next).tolist(),
@@ -127,5 +128,7 @@ def timing_record(vr) -> dict:
             t["stall_probe_s"] = r.stall["wall_s"]
         if r.sil is not None:
             t.update({f"sil_{k}": v for k, v in r.sil.timing})
+        if r.sampled is not None:
+            t.update({f"sampled_{k}": v for k, v in r.sampled.timing})
         out[r.name] = t
     return out

@@ -125,6 +125,10 @@ def _row_values(rep):
         "est_change": _pct(m.estimate_error_change_percent()),
         "iss": _f0(m.iss_worst_margin),
         "sil": "n/a" if rep.sil is None else _ro(rep.sil.max_deviation),
+        "sampled": "n/a" if rep.sampled is None else ("fault" if rep.sampled.fault else
+                                                      _pct(100 * rep.sampled.versus_continuous[
+                                                          "J_relative_difference_max"])
+                                                      if rep.sampled.versus_continuous else "n/a"),
         "method": sim.integrator.method, "result": "pass" if rep.passed else "FAIL",
     }
 
@@ -133,7 +137,7 @@ def _row_values(rep):
 SUMMARY_COLUMNS = (("scenario", "scenario"), ("kind", "kind"), ("iterations", "iter"), ("method", "method"),
                    ("J_first", "J first"), ("J_last", "J last"), ("J_change", "J change"),
                    ("est_err", "|d^-d| last"), ("est_change", "|d^-d| change"), ("iss", "min ISS margin"),
-                   ("sil", "SIL max dev"), ("result", "result"))
+                   ("sil", "SIL max dev"), ("sampled", "sampled dJ"), ("result", "result"))
 
 
 def _liner(widths):

@@ -97,7 +97,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field
-from typing import Optional, Sequence, Tuple, Union
+from typing import List, Optional, Sequence, Tuple, Union
 
 import casadi as ca
 import numpy as np
@@ -107,7 +107,8 @@ from ..model.expressions import check_numbers
 from .mes_frequencies import check_frequencies, default_frequencies
 
 __all__ = ["ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "FilteredMES", "NewtonMES",
-           "MESSpec", "MESModel", "build_mes", "check_frequencies", "default_frequencies"]
+           "MESSpec", "MESModel", "ParametricStep", "PARAMETRIC_LAYOUT", "build_mes", "parametric_step",
+           "check_frequencies", "default_frequencies"]
 
 Bounds = Optional[Tuple[Sequence[float], Sequence[float]]]
 
@@ -474,9 +475,7 @@ def build_mes(spec: MESSpec, n_params: int) -> MESModel:
         d0 = P(_vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False))
         k = ca.SX.sym("k")
         xs = ca.SX.sym("state", n)
-        av = ca.DM(a)
-        x_next = P(xs + av * t_f * ca.sin(wv * t_f * k + math.pi / 2) * J)
-        d_next = P(x_next + av * ca.sin(wv * t_f * k - math.pi / 2))
+        x_next, d_next = _esa_next(k, J, xs, ca.DM(a), wv, t_f, P)
         step = ca.Function("mes_step", [k, J, xs], [x_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
         rhs, out = _continuous("mes", a, None, w, n, bounds)
         return MESModel(spec.variant, spec.equation, spec.kind, n, (("a", a), ("omega", w)), t_f, x0, d0,
@@ -488,8 +487,7 @@ def build_mes(spec: MESSpec, n_params: int) -> MESModel:
         d0 = P(_vector(spec.delta0 if spec.delta0 is not None else [0.0] * n, n, "delta0", positive=False))
         k = ca.SX.sym("k")
         ds = ca.SX.sym("state", n)
-        sw = ca.sqrt(wv)
-        d_next = P(ds + t_f * (ca.DM(al) * sw * ca.cos(wv * t_f * k) - ca.DM(ka) * sw * ca.sin(wv * t_f * k) * J))
+        d_next = _esa_gen_next(k, J, ds, ca.DM(al), ca.DM(ka), wv, t_f, P)
         step = ca.Function("mes_step", [k, J, ds], [d_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
         rhs, out = _continuous("esa_gen", al, ka, w, n, bounds)
         return MESModel(spec.variant, spec.equation, spec.kind, n, (("alpha", al), ("kappa", ka), ("omega", w)),
@@ -510,6 +508,135 @@ def build_mes(spec: MESSpec, n_params: int) -> MESModel:
         params = (("a", a), ("k", kk), ("omega", w))
     return MESModel(spec.variant, spec.equation, spec.kind, n, params, t_f, x0, d0, rhs=rhs, output=out,
                     bounds=bounds)
+
+
+def _esa_next(k, J, xs, av, wv, t_f, P):
+    """Eq. ``esa``: ``x(k+1)`` and ``D^(k+1)`` (numbers or symbols for ``a``, ``w``)."""
+    x_next = P(xs + av * t_f * ca.sin(wv * t_f * k + math.pi / 2) * J)
+    return x_next, P(x_next + av * ca.sin(wv * t_f * k - math.pi / 2))
+
+
+def _esa_gen_next(k, J, ds, al, ka, wv, t_f, P):
+    """The discrete eq. ``esa_gen``: ``D^(k+1)`` (numbers or symbols for ``alpha``, ``kappa``, ``w``)."""
+    sw = ca.sqrt(wv)
+    return P(ds + t_f * (al * sw * ca.cos(wv * t_f * k) - ka * sw * ca.sin(wv * t_f * k) * J))
+
+
+def _filtered_blocks(s, n: int, newton: bool):
+    """The blocks of a filtered or Newton ES state (see the module docstring)."""
+    n_s = s.numel()
+    th, second, jf = s[:n], s[n:2 * n], s[n_s - 1]
+    if not newton:
+        return th, second, jf
+    nn = n * n
+    return (th, second, ca.reshape(s[2 * n:2 * n + nn], n, n), ca.reshape(s[2 * n + nn:2 * n + 2 * nn], n, n), jf)
+
+
+def _newton_demod(sn, av, a, n: int):
+    """``M`` and ``N`` of the Newton ES for the dither sines ``sn`` (``a``: numbers or symbols, entry by entry)."""
+    M = (2.0 / av) * sn
+    N = ca.SX(n, n)
+    for i in range(n):
+        for j in range(n):
+            N[i, j] = (16.0 / a[i] ** 2) * (sn[i] ** 2 - 0.5) if i == j else (4.0 / (a[i] * a[j])) * sn[i] * sn[j]
+    return M, N
+
+
+def _filtered_next(k, J, s, n: int, newton: bool, av, a, wv, t_f, gamma, h, lp, r, P):
+    """One step of the filtered or Newton ES: ``(state(k+1), D^(k+1))`` (numbers or symbols for the constants)."""
+    b = _filtered_blocks(s, n, newton)
+    jk = ca.if_else(k == 0, J, b[-1])
+    eta = J - jk
+    jf_next = jk + h * eta
+    sn = ca.sin(wv * t_f * k)
+    if newton:
+        M, N = _newton_demod(sn, av, a, n)
+        g_next = b[1] + lp * (M * eta - b[1])
+        H_next = b[2] + lp * (N * eta - b[2])
+        G_next = b[3] + r * (b[3] - ca.mtimes([b[3], H_next, b[3]]))
+        th_next = P(b[0] - gamma * ca.mtimes(G_next, g_next))
+        s_next = ca.vertcat(th_next, g_next, ca.vec(H_next), ca.vec(G_next), jf_next)
+    else:
+        xi_next = b[1] + lp * (eta * sn - b[1])
+        th_next = P(b[0] - gamma * xi_next)
+        s_next = ca.vertcat(th_next, xi_next, jf_next)
+    return s_next, P(th_next + av * ca.sin(wv * t_f * (k + 1)))
+
+
+#: The run-time constants of each discrete variant's step, in order (each of length n, or 1 for a scalar),
+#: then the box ``lo``, ``hi`` (n each): the layout of :func:`parametric_step`'s ``p``.
+PARAMETRIC_LAYOUT = {
+    "esa": (("a", "n"), ("omega", "n")),
+    "esa_gen_discrete": (("alpha", "n"), ("kappa", "n"), ("omega", "n")),
+    "filtered_es": (("a", "n"), ("gamma", "n"), ("omega", "n"), ("h", 1), ("l", 1)),
+    "newton_es": (("a", "n"), ("gamma", 1), ("omega", "n"), ("h", 1), ("l", 1), ("r", 1)),
+}
+
+
+@dataclass(frozen=True)
+class ParametricStep:
+    """A discrete MES step whose constants are an input: ``step(k, J, state, p) -> (state_next, delta_hat)``.
+
+    ``layout``: ``(name, size)`` blocks of ``p`` in order, the estimator's
+    constants then ``lo`` and ``hi`` (the box on the estimate; ``-inf``/``inf``
+    where the design has none); ``values``: the design's ``p``. With ``values``
+    it computes what :attr:`MESModel.step` computes (the same expressions, the
+    constants read from ``p``; a box of infinities is the identity), so the
+    numbers can be changed at run time without regenerating code.
+    """
+
+    function: ca.Function = field(repr=False)
+    layout: Tuple[Tuple[str, int], ...]
+    values: Tuple[float, ...]
+
+
+def parametric_step(model: "MESModel") -> ParametricStep:
+    """The step of a discrete MES with its constants as the input ``p`` (see :class:`ParametricStep`).
+
+    Raises
+    ------
+    DesignError
+        For a continuous MES (no step).
+    """
+    if model.kind != "discrete" or model.variant not in PARAMETRIC_LAYOUT:
+        raise DesignError(f"the MES {model.variant} ({model.equation}) is continuous: it has no step whose "
+                          "constants could be read at run time")
+    n = model.n_params
+    layout = [(name, n if size == "n" else 1) for name, size in PARAMETRIC_LAYOUT[model.variant]]
+    layout += [("lo", n), ("hi", n)]
+    values: List[float] = []
+    for name, size in layout[:-2]:
+        v = model.param(name)
+        if len(v) != size:
+            raise DesignError(f"internal: MES constant {name} has {len(v)} entries, the layout {size}")
+        values += [float(x) for x in v]
+    lo, hi = model.bounds if model.bounds is not None else ((-math.inf,) * n, (math.inf,) * n)
+    values += [float(x) for x in lo] + [float(x) for x in hi]
+    p = ca.SX.sym("p", len(values))
+    blocks, off = {}, 0
+    for name, size in layout:
+        blocks[name] = p[off:off + size]
+        off += size
+
+    def P(v):  # the box, NaN-preserving (fmin/fmax would replace a NaN by a bound)
+        lo, hi = blocks["lo"], blocks["hi"]
+        return ca.if_else(v < lo, lo, ca.if_else(v > hi, hi, v))
+
+    k, J = ca.SX.sym("k"), ca.SX.sym("J")
+    s = ca.SX.sym("state", len(model.initial_state))
+    t_f, wv = model.t_f, blocks["omega"]
+    if model.variant == "esa":
+        s_next, d_next = _esa_next(k, J, s, blocks["a"], wv, t_f, P)
+    elif model.variant == "esa_gen_discrete":
+        s_next = d_next = _esa_gen_next(k, J, s, blocks["alpha"], blocks["kappa"], wv, t_f, P)
+    else:
+        newton = model.variant == "newton_es"
+        av = blocks["a"]
+        s_next, d_next = _filtered_next(k, J, s, n, newton, av, [av[i] for i in range(n)], wv, t_f,
+                                        blocks["gamma"], blocks["h"], blocks["l"], blocks["r"] if newton else None, P)
+    f = ca.Function("mes_step_p", [k, J, s, p], [s_next, d_next], ["k", "J", "state", "p"],
+                    ["state_next", "delta_hat"])
+    return ParametricStep(function=f, layout=tuple(layout), values=tuple(values))
 
 
 def _projector(bounds):
@@ -582,41 +709,14 @@ def _build_filtered(spec, n: int, t_f: float, w, bounds, P) -> MESModel:
         layout = f"[theta ({n}), filtered gradient ({n}), filtered J (1)]"
 
     def blocks(s):
-        th, second, jf = s[:n], s[n:2 * n], s[n_s - 1]
-        if not newton:
-            return th, second, jf
-        nn = n * n
-        return (th, second, ca.reshape(s[2 * n:2 * n + nn], n, n), ca.reshape(s[2 * n + nn:2 * n + 2 * nn], n, n),
-                jf)
+        return _filtered_blocks(s, n, newton)
 
     def demod(sn):
-        """``M`` and ``N`` of the Newton ES for the dither sines ``sn``."""
-        M = (2.0 / av) * sn
-        N = ca.SX(n, n)
-        for i in range(n):
-            for j in range(n):
-                N[i, j] = (16.0 / a[i] ** 2) * (sn[i] ** 2 - 0.5) if i == j else (4.0 / (a[i] * a[j])) * sn[i] * sn[j]
-        return M, N
+        return _newton_demod(sn, av, a, n)
 
     # the step at cycle k
     s = ca.SX.sym("state", n_s)
-    b = blocks(s)
-    jk = ca.if_else(k == 0, J, b[-1])
-    eta = J - jk
-    jf_next = jk + h * eta
-    sn = ca.sin(wv * t_f * k)
-    if newton:
-        M, N = demod(sn)
-        g_next = b[1] + lp * (M * eta - b[1])
-        H_next = b[2] + lp * (N * eta - b[2])
-        G_next = b[3] + r * (b[3] - ca.mtimes([b[3], H_next, b[3]]))
-        th_next = P(b[0] - gamma * ca.mtimes(G_next, g_next))
-        s_next = ca.vertcat(th_next, g_next, ca.vec(H_next), ca.vec(G_next), jf_next)
-    else:
-        xi_next = b[1] + lp * (eta * sn - b[1])
-        th_next = P(b[0] - gamma * xi_next)
-        s_next = ca.vertcat(th_next, xi_next, jf_next)
-    d_next = P(th_next + av * ca.sin(wv * t_f * (k + 1)))
+    s_next, d_next = _filtered_next(k, J, s, n, newton, av, a, wv, t_f, gamma, h, lp, r if newton else None, P)
     step = ca.Function("mes_step", [k, J, s], [s_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
     # the continuous counterpart: rates divided by t_f, sin(w t) for sin(theta k)
     s = ca.SX.sym("state", n_s)

@@ -88,6 +88,12 @@ class Design:
     allow_internal_dynamics : bool
         Accept ``sum r_i < n``; the outputs are still tracked but the zero dynamics are not checked.
     linearization : LinearizationOptions, optional
+    sample_period : float, optional
+        ``T_s`` of the embedded runtime (``generated/<name>/<name>_esiac.c``)
+        and of the sampled verification: it must divide the cycle time ``t_f``
+        (``t_f / T_s`` an integer within 1e-9). Default: the largest period
+        not above 1 ms (in the model's time unit) that divides ``t_f``
+        (``t_f / ceil(1000 t_f)``; 1 ms for ``t_f = 4``).
     """
 
     reference: Reference = field(default_factory=Reference.runtime)
@@ -100,6 +106,7 @@ class Design:
     scenarios: Sequence[Any] = ()
     allow_internal_dynamics: bool = False
     linearization: Optional[LinearizationOptions] = None
+    sample_period: Optional[float] = None
 
     def __post_init__(self) -> None:
         _of_type(self.reference, "reference", (Reference,), "an es.Reference (Reference.symbolic(t, yd) or "
@@ -118,6 +125,8 @@ class Design:
         _of_type(self.cost, "cost", (type(None), QuadraticCost, CustomCost), "es.QuadraticCost, es.CustomCost or None")
         if self.t_f is not None:
             check_number(self.t_f, "Design.t_f (cycle time)", DesignError, above=0)
+        if self.sample_period is not None:
+            check_number(self.sample_period, "Design.sample_period (T_s of the runtime)", DesignError, above=0)
         _of_type(self.linearization, "linearization", (type(None), LinearizationOptions), "an es.LinearizationOptions")
         if not isinstance(self.allow_internal_dynamics, bool):
             raise DesignError(f"Design.allow_internal_dynamics must be True or False, got {self.allow_internal_dynamics!r}")
@@ -160,6 +169,16 @@ class DesignResult:
     def name(self) -> str:
         return self.system.name
 
+    @property
+    def sample_period(self) -> float:
+        """``T_s`` of the runtime (``Design.sample_period`` or its default; checked by :func:`design`)."""
+        return samples_per_cycle(self.spec.sample_period, self.cost.t_f, "Design.sample_period")[0]
+
+    @property
+    def samples_per_cycle(self) -> int:
+        """``t_f / T_s``."""
+        return samples_per_cycle(self.spec.sample_period, self.cost.t_f, "Design.sample_period")[1]
+
     def to_dict(self) -> dict:
         return {
             "model": self.system.name,
@@ -174,6 +193,8 @@ class DesignResult:
             "mes": None if self.mes is None else self.mes.to_dict(),
             "mes_averaged": None if self.mes is None else round_sig(self.mes_averaged().to_dict(), DIAGNOSTIC_DIGITS),
             "cost": self.cost.to_dict(),
+            "sample_period": self.sample_period,
+            "samples_per_cycle": self.samples_per_cycle,
             "defaults_used": list(self.defaults_used),
             "warnings": list(self.warnings()),
         }
@@ -260,6 +281,9 @@ def design(system: System, spec: Optional[Design] = None, *, reuse: Optional["De
     if spec.cost is None:
         defaults.append("cost: weight 1 on every tracking-error derivative")
     cost = build_cost(spec.cost, rd, t_f)
+    samples_per_cycle(spec.sample_period, t_f, "Design.sample_period")
+    if spec.sample_period is None:
+        defaults.append("sample_period: the largest period not above 1 ms that divides t_f")
     x = system.x
     yd = ca.SX.sym("yd", ref.size)
     integrand = ca.Function("cost_integrand", [x, yd], [cost.F(controller.error(x, yd))], ["x", "yd"], ["F"])
@@ -277,6 +301,30 @@ def design(system: System, spec: Optional[Design] = None, *, reuse: Optional["De
         cost_integrand=integrand,
         defaults_used=tuple(defaults),
     )
+
+
+#: The default sample period's ceiling (in the model's time unit) and the tolerance on ``t_f / T_s``.
+DEFAULT_SAMPLE_PERIOD = 1e-3
+SAMPLE_RTOL = 1e-9
+
+
+def samples_per_cycle(sample_period: Optional[float], t_f: float, what: str) -> Tuple[float, int]:
+    """``(T_s, N)`` with ``N T_s = t_f``: ``sample_period`` checked, or the default (see :class:`Design`).
+
+    Raises
+    ------
+    DesignError
+        ``t_f / sample_period`` is not an integer (within ``SAMPLE_RTOL``) or is 0.
+    """
+    if sample_period is None:
+        n = int(np.ceil(t_f / DEFAULT_SAMPLE_PERIOD * (1 - SAMPLE_RTOL)))
+        return t_f / n, n
+    ratio = t_f / float(sample_period)
+    n = int(round(ratio))
+    if n < 1 or abs(ratio - n) > SAMPLE_RTOL * ratio:
+        raise DesignError(f"{what} = {float(sample_period):g} does not divide the cycle time t_f = {t_f:g} "
+                          f"(t_f / T_s = {ratio:.10g}, not an integer)")
+    return t_f / n, n
 
 
 def _default_mes(n_params: int, t_f: float) -> MESModel:

@@ -20,6 +20,12 @@ jit
     closed loops compiled to C once: a compile cache keyed by the generated source.
 sil
     software in the loop: the same loop with the compiled C controller and MES.
+sampled
+    the sampled run: the compiled runtime with a zero-order hold at T_s, replayed against the design.
+target
+    the runtime replayed on recorded inputs, on the host and on the Cortex-M4F (processor in the loop).
+pil
+    Cortex-M4F under QEMU: cross builds, semihosting runs, sizes, stack, instruction counts.
 run
     :func:`~esiac_sym.verify.run.verify_scenarios`: simulate, then check the ISS certificate, criteria and claims.
 

@@ -218,13 +218,15 @@ class ScenarioReport:
     accuracy: Optional[dict] = None
     sil: Any = None
     stall: Optional[dict] = None
+    #: the sampled run (:mod:`esiac_sym.verify.sampled`), None when off or without a runtime
+    sampled: Any = None
     #: the estimator analysis of the scenario (:mod:`esiac_sym.tuning`), added by the runner
     analysis: Any = None
 
     @property
     def passed(self) -> bool:
         return self.simulation.fault is None and all(c.passed is not False for c in self.criteria) and \
-            (self.sil is None or self.sil.passed)
+            (self.sil is None or self.sil.passed) and (self.sampled is None or self.sampled.passed)
 
     @property
     def name(self) -> str:
@@ -382,13 +384,15 @@ def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None) -> T
 
 
 def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None, sil=None,
-                    probes: bool = True, iterations: Optional[int] = None, first: bool = True) -> ScenarioReport:
+                    probes: bool = True, iterations: Optional[int] = None, first: bool = True,
+                    sampled: bool = False) -> ScenarioReport:
     """Simulate and check one scenario (see the module docstring).
 
     ``iterations`` overrides the scenario's (a shorter run for tests). ``sil``
     (None: never) is how to build the compiled C when the scenario asks for
     software in the loop (``Scenario.sil``, default: ``first``, the design's
-    first scenario).
+    first scenario). ``sampled``: also the sampled run of the compiled runtime
+    (:mod:`esiac_sym.verify.sampled`) unless ``Scenario.sample_period`` is False.
     """
     design = scenario_design(result, scenario)
     sim = Simulator(design, scenario)
@@ -413,16 +417,21 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
         if scenario.variant and isinstance(sil, str) and sil != "auto":
             how = True if scenario.sil else "auto"
         sil_res = run_sil(design, scenario, simres, how)
+    sampled_res = None
+    if sampled and scenario.sample_period is not False:
+        from .sampled import run_sampled
+
+        sampled_res = run_sampled(design, scenario, simres, iterations=iterations)
     rep = ScenarioReport(scenario=scenario, design=design, simulation=simres, metrics=metrics, criteria=criteria,
                          claims=claims, landscape=land, identifiable=ident, accuracy=acc, sil=sil_res,
-                         stall=stall)
+                         stall=stall, sampled=sampled_res)
     _log.info("scenario %s: %s", scenario.name, "passed" if rep.passed else "FAILED")
     return rep
 
 
 def verify_scenarios(result, sil=None, scenarios: Optional[Sequence[Scenario]] = None,
                      progress: Optional[bool] = None, iterations: Optional[int] = None,
-                     probes: bool = True) -> VerificationResult:
+                     probes: bool = True, sampled: Optional[bool] = None) -> VerificationResult:
     """Verify ``result`` on its scenarios; return the data (nothing is written).
 
     The parameters, the result and the errors are those of
@@ -432,6 +441,8 @@ def verify_scenarios(result, sil=None, scenarios: Optional[Sequence[Scenario]] =
     scen = check_scenarios(result, scenarios)
     if sil is False:
         sil = None
+    if sampled is None:  # with the compiled C in the loop (SIL on), the runtime runs sampled too
+        sampled = sil is not None
     reports = tuple(verify_scenario(result, s, progress=progress, sil=sil, probes=probes, iterations=iterations,
-                                    first=i == 0) for i, s in enumerate(scen))
+                                    first=i == 0, sampled=sampled) for i, s in enumerate(scen))
     return VerificationResult(model=result.name, design=result, scenarios=reports)

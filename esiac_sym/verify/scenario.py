@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Mapping, Optional, Sequence, Tuple, Union
 
 import casadi as ca
 import numpy as np
@@ -426,6 +426,18 @@ class Scenario:
         the loop) and compare it with the CasADi run. Default (None): on for the
         first scenario of the design, off for the others. ``--no-sil`` turns it
         off everywhere.
+    sample_period : float, False or None
+        The sampled run (:mod:`esiac_sym.verify.sampled`): the plant in
+        continuous time, the compiled runtime (``<name>_esiac_step``) with a
+        zero-order hold at this period, computing ``J`` and updating the
+        estimate itself; compared with the continuous-time run. None
+        (default): the design's ``T_s`` (``Design.sample_period``); False: no
+        sampled run. It must divide ``t_f``.
+    saturation : (sequence, sequence), optional
+        ``(u_min, u_max)`` of the runtime in the sampled run (default: the
+        runtime's, the model's ``input_limits`` or none); ``-inf``/``inf`` for none.
+    rate_limit : sequence of float, optional
+        ``|du/dt|`` bound per input of the runtime in the sampled run (default none).
     """
 
     name: str
@@ -443,6 +455,9 @@ class Scenario:
     variant: Optional[Mapping[str, Any]] = None
     description: str = ""
     sil: Optional[bool] = None
+    sample_period: Union[None, bool, float] = None
+    saturation: Optional[Tuple[Sequence[float], Sequence[float]]] = None
+    rate_limit: Optional[Sequence[float]] = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or not all(c.isalnum() or c in "_-" for c in self.name):
@@ -471,6 +486,26 @@ class Scenario:
             raise DesignError(f"{where}: description must be a string, got {type(self.description).__name__}")
         if self.sil is not None and not isinstance(self.sil, bool):
             raise DesignError(f"{where}: sil must be True, False or None (default: the first scenario), got {self.sil!r}")
+        sp = self.sample_period
+        if sp is True or (sp is not None and sp is not False and (isinstance(sp, bool) or not isinstance(
+                sp, (int, float)) or not math.isfinite(sp) or sp <= 0)):
+            raise DesignError(f"{where}: sample_period must be a positive number, False (no sampled run) or None "
+                              f"(the design's T_s), got {sp!r}")
+        if self.saturation is not None:
+            try:
+                lo, hi = self.saturation
+            except (TypeError, ValueError):
+                raise DesignError(f"{where}: saturation must be a pair (u_min, u_max)") from None
+            lo = _limits(lo, f"{where}: saturation u_min")
+            hi = _limits(hi, f"{where}: saturation u_max")
+            if len(lo) != len(hi) or not all(a < b for a, b in zip(lo, hi)):
+                raise DesignError(f"{where}: saturation needs u_min < u_max entry by entry, got {lo} and {hi}")
+            object.__setattr__(self, "saturation", (lo, hi))
+        if self.rate_limit is not None:
+            rl = _limits(self.rate_limit, f"{where}: rate_limit")
+            if not all(v > 0 for v in rl):
+                raise DesignError(f"{where}: rate_limit must be positive (inf: none), got {rl}")
+            object.__setattr__(self, "rate_limit", rl)
         if isinstance(self.criteria, Criterion):
             raise DesignError(f"{where}: criteria must be a list of criteria, got a single {type(self.criteria).__name__}")
         crit = tuple(self.criteria)
@@ -510,7 +545,26 @@ class Scenario:
             "claims": [c.to_dict() for c in self.claims],
             "variant": None if self.variant is None else {k: repr(v) for k, v in sorted(self.variant.items())},
             "sil": self.sil,
+            "sample_period": self.sample_period,
+            "saturation": None if self.saturation is None else [[_jf(v) for v in b] for b in self.saturation],
+            "rate_limit": None if self.rate_limit is None else [_jf(v) for v in self.rate_limit],
         }
+
+
+def _jf(v: float):
+    """A float for JSON (which has no infinity)."""
+    return v if math.isfinite(v) else ("inf" if v > 0 else "-inf")
+
+
+def _limits(value: Any, what: str) -> Tuple[float, ...]:
+    """Numbers, +-inf allowed, no NaN."""
+    try:
+        arr = np.asarray(value, dtype=float).ravel()
+    except (TypeError, ValueError):
+        raise DesignError(f"{what} must be numbers (inf for none), got {value!r}") from None
+    if arr.size == 0 or np.any(np.isnan(arr)):
+        raise DesignError(f"{what} must be numbers without NaN (inf for none), got {value!r}")
+    return tuple(float(v) for v in arr)
 
 
 def _constant(value: Any, what: str, expected: str) -> tuple:

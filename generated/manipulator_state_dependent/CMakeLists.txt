@@ -6,7 +6,7 @@ project(manipulator_state_dependent LANGUAGES C)
 
 option(manipulator_state_dependent_BUILD_EXAMPLE "Build example_manipulator_state_dependent" ON)
 
-add_library(manipulator_state_dependent STATIC manipulator_state_dependent.c)
+add_library(manipulator_state_dependent STATIC manipulator_state_dependent.c manipulator_state_dependent_esiac.c)
 set_target_properties(manipulator_state_dependent PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
 target_include_directories(manipulator_state_dependent PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 if(NOT MSVC)

@@ -10,16 +10,19 @@ all: libmanipulator_state_dependent.a example_manipulator_state_dependent
 manipulator_state_dependent.o: manipulator_state_dependent.c manipulator_state_dependent.h
 	$(CC) $(CPPFLAGS) $(CFLAGS) -c -o manipulator_state_dependent.o manipulator_state_dependent.c
 
-libmanipulator_state_dependent.a: manipulator_state_dependent.o
-	$(AR) rcs libmanipulator_state_dependent.a manipulator_state_dependent.o
+manipulator_state_dependent_esiac.o: manipulator_state_dependent_esiac.c manipulator_state_dependent_esiac.h manipulator_state_dependent.h
+	$(CC) $(CPPFLAGS) $(CFLAGS) -c -o manipulator_state_dependent_esiac.o manipulator_state_dependent_esiac.c
 
-example_manipulator_state_dependent: example_manipulator_state_dependent.c manipulator_state_dependent.h libmanipulator_state_dependent.a
+libmanipulator_state_dependent.a: manipulator_state_dependent.o manipulator_state_dependent_esiac.o
+	$(AR) rcs libmanipulator_state_dependent.a manipulator_state_dependent.o manipulator_state_dependent_esiac.o
+
+example_manipulator_state_dependent: example_manipulator_state_dependent.c manipulator_state_dependent.h manipulator_state_dependent_esiac.h libmanipulator_state_dependent.a
 	$(CC) $(CPPFLAGS) $(CFLAGS) -o example_manipulator_state_dependent example_manipulator_state_dependent.c libmanipulator_state_dependent.a $(LDFLAGS) $(LDLIBS)
 
 run: example_manipulator_state_dependent
 	./example_manipulator_state_dependent
 
 clean:
-	rm -f manipulator_state_dependent.o libmanipulator_state_dependent.a example_manipulator_state_dependent
+	rm -f manipulator_state_dependent.o manipulator_state_dependent_esiac.o libmanipulator_state_dependent.a example_manipulator_state_dependent
 
 .PHONY: all run clean

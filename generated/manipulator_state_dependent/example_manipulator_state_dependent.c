@@ -4,6 +4,7 @@
 #include <stdio.h>
 
 #include "manipulator_state_dependent.h"
+#include "manipulator_state_dependent_esiac.h"
 
 static void print_vector(const char* name, const manipulator_state_dependent_real* v, int size) {
   int i;
@@ -97,5 +98,35 @@ int main(void) {
   printf(" ->");
   print_vector("u", u, 2);
   printf("\n");
+  {  /* the runtime: the design's configuration, x held, one cycle (its last sample runs the MES
+      * update) and one sample more; the reference is the model's own when it is generated */
+    manipulator_state_dependent_esiac_config cfg;
+    manipulator_state_dependent_esiac_ctx ctx;
+    manipulator_state_dependent_real ur[MANIPULATOR_STATE_DEPENDENT_ESIAC_NU], tj[1], cost[1], cycles[1], code[1];
+    int j;
+    manipulator_state_dependent_esiac_config_default(&cfg);
+    if (manipulator_state_dependent_esiac_init(&ctx, &cfg) != MANIPULATOR_STATE_DEPENDENT_ESIAC_OK) return 1;
+    for (j = 0; j <= 40000; ++j) {
+      int st;
+      tj[0] = (manipulator_state_dependent_real)(j % 40000) * cfg.T_s;
+      st = manipulator_state_dependent_esiac_step(&ctx, tj[0], x, NULL, ur);
+      if (st < 0) status = 1;
+      if (j == 0 || j == 39998 || j == 39999 || j == 40000) {
+        code[0] = (manipulator_state_dependent_real)st;
+        cost[0] = manipulator_state_dependent_esiac_last_cost(&ctx);
+        cycles[0] = (manipulator_state_dependent_real)manipulator_state_dependent_esiac_cycles(&ctx);
+        printf("manipulator_state_dependent_esiac_step");
+        print_vector("t", tj, 1);
+        print_vector("x", x, 4);
+        printf(" ->");
+        print_vector("status", code, 1);
+        print_vector("u", ur, 2);
+        print_vector("delta_hat", manipulator_state_dependent_esiac_delta_hat(&ctx), 2);
+        print_vector("J", cost, 1);
+        print_vector("cycles", cycles, 1);
+        printf("\n");
+      }
+    }
+  }
   return status;
 }

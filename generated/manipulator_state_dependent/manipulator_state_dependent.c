@@ -34,11 +34,13 @@ extern "C" {
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
+#define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
 #define casadi_s4 CASADI_PREFIX(s4)
+#define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_sign CASADI_PREFIX(sign)
 #define casadi_sq CASADI_PREFIX(sq)
 
@@ -75,9 +77,10 @@ static const casadi_int casadi_s1[3] = {6, 1, 1};
 static const casadi_int casadi_s2[3] = {2, 1, 1};
 static const casadi_int casadi_s3[3] = {2, 2, 1};
 static const casadi_int casadi_s4[3] = {1, 1, 1};
+static const casadi_int casadi_s5[3] = {8, 1, 1};
 
 /* manipulator_state_dependent_controller:(x[4],yd[6],delta_hat[2])->(u[2]) */
-static const casadi_real manipulator_state_dependent_casadi_zeros[6] = {0};
+static const casadi_real manipulator_state_dependent_casadi_zeros[8] = {0};
 
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -791,8 +794,187 @@ CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_step_work_bytes(casadi_
   return 0;
 }
 
-/* manipulator_state_dependent_mes_rhs:(t,state[2],J)->(dstate[2],delta_hat[2]) */
+/* manipulator_state_dependent_mes_update:(k,J,state[2],p[8])->(state_next[2],delta_hat[2]) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77;
+  const casadi_real* const arg0 = arg[0] ? arg[0] : manipulator_state_dependent_casadi_zeros;
+  const casadi_real* const arg1 = arg[1] ? arg[1] : manipulator_state_dependent_casadi_zeros;
+  const casadi_real* const arg2 = arg[2] ? arg[2] : manipulator_state_dependent_casadi_zeros;
+  const casadi_real* const arg3 = arg[3] ? arg[3] : manipulator_state_dependent_casadi_zeros;
+  a00=arg2[0];
+  a01=4.;
+  a02=arg3[0];
+  a03=(a01*a02);
+  a04=arg3[2];
+  a05=(a01*a04);
+  a06=arg0[0];
+  a07=(a05*a06);
+  a08=1.5707963267948966e+00;
+  a09=(a07+a08);
+  a10=sin(a09);
+  a11=(a03*a10);
+  a12=arg1[0];
+  a13=(a11*a12);
+  a14=(a00+a13);
+  a15=arg3[4];
+  a16=(a14<a15);
+  a17=(a16?a15:0);
+  a18=(!a16);
+  a19=arg3[6];
+  a20=(a19<a14);
+  a21=(a20?a19:0);
+  a22=(!a20);
+  a23=(a22?a14:0);
+  a24=(a21+a23);
+  a25=(a18?a24:0);
+  a26=(a17+a25);
+  if (res[0]!=0) res[0][0]=a26;
+  a27=arg2[1];
+  a28=arg3[1];
+  a29=(a01*a28);
+  a30=arg3[3];
+  a31=(a01*a30);
+  a32=(a31*a06);
+  a33=(a32+a08);
+  a34=sin(a33);
+  a35=(a29*a34);
+  a36=(a35*a12);
+  a37=(a27+a36);
+  a38=arg3[5];
+  a39=(a37<a38);
+  a40=(a39?a38:0);
+  a41=(!a39);
+  a42=arg3[7];
+  a43=(a42<a37);
+  a44=(a43?a42:0);
+  a45=(!a43);
+  a46=(a45?a37:0);
+  a47=(a44+a46);
+  a48=(a41?a47:0);
+  a49=(a40+a48);
+  if (res[0]!=0) res[0][1]=a49;
+  a50=(a07-a08);
+  a51=sin(a50);
+  a52=(a02*a51);
+  a53=(a26+a52);
+  a54=(a53<a15);
+  a55=(a54?a15:0);
+  a56=(!a54);
+  a57=(a19<a53);
+  a58=(a57?a19:0);
+  a59=(!a57);
+  a60=(a59?a53:0);
+  a61=(a58+a60);
+  a62=(a56?a61:0);
+  a63=(a55+a62);
+  if (res[1]!=0) res[1][0]=a63;
+  a64=(a32-a08);
+  a65=sin(a64);
+  a66=(a28*a65);
+  a67=(a49+a66);
+  a68=(a67<a38);
+  a69=(a68?a38:0);
+  a70=(!a68);
+  a71=(a42<a67);
+  a72=(a71?a42:0);
+  a73=(!a71);
+  a74=(a73?a67:0);
+  a75=(a72+a74);
+  a76=(a70?a75:0);
+  a77=(a69+a76);
+  if (res[1]!=0) res[1][1]=a77;
+  (void)iw; (void)w; (void)mem;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_update(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_update_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_mes_update_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_mes_update_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_mes_update_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_state_dependent_mes_update_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_state_dependent_mes_update_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real manipulator_state_dependent_mes_update_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_mes_update_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "k";
+    case 1: return "J";
+    case 2: return "state";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_mes_update_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "state_next";
+    case 1: return "delta_hat";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_mes_update_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    case 1: return casadi_s4;
+    case 2: return casadi_s2;
+    case 3: return casadi_s5;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_mes_update_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_update_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_update_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* manipulator_state_dependent_mes_rhs:(t,state[2],J)->(dstate[2],delta_hat[2]) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26;
@@ -835,7 +1017,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_rhs_checkout(void) {
@@ -977,6 +1159,20 @@ int manipulator_state_dependent_mes_step_eval(const manipulator_state_dependent_
   res[0] = state_next;
   res[1] = delta_hat;
   return manipulator_state_dependent_mes_step(arg, res, iw, w, 0);
+}
+
+int manipulator_state_dependent_mes_update_eval(const manipulator_state_dependent_real k[1], const manipulator_state_dependent_real J[1], const manipulator_state_dependent_real state[2], const manipulator_state_dependent_real p[8], manipulator_state_dependent_real state_next[2], manipulator_state_dependent_real delta_hat[2]) {
+  const manipulator_state_dependent_real* arg[manipulator_state_dependent_mes_update_SZ_ARG];
+  manipulator_state_dependent_real* res[manipulator_state_dependent_mes_update_SZ_RES];
+  manipulator_state_dependent_int iw[manipulator_state_dependent_mes_update_SZ_IW > 0 ? manipulator_state_dependent_mes_update_SZ_IW : 1];
+  manipulator_state_dependent_real w[manipulator_state_dependent_mes_update_SZ_W > 0 ? manipulator_state_dependent_mes_update_SZ_W : 1];
+  arg[0] = k;
+  arg[1] = J;
+  arg[2] = state;
+  arg[3] = p;
+  res[0] = state_next;
+  res[1] = delta_hat;
+  return manipulator_state_dependent_mes_update(arg, res, iw, w, 0);
 }
 
 int manipulator_state_dependent_mes_rhs_eval(const manipulator_state_dependent_real t[1], const manipulator_state_dependent_real state[2], const manipulator_state_dependent_real J[1], manipulator_state_dependent_real dstate[2], manipulator_state_dependent_real delta_hat[2]) {

@@ -6,7 +6,7 @@ project(manipulator_time_varying LANGUAGES C)
 
 option(manipulator_time_varying_BUILD_EXAMPLE "Build example_manipulator_time_varying" ON)
 
-add_library(manipulator_time_varying STATIC manipulator_time_varying.c)
+add_library(manipulator_time_varying STATIC manipulator_time_varying.c manipulator_time_varying_esiac.c)
 set_target_properties(manipulator_time_varying PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON C_EXTENSIONS OFF)
 target_include_directories(manipulator_time_varying PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 if(NOT MSVC)

@@ -10,16 +10,19 @@ all: libmanipulator_time_varying.a example_manipulator_time_varying
 manipulator_time_varying.o: manipulator_time_varying.c manipulator_time_varying.h
 	$(CC) $(CPPFLAGS) $(CFLAGS) -c -o manipulator_time_varying.o manipulator_time_varying.c
 
-libmanipulator_time_varying.a: manipulator_time_varying.o
-	$(AR) rcs libmanipulator_time_varying.a manipulator_time_varying.o
+manipulator_time_varying_esiac.o: manipulator_time_varying_esiac.c manipulator_time_varying_esiac.h manipulator_time_varying.h
+	$(CC) $(CPPFLAGS) $(CFLAGS) -c -o manipulator_time_varying_esiac.o manipulator_time_varying_esiac.c
 
-example_manipulator_time_varying: example_manipulator_time_varying.c manipulator_time_varying.h libmanipulator_time_varying.a
+libmanipulator_time_varying.a: manipulator_time_varying.o manipulator_time_varying_esiac.o
+	$(AR) rcs libmanipulator_time_varying.a manipulator_time_varying.o manipulator_time_varying_esiac.o
+
+example_manipulator_time_varying: example_manipulator_time_varying.c manipulator_time_varying.h manipulator_time_varying_esiac.h libmanipulator_time_varying.a
 	$(CC) $(CPPFLAGS) $(CFLAGS) -o example_manipulator_time_varying example_manipulator_time_varying.c libmanipulator_time_varying.a $(LDFLAGS) $(LDLIBS)
 
 run: example_manipulator_time_varying
 	./example_manipulator_time_varying
 
 clean:
-	rm -f manipulator_time_varying.o libmanipulator_time_varying.a example_manipulator_time_varying
+	rm -f manipulator_time_varying.o manipulator_time_varying_esiac.o libmanipulator_time_varying.a example_manipulator_time_varying
 
 .PHONY: all run clean

@@ -4,6 +4,7 @@
 #include <stdio.h>
 
 #include "manipulator_time_varying.h"
+#include "manipulator_time_varying_esiac.h"
 
 static void print_vector(const char* name, const manipulator_time_varying_real* v, int size) {
   int i;
@@ -84,5 +85,35 @@ int main(void) {
   printf(" ->");
   print_vector("u", u, 2);
   printf("\n");
+  {  /* the runtime: the design's configuration, x held, one cycle (its last sample runs the MES
+      * update) and one sample more; the reference is the model's own when it is generated */
+    manipulator_time_varying_esiac_config cfg;
+    manipulator_time_varying_esiac_ctx ctx;
+    manipulator_time_varying_real ur[MANIPULATOR_TIME_VARYING_ESIAC_NU], tj[1], cost[1], cycles[1], code[1];
+    int j;
+    manipulator_time_varying_esiac_config_default(&cfg);
+    if (manipulator_time_varying_esiac_init(&ctx, &cfg) != MANIPULATOR_TIME_VARYING_ESIAC_OK) return 1;
+    for (j = 0; j <= 4000; ++j) {
+      int st;
+      tj[0] = (manipulator_time_varying_real)(j % 4000) * cfg.T_s;
+      st = manipulator_time_varying_esiac_step(&ctx, tj[0], x, NULL, ur);
+      if (st < 0) status = 1;
+      if (j == 0 || j == 3998 || j == 3999 || j == 4000) {
+        code[0] = (manipulator_time_varying_real)st;
+        cost[0] = manipulator_time_varying_esiac_last_cost(&ctx);
+        cycles[0] = (manipulator_time_varying_real)manipulator_time_varying_esiac_cycles(&ctx);
+        printf("manipulator_time_varying_esiac_step");
+        print_vector("t", tj, 1);
+        print_vector("x", x, 4);
+        printf(" ->");
+        print_vector("status", code, 1);
+        print_vector("u", ur, 2);
+        print_vector("delta_hat", manipulator_time_varying_esiac_delta_hat(&ctx), 2);
+        print_vector("J", cost, 1);
+        print_vector("cycles", cycles, 1);
+        printf("\n");
+      }
+    }
+  }
   return status;
 }

@@ -33,10 +33,12 @@ extern "C" {
 #define casadi_f2 CASADI_PREFIX(f2)
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
+#define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
 #define casadi_s3 CASADI_PREFIX(s3)
+#define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
@@ -69,9 +71,10 @@ static const casadi_int casadi_s0[3] = {4, 1, 1};
 static const casadi_int casadi_s1[3] = {6, 1, 1};
 static const casadi_int casadi_s2[3] = {2, 1, 1};
 static const casadi_int casadi_s3[3] = {1, 1, 1};
+static const casadi_int casadi_s4[3] = {10, 1, 1};
 
 /* manipulator_time_varying_controller:(x[4],yd[6],delta_hat[2])->(u[2]) */
-static const casadi_real manipulator_time_varying_casadi_zeros[6] = {0};
+static const casadi_real manipulator_time_varying_casadi_zeros[10] = {0};
 
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -571,8 +574,169 @@ CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_step_work_bytes(casadi_int
   return 0;
 }
 
-/* manipulator_time_varying_mes_rhs:(t,state[2],J)->(dstate[2],delta_hat[2]) */
+/* manipulator_time_varying_mes_update:(k,J,state[2],p[10])->(state_next[2],delta_hat[2]) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60;
+  const casadi_real* const arg0 = arg[0] ? arg[0] : manipulator_time_varying_casadi_zeros;
+  const casadi_real* const arg1 = arg[1] ? arg[1] : manipulator_time_varying_casadi_zeros;
+  const casadi_real* const arg2 = arg[2] ? arg[2] : manipulator_time_varying_casadi_zeros;
+  const casadi_real* const arg3 = arg[3] ? arg[3] : manipulator_time_varying_casadi_zeros;
+  a00=arg2[0];
+  a01=4.;
+  a02=arg3[0];
+  a03=arg3[4];
+  a04=sqrt(a03);
+  a05=(a02*a04);
+  a06=(a01*a03);
+  a07=arg0[0];
+  a08=(a06*a07);
+  a09=cos(a08);
+  a13=sin(a08);
+  a10=(a05*a09);
+  a11=arg3[2];
+  a12=(a11*a04);
+  a14=(a12*a13);
+  a15=arg1[0];
+  a16=(a14*a15);
+  a17=(a10-a16);
+  a18=(a01*a17);
+  a19=(a00+a18);
+  a20=arg3[6];
+  a21=(a19<a20);
+  a22=(a21?a20:0);
+  a23=(!a21);
+  a24=arg3[8];
+  a25=(a24<a19);
+  a26=(a25?a24:0);
+  a27=(!a25);
+  a28=(a27?a19:0);
+  a29=(a26+a28);
+  a30=(a23?a29:0);
+  a31=(a22+a30);
+  if (res[0]!=0) res[0][0]=a31;
+  a32=arg2[1];
+  a33=arg3[1];
+  a34=arg3[5];
+  a35=sqrt(a34);
+  a36=(a33*a35);
+  a37=(a01*a34);
+  a38=(a37*a07);
+  a39=cos(a38);
+  a43=sin(a38);
+  a40=(a36*a39);
+  a41=arg3[3];
+  a42=(a41*a35);
+  a44=(a42*a43);
+  a45=(a44*a15);
+  a46=(a40-a45);
+  a47=(a01*a46);
+  a48=(a32+a47);
+  a49=arg3[7];
+  a50=(a48<a49);
+  a51=(a50?a49:0);
+  a52=(!a50);
+  a53=arg3[9];
+  a54=(a53<a48);
+  a55=(a54?a53:0);
+  a56=(!a54);
+  a57=(a56?a48:0);
+  a58=(a55+a57);
+  a59=(a52?a58:0);
+  a60=(a51+a59);
+  if (res[0]!=0) res[0][1]=a60;
+  if (res[1]!=0) res[1][0]=a31;
+  if (res[1]!=0) res[1][1]=a60;
+  (void)iw; (void)w; (void)mem;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_update(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f4(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_update_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_time_varying_mes_update_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_time_varying_mes_update_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_time_varying_mes_update_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_time_varying_mes_update_n_in(void) { return 4;}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_time_varying_mes_update_n_out(void) { return 2;}
+
+CASADI_SYMBOL_EXPORT casadi_real manipulator_time_varying_mes_update_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_time_varying_mes_update_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "k";
+    case 1: return "J";
+    case 2: return "state";
+    case 3: return "p";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_time_varying_mes_update_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "state_next";
+    case 1: return "delta_hat";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_time_varying_mes_update_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s3;
+    case 2: return casadi_s2;
+    case 3: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_time_varying_mes_update_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s2;
+    case 1: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_update_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4;
+  if (sz_res) *sz_res = 2;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_update_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* manipulator_time_varying_mes_rhs:(t,state[2],J)->(dstate[2],delta_hat[2]) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
   const casadi_real* const arg0 = arg[0] ? arg[0] : manipulator_time_varying_casadi_zeros;
@@ -609,7 +773,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_rhs_checkout(void) {
@@ -737,6 +901,20 @@ int manipulator_time_varying_mes_step_eval(const manipulator_time_varying_real k
   res[0] = state_next;
   res[1] = delta_hat;
   return manipulator_time_varying_mes_step(arg, res, iw, w, 0);
+}
+
+int manipulator_time_varying_mes_update_eval(const manipulator_time_varying_real k[1], const manipulator_time_varying_real J[1], const manipulator_time_varying_real state[2], const manipulator_time_varying_real p[10], manipulator_time_varying_real state_next[2], manipulator_time_varying_real delta_hat[2]) {
+  const manipulator_time_varying_real* arg[manipulator_time_varying_mes_update_SZ_ARG];
+  manipulator_time_varying_real* res[manipulator_time_varying_mes_update_SZ_RES];
+  manipulator_time_varying_int iw[manipulator_time_varying_mes_update_SZ_IW > 0 ? manipulator_time_varying_mes_update_SZ_IW : 1];
+  manipulator_time_varying_real w[manipulator_time_varying_mes_update_SZ_W > 0 ? manipulator_time_varying_mes_update_SZ_W : 1];
+  arg[0] = k;
+  arg[1] = J;
+  arg[2] = state;
+  arg[3] = p;
+  res[0] = state_next;
+  res[1] = delta_hat;
+  return manipulator_time_varying_mes_update(arg, res, iw, w, 0);
 }
 
 int manipulator_time_varying_mes_rhs_eval(const manipulator_time_varying_real t[1], const manipulator_time_varying_real state[2], const manipulator_time_varying_real J[1], manipulator_time_varying_real dstate[2], manipulator_time_varying_real delta_hat[2]) {

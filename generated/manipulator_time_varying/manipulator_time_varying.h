@@ -152,6 +152,39 @@ int manipulator_time_varying_mes_step_work_bytes(manipulator_time_varying_int *s
 int manipulator_time_varying_mes_step_eval(const manipulator_time_varying_real k[1], const manipulator_time_varying_real J[1], const manipulator_time_varying_real state[2], manipulator_time_varying_real state_next[2], manipulator_time_varying_real delta_hat[2]);
 
 /* --------------------------------------------------------------------------
+ * manipulator_time_varying_mes_update (role mes_update): mes_step with the estimator's constants and the box on delta_hat as an input p: what the runtime (manipulator_time_varying_esiac.c) calls, so that its configuration retunes the MES without regenerating; with the design's p it computes what mes_step computes
+ *
+ *   inputs   arg[0]  k[1]           iteration (cycle) index k = 0, 1, 2, ... as a real number
+ *            arg[1]  J[1]           learning cost J of the cycle just finished (eq. cost)
+ *            arg[2]  state[2]       estimator state (discrete eq. esa_gen (Sec. 5.4)); initial value [0.0, 0.0]
+ *            arg[3]  p[10]          the estimator's constants, then the box on delta_hat (-inf/inf: none): alpha [0..1], kappa [2..3], omega [4..5], lo [6..7], hi [8..9]; the design's values [0.01, 0.01, 0.01, 0.01, 9.9, 9.8, -inf, -inf, inf, inf]
+ *   outputs  res[0]  state_next[2]  estimator state for cycle k + 1
+ *            res[1]  delta_hat[2]   estimate for cycle k + 1: the controller's delta_hat during the next cycle
+ *   work     sz_arg 4, sz_res 2, sz_iw 0, sz_w 0 (lengths of arg, res, iw, w)
+ *   returns  0 on success. A NULL arg[i] reads as zeros; a NULL res[i] is not written.
+ */
+int manipulator_time_varying_mes_update(const manipulator_time_varying_real** arg, manipulator_time_varying_real** res, manipulator_time_varying_int* iw, manipulator_time_varying_real* w, int mem);
+int manipulator_time_varying_mes_update_checkout(void);
+void manipulator_time_varying_mes_update_release(int mem);
+void manipulator_time_varying_mes_update_incref(void);
+void manipulator_time_varying_mes_update_decref(void);
+manipulator_time_varying_int manipulator_time_varying_mes_update_n_in(void);
+manipulator_time_varying_int manipulator_time_varying_mes_update_n_out(void);
+manipulator_time_varying_real manipulator_time_varying_mes_update_default_in(manipulator_time_varying_int i);
+const char* manipulator_time_varying_mes_update_name_in(manipulator_time_varying_int i);
+const char* manipulator_time_varying_mes_update_name_out(manipulator_time_varying_int i);
+const manipulator_time_varying_int* manipulator_time_varying_mes_update_sparsity_in(manipulator_time_varying_int i);
+const manipulator_time_varying_int* manipulator_time_varying_mes_update_sparsity_out(manipulator_time_varying_int i);
+int manipulator_time_varying_mes_update_work(manipulator_time_varying_int *sz_arg, manipulator_time_varying_int* sz_res, manipulator_time_varying_int *sz_iw, manipulator_time_varying_int *sz_w);
+int manipulator_time_varying_mes_update_work_bytes(manipulator_time_varying_int *sz_arg, manipulator_time_varying_int* sz_res, manipulator_time_varying_int *sz_iw, manipulator_time_varying_int *sz_w);
+#define manipulator_time_varying_mes_update_SZ_ARG 4
+#define manipulator_time_varying_mes_update_SZ_RES 2
+#define manipulator_time_varying_mes_update_SZ_IW 0
+#define manipulator_time_varying_mes_update_SZ_W 0
+/* manipulator_time_varying_mes_update with plain arrays, each of the length above (a scalar too); work arrays on the stack. */
+int manipulator_time_varying_mes_update_eval(const manipulator_time_varying_real k[1], const manipulator_time_varying_real J[1], const manipulator_time_varying_real state[2], const manipulator_time_varying_real p[10], manipulator_time_varying_real state_next[2], manipulator_time_varying_real delta_hat[2]);
+
+/* --------------------------------------------------------------------------
  * manipulator_time_varying_mes_rhs (role mes_rhs): right-hand side of the continuous MES estimator, discrete eq. esa_gen (Sec. 5.4), and its estimate delta_hat(t, state): integrate dstate on target
  *
  *   inputs   arg[0]  t[1]          time (s)

@@ -1,0 +1,659 @@
+"""Codegen stage: the embedded runtime, the whole adaptive loop in one C context.
+
+:func:`runtime_files` writes ``<name>_esiac.h`` and ``<name>_esiac.c`` beside
+the generated functions (:mod:`esiac_sym.codegen.generate`); they call the
+functions' ``<symbol>_eval`` wrappers and nothing else (no heap, no globals,
+no I/O). One :c:type:`<name>_esiac_ctx` per controlled system, of fixed size.
+A program calls ``<name>_esiac_step`` once per sample period ``T_s``:
+
+1. the reference ``yd`` at ``t`` (``<name>_reference``; or the caller's ``yd``);
+2. ``u = <name>_controller(x, yd, delta_hat)`` with the cycle's estimate, then
+   saturated to ``[u_min, u_max]`` and rate-limited to ``|u - u_prev| <=
+   du_max T_s`` (``u_prev``: the last finite ``u`` computed; none after
+   ``init``/``reset``), both off by default (infinite bounds) except that
+   ``u_min``/``u_max`` default to the model's ``input_limits``;
+3. the cost integrand ``F_j = <name>_cost_integrand(x, yd)`` is accumulated
+   (compensated summation);
+4. at the cycle's last sample ``j = N - 1`` (``N = t_f / T_s``) the cycle cost
+   is complete: the trapezoid rule over the ``N`` samples of the cycle, the
+   last interval ``[(N - 1) T_s, t_f]`` taken at its start value (no sample of
+   the next cycle is needed, so an iterative task that resets the plant
+   between cycles and a continuous one drive the runtime alike; second order
+   in ``T_s`` overall), ``J = T_s (sum_j F_j - F_0 / 2 + F_(N-1) / 2)``; then
+   the MES update ``<name>_mes_update(k, J, state, p)`` runs once (``k``: the
+   number of updates done so far) and its estimate is used from the next
+   sample on.
+
+Sample ``j`` of cycle ``k`` is the ``(k N + j + 1)``-th call; ``t`` is only
+passed to the reference (the design's reference restarts each cycle: pass
+the time in the cycle, ``j T_s``).
+
+Faults (negative status): a non-finite ``t``, ``x`` or ``yd`` never reaches
+``u`` or the estimator: ``u`` is the last finite ``u`` computed (zero before
+any, or always zero with ``fault_output_zero``), the sample's ``F`` is not
+accumulated and the cycle is marked faulty: at its end ``J`` is NaN, the update
+is skipped and the estimator keeps its state (``E_COST``). A non-finite ``u``
+from the controller with finite inputs (outside the model's domain) is
+``E_CONTROL`` (the same fallback, the cost still accumulated); a non-finite
+cycle cost is ``E_COST``; a non-finite MES result is ``E_ESTIMATE`` (the
+estimator keeps its last finite state). The first fault met in a step is
+returned; a cycle ends on schedule whatever happens.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from ..errors import CodegenError
+from ..synthesis.mes import ParametricStep, parametric_step
+from .files import Context, format_number
+
+__all__ = ["STATUS", "RuntimeLayout", "PyRuntime", "default_config", "runtime_layout", "runtime_files", "runtime_manifest"]
+
+#: Status codes of ``<name>_esiac_step`` / ``_init``: (name, value, meaning).
+STATUS = (
+    ("OK", 0, "sample done"),
+    ("UPDATED", 1, "sample done; it ended a cycle and the MES update ran: a new delta_hat from the next sample"),
+    ("HELD", 2, "sample done; it ended a cycle with learning held (hold): J computed, the estimator unchanged"),
+    ("E_ARG", -1, "a NULL pointer (ctx, x, u; cfg in init; yd when the reference is given at run time): nothing done"),
+    ("E_CONFIG", -2, "init: a configuration entry is not finite or out of range, or T_s does not divide t_f; "
+                     "the context is unusable until a successful init"),
+    ("E_TIME", -3, "t is not finite: u is the fallback, the sample's cost is lost (the cycle is faulty)"),
+    ("E_STATE", -4, "x has a NaN or Inf: u is the fallback, the sample's cost is lost (the cycle is faulty)"),
+    ("E_REFERENCE", -5, "yd (given or evaluated) has a NaN or Inf: as E_STATE"),
+    ("E_CONTROL", -6, "the controller gave a non-finite u for finite inputs (outside its domain): u is the "
+                      "fallback; the cost is accumulated"),
+    ("E_COST", -7, "the cycle ended with a faulty sample or a non-finite J: J is NaN or that value, the MES "
+                   "update skipped, the estimator keeps its state"),
+    ("E_ESTIMATE", -8, "the MES update gave a non-finite state or estimate: the estimator keeps its last finite state"),
+)
+_MAX_SAMPLES = 2 ** 24  # counters and sample indices stay exact in float
+
+
+@dataclass(frozen=True)
+class RuntimeLayout:
+    """Sizes and defaults of a design's runtime (all read from the design)."""
+
+    nx: int
+    nyd: int
+    nu: int
+    ndelta: int
+    nmes: int
+    mes_layout: Tuple[Tuple[str, int], ...]
+    mes_values: Tuple[float, ...]
+    mes_state0: Tuple[float, ...]
+    delta0: Tuple[float, ...]
+    lo: Tuple[float, ...]
+    hi: Tuple[float, ...]
+    u_min: Tuple[float, ...]
+    u_max: Tuple[float, ...]
+    T_s: float
+    samples: int
+    t_f: float
+    symbolic_reference: bool
+    variant: str
+    step: ParametricStep
+
+    @property
+    def nparam(self) -> int:
+        return len(self.mes_values)
+
+    def config_reals(self) -> int:
+        return 1 + self.nparam + self.nmes + 3 * self.ndelta + 3 * self.nu
+
+    def context_reals(self) -> int:
+        return self.config_reals() + self.nparam + 2 * self.ndelta + self.nmes + self.ndelta + self.nu + 5
+
+    def context_bytes(self, real: str) -> int:
+        """``sizeof(<name>_esiac_ctx)``: the reals, then ``uint32_t`` in even counts (no padding on any usual ABI)."""
+        return self.context_reals() * (4 if real == "float" else 8) + 4 * (_CFG_INTS + _CTX_INTS)
+
+    def config_bytes(self, real: str) -> int:
+        return self.config_reals() * (4 if real == "float" else 8) + 4 * _CFG_INTS
+
+
+_CFG_INTS = 2   # fault_output_zero, reserved
+_CTX_INTS = 8   # samples, sample, cycles, updates, held, have_u, faulty, ready
+
+
+def runtime_layout(result) -> Optional[RuntimeLayout]:
+    """The runtime's layout, or None when the design has no discrete MES (nothing to run per cycle).
+
+    Raises
+    ------
+    CodegenError
+        More than 2^24 samples per cycle (the counters must stay exact in float).
+    """
+    mes = result.mes
+    if mes is None or mes.kind != "discrete" or mes.step is None:
+        return None
+    sysm = result.system
+    ps = parametric_step(mes)
+    n = mes.n_params
+    if result.samples_per_cycle > _MAX_SAMPLES:
+        raise CodegenError(f"{result.samples_per_cycle} samples per cycle (t_f / T_s): the runtime counts up to "
+                           f"{_MAX_SAMPLES}")
+    if sysm.input_limits is None:
+        u_min, u_max = (-math.inf,) * sysm.p, (math.inf,) * sysm.p
+    else:
+        u_min, u_max = tuple(sysm.input_limits[0]), tuple(sysm.input_limits[1])
+    return RuntimeLayout(
+        nx=sysm.n, nyd=result.reference.size, nu=sysm.p, ndelta=n, nmes=len(mes.initial_state),
+        mes_layout=ps.layout[:-2], mes_values=ps.values[:-2 * n],
+        mes_state0=tuple(mes.initial_state), delta0=tuple(mes.initial_delta_hat),
+        lo=ps.values[-2 * n:-n], hi=ps.values[-n:], u_min=u_min, u_max=u_max,
+        T_s=result.sample_period, samples=result.samples_per_cycle, t_f=float(result.cost.t_f),
+        symbolic_reference=result.reference.generator is not None, variant=mes.variant, step=ps)
+
+
+def _lit(v: float, real: str, rt: str) -> str:
+    if math.isinf(v):
+        return f"({'-' if v < 0 else ''}({rt})HUGE_VAL)"
+    return format_number(v, real)
+
+
+def _param_doc(lay: RuntimeLayout) -> str:
+    parts, off = [], 0
+    for name, size in lay.mes_layout:
+        parts.append(f"{name} [{off}..{off + size - 1}]" if size > 1 else f"{name} [{off}]")
+        off += size
+    return ", ".join(parts)
+
+
+def runtime_manifest(name: str, lay: Optional[RuntimeLayout], real: str) -> dict:
+    """The ``runtime`` entry of ``manifest.json``."""
+    if lay is None:
+        return {"available": False,
+                "reason": "the design has no discrete MES (a continuous law, or none): the runtime runs the MES "
+                          "update once per cycle"}
+    p = f"{name}_esiac_"
+    off, blocks = 0, []
+    for nm, size in lay.mes_layout:
+        blocks.append({"name": nm, "offset": off, "size": size})
+        off += size
+    return {
+        "available": True,
+        "header": f"{name}_esiac.h",
+        "sources": [f"{name}_esiac.c"],
+        "context": f"{p}ctx",
+        "config": f"{p}config",
+        "context_bytes": lay.context_bytes(real),
+        "config_bytes": lay.config_bytes(real),
+        "functions": {k: p + k for k in ("config_default", "init", "step", "reset", "hold", "delta_hat",
+                                         "last_cost", "cycles", "status_name")},
+        "step_signature": f"int {p}step({p}ctx* ctx, {name}_real t, const {name}_real* x, const {name}_real* yd, "
+                          f"{name}_real* u)",
+        "T_s": lay.T_s,
+        "t_f": lay.t_f,
+        "samples_per_cycle": lay.samples,
+        "yd_optional": lay.symbolic_reference,
+        "sizes": {"x": lay.nx, "yd": lay.nyd, "u": lay.nu, "delta_hat": lay.ndelta, "mes_state": lay.nmes,
+                  "mes": lay.nparam},
+        "mes_variant": lay.variant,
+        "mes_layout": blocks,
+        "cost_quadrature": "trapezoid over the cycle's samples, the last interval at its start value: "
+                           "J = T_s (sum F_j - F_0 / 2 + F_(N-1) / 2)",
+        "mes_update": "at the cycle's last sample j = N - 1, once per cycle",
+        "status": {nm: {"value": v, "meaning": m} for nm, v, m in STATUS},
+    }
+
+
+def runtime_files(ctx: Context, lay: RuntimeLayout) -> Dict[str, str]:
+    """``<name>_esiac.h`` and ``<name>_esiac.c`` for ``ctx``'s design."""
+    return {f"{ctx.name}_esiac.h": _header(ctx, lay), f"{ctx.name}_esiac.c": _source(ctx, lay)}
+
+
+def _header(ctx: Context, lay: RuntimeLayout) -> str:
+    n, rt = ctx.name, ctx.rt
+    N = n.upper()
+    p = f"{n}_esiac_"
+    g = f"{N}_ESIAC_H"
+    status = "\n".join(f"#define {N}_ESIAC_{nm} {v} /* {m} */" for nm, v, m in STATUS)
+    lines = f"""/* {n}_esiac.h: the embedded ESIAC runtime of {n} -- the controller, the cost of each cycle and
+ * the MES update in one fixed-size context (no heap, no globals, re-entrant: one context per system).
+ * Generated by esiac_sym {ctx.tool_version}; do not edit, regenerate.
+ *
+ * Call {p}step once per sample period T_s (default {lay.T_s:g}, t_f = {lay.t_f:g}: {lay.samples} samples per
+ * cycle). Sample j of each cycle evaluates the reference at t (pass the time in the cycle, j T_s), the
+ * controller with the cycle's delta_hat, saturation and rate limit, and accumulates the cost integrand;
+ * the cycle's last sample (j = N - 1) completes J (trapezoid rule over the N samples, the last interval
+ * [(N - 1) T_s, t_f] at its start value) and runs the MES update ({lay.variant}) once: the new delta_hat
+ * applies from the next sample. Faults never reach u or the estimator (status codes below). */
+#ifndef {g}
+#define {g}
+
+#include <stdint.h>
+
+#include "{n}.h"
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+#define {N}_ESIAC_NX {lay.nx}          /* states x */
+#define {N}_ESIAC_NYD {lay.nyd}         /* entries of the stacked reference yd */
+#define {N}_ESIAC_NU {lay.nu}          /* control inputs u */
+#define {N}_ESIAC_NDELTA {lay.ndelta}      /* entries of delta_hat */
+#define {N}_ESIAC_NMES {lay.nmes}        /* entries of the estimator state */
+#define {N}_ESIAC_NPARAM {lay.nparam}      /* MES constants in config.mes */
+#define {N}_ESIAC_SAMPLES_PER_CYCLE {lay.samples} /* t_f / T_s at the default T_s */
+#define {N}_ESIAC_T_F {format_number(lay.t_f, ctx.real)} /* the cycle time t_f */
+#define {N}_ESIAC_CONTEXT_BYTES {lay.context_bytes(ctx.real)} /* sizeof({p}ctx), also in manifest.json */
+
+/* Status of {p}step and {p}init: >= 0 done, < 0 a fault (what the runtime did instead is stated). */
+{status}
+
+/* The configuration: {p}config_default fills it with the design's values; change any entry, then
+ * {p}init checks it (E_CONFIG: a non-finite or out-of-range entry, or T_s not dividing t_f). */
+typedef struct {{
+  {rt} T_s;                         /* sample period; t_f / T_s must be an integer (t_f = {lay.t_f:g}) */
+  {rt} mes[{N}_ESIAC_NPARAM];       /* MES constants ({lay.variant}): {_param_doc(lay)} */
+  {rt} mes_state0[{N}_ESIAC_NMES];  /* estimator state at init/reset */
+  {rt} delta0[{N}_ESIAC_NDELTA];    /* delta_hat of the first cycle */
+  {rt} delta_lo[{N}_ESIAC_NDELTA];  /* box on delta_hat (-HUGE_VAL: none) */
+  {rt} delta_hi[{N}_ESIAC_NDELTA];  /* (HUGE_VAL: none) */
+  {rt} u_min[{N}_ESIAC_NU];         /* saturation of u (default: the model's input limits; +-HUGE_VAL: none) */
+  {rt} u_max[{N}_ESIAC_NU];
+  {rt} du_max[{N}_ESIAC_NU];        /* rate limit |du/dt| per time unit (HUGE_VAL: none) */
+  uint32_t fault_output_zero;          /* on a fault u = 0 (1) or the last finite u (0, default) */
+  uint32_t reserved;                   /* 0 */
+}} {p}config;
+
+/* The context: fixed size, no pointers; treat as opaque (use the accessors). */
+typedef struct {{
+  {p}config cfg;
+  {rt} p[{N}_ESIAC_NPARAM + 2 * {N}_ESIAC_NDELTA]; /* mes, delta_lo, delta_hi: the update's constants */
+  {rt} state[{N}_ESIAC_NMES];
+  {rt} delta_hat[{N}_ESIAC_NDELTA];
+  {rt} u_prev[{N}_ESIAC_NU];
+  {rt} J_sum, J_comp, F_first, J_last, reserved_r;
+  uint32_t samples, sample, cycles, updates, held, have_u, faulty, ready;
+}} {p}ctx;
+
+/* The design's configuration. */
+void {p}config_default({p}config* cfg);
+/* Check cfg, copy it into ctx and start at cycle 0 (E_ARG, E_CONFIG or OK). */
+int {p}init({p}ctx* ctx, const {p}config* cfg);
+/* One sample: x[{N}_ESIAC_NX] at time t, yd[{N}_ESIAC_NYD] {'or NULL (the generated reference at t)' if lay.symbolic_reference else '(required: the reference is given at run time)'}; writes
+ * u[{N}_ESIAC_NU]. Returns a status above. */
+int {p}step({p}ctx* ctx, {rt} t, const {rt}* x, const {rt}* yd, {rt}* u);
+/* Back to the state after init (the configuration kept). */
+void {p}reset({p}ctx* ctx);
+/* hold != 0: freeze learning (J still computed, the estimator unchanged); 0: learn again. */
+void {p}hold({p}ctx* ctx, int hold);
+/* The estimate in use ({N}_ESIAC_NDELTA entries), the last cycle's J (NaN before the first or after a
+ * faulty cycle), the number of completed cycles. */
+const {rt}* {p}delta_hat(const {p}ctx* ctx);
+{rt} {p}last_cost(const {p}ctx* ctx);
+uint32_t {p}cycles(const {p}ctx* ctx);
+/* The status code's name ("OK", "E_STATE", ...; "unknown" otherwise). */
+const char* {p}status_name(int status);
+
+#ifdef __cplusplus
+}}
+#endif
+
+#endif /* {g} */
+"""
+    return lines
+
+
+def _source(ctx: Context, lay: RuntimeLayout) -> str:
+    n, rt, real = ctx.name, ctx.rt, ctx.real
+    N = n.upper()
+    p = f"{n}_esiac_"
+    E = f"{N}_ESIAC_"
+    zero, half = format_number(0.0, real), format_number(0.5, real)
+
+    def arr(field: str, values) -> List[str]:
+        return [f"  cfg->{field}[{i}] = {_lit(v, real, rt)};" for i, v in enumerate(values)]
+
+    defaults = [f"  cfg->T_s = {_lit(lay.T_s, real, rt)};"]
+    defaults += arr("mes", lay.mes_values) + arr("mes_state0", lay.mes_state0) + arr("delta0", lay.delta0)
+    defaults += arr("delta_lo", lay.lo) + arr("delta_hi", lay.hi)
+    defaults += arr("u_min", lay.u_min) + arr("u_max", lay.u_max) + arr("du_max", [math.inf] * lay.nu)
+    defaults += ["  cfg->fault_output_zero = 0;", "  cfg->reserved = 0;"]
+    ranges = _ranges(lay, E)
+    ref_eval = (f"    tt[0] = t;\n    {n}_reference_eval(tt, ydbuf);\n    yd = ydbuf;" if lay.symbolic_reference else
+                "    return " + E + "E_ARG; /* the reference is given at run time: yd is required */")
+    ref_decl = f"{rt} ydbuf[{E}NYD], tt[1], " if lay.symbolic_reference else f"{rt} "
+    status_cases = "\n".join(f"    case {E}{nm}: return \"{nm}\";" for nm, _, _ in STATUS)
+    src = f"""/* {n}_esiac.c: the embedded ESIAC runtime of {n} (see {n}_esiac.h). Generated by esiac_sym
+ * {ctx.tool_version}; do not edit, regenerate. */
+#include <math.h>
+#include <stddef.h>
+
+#include "{n}_esiac.h"
+
+/* sizeof({p}ctx) is {E}CONTEXT_BYTES on every ABI whose {rt} alignment is at most 8 bytes (the
+ * reals come first and the uint32_t count is even: no padding). */
+typedef char {p}context_size_check[(sizeof({p}ctx) == {E}CONTEXT_BYTES) ? 1 : -1];
+
+static int {p}finite(const {rt}* v, int size) {{
+  int i;
+  for (i = 0; i < size; ++i) {{
+    if (!isfinite(v[i])) return 0;
+  }}
+  return 1;
+}}
+
+void {p}config_default({p}config* cfg) {{
+  if (!cfg) return;
+{chr(10).join(defaults)}
+}}
+
+static void {p}restart({p}ctx* c) {{
+  int i;
+  for (i = 0; i < {E}NMES; ++i) c->state[i] = c->cfg.mes_state0[i];
+  for (i = 0; i < {E}NDELTA; ++i) {{
+    /* the first cycle's estimate, in the box as every later one */
+    {rt} d = c->cfg.delta0[i];
+    d = d < c->cfg.delta_lo[i] ? c->cfg.delta_lo[i] : d;
+    c->delta_hat[i] = d > c->cfg.delta_hi[i] ? c->cfg.delta_hi[i] : d;
+  }}
+  for (i = 0; i < {E}NU; ++i) c->u_prev[i] = {zero};
+  c->J_sum = {zero};
+  c->J_comp = {zero};
+  c->F_first = {zero};
+  c->J_last = ({rt})NAN;
+  c->reserved_r = {zero};
+  c->sample = 0;
+  c->cycles = 0;
+  c->updates = 0;
+  c->have_u = 0;
+  c->faulty = 0;
+}}
+
+int {p}init({p}ctx* ctx, const {p}config* cfg) {{
+  {rt} ratio;
+  int i;
+  if (!ctx || !cfg) return {E}E_ARG;
+  ctx->ready = 0;
+  if (!(isfinite(cfg->T_s) && cfg->T_s > {zero})) return {E}E_CONFIG;
+  ratio = ({rt}){format_number(lay.t_f, real)} / cfg->T_s;
+  if (!(ratio >= {format_number(0.5, real)} && ratio < {format_number(float(2 ** 24), real)})) return {E}E_CONFIG;
+  ctx->samples = (uint32_t)(ratio + {half});
+  if (fabs{'f' if real == 'float' else ''}(ratio - ({rt})ctx->samples) > {format_number(1e-6 if real == 'float' else 1e-9, real)} * ratio) return {E}E_CONFIG;
+  if (!{p}finite(cfg->mes, {E}NPARAM) || !{p}finite(cfg->mes_state0, {E}NMES) ||
+      !{p}finite(cfg->delta0, {E}NDELTA)) return {E}E_CONFIG;
+{ranges}
+  for (i = 0; i < {E}NDELTA; ++i) {{
+    if (isnan(cfg->delta_lo[i]) || isnan(cfg->delta_hi[i]) || !(cfg->delta_lo[i] < cfg->delta_hi[i])) return {E}E_CONFIG;
+  }}
+  for (i = 0; i < {E}NU; ++i) {{
+    if (isnan(cfg->u_min[i]) || isnan(cfg->u_max[i]) || !(cfg->u_min[i] < cfg->u_max[i])) return {E}E_CONFIG;
+    if (!(cfg->du_max[i] > {zero})) return {E}E_CONFIG;
+  }}
+  if (cfg->fault_output_zero > 1 || cfg->reserved != 0) return {E}E_CONFIG;
+  ctx->cfg = *cfg;
+  for (i = 0; i < {E}NPARAM; ++i) ctx->p[i] = cfg->mes[i];
+  for (i = 0; i < {E}NDELTA; ++i) {{
+    ctx->p[{E}NPARAM + i] = cfg->delta_lo[i];
+    ctx->p[{E}NPARAM + {E}NDELTA + i] = cfg->delta_hi[i];
+  }}
+  ctx->held = 0;
+  {p}restart(ctx);
+  ctx->ready = 1;
+  return {E}OK;
+}}
+
+void {p}reset({p}ctx* ctx) {{
+  if (ctx && ctx->ready) {p}restart(ctx);
+}}
+
+void {p}hold({p}ctx* ctx, int hold) {{
+  if (ctx) ctx->held = hold ? 1u : 0u;
+}}
+
+const {rt}* {p}delta_hat(const {p}ctx* ctx) {{
+  return ctx ? ctx->delta_hat : NULL;
+}}
+
+{rt} {p}last_cost(const {p}ctx* ctx) {{
+  return ctx ? ctx->J_last : ({rt})NAN;
+}}
+
+uint32_t {p}cycles(const {p}ctx* ctx) {{
+  return ctx ? ctx->cycles : 0u;
+}}
+
+const char* {p}status_name(int status) {{
+  switch (status) {{
+{status_cases}
+    default: return "unknown";
+  }}
+}}
+
+/* The fallback output of a faulty sample. */
+static void {p}fallback(const {p}ctx* c, {rt}* u) {{
+  int i;
+  for (i = 0; i < {E}NU; ++i) u[i] = (c->have_u && !c->cfg.fault_output_zero) ? c->u_prev[i] : {zero};
+}}
+
+/* Saturation, then the rate limit around the last computed u. */
+static void {p}limit({p}ctx* c, {rt}* u) {{
+  int i;
+  for (i = 0; i < {E}NU; ++i) {{
+    {rt} v = u[i];
+    v = v < c->cfg.u_min[i] ? c->cfg.u_min[i] : v;
+    v = v > c->cfg.u_max[i] ? c->cfg.u_max[i] : v;
+    if (c->have_u) {{
+      {rt} step = c->cfg.du_max[i] * c->cfg.T_s;
+      v = v < c->u_prev[i] - step ? c->u_prev[i] - step : v;
+      v = v > c->u_prev[i] + step ? c->u_prev[i] + step : v;
+    }}
+    u[i] = v;
+  }}
+}}
+
+/* The end of a cycle: J, then the MES update (or not). */
+static int {p}end_cycle({p}ctx* c, {rt} F_last) {{
+  {rt} J, k[1], Jv[1], s_next[{E}NMES], d_next[{E}NDELTA];
+  int i, status = {E}OK;
+  J = c->cfg.T_s * ((c->J_sum + c->J_comp) - {half} * c->F_first + {half} * F_last);
+  c->cycles += 1u;
+  c->sample = 0;
+  c->J_sum = {zero};
+  c->J_comp = {zero};
+  if (c->faulty || !isfinite(J)) {{
+    c->J_last = c->faulty ? ({rt})NAN : J;
+    c->faulty = 0;
+    return {E}E_COST;
+  }}
+  c->J_last = J;
+  if (c->held) return {E}HELD;
+  k[0] = ({rt})c->updates;
+  Jv[0] = J;
+  if ({n}_mes_update_eval(k, Jv, c->state, c->p, s_next, d_next) != 0 ||
+      !{p}finite(s_next, {E}NMES) || !{p}finite(d_next, {E}NDELTA)) return {E}E_ESTIMATE;
+  for (i = 0; i < {E}NMES; ++i) c->state[i] = s_next[i];
+  for (i = 0; i < {E}NDELTA; ++i) c->delta_hat[i] = d_next[i];
+  c->updates += 1u;
+  status = {E}UPDATED;
+  return status;
+}}
+
+int {p}step({p}ctx* ctx, {rt} t, const {rt}* x, const {rt}* yd, {rt}* u) {{
+  {ref_decl}ucalc[{E}NU], F[1];
+  int i, status = {E}OK, end;
+  if (!ctx || !x || !u || !ctx->ready) return {E}E_ARG;
+  F[0] = {zero};
+  if (!isfinite(t)) {{
+    status = {E}E_TIME;
+  }} else if (!{p}finite(x, {E}NX)) {{
+    status = {E}E_STATE;
+  }} else if (!yd) {{
+{ref_eval}
+  }}
+  if (status == {E}OK && !{p}finite(yd, {E}NYD)) status = {E}E_REFERENCE;
+  if (status != {E}OK) {{
+    {p}fallback(ctx, u);
+    ctx->faulty = 1;
+  }} else {{
+    if ({n}_controller_eval(x, yd, ctx->delta_hat, ucalc) != 0 || !{p}finite(ucalc, {E}NU)) {{
+      status = {E}E_CONTROL;
+      {p}fallback(ctx, u);
+    }} else {{
+      {p}limit(ctx, ucalc);
+      for (i = 0; i < {E}NU; ++i) u[i] = ctx->u_prev[i] = ucalc[i];
+      ctx->have_u = 1;
+    }}
+    if ({n}_cost_integrand_eval(x, yd, F) != 0 || !isfinite(F[0])) {{
+      ctx->faulty = 1;
+      F[0] = {zero};
+    }} else {{
+      /* compensated (Kahan) summation of the cycle's samples */
+      {rt} y = F[0] - ctx->J_comp;
+      {rt} s = ctx->J_sum + y;
+      ctx->J_comp = (s - ctx->J_sum) - y;
+      ctx->J_sum = s;
+      if (ctx->sample == 0) ctx->F_first = F[0];
+    }}
+  }}
+  end = ctx->sample + 1u == ctx->samples;
+  ctx->sample += 1u;
+  if (end) {{
+    int s = {p}end_cycle(ctx, F[0]);
+    if (status == {E}OK) status = s;
+  }}
+  return status;
+}}
+"""
+    return src
+
+
+def _ranges(lay: RuntimeLayout, E: str) -> str:
+    """C checks of the MES constants' ranges at init (the spec's own checks: positive, filters in range)."""
+    out, off = [], 0
+    rules = {"h": ("> 0", "< 2"), "l": ("> 0", "<= 1"), "r": ("> 0", "< 1")}
+    for name, size in lay.mes_layout:
+        lo, hi = rules.get(name, ("> 0", None))
+        for i in range(size):
+            cond = f"cfg->mes[{off + i}] {lo}" + (f" && cfg->mes[{off + i}] {hi}" if hi else "")
+            out.append(f"  if (!({cond})) return {E}E_CONFIG; /* {name}{'_' + str(i + 1) if size > 1 else ''} */")
+        off += size
+    return "\n".join(out)
+
+
+def default_config(lay: RuntimeLayout) -> Dict[str, object]:
+    """``<name>_esiac_config_default`` in Python: field -> value (tuples for the arrays)."""
+    return {"T_s": lay.T_s, "mes": lay.mes_values, "mes_state0": lay.mes_state0, "delta0": lay.delta0,
+            "delta_lo": lay.lo, "delta_hi": lay.hi, "u_min": lay.u_min, "u_max": lay.u_max,
+            "du_max": (math.inf,) * lay.nu, "fault_output_zero": 0}
+
+
+class PyRuntime:
+    """The runtime's semantics in Python, on the design's own CasADi functions (the reference for tests).
+
+    ``step(t, x, yd=None) -> (status, u)`` does what ``<name>_esiac_step`` does (see the module
+    docstring), in double precision; ``delta_hat``, ``last_cost``, ``cycles`` as the accessors.
+    ``config``: entries of :func:`default_config` to change.
+    """
+
+    def __init__(self, result, config: Optional[Dict[str, object]] = None):
+        lay = runtime_layout(result)
+        if lay is None:
+            raise CodegenError("the design has no discrete MES: no runtime")
+        self.lay = lay
+        cfg = default_config(lay)
+        for key, value in (config or {}).items():
+            if key not in cfg:
+                raise CodegenError(f"runtime configuration has no entry {key!r} (entries: {', '.join(cfg)})")
+            cfg[key] = value
+        self.cfg = {k: (np.asarray(v, dtype=float) if isinstance(v, (tuple, list, np.ndarray)) else v)
+                    for k, v in cfg.items()}
+        ratio = lay.t_f / float(self.cfg["T_s"])
+        self.samples = int(round(ratio))
+        if self.samples < 1 or abs(ratio - self.samples) > 1e-9 * ratio:
+            raise CodegenError(f"runtime T_s = {self.cfg['T_s']} does not divide t_f = {lay.t_f}")
+        self.p = np.concatenate([self.cfg["mes"], self.cfg["delta_lo"], self.cfg["delta_hi"]])
+        self._ctrl = result.controller.controller
+        self._ref = result.reference.generator
+        self._cost = result.cost_integrand
+        self._upd = lay.step.function
+        self.held = False
+        self.reset()
+
+    def reset(self) -> None:
+        c = self.cfg
+        self.state = np.array(c["mes_state0"], dtype=float)
+        self.delta_hat = np.clip(np.asarray(c["delta0"], dtype=float), c["delta_lo"], c["delta_hi"])
+        self.u_prev = np.zeros(self.lay.nu)
+        self.have_u = False
+        self.J_sum, self.F_first, self.last_cost = 0.0, 0.0, math.nan
+        self.sample = self.cycles = self.updates = 0
+        self.faulty = False
+
+    def hold(self, on: bool) -> None:
+        self.held = bool(on)
+
+    def _fallback(self) -> np.ndarray:
+        if self.have_u and not self.cfg["fault_output_zero"]:
+            return self.u_prev.copy()
+        return np.zeros(self.lay.nu)
+
+    def step(self, t: float, x, yd=None) -> Tuple[int, np.ndarray]:
+        codes = {nm: v for nm, v, _ in STATUS}
+        x = np.asarray(x, dtype=float)
+        status, F = codes["OK"], 0.0
+        if not math.isfinite(t):
+            status = codes["E_TIME"]
+        elif not np.all(np.isfinite(x)):
+            status = codes["E_STATE"]
+        elif yd is None:
+            if self._ref is None:
+                return codes["E_ARG"], np.zeros(self.lay.nu)
+            yd = np.asarray(self._ref(t), dtype=float).ravel()
+        if status == codes["OK"] and not np.all(np.isfinite(np.asarray(yd, dtype=float))):
+            status = codes["E_REFERENCE"]
+        if status != codes["OK"]:
+            u = self._fallback()
+            self.faulty = True
+        else:
+            yd = np.asarray(yd, dtype=float)
+            uc = np.asarray(self._ctrl(x, yd, self.delta_hat), dtype=float).ravel()
+            if not np.all(np.isfinite(uc)):
+                status, u = codes["E_CONTROL"], self._fallback()
+            else:
+                c = self.cfg
+                v = np.minimum(np.maximum(uc, c["u_min"]), c["u_max"])
+                if self.have_u:
+                    step = c["du_max"] * c["T_s"]
+                    v = np.minimum(np.maximum(v, self.u_prev - step), self.u_prev + step)
+                u, self.u_prev, self.have_u = v.copy(), v.copy(), True
+            F = float(self._cost(x, yd))
+            if not math.isfinite(F):
+                self.faulty, F = True, 0.0
+            else:
+                self.J_sum += F
+                if self.sample == 0:
+                    self.F_first = F
+        self.sample += 1
+        if self.sample == self.samples:
+            s = self._end_cycle(F, codes)
+            if status == codes["OK"]:
+                status = s
+        return status, u
+
+    def _end_cycle(self, F_last: float, codes) -> int:
+        J = float(self.cfg["T_s"]) * (self.J_sum - 0.5 * self.F_first + 0.5 * F_last)
+        self.cycles += 1
+        self.sample, self.J_sum = 0, 0.0
+        if self.faulty or not math.isfinite(J):
+            self.last_cost = math.nan if self.faulty else J
+            self.faulty = False
+            return codes["E_COST"]
+        self.last_cost = J
+        if self.held:
+            return codes["HELD"]
+        s_next, d_next = (np.asarray(v, dtype=float).ravel() for v in
+                          self._upd(float(self.updates), J, self.state, self.p))
+        if not (np.all(np.isfinite(s_next)) and np.all(np.isfinite(d_next))):
+            return codes["E_ESTIMATE"]
+        self.state, self.delta_hat = s_next, d_next
+        self.updates += 1
+        return codes["UPDATED"]
