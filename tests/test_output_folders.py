@@ -319,7 +319,7 @@ def test_cli_keeps_a_users_file_and_a_git_folder(tmp_path):
         rec = json.loads((out / "design.json").read_text())
         assert subprocess.run(["make", "-s"], cwd=out, capture_output=True).returncode == 0
         built = sorted(set(os.listdir(out)) - set(rec["files"]))
-        assert built == rec["build_products"] == ["example_m", "libm.a", "m.o"]
+        assert built == rec["build_products"] == ["example_m", "libm.a", "m.o", "m_esiac.o"]
         assert subprocess.run(CMD + ["m.py"], cwd=tmp_path, capture_output=True).returncode == 0
         assert sorted(os.listdir(out)) == rec["files"]
     repo = tmp_path / "repo"
