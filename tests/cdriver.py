@@ -264,6 +264,10 @@ def reference_function(result, role: str):
         return result.cost_integrand
     if role == "mes_step":
         return result.mes.step
+    if role == "runtime_core":
+        from esiac_sym.codegen.generate import _runtime_core
+
+        return _runtime_core(result)
     if role == "mes_update":
         from esiac_sym.synthesis.mes import parametric_step
 

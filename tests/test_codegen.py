@@ -207,9 +207,52 @@ def test_sin_and_cos_of_one_angle_are_adjacent(folders, real):
                     where.setdefault(m.group(2), []).append((i, m.group(1)))
             for operand, uses in where.items():
                 if {fn for _, fn in uses} == {"sin", "cos"}:
+                    assert real == "double", (name, operand, "a float pair left unfused")
                     assert len(uses) == 2 and uses[1][0] == uses[0][0] + 1, (name, operand, uses)
                     pairs += 1
+            # float: each pair is one call of the fused helper (its own argument reduction, post.fuse_sincosf)
+            pairs += len(re.findall(rf"^  {name}_casadi_sincosf\(a\d+, &a\d+, &a\d+\);$", body, re.M))
         assert pairs >= 2, name
+
+
+def test_fused_sincosf_is_accurate_and_falls_back(tmp_path):
+    """The float helper against double sin/cos: absolute error below 8e-8 on |x| <= 8192, libm beyond and for
+    NaN/Inf (an independent reference: the C library's double sin and cos)."""
+    import subprocess
+
+    helper = post.fuse_sincosf("#define casadi_int x_int\n  a1=cosf(a0);\n  a2=sinf(a0);\n", "h",
+                               "#define casadi_int x_int\n")
+    assert "  h(a0, &a2, &a1);" in helper
+    src = helper.split("\n  h(a0")[0].replace("#define casadi_int x_int\n", "")
+    src = "#include <math.h>\n#include <stdio.h>\n" + src + """
+int main(void) {
+  double worst = 0.0;
+  long i;
+  float s, c;
+  for (i = -2000000; i <= 2000000; ++i) {
+    float x = (float)i * 0.0041f;
+    h(x, &s, &c);
+    worst = fmax(worst, fmax(fabs(s - sin((double)x)), fabs(c - cos((double)x))));
+  }
+  {
+    int big, nan_in, inf_in;
+    h(1e6f, &s, &c);
+    big = s == sinf(1e6f) && c == cosf(1e6f);
+    h(NAN, &s, &c);
+    nan_in = isnan(s) && isnan(c);
+    h(INFINITY, &s, &c);
+    inf_in = isnan(s) && isnan(c);
+    printf("%.3g %d %d %d\\n", worst, big, nan_in, inf_in);
+  }
+  return 0;
+}
+"""
+    (tmp_path / "h.c").write_text(src)
+    cc = COMPILERS[0]
+    subprocess.run([cc, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-o",
+                    str(tmp_path / "h"), str(tmp_path / "h.c"), "-lm"], check=True)
+    out = subprocess.run([str(tmp_path / "h")], stdout=subprocess.PIPE, text=True, check=True).stdout.split()
+    assert float(out[0]) < 8e-8 and out[1:] == ["1", "1", "1"], out
 
 
 def test_pair_sincos_moves_only_single_assignments():
@@ -317,7 +360,7 @@ def test_manifest_drives_every_function(designs, libraries, folders, name):
     assert np.allclose(man["P"], res.certificate.P, rtol=0, atol=0)
     roles = {e["role"] for e in man["functions"].values()}
     expected = {"controller", "cost_integrand"} | ({"reference"} if res.reference.generator is not None else set())
-    expected |= {"mes_step", "mes_update", "mes_rhs"} if res.mes.kind == "discrete" else {"mes_rhs"}
+    expected |= {"mes_step", "runtime_core", "mes_update", "mes_rhs"} if res.mes.kind == "discrete" else {"mes_rhs"}
     # the exact-sign laws (eq. case2 here) also give u = u_c + U sign(s) in parts; Case 1 has no switching term
     expected |= {"switching_parts"} if res.controller.switched is not None else set()
     assert roles == expected

@@ -196,6 +196,8 @@ def test_inf_gives_nonfinite_dependents_except_the_saturated_reference(models, s
             expect = np.array([1.0, 0.0, 0.0] * 2) if lab.endswith(" inf") else np.array([0.0, np.nan, np.nan] * 2)
             assert np.array_equal(y, expect, equal_nan=True), (sym, lab, y)
             continue
+        if e["role"] == "runtime_core" and name == "t":  # the same reference inside: finite limits in t
+            continue
         dep = _dependencies(cd.reference_function(res, e["role"]), name, int(j))
         assert not np.any(np.isfinite(y[dep])), (sym, lab, y)
 

@@ -631,7 +631,10 @@ def readme(ctx: Context) -> str:
 ## Single precision
 
 Every literal carries an `f` suffix and every math call is the `float` variant (`sinf`, `sqrtf`, ...), so
-`-Wdouble-promotion -Werror` builds clean. The results agree with the double design to about 1e-6 of
+`-Wdouble-promotion -Werror` builds clean. The sine and cosine of one angle come from one static helper,
+`{n}_casadi_sincosf`, with one argument reduction (Cody-Waite by pi/2, Cephes' polynomials; absolute error
+below 8e-8 for |x| <= 8192, `sinf` and `cosf` beyond and for NaN or Inf): newlib's `sinf` and `cosf` reduce
+the argument each, and gcc fuses them into `sincosf` only for glibc. The results agree with the double design to about 1e-6 of
 the larger of the result and the effect of rounding the inputs to float (esiac_sym's tests require 1e-5).{phase}
 """
     return f"""# {n}: generated C for the ESIAC controller and estimator

@@ -42,7 +42,9 @@ and ``cos`` of sums of state entries (the manipulator's ``cos(q1 + q2)``) are
 rebuilt from ``sin``/``cos`` of the single entries by the angle-sum formulas
 when that needs fewer distinct angles, and common subexpressions are merged
 (CasADi's SX graphs repeat them). gcc then computes each angle with one
-``sincos`` call. Results agree with the design's CasADi evaluation to rounding
+``sincos`` call (double); a float build calls its own static
+``<name>_casadi_sincosf`` instead (one argument reduction on any libm, see
+:func:`esiac_sym.codegen.post.fuse_sincosf`). Results agree with the design's CasADi evaluation to rounding
 (a few ulp where an angle sum was rewritten, bit for bit elsewhere).
 
 Every C symbol starts with ``<name>_``: CasADi's own helpers (``casadi_f0``,
@@ -77,7 +79,8 @@ __all__ = ["ROLES", "REALS", "CASADI_INT", "GeneratedFunction", "c_functions", "
 _log = logging.getLogger(__name__)
 
 #: Roles of the generated functions, in header order.
-ROLES = ("controller", "switching_parts", "reference", "cost_integrand", "mes_step", "mes_update", "mes_rhs")
+ROLES = ("controller", "switching_parts", "reference", "cost_integrand", "mes_step", "runtime_core", "mes_update",
+         "mes_rhs")
 #: Accepted values of ``real``.
 REALS = ("double", "float")
 #: C type of CasADi's integer arguments (work sizes, sparsity): CasADi's default.
@@ -242,6 +245,23 @@ def _arg_docs(result, role: str, f: ca.Function, out: bool) -> Tuple[Tuple[str, 
     return tuple(docs)
 
 
+def _runtime_core(result) -> ca.Function:
+    """``(t, x, delta_hat) -> (yd, u, F)`` (generated reference) or ``(x, yd, delta_hat) -> (u, F)``."""
+    x = result.system.x
+    dh = ca.SX.sym("delta_hat", result.controller.n_params)
+    gen = result.reference.generator
+    if gen is not None:
+        t = ca.SX.sym("t")
+        yd = gen(t)
+        ins, names = [t, x, dh], ["t", "x", "delta_hat"]
+        outs, onames = [yd], ["yd"]
+    else:
+        yd = ca.SX.sym("yd", result.reference.size)
+        ins, names, outs, onames = [x, yd, dh], ["x", "yd", "delta_hat"], [], []
+    outs += [result.controller.controller(x, yd, dh), result.cost_integrand(x, yd)]
+    return ca.Function("runtime_core", ins, outs, names, onames + ["u", "F"])
+
+
 def c_functions(result, optimize: bool = True) -> Tuple[GeneratedFunction, ...]:
     """The functions :func:`generate` emits for ``result``, in header order.
 
@@ -280,6 +300,9 @@ def c_functions(result, optimize: bool = True) -> Tuple[GeneratedFunction, ...]:
                       f"one iteration of the MES estimator, {mes.equation}: called once per cycle of t_f = "
                       f"{mes.t_f:g} with the cost J of the cycle"))
     if mes is not None and mes.step is not None and mes.kind == "discrete":
+        found.append(("runtime_core", _renamed(_runtime_core(result), f"{name}_runtime_core", optimize=optimize),
+                      "what the runtime evaluates at every sample, in one function (shared subexpressions, one "
+                      "call): the reference (when generated), the controller and the cost integrand"))
         found.append(("mes_update", _renamed(parametric_step(mes).function, f"{name}_mes_update", optimize=optimize),
                       "mes_step with the estimator's constants and the box on delta_hat as an input p: what the "
                       f"runtime ({name}_esiac.c) calls, so that its configuration retunes the MES without "
@@ -383,6 +406,8 @@ def generate_source(name: str, functions, real: str = "double",
     src = post.hoist_argument_checks(src, zeros=f"{name}_casadi_zeros")
     if real == "float":
         src = post.to_single(src)
+        if pair_trig:  # one argument reduction per angle on every libm (see post.fuse_sincosf)
+            src = post.fuse_sincosf(src, f"{name}_casadi_sincosf", f"#define casadi_int {name}_int\n")
     post.check_calls(src, ("casadi_", f"{name}_"))
     work: Dict[str, Dict[str, int]] = {}
     for sym, kind, value in _SZ.findall(hdr):

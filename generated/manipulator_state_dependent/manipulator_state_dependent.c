@@ -35,6 +35,7 @@ extern "C" {
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
 #define casadi_f6 CASADI_PREFIX(f6)
+#define casadi_f7 CASADI_PREFIX(f7)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -794,8 +795,223 @@ CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_step_work_bytes(casadi_
   return 0;
 }
 
-/* manipulator_state_dependent_mes_update:(k,J,state[2],p[8])->(state_next[2],delta_hat[2]) */
+/* manipulator_state_dependent_runtime_core:(t,x[4],delta_hat[2])->(yd[6],u[2],F) */
 static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a000, a001, a002, a003, a004, a005, a006, a007, a008, a009, a010, a011;
+  casadi_real a012, a013, a014, a015, a016, a017, a018, a019, a020, a021, a022, a023;
+  casadi_real a024, a025, a026, a027, a028, a029, a030, a031, a032, a033, a034, a035;
+  casadi_real a036, a037, a038, a039, a040, a041, a042, a043, a044, a045, a046, a047;
+  casadi_real a048, a049, a050, a051, a052, a053, a054, a055, a056, a057, a058, a059;
+  casadi_real a060, a061, a062, a063, a064, a065, a066, a067, a068, a069, a070, a071;
+  casadi_real a072, a073, a074, a075, a076, a077, a078, a079, a080, a081, a082, a083;
+  casadi_real a084, a085, a086, a087, a088, a089, a090, a091, a092, a093, a094, a095;
+  casadi_real a096, a097, a098, a099, a100, a101, a102, a103, a104, a105, a106, a107;
+  const casadi_real* const arg0 = arg[0] ? arg[0] : manipulator_state_dependent_casadi_zeros;
+  const casadi_real* const arg1 = arg[1] ? arg[1] : manipulator_state_dependent_casadi_zeros;
+  const casadi_real* const arg2 = arg[2] ? arg[2] : manipulator_state_dependent_casadi_zeros;
+  a000=1.;
+  a001=arg0[0];
+  a002=(-a001);
+  a003=exp(a002);
+  a004=(a000+a003);
+  a005=(1./a004);
+  if (res[0]!=0) res[0][0]=a005;
+  a006=(a005/a004);
+  a007=(a006*a003);
+  if (res[0]!=0) res[0][1]=a007;
+  a008=(a007/a004);
+  a009=(a006/a004);
+  a010=(a009*a003);
+  a011=(a008+a010);
+  a012=(a003*a011);
+  a013=(a012-a007);
+  if (res[0]!=0) res[0][2]=a013;
+  if (res[0]!=0) res[0][3]=a005;
+  if (res[0]!=0) res[0][4]=a007;
+  if (res[0]!=0) res[0][5]=a013;
+  a014=3.3333333333333335e+00;
+  a015=5.;
+  a016=1.2500000000000000e+00;
+  a017=arg1[1];
+  a018=cos(a017);
+  a038=sin(a017);
+  a019=(a016+a018);
+  a020=(a015*a019);
+  a021=(a014+a020);
+  a022=4.1666666666666669e-01;
+  a023=(a021+a022);
+  a024=arg1[0];
+  a025=(a024-a005);
+  a026=arg1[2];
+  a027=(a026-a007);
+  a028=(a025+a027);
+  a029=(a013-a028);
+  a030=5.0000000000000000e-01;
+  a031=(a030*a025);
+  a032=(a031+a027);
+  a033=49.;
+  a034=cos(a024);
+  a037=sin(a024);
+  a035=(a033*a034);
+  a036=(a034*a018);
+  a039=(a037*a038);
+  a040=(a036-a039);
+  a041=(a040+a034);
+  a042=(a033*a041);
+  a043=(a035+a042);
+  a044=casadi_sq(a043);
+  a045=2.4500000000000000e+01;
+  a046=(a045*a040);
+  a047=casadi_sq(a046);
+  a048=(a044+a047);
+  a049=(a032*a048);
+  a050=arg2[0];
+  a051=casadi_sq(a050);
+  a052=arg2[1];
+  a053=casadi_sq(a052);
+  a054=(a051+a053);
+  a055=sqrt(a054);
+  a056=sqrt(a048);
+  a057=(a055*a056);
+  a058=casadi_sign(a032);
+  a059=(a057*a058);
+  a060=(a049+a059);
+  a061=(a029-a060);
+  a062=(a023*a061);
+  a063=2.5000000000000000e+00;
+  a064=(a063*a018);
+  a065=(a064+a016);
+  a066=(a065+a022);
+  a067=(a017-a005);
+  a068=arg1[3];
+  a069=(a068-a007);
+  a070=(a067+a069);
+  a071=(a013-a070);
+  a072=(a030*a067);
+  a073=(a072+a069);
+  a074=(a073*a048);
+  a075=casadi_sign(a073);
+  a076=(a057*a075);
+  a077=(a074+a076);
+  a078=(a071-a077);
+  a079=(a066*a078);
+  a080=(a062+a079);
+  a081=(a063*a038);
+  a082=(a081*a068);
+  a083=(a082*a026);
+  a084=(a081*a026);
+  a085=(a084+a082);
+  a086=(a085*a068);
+  a087=(a083+a086);
+  a088=(a043-a087);
+  a089=(a080+a088);
+  if (res[1]!=0) res[1][0]=a089;
+  a090=(a066*a061);
+  a091=1.6666666666666667e+00;
+  a092=(a091*a078);
+  a093=(a090+a092);
+  a094=(a084*a026);
+  a095=(a094+a046);
+  a096=(a093+a095);
+  if (res[1]!=0) res[1][1]=a096;
+  a097=casadi_sq(a025);
+  a098=(a015*a097);
+  a099=casadi_sq(a027);
+  a100=(a015*a099);
+  a101=(a098+a100);
+  a102=casadi_sq(a067);
+  a103=(a015*a102);
+  a104=(a101+a103);
+  a105=casadi_sq(a069);
+  a106=(a015*a105);
+  a107=(a104+a106);
+  if (res[2]!=0) res[2][0]=a107;
+  (void)iw; (void)w; (void)mem;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_runtime_core(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f5(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_runtime_core_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_runtime_core_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_runtime_core_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_state_dependent_runtime_core_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_state_dependent_runtime_core_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_state_dependent_runtime_core_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real manipulator_state_dependent_runtime_core_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_runtime_core_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "delta_hat";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_state_dependent_runtime_core_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "yd";
+    case 1: return "u";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_runtime_core_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s4;
+    case 1: return casadi_s0;
+    case 2: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_state_dependent_runtime_core_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s2;
+    case 2: return casadi_s4;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_runtime_core_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_state_dependent_runtime_core_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* manipulator_state_dependent_mes_update:(k,J,state[2],p[8])->(state_next[2],delta_hat[2]) */
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -894,7 +1110,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_update(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_update_checkout(void) {
@@ -974,7 +1190,7 @@ CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_update_work_bytes(casad
 }
 
 /* manipulator_state_dependent_mes_rhs:(t,state[2],J)->(dstate[2],delta_hat[2]) */
-static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f7(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26;
@@ -1017,7 +1233,7 @@ static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f6(arg, res, iw, w, mem);
+  return casadi_f7(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_state_dependent_mes_rhs_checkout(void) {
@@ -1159,6 +1375,20 @@ int manipulator_state_dependent_mes_step_eval(const manipulator_state_dependent_
   res[0] = state_next;
   res[1] = delta_hat;
   return manipulator_state_dependent_mes_step(arg, res, iw, w, 0);
+}
+
+int manipulator_state_dependent_runtime_core_eval(const manipulator_state_dependent_real t[1], const manipulator_state_dependent_real x[4], const manipulator_state_dependent_real delta_hat[2], manipulator_state_dependent_real yd[6], manipulator_state_dependent_real u[2], manipulator_state_dependent_real F[1]) {
+  const manipulator_state_dependent_real* arg[manipulator_state_dependent_runtime_core_SZ_ARG];
+  manipulator_state_dependent_real* res[manipulator_state_dependent_runtime_core_SZ_RES];
+  manipulator_state_dependent_int iw[manipulator_state_dependent_runtime_core_SZ_IW > 0 ? manipulator_state_dependent_runtime_core_SZ_IW : 1];
+  manipulator_state_dependent_real w[manipulator_state_dependent_runtime_core_SZ_W > 0 ? manipulator_state_dependent_runtime_core_SZ_W : 1];
+  arg[0] = t;
+  arg[1] = x;
+  arg[2] = delta_hat;
+  res[0] = yd;
+  res[1] = u;
+  res[2] = F;
+  return manipulator_state_dependent_runtime_core(arg, res, iw, w, 0);
 }
 
 int manipulator_state_dependent_mes_update_eval(const manipulator_state_dependent_real k[1], const manipulator_state_dependent_real J[1], const manipulator_state_dependent_real state[2], const manipulator_state_dependent_real p[8], manipulator_state_dependent_real state_next[2], manipulator_state_dependent_real delta_hat[2]) {

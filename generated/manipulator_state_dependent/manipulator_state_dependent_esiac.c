@@ -195,17 +195,25 @@ int manipulator_state_dependent_esiac_step(manipulator_state_dependent_esiac_ctx
     status = MANIPULATOR_STATE_DEPENDENT_ESIAC_E_TIME;
   } else if (!manipulator_state_dependent_esiac_finite(x, MANIPULATOR_STATE_DEPENDENT_ESIAC_NX)) {
     status = MANIPULATOR_STATE_DEPENDENT_ESIAC_E_STATE;
-  } else if (!yd) {
-    tt[0] = t;
-    manipulator_state_dependent_reference_eval(tt, ydbuf);
-    yd = ydbuf;
+  } else {
+    if (yd) {  /* the caller's reference instead of the generated one */
+      if (!manipulator_state_dependent_esiac_finite(yd, MANIPULATOR_STATE_DEPENDENT_ESIAC_NYD)) status = MANIPULATOR_STATE_DEPENDENT_ESIAC_E_REFERENCE;
+      else {
+        manipulator_state_dependent_controller_eval(x, yd, ctx->delta_hat, ucalc);
+        manipulator_state_dependent_cost_integrand_eval(x, yd, F);
+      }
+    } else {
+      tt[0] = t;
+      manipulator_state_dependent_runtime_core_eval(tt, x, ctx->delta_hat, ydbuf, ucalc, F);
+      if (!manipulator_state_dependent_esiac_finite(ydbuf, MANIPULATOR_STATE_DEPENDENT_ESIAC_NYD)) status = MANIPULATOR_STATE_DEPENDENT_ESIAC_E_REFERENCE;
+    }
   }
-  if (status == MANIPULATOR_STATE_DEPENDENT_ESIAC_OK && !manipulator_state_dependent_esiac_finite(yd, MANIPULATOR_STATE_DEPENDENT_ESIAC_NYD)) status = MANIPULATOR_STATE_DEPENDENT_ESIAC_E_REFERENCE;
   if (status != MANIPULATOR_STATE_DEPENDENT_ESIAC_OK) {
     manipulator_state_dependent_esiac_fallback(ctx, u);
     ctx->faulty = 1;
+    F[0] = 0.0;
   } else {
-    if (manipulator_state_dependent_controller_eval(x, yd, ctx->delta_hat, ucalc) != 0 || !manipulator_state_dependent_esiac_finite(ucalc, MANIPULATOR_STATE_DEPENDENT_ESIAC_NU)) {
+    if (!manipulator_state_dependent_esiac_finite(ucalc, MANIPULATOR_STATE_DEPENDENT_ESIAC_NU)) {
       status = MANIPULATOR_STATE_DEPENDENT_ESIAC_E_CONTROL;
       manipulator_state_dependent_esiac_fallback(ctx, u);
     } else {
@@ -213,7 +221,7 @@ int manipulator_state_dependent_esiac_step(manipulator_state_dependent_esiac_ctx
       for (i = 0; i < MANIPULATOR_STATE_DEPENDENT_ESIAC_NU; ++i) u[i] = ctx->u_prev[i] = ucalc[i];
       ctx->have_u = 1;
     }
-    if (manipulator_state_dependent_cost_integrand_eval(x, yd, F) != 0 || !isfinite(F[0])) {
+    if (!isfinite(F[0])) {
       ctx->faulty = 1;
       F[0] = 0.0;
     } else {

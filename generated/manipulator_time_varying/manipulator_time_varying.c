@@ -34,6 +34,7 @@ extern "C" {
 #define casadi_f3 CASADI_PREFIX(f3)
 #define casadi_f4 CASADI_PREFIX(f4)
 #define casadi_f5 CASADI_PREFIX(f5)
+#define casadi_f6 CASADI_PREFIX(f6)
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
@@ -574,8 +575,208 @@ CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_step_work_bytes(casadi_int
   return 0;
 }
 
-/* manipulator_time_varying_mes_update:(k,J,state[2],p[10])->(state_next[2],delta_hat[2]) */
+/* manipulator_time_varying_runtime_core:(t,x[4],delta_hat[2])->(yd[6],u[2],F) */
 static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
+  casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
+  casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
+  casadi_real a48, a49, a50, a51, a52, a53, a54, a55, a56, a57, a58, a59;
+  casadi_real a60, a61, a62, a63, a64, a65, a66, a67, a68, a69, a70, a71;
+  casadi_real a72, a73, a74, a75, a76, a77, a78, a79, a80, a81, a82, a83;
+  casadi_real a84, a85, a86, a87, a88, a89, a90, a91, a92, a93;
+  const casadi_real* const arg0 = arg[0] ? arg[0] : manipulator_time_varying_casadi_zeros;
+  const casadi_real* const arg1 = arg[1] ? arg[1] : manipulator_time_varying_casadi_zeros;
+  const casadi_real* const arg2 = arg[2] ? arg[2] : manipulator_time_varying_casadi_zeros;
+  a00=1.;
+  a01=arg0[0];
+  a02=(-a01);
+  a03=exp(a02);
+  a04=(a00+a03);
+  a05=(1./a04);
+  if (res[0]!=0) res[0][0]=a05;
+  a06=(a05/a04);
+  a07=(a06*a03);
+  if (res[0]!=0) res[0][1]=a07;
+  a08=(a07/a04);
+  a09=(a06/a04);
+  a10=(a09*a03);
+  a11=(a08+a10);
+  a12=(a03*a11);
+  a13=(a12-a07);
+  if (res[0]!=0) res[0][2]=a13;
+  if (res[0]!=0) res[0][3]=a05;
+  if (res[0]!=0) res[0][4]=a07;
+  if (res[0]!=0) res[0][5]=a13;
+  a14=3.3333333333333335e+00;
+  a15=5.;
+  a16=1.2500000000000000e+00;
+  a17=arg1[1];
+  a18=cos(a17);
+  a58=sin(a17);
+  a19=(a16+a18);
+  a20=(a15*a19);
+  a21=(a14+a20);
+  a22=4.1666666666666669e-01;
+  a23=(a21+a22);
+  a24=arg1[0];
+  a25=(a24-a05);
+  a26=arg1[2];
+  a27=(a26-a07);
+  a28=(a25+a27);
+  a29=(a13-a28);
+  a30=5.0000000000000000e-01;
+  a31=(a30*a25);
+  a32=(a31+a27);
+  a33=arg2[0];
+  a34=(a32+a33);
+  a35=(a29-a34);
+  a36=(a23*a35);
+  a37=2.5000000000000000e+00;
+  a38=(a37*a18);
+  a39=(a38+a16);
+  a40=(a39+a22);
+  a41=(a17-a05);
+  a42=arg1[3];
+  a43=(a42-a07);
+  a44=(a41+a43);
+  a45=(a13-a44);
+  a46=(a30*a41);
+  a47=(a46+a43);
+  a48=arg2[1];
+  a49=(a47+a48);
+  a50=(a45-a49);
+  a51=(a40*a50);
+  a52=(a36+a51);
+  a53=49.;
+  a54=cos(a24);
+  a57=sin(a24);
+  a55=(a53*a54);
+  a56=(a54*a18);
+  a59=(a57*a58);
+  a60=(a56-a59);
+  a61=(a60+a54);
+  a62=(a53*a61);
+  a63=(a55+a62);
+  a64=(a37*a58);
+  a65=(a64*a42);
+  a66=(a65*a26);
+  a67=(a64*a26);
+  a68=(a67+a65);
+  a69=(a68*a42);
+  a70=(a66+a69);
+  a71=(a63-a70);
+  a72=(a52+a71);
+  if (res[1]!=0) res[1][0]=a72;
+  a73=(a40*a35);
+  a74=1.6666666666666667e+00;
+  a75=(a74*a50);
+  a76=(a73+a75);
+  a77=(a67*a26);
+  a78=2.4500000000000000e+01;
+  a79=(a78*a60);
+  a80=(a77+a79);
+  a81=(a76+a80);
+  if (res[1]!=0) res[1][1]=a81;
+  a82=3.2500000000000001e-01;
+  a83=casadi_sq(a25);
+  a84=(a82*a83);
+  a85=casadi_sq(a27);
+  a86=(a82*a85);
+  a87=(a84+a86);
+  a88=casadi_sq(a41);
+  a89=(a82*a88);
+  a90=(a87+a89);
+  a91=casadi_sq(a43);
+  a92=(a82*a91);
+  a93=(a90+a92);
+  if (res[2]!=0) res[2][0]=a93;
+  (void)iw; (void)w; (void)mem;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_time_varying_runtime_core(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
+  return casadi_f4(arg, res, iw, w, mem);
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_time_varying_runtime_core_checkout(void) {
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_time_varying_runtime_core_release(int mem) {
+  (void)mem;
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_time_varying_runtime_core_incref(void) {
+}
+
+CASADI_SYMBOL_EXPORT void manipulator_time_varying_runtime_core_decref(void) {
+}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_time_varying_runtime_core_n_in(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_int manipulator_time_varying_runtime_core_n_out(void) { return 3;}
+
+CASADI_SYMBOL_EXPORT casadi_real manipulator_time_varying_runtime_core_default_in(casadi_int i) {
+  switch (i) {
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_time_varying_runtime_core_name_in(casadi_int i) {
+  switch (i) {
+    case 0: return "t";
+    case 1: return "x";
+    case 2: return "delta_hat";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const char* manipulator_time_varying_runtime_core_name_out(casadi_int i) {
+  switch (i) {
+    case 0: return "yd";
+    case 1: return "u";
+    case 2: return "F";
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_time_varying_runtime_core_sparsity_in(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s3;
+    case 1: return casadi_s0;
+    case 2: return casadi_s2;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT const casadi_int* manipulator_time_varying_runtime_core_sparsity_out(casadi_int i) {
+  switch (i) {
+    case 0: return casadi_s1;
+    case 1: return casadi_s2;
+    case 2: return casadi_s3;
+    default: return 0;
+  }
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_time_varying_runtime_core_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3;
+  if (sz_res) *sz_res = 3;
+  if (sz_iw) *sz_iw = 0;
+  if (sz_w) *sz_w = 0;
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int manipulator_time_varying_runtime_core_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
+  if (sz_arg) *sz_arg = 3*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
+  if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
+  if (sz_w) *sz_w = 0*sizeof(casadi_real);
+  return 0;
+}
+
+/* manipulator_time_varying_mes_update:(k,J,state[2],p[10])->(state_next[2],delta_hat[2]) */
+static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
@@ -656,7 +857,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_update(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f4(arg, res, iw, w, mem);
+  return casadi_f5(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_update_checkout(void) {
@@ -736,7 +937,7 @@ CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_update_work_bytes(casadi_i
 }
 
 /* manipulator_time_varying_mes_rhs:(t,state[2],J)->(dstate[2],delta_hat[2]) */
-static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+static int casadi_f6(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21;
   const casadi_real* const arg0 = arg[0] ? arg[0] : manipulator_time_varying_casadi_zeros;
@@ -773,7 +974,7 @@ static int casadi_f5(const casadi_real** arg, casadi_real** res, casadi_int* iw,
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_rhs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem){
-  return casadi_f5(arg, res, iw, w, mem);
+  return casadi_f6(arg, res, iw, w, mem);
 }
 
 CASADI_SYMBOL_EXPORT int manipulator_time_varying_mes_rhs_checkout(void) {
@@ -901,6 +1102,20 @@ int manipulator_time_varying_mes_step_eval(const manipulator_time_varying_real k
   res[0] = state_next;
   res[1] = delta_hat;
   return manipulator_time_varying_mes_step(arg, res, iw, w, 0);
+}
+
+int manipulator_time_varying_runtime_core_eval(const manipulator_time_varying_real t[1], const manipulator_time_varying_real x[4], const manipulator_time_varying_real delta_hat[2], manipulator_time_varying_real yd[6], manipulator_time_varying_real u[2], manipulator_time_varying_real F[1]) {
+  const manipulator_time_varying_real* arg[manipulator_time_varying_runtime_core_SZ_ARG];
+  manipulator_time_varying_real* res[manipulator_time_varying_runtime_core_SZ_RES];
+  manipulator_time_varying_int iw[manipulator_time_varying_runtime_core_SZ_IW > 0 ? manipulator_time_varying_runtime_core_SZ_IW : 1];
+  manipulator_time_varying_real w[manipulator_time_varying_runtime_core_SZ_W > 0 ? manipulator_time_varying_runtime_core_SZ_W : 1];
+  arg[0] = t;
+  arg[1] = x;
+  arg[2] = delta_hat;
+  res[0] = yd;
+  res[1] = u;
+  res[2] = F;
+  return manipulator_time_varying_runtime_core(arg, res, iw, w, 0);
 }
 
 int manipulator_time_varying_mes_update_eval(const manipulator_time_varying_real k[1], const manipulator_time_varying_real J[1], const manipulator_time_varying_real state[2], const manipulator_time_varying_real p[10], manipulator_time_varying_real state_next[2], manipulator_time_varying_real delta_hat[2]) {

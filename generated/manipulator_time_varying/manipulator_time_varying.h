@@ -152,6 +152,39 @@ int manipulator_time_varying_mes_step_work_bytes(manipulator_time_varying_int *s
 int manipulator_time_varying_mes_step_eval(const manipulator_time_varying_real k[1], const manipulator_time_varying_real J[1], const manipulator_time_varying_real state[2], manipulator_time_varying_real state_next[2], manipulator_time_varying_real delta_hat[2]);
 
 /* --------------------------------------------------------------------------
+ * manipulator_time_varying_runtime_core (role runtime_core): what the runtime evaluates at every sample, in one function (shared subexpressions, one call): the reference (when generated), the controller and the cost integrand
+ *
+ *   inputs   arg[0]  t[1]          time (s)
+ *            arg[1]  x[4]          state [q1 (rad), q2 (rad), dq1 (rad/s), dq2 (rad/s)]
+ *            arg[2]  delta_hat[2]  estimate of Delta(t), one entry per output [q1 (rad/s^2), q2 (rad/s^2)] (eq. case1, each in the unit of y_i^(r_i))
+ *   outputs  res[0]  yd[6]         stacked reference, for each output y_i then its derivatives up to r_i: [q1 (rad), q1' (rad/s), q1'' (rad/s^2), q2 (rad), q2' (rad/s), q2'' (rad/s^2)]
+ *            res[1]  u[2]          control input u = u_n + u_r [tau1 (N m), tau2 (N m)]
+ *            res[2]  F[1]          integrand F(z) of the learning cost J = int_0^t_f F dt (eq. cost); accumulate it over a cycle
+ *   work     sz_arg 3, sz_res 3, sz_iw 0, sz_w 0 (lengths of arg, res, iw, w)
+ *   returns  0 on success. A NULL arg[i] reads as zeros; a NULL res[i] is not written.
+ */
+int manipulator_time_varying_runtime_core(const manipulator_time_varying_real** arg, manipulator_time_varying_real** res, manipulator_time_varying_int* iw, manipulator_time_varying_real* w, int mem);
+int manipulator_time_varying_runtime_core_checkout(void);
+void manipulator_time_varying_runtime_core_release(int mem);
+void manipulator_time_varying_runtime_core_incref(void);
+void manipulator_time_varying_runtime_core_decref(void);
+manipulator_time_varying_int manipulator_time_varying_runtime_core_n_in(void);
+manipulator_time_varying_int manipulator_time_varying_runtime_core_n_out(void);
+manipulator_time_varying_real manipulator_time_varying_runtime_core_default_in(manipulator_time_varying_int i);
+const char* manipulator_time_varying_runtime_core_name_in(manipulator_time_varying_int i);
+const char* manipulator_time_varying_runtime_core_name_out(manipulator_time_varying_int i);
+const manipulator_time_varying_int* manipulator_time_varying_runtime_core_sparsity_in(manipulator_time_varying_int i);
+const manipulator_time_varying_int* manipulator_time_varying_runtime_core_sparsity_out(manipulator_time_varying_int i);
+int manipulator_time_varying_runtime_core_work(manipulator_time_varying_int *sz_arg, manipulator_time_varying_int* sz_res, manipulator_time_varying_int *sz_iw, manipulator_time_varying_int *sz_w);
+int manipulator_time_varying_runtime_core_work_bytes(manipulator_time_varying_int *sz_arg, manipulator_time_varying_int* sz_res, manipulator_time_varying_int *sz_iw, manipulator_time_varying_int *sz_w);
+#define manipulator_time_varying_runtime_core_SZ_ARG 3
+#define manipulator_time_varying_runtime_core_SZ_RES 3
+#define manipulator_time_varying_runtime_core_SZ_IW 0
+#define manipulator_time_varying_runtime_core_SZ_W 0
+/* manipulator_time_varying_runtime_core with plain arrays, each of the length above (a scalar too); work arrays on the stack. */
+int manipulator_time_varying_runtime_core_eval(const manipulator_time_varying_real t[1], const manipulator_time_varying_real x[4], const manipulator_time_varying_real delta_hat[2], manipulator_time_varying_real yd[6], manipulator_time_varying_real u[2], manipulator_time_varying_real F[1]);
+
+/* --------------------------------------------------------------------------
  * manipulator_time_varying_mes_update (role mes_update): mes_step with the estimator's constants and the box on delta_hat as an input p: what the runtime (manipulator_time_varying_esiac.c) calls, so that its configuration retunes the MES without regenerating; with the design's p it computes what mes_step computes
  *
  *   inputs   arg[0]  k[1]           iteration (cycle) index k = 0, 1, 2, ... as a real number
