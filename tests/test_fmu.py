@@ -2,7 +2,7 @@
 
 fmpy validates the FMU; then fmpy's FMU2Slave drives it at h = T_s against the plant in Python (the sampled
 run's own RK4 plant step, every cycle from x0, the FMU's u held over the sample) for two cycles and a few
-samples of the time-varying example, and u at every sample, J and the estimates equal the sampled run of the
+samples of each example, and u at every sample, J and the estimates equal the sampled run of the
 compiled runtime (:mod:`esiac_sym.verify.sampled`, the SIL of the runtime).
 """
 
@@ -25,14 +25,14 @@ from esiac_sym.verify.simulate import Simulator  # noqa: E402
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="the FMU binary is built with gcc")
 
 
-@pytest.fixture(scope="module")
-def built(designs, tmp_path_factory):
-    res = designs["time_varying"]
+@pytest.fixture(scope="module", params=["time_varying", "state_dependent"])
+def built(designs, tmp_path_factory, request):
+    res = designs[request.param]
     sc = dataclasses.replace([s for s in res.spec.scenarios if s.name == "paper"][0], iterations=2)
     des = scenario_design(res, sc)
     sim = Simulator(des, sc).run(2, False)
     sm = run_sampled(des, sc, sim, keep_samples=True)
-    path = design_fmu(des, tmp_path_factory.mktemp("fmu") / "tv.fmu")
+    path = design_fmu(des, tmp_path_factory.mktemp("fmu") / f"{request.param}.fmu")
     return des, sc, sim, sm, path
 
 

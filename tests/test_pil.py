@@ -1,6 +1,6 @@
 """Processor in the loop: the float runtime on QEMU's Cortex-M4F model (mps2-an386) equals the host float build.
 
-The runtime of the time-varying example is cross-compiled with arm-none-eabi-gcc (Cortex-M4F, hard float,
+The runtime of each example is cross-compiled with arm-none-eabi-gcc (Cortex-M4F, hard float,
 newlib nano), fed the states of a host sampled run (a cycle and a few samples, the MES update included) and
 compared with the same driver built for the host: status equal, u, delta_hat and J within 1e-5 of each
 output's scale. The measurements (sizes, stack, instructions) are checked for consistency; their values are in
@@ -22,14 +22,14 @@ from esiac_sym.verify.simulate import Simulator
 REQUIRED = bool(os.environ.get("CI") or os.environ.get("ESIAC_REQUIRE_PIL"))
 
 
-@pytest.fixture(scope="module")
-def recorded(designs):
+@pytest.fixture(scope="module", params=["time_varying", "state_dependent"])
+def recorded(designs, request):
     if not target.pil_available():
         if REQUIRED:
             pytest.fail("CI: arm-none-eabi-gcc / qemu-system-arm missing (.ci/run installs them)")
         pytest.skip("processor in the loop needs gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm "
                     "(not installed here; CI installs them)")
-    res = designs["time_varying"]
+    res = designs[request.param]
     sc = dataclasses.replace([s for s in res.spec.scenarios if s.name == "paper"][0], iterations=2)
     des = scenario_design(res, sc)
     sm = run_sampled(des, sc, Simulator(des, sc).run(2, False), keep_samples=True)
@@ -51,7 +51,8 @@ def test_target_equals_host_float(recorded):
     assert f["instructions_per_step"]["median"] > f["instructions_per_reference_and_controller_call"]["median"] \
         > f["instructions_per_controller_call"]["median"] > 0
     assert 0 < f["stack_bytes_painted"] <= f["stack_bytes_call_graph"]
-    assert f["context_bytes"] == 208 and f["ram_bytes_runtime"] >= f["context_bytes"]
+    assert f["context_bytes"] == target.cruntime.runtime_layout(des).context_bytes("float")
+    assert f["ram_bytes_runtime"] >= f["context_bytes"]
     assert 0 < f["flash_bytes_runtime_symbols"] < f["flash_bytes_program"]
     assert "sinf" in f["libm_and_libgcc_symbols"]
 

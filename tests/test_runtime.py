@@ -252,6 +252,22 @@ def test_nonfinite_inputs_never_reach_u_or_the_estimator(pend, real, zero):
     assert np.all(np.isfinite(c.u)) and np.all(np.isfinite(c.delta_hat))
 
 
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_a_cost_that_overflows_discards_the_cycle(pend, real):
+    """A finite but huge state makes F (and so J) overflow: the cycle ends with E_COST, the estimator kept."""
+    res = pend["esa_gen"]
+    N = cr.runtime_layout(res).samples
+    huge = 1e200 if real == "double" else 1e30  # finite in the build's type; its square is not
+    ops = _ops(res, _states(res, 2 * N), faults=[(N + 4, "x", huge)])
+    c = _c(res, ops, real)
+    if real == "double":  # PyRuntime computes in double: 1e30 squared overflows in float only
+        _assert_same(c, _python(res, ops, real), real)
+    assert c.status[N - 1] == CODES["UPDATED"]
+    assert c.status[N + 4] in (CODES["OK"], CODES["E_CONTROL"])  # x is finite: no state fault
+    assert c.status[2 * N - 1] == CODES["E_COST"] and np.isnan(c.J[2 * N - 1])
+    assert np.array_equal(c.delta_hat[2 * N - 1], c.delta_hat[N - 1])
+
+
 def test_runtime_reference_needs_yd_and_checks_it():
     res = _pendulum(MES["esa"], reference="runtime")
     lay = cr.runtime_layout(res)

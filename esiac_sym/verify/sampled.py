@@ -301,8 +301,7 @@ def _replay(result, lay, cfg: dict, X: np.ndarray, U: np.ndarray, slot: np.ndarr
     K, N = J.size, status.shape[1] if status.ndim == 2 else 0
     tau = np.arange(N) * T_s
     yd = np.array(result.reference.generator.map(N)(tau[None, :]))
-    ctrl = result.controller.controller.map(N)
-    cost = result.cost_integrand.map(N)
+    core = _replay_core(result, N)
     upd = lay.step.function
     p = np.concatenate([np.asarray(cfg["mes"], float), np.asarray(cfg["delta_lo"], float),
                         np.asarray(cfg["delta_hi"], float)])
@@ -326,7 +325,8 @@ def _replay(result, lay, cfg: dict, X: np.ndarray, U: np.ndarray, slot: np.ndarr
             state, d, u_prev = s_next, d_next, None
             continue
         Xk, Uk = X[slot[k]], U[slot[k]]
-        raw = np.array(ctrl(Xk.T, yd, np.tile(d[:, None], (1, N)))).T
+        raw, F = core(Xk.T, yd, d)
+        raw, F = np.array(raw).T, np.array(F).ravel()
         v = np.minimum(np.maximum(raw, u_min), u_max)
         sat += np.sum(v != raw, axis=0)
         if rate:
@@ -340,7 +340,6 @@ def _replay(result, lay, cfg: dict, X: np.ndarray, U: np.ndarray, slot: np.ndarr
             u_prev = v[-1]
         scale = np.maximum(1.0, np.max(np.abs(v), axis=0))
         err_u = max(err_u, float(np.max(np.abs(Uk - v) / scale)))
-        F = np.array(cost(Xk.T, yd)).ravel()
         Jk = T_s * (F.sum() - 0.5 * F[0] + 0.5 * F[-1])
         err_J = max(err_J, abs(J[k] - Jk) / max(abs(Jk), 1e-300))
         s_next, d_next = (np.asarray(a, dtype=float).ravel() for a in upd(float(k), Jk, state, p))
@@ -356,6 +355,30 @@ def _replay(result, lay, cfg: dict, X: np.ndarray, U: np.ndarray, slot: np.ndarr
                     "functions evaluated on the recorded states (u relative to max(1, max |u_i|), J relative, "
                     "delta_hat relative to max(1, |delta_hat|))",
             "_saturated": (sat / total).tolist(), "_rate_limited": (rl / total).tolist()}
+
+
+def _replay_core(result, N: int) -> ca.Function:
+    """The design's controller and cost integrand over a cycle's N samples (one estimate), compiled once.
+
+    The design's own CasADi functions, mapped and code-generated into the compile cache
+    (:func:`esiac_sym.verify.jit.compile_function`; CasADi's virtual machine when no compiler works).
+    """
+    x = ca.SX.sym("x", result.system.n)
+    yd = ca.SX.sym("yd", result.reference.size)
+    d = ca.SX.sym("delta_hat", result.controller.n_params)
+    one = ca.Function("esiac_replay_sample", [x, yd, d], [result.controller.controller(x, yd, d),
+                                                            result.cost_integrand(x, yd)])
+    X, Y = ca.MX.sym("X", result.system.n, N), ca.MX.sym("Y", result.reference.size, N)
+    D = ca.MX.sym("D", result.controller.n_params)
+    u, F = one.map(N)(X, Y, ca.repmat(D, 1, N))
+    fn = ca.Function(f"{result.system.name}_replay_cycle_{N}", [X, Y, D], [u, F])
+    from .sil import _compiler
+
+    try:
+        compiled, _, _ = jit.compile_function(fn, _compiler(None))
+    except CodegenError:
+        compiled = None
+    return compiled if compiled is not None else fn
 
 
 def _versus(sim, J: np.ndarray, dh: np.ndarray) -> Optional[dict]:
