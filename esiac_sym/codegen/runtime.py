@@ -281,7 +281,7 @@ int {p}init({p}ctx* ctx, const {p}config* cfg);
 /* One sample: x[{N}_ESIAC_NX] at time t, yd[{N}_ESIAC_NYD] {'or NULL (the generated reference at t)' if lay.symbolic_reference else '(required: the reference is given at run time)'}; writes
  * u[{N}_ESIAC_NU]. Returns a status above. */
 int {p}step({p}ctx* ctx, {rt} t, const {rt}* x, const {rt}* yd, {rt}* u);
-/* Back to the state after init (the configuration kept). */
+/* Back to the estimator and cycle state after init (the configuration and the hold setting kept). */
 void {p}reset({p}ctx* ctx);
 /* hold != 0: freeze learning (J still computed, the estimator unchanged); 0: learn again. */
 void {p}hold({p}ctx* ctx, int hold);

@@ -76,7 +76,7 @@ int manipulator_state_dependent_esiac_init(manipulator_state_dependent_esiac_ctx
 /* One sample: x[MANIPULATOR_STATE_DEPENDENT_ESIAC_NX] at time t, yd[MANIPULATOR_STATE_DEPENDENT_ESIAC_NYD] or NULL (the generated reference at t); writes
  * u[MANIPULATOR_STATE_DEPENDENT_ESIAC_NU]. Returns a status above. */
 int manipulator_state_dependent_esiac_step(manipulator_state_dependent_esiac_ctx* ctx, manipulator_state_dependent_real t, const manipulator_state_dependent_real* x, const manipulator_state_dependent_real* yd, manipulator_state_dependent_real* u);
-/* Back to the state after init (the configuration kept). */
+/* Back to the estimator and cycle state after init (the configuration and the hold setting kept). */
 void manipulator_state_dependent_esiac_reset(manipulator_state_dependent_esiac_ctx* ctx);
 /* hold != 0: freeze learning (J still computed, the estimator unchanged); 0: learn again. */
 void manipulator_state_dependent_esiac_hold(manipulator_state_dependent_esiac_ctx* ctx, int hold);

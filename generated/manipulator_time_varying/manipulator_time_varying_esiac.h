@@ -76,7 +76,7 @@ int manipulator_time_varying_esiac_init(manipulator_time_varying_esiac_ctx* ctx,
 /* One sample: x[MANIPULATOR_TIME_VARYING_ESIAC_NX] at time t, yd[MANIPULATOR_TIME_VARYING_ESIAC_NYD] or NULL (the generated reference at t); writes
  * u[MANIPULATOR_TIME_VARYING_ESIAC_NU]. Returns a status above. */
 int manipulator_time_varying_esiac_step(manipulator_time_varying_esiac_ctx* ctx, manipulator_time_varying_real t, const manipulator_time_varying_real* x, const manipulator_time_varying_real* yd, manipulator_time_varying_real* u);
-/* Back to the state after init (the configuration kept). */
+/* Back to the estimator and cycle state after init (the configuration and the hold setting kept). */
 void manipulator_time_varying_esiac_reset(manipulator_time_varying_esiac_ctx* ctx);
 /* hold != 0: freeze learning (J still computed, the estimator unchanged); 0: learn again. */
 void manipulator_time_varying_esiac_hold(manipulator_time_varying_esiac_ctx* ctx, int hold);
