@@ -239,6 +239,13 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     Cortex-M4F model in QEMU (:func:`run_pil`) and ``reports/pil/<name>/`` gets
     its report.
     """
+    if pil:  # checked before anything is written
+        from .errors import CodegenError
+        from .verify.target import pil_available
+
+        if not pil_available():
+            raise CodegenError("--pil needs arm-none-eabi-gcc, arm-none-eabi binutils and qemu-system-arm on PATH "
+                               "(Debian: apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
     mf = load_model_file(path)
     spec = mf.design
     if allow_internal_dynamics:

@@ -93,7 +93,7 @@ def test_help_documents_every_option():
     r = run("--help")
     assert r.returncode == 0
     for opt in ("--out", "--real", "--no-codegen", "--no-write", "--force", "--json", "--allow-internal-dynamics",
-                "--verbose", "--debug", "--version", "--jobs"):
+                "--verbose", "--debug", "--version", "--jobs", "--fmu", "--pil"):
         assert opt in r.stdout
     assert "exit codes" in r.stdout
 
@@ -221,3 +221,41 @@ def test_several_model_files_run_side_by_side_and_print_in_their_order(tmp_path)
     assert mixed.returncode == 1 and "model plant_a" in mixed.stdout
     assert mixed.stderr.count("esiac-design: error:") == 1 and "c.py" in mixed.stderr
     assert run(a, "--jobs", "0", cwd=tmp_path).returncode == 2
+
+
+def test_fmu_and_pil_flags(tmp_path):
+    """--fmu writes <out>.fmu beside the folder (fmpy reads it); --pil writes reports/pil/<name>/ or fails in one
+    line without the cross toolchain; both need writing (usage error with --no-write or --check)."""
+    import shutil
+
+    from esiac_sym.verify import target
+
+    path = tmp_path / "m.py"
+    path.write_text("import casadi as ca\nimport esiac_sym as es\nx = ca.SX.sym('x', 2)\nt = ca.SX.sym('t')\n"
+                    "system = es.System(name='clitiny', x=x, f=ca.vertcat(x[1], -ca.sin(x[0])), g=ca.vertcat(0, 1), "
+                    "h=x[0], domain=([-1, -2], [1, 2]))\n"
+                    "design = es.Design(reference=es.Reference.symbolic(t, 0.3 * ca.sin(t)), sample_period=0.01, "
+                    "scenarios=[es.Scenario('s', delta=[0.2], iterations=2)])\n")
+    for bad in (["--no-write", "--fmu"], ["--check", "--pil"]):
+        r = run(str(path), *bad, cwd=tmp_path)
+        assert r.returncode == 2, (bad, r.stderr)
+    if shutil.which("gcc") is None:
+        pytest.skip("the FMU binary is built with gcc")
+    r = run(str(path), "--fmu", "--pil", cwd=tmp_path)
+    if target.pil_available():
+        assert r.returncode == 0, r.stderr
+        assert "wrote reports/pil/clitiny/" in r.stdout
+        rec = json.loads((tmp_path / "reports" / "pil" / "clitiny" / "report.json").read_text())
+        assert rec["model"] == "clitiny" and rec["float"]["versus_host"]["passed"]
+        assert "instructions, not cycles" in (tmp_path / "reports" / "pil" / "clitiny" / "report.md").read_text()
+    else:  # refused before anything is written
+        assert r.returncode == 1 and r.stderr.count("\n") == 1 and "arm-none-eabi-gcc" in r.stderr
+        assert not (tmp_path / "generated").exists()
+        r = run(str(path), "--fmu", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+    assert "wrote generated/clitiny.fmu" in r.stdout
+    import zipfile
+
+    names = zipfile.ZipFile(tmp_path / "generated" / "clitiny.fmu").namelist()
+    assert "modelDescription.xml" in names and "sources/clitiny_esiac.c" in names
+    assert any(n.startswith("binaries/") for n in names)
