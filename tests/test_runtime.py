@@ -195,12 +195,10 @@ def test_cycle_cost_is_the_stated_quadrature(pend):
 
 
 def test_sample_period_must_divide_the_cycle(pend):
-    x = ca.SX.sym("x", 2)
     with pytest.raises(DesignError, match=r"Design.sample_period = 0.03 does not divide the cycle time t_f = 2"):
         _pendulum(MES["esa"], sample_period=0.03)
     with pytest.raises(DesignError, match="sample_period"):
         es.Design(sample_period=-1.0)
-    del x
     res = pend["esa"]
     for bad in ({"T_s": 0.03}, {"T_s": -0.05}, {"T_s": math.nan}, {"mes": (-0.05, 7.4)}, {"mes": (0.05, math.inf)},
                 {"u_min": (1.0,), "u_max": (0.0,)}, {"du_max": (0.0,)}, {"delta_lo": (1.0,), "delta_hi": (1.0,)},
