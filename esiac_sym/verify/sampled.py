@@ -53,7 +53,7 @@ from ..synthesis.pipeline import samples_per_cycle
 from . import jit
 from .closed_loop import build_closed_loop
 
-__all__ = ["SampledResult", "run_sampled", "PLANT_STEP", "RECORD_ALL", "config_array", "RuntimeLibrary"]
+__all__ = ["SampledResult", "run_sampled", "PLANT_STEP", "RECORD_ALL", "config_array"]
 
 _log = logging.getLogger(__name__)
 
@@ -108,61 +108,6 @@ def config_array(lay: cruntime.RuntimeLayout, cfg: dict, real: str = "double") -
     if len(reals) != lay.config_reals():
         raise CodegenError(f"internal: runtime configuration of {len(reals)} reals, the layout has {lay.config_reals()}")
     return np.asarray(reals, dtype=ft).tobytes() + np.asarray([int(cfg["fault_output_zero"]), 0], np.uint32).tobytes()
-
-
-class RuntimeLibrary:
-    """A compiled runtime (shared library) driven through ctypes: one context, ``init``/``step``/accessors."""
-
-    def __init__(self, path: str, name: str, lay: cruntime.RuntimeLayout, real: str = "double"):
-        self.lib = ctypes.CDLL(path)
-        self.name, self.lay, self.real = name, lay, real
-        self.ft = np.float32 if real == "float" else np.float64
-        self.ct = ctypes.c_float if real == "float" else ctypes.c_double
-        p = f"{name}_esiac_"
-        self._step = getattr(self.lib, p + "step")
-        self._step.argtypes = [ctypes.c_void_p, self.ct, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-        self._dh = getattr(self.lib, p + "delta_hat")
-        self._dh.restype = ctypes.POINTER(self.ct)
-        self._dh.argtypes = [ctypes.c_void_p]
-        self._cost = getattr(self.lib, p + "last_cost")
-        self._cost.restype = self.ct
-        self._cost.argtypes = [ctypes.c_void_p]
-        self._cycles = getattr(self.lib, p + "cycles")
-        self._cycles.restype = ctypes.c_uint32
-        self._cycles.argtypes = [ctypes.c_void_p]
-        self.ctx = ctypes.create_string_buffer(lay.context_bytes(real))
-        self._u = np.zeros(lay.nu, self.ft)
-
-    def config_default(self) -> bytes:
-        buf = ctypes.create_string_buffer(self.lay.config_bytes(self.real))
-        getattr(self.lib, f"{self.name}_esiac_config_default")(buf)
-        return buf.raw
-
-    def init(self, cfg: bytes) -> int:
-        return int(getattr(self.lib, f"{self.name}_esiac_init")(self.ctx, ctypes.create_string_buffer(cfg, len(cfg))))
-
-    def step(self, t: float, x, yd=None) -> Tuple[int, np.ndarray]:
-        xa = np.ascontiguousarray(x, dtype=self.ft)
-        ya = None if yd is None else np.ascontiguousarray(yd, dtype=self.ft)
-        st = self._step(self.ctx, self.ct(t), xa.ctypes.data, None if ya is None else ya.ctypes.data,
-                        self._u.ctypes.data)
-        return int(st), self._u.astype(float)
-
-    def reset(self) -> None:
-        getattr(self.lib, f"{self.name}_esiac_reset")(self.ctx)
-
-    def hold(self, on: bool) -> None:
-        getattr(self.lib, f"{self.name}_esiac_hold")(self.ctx, ctypes.c_int(1 if on else 0))
-
-    def delta_hat(self) -> np.ndarray:
-        d = self._dh(self.ctx)
-        return np.array([d[i] for i in range(self.lay.ndelta)], dtype=float)
-
-    def last_cost(self) -> float:
-        return float(self._cost(self.ctx))
-
-    def cycles(self) -> int:
-        return int(self._cycles(self.ctx))
 
 
 def _plant_step(cl, T_s: float, substeps: int) -> ca.Function:
