@@ -59,7 +59,6 @@ CasADi evaluation in Python.
 from __future__ import annotations
 
 import logging
-import math
 import os
 import re
 import tempfile
@@ -71,6 +70,7 @@ import casadi as ca
 from ..artifacts import dumps_json
 from ..errors import CodegenError
 from ..version import __version__
+from ..model.system import json_float
 from ..synthesis.mes import parametric_step
 from . import files as cfiles, post, runtime as cruntime, trig
 
@@ -433,11 +433,8 @@ def _registers(src: str) -> Dict[int, int]:
 
 def _manifest_units(sysm) -> dict:
     """Units of the model (``""``: none stated) and the input limits (``"inf"``/``"-inf"``: JSON has no infinity)."""
-    def number(v: float):
-        return v if math.isfinite(v) else ("inf" if v > 0 else "-inf")
-
     limits = None if sysm.input_limits is None else {
-        "lower": [number(v) for v in sysm.input_limits[0]], "upper": [number(v) for v in sysm.input_limits[1]]}
+        "lower": [json_float(v) for v in sysm.input_limits[0]], "upper": [json_float(v) for v in sysm.input_limits[1]]}
     return {"state": list(sysm.state_units), "input": list(sysm.input_units), "output": list(sysm.output_units),
             "time": sysm.time_unit, "input_limits": limits}
 

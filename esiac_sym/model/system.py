@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import ModelError
 from .expressions import as_sx, check_c_identifier, check_expression, check_names, check_units
 
-__all__ = ["System", "MechanicalForm"]
+__all__ = ["System", "MechanicalForm", "json_float"]
 
 
 @dataclass(frozen=True)
@@ -321,8 +321,8 @@ class System:
             "output_units": list(self.output_units),
             "time_unit": self.time_unit,
             "input_limits": None if self.input_limits is None else
-            {"lower": [_json_float(v) for v in self.input_limits[0]],
-             "upper": [_json_float(v) for v in self.input_limits[1]]},
+            {"lower": [json_float(v) for v in self.input_limits[0]],
+             "upper": [json_float(v) for v in self.input_limits[1]]},
         }
 
 
@@ -336,6 +336,6 @@ def _reals(values: Any) -> np.ndarray:
     return arr.astype(float).ravel()
 
 
-def _json_float(v: float):
+def json_float(v: float):
     """A finite float, or the strings "-inf"/"inf" (JSON has no infinities)."""
     return v if np.isfinite(v) else ("inf" if v > 0 else "-inf")

@@ -49,6 +49,7 @@ from ..codegen.build import compile_sources, compiler_flags
 from ..codegen import post
 from ..codegen.generate import generate
 from ..errors import CodegenError, DesignError
+from ..model.system import json_float
 from ..synthesis.pipeline import samples_per_cycle
 from . import jit
 from .closed_loop import build_closed_loop
@@ -227,11 +228,8 @@ def _runtime_config(lay, scenario, T_s: float) -> dict:
 
 
 def _jsonable(cfg: dict) -> dict:
-    def num(v):
-        return v if math.isfinite(v) else ("inf" if v > 0 else "-inf")
-
-    return {k: ([num(float(x)) for x in v] if isinstance(v, (tuple, list, np.ndarray)) else
-                (num(float(v)) if isinstance(v, float) else v)) for k, v in cfg.items()}
+    return {k: ([json_float(float(x)) for x in v] if isinstance(v, (tuple, list, np.ndarray)) else
+                (json_float(float(v)) if isinstance(v, float) else v)) for k, v in cfg.items()}
 
 
 def _replay(result, lay, cfg: dict, X: np.ndarray, U: np.ndarray, slot: np.ndarray, J: np.ndarray,

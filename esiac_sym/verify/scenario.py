@@ -48,6 +48,7 @@ import numpy as np
 
 from ..errors import DesignError
 from ..model.expressions import check_count, check_number
+from ..model.system import json_float
 
 __all__ = [
     "Scenario", "IntegratorSpec", "METHODS",
@@ -546,14 +547,9 @@ class Scenario:
             "variant": None if self.variant is None else {k: repr(v) for k, v in sorted(self.variant.items())},
             "sil": self.sil,
             "sample_period": self.sample_period,
-            "saturation": None if self.saturation is None else [[_jf(v) for v in b] for b in self.saturation],
-            "rate_limit": None if self.rate_limit is None else [_jf(v) for v in self.rate_limit],
+            "saturation": None if self.saturation is None else [[json_float(v) for v in b] for b in self.saturation],
+            "rate_limit": None if self.rate_limit is None else [json_float(v) for v in self.rate_limit],
         }
-
-
-def _jf(v: float):
-    """A float for JSON (which has no infinity)."""
-    return v if math.isfinite(v) else ("inf" if v > 0 else "-inf")
 
 
 def _limits(value: Any, what: str) -> Tuple[float, ...]:
