@@ -274,6 +274,8 @@ def _replay_runtime(ctx: Context, inp, fmt: str) -> List[str]:
     """
     import math
 
+    from .runtime import cycle_cost
+
     lay, real, out, res = ctx.runtime, ctx.real, [], ctx.result
     x = _cast(inp["x"], real)
     T_s = float(_cast([lay.T_s], real)[0])
@@ -284,7 +286,7 @@ def _replay_runtime(ctx: Context, inp, fmt: str) -> List[str]:
     else:
         yd = np.tile(_cast(inp["yd"], real)[:, None], (1, N))
     F = np.array(res.cost_integrand.map(N)(np.tile(x[:, None], (1, N)), yd), dtype=float).ravel()
-    J = T_s * (F.sum() - 0.5 * F[0] + 0.5 * F[-1])
+    J = cycle_cost(F.sum(), F[0], F[-1], T_s)
     p = np.concatenate([lay.mes_values, lay.lo, lay.hi])
     d0 = np.clip(np.asarray(lay.delta0, dtype=float), lay.lo, lay.hi)
     _, d1 = (np.asarray(v, dtype=float).ravel() for v in lay.step.function(0.0, J, np.asarray(lay.mes_state0), p))

@@ -52,7 +52,8 @@ from ..errors import CodegenError
 from ..synthesis.mes import ParametricStep, parametric_step
 from .files import Context, format_number
 
-__all__ = ["STATUS", "RuntimeLayout", "PyRuntime", "default_config", "runtime_layout", "runtime_files", "runtime_manifest"]
+__all__ = ["STATUS", "CODES", "cycle_cost", "RuntimeLayout", "PyRuntime", "default_config", "runtime_layout",
+           "runtime_files", "runtime_manifest"]
 
 #: Status codes of ``<name>_esiac_step`` / ``_init``: (name, value, meaning).
 STATUS = (
@@ -71,7 +72,18 @@ STATUS = (
                    "update skipped, the estimator keeps its state"),
     ("E_ESTIMATE", -8, "the MES update gave a non-finite state or estimate: the estimator keeps its last finite state"),
 )
+#: Status name -> value.
+CODES = {nm: v for nm, v, _ in STATUS}
 _MAX_SAMPLES = 2 ** 24  # counters and sample indices stay exact in float
+
+
+def cycle_cost(total: float, first: float, last: float, T_s: float) -> float:
+    """``J`` of a cycle from the sum of its samples' cost integrand and the first and last of them.
+
+    The trapezoid rule over the cycle's samples, the last interval ``[(N - 1) T_s, t_f]`` at its start value:
+    ``J = T_s (sum F_j - F_0 / 2 + F_(N-1) / 2)`` (what the generated runtime computes).
+    """
+    return T_s * (total - 0.5 * first + 0.5 * last)
 
 
 @dataclass(frozen=True)
@@ -610,7 +622,7 @@ class PyRuntime:
         return np.zeros(self.lay.nu)
 
     def step(self, t: float, x, yd=None) -> Tuple[int, np.ndarray]:
-        codes = {nm: v for nm, v, _ in STATUS}
+        codes = CODES
         x = np.asarray(x, dtype=float)
         status, F = codes["OK"], 0.0
         if not math.isfinite(t):
@@ -653,7 +665,7 @@ class PyRuntime:
         return status, u
 
     def _end_cycle(self, F_last: float, codes) -> int:
-        J = float(self.cfg["T_s"]) * (self.J_sum - 0.5 * self.F_first + 0.5 * F_last)
+        J = cycle_cost(self.J_sum, self.F_first, F_last, float(self.cfg["T_s"]))
         self.cycles += 1
         self.sample, self.J_sum = 0, 0.0
         if self.faulty or not math.isfinite(J):

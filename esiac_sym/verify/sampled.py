@@ -62,7 +62,6 @@ _log = logging.getLogger(__name__)
 PLANT_STEP = 2.5e-4
 #: Runs of at most this many samples record every cycle for the replay; longer ones the first two and the last.
 RECORD_ALL = 1_000_000
-_STATUS = {nm: v for nm, v, _ in cruntime.STATUS}
 
 
 @dataclass(frozen=True)
@@ -283,7 +282,7 @@ def _replay(result, lay, cfg: dict, X: np.ndarray, U: np.ndarray, slot: np.ndarr
             u_prev = v[-1]
         scale = np.maximum(1.0, np.max(np.abs(v), axis=0))
         err_u = max(err_u, float(np.max(np.abs(Uk - v) / scale)))
-        Jk = T_s * (F.sum() - 0.5 * F[0] + 0.5 * F[-1])
+        Jk = cruntime.cycle_cost(F.sum(), F[0], F[-1], T_s)
         err_J = max(err_J, abs(J[k] - Jk) / max(abs(Jk), 1e-300))
         s_next, d_next = (np.asarray(a, dtype=float).ravel() for a in upd(float(k), Jk, state, p))
         state, d = s_next, d_next
