@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import shutil
 import subprocess
 import tempfile
 import time
@@ -35,16 +34,8 @@ PERIODS = (1e-3, 5e-4, 2.5e-4, 2e-4, 1.25e-4, 1e-4)
 def _recorded(res, extra: int = 40):
     """States of a host sampled run of ``paper`` (a cycle and ``extra`` samples), as the runtime's inputs."""
     from esiac_sym.verify import target
-    from esiac_sym.verify.run import scenario_design
-    from esiac_sym.verify.sampled import run_sampled
-    from esiac_sym.verify.simulate import Simulator
 
-    sc = dataclasses.replace([s for s in res.spec.scenarios if s.name == "paper"][0], iterations=2)
-    des = scenario_design(res, sc)
-    sm = run_sampled(des, sc, Simulator(des, sc).run(2, False), keep_samples=True)
-    ops = [(target.OP_STEP, j * sm.T_s, x, None) for j, x in enumerate(sm.X[0])]
-    ops += [(target.OP_STEP, j * sm.T_s, x, None) for j, x in enumerate(sm.X[1][:extra])]
-    return des, ops, sm
+    return target.recorded_ops(res, [s for s in res.spec.scenarios if s.name == "paper"][0], extra)[:2]
 
 
 _TIMER = r"""#define _POSIX_C_SOURCE 199309L
@@ -159,7 +150,7 @@ def run(quick: bool = False) -> Section:
     have_pil = target.pil_available()
     for name in EXAMPLES:
         res = design_example(name)
-        des, ops, _ = _recorded(res)
+        des, ops = _recorded(res)
         with tempfile.TemporaryDirectory(prefix="esiac_bench_rt_") as work:
             h = _host(des, ops, work)
         ratios.append(h["step"] / h["ctrl"])

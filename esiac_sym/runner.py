@@ -298,22 +298,13 @@ def run_pil(result: DesignResult, folder: str, force: bool = False) -> str:
     from .errors import DesignError
     from .report.pil import pil_markdown
     from .verify import target as vtarget
-    from .verify.run import scenario_design
-    from .verify.sampled import run_sampled
-    from .verify.simulate import Simulator
 
     scen = [s for s in result.spec.scenarios if s.sample_period is not False and not s.variant]
     if not scen:
         raise DesignError("--pil: no scenario of the design's own law runs sampled (sample_period False everywhere)")
-    sc = dataclasses.replace(scen[0], iterations=2)
-    des = scenario_design(result, sc)
-    sm = run_sampled(des, sc, Simulator(des, sc).run(2, False), keep_samples=True)
-    if sm.iterations < 2:
-        raise DesignError(f"--pil: the sampled run of scenario {sc.name} stopped: {sm.fault}")
-    ops = [(vtarget.OP_STEP, j * sm.T_s, x, None) for j, x in enumerate(sm.X[0])]
-    ops += [(vtarget.OP_STEP, j * sm.T_s, x, None) for j, x in enumerate(sm.X[1][:40])]
+    des, ops, T_s = vtarget.recorded_ops(result, scen[0])
     rep = vtarget.pil_report(des, ops)
-    rep = dict(round_sig(rep, 6), model=result.system.name, scenario=sc.name, T_s=sm.T_s,
+    rep = dict(round_sig(rep, 6), model=result.system.name, scenario=scen[0].name, T_s=T_s,
                files=["report.json", "report.md"])
     files = {"report.json": dumps_json(rep), "report.md": pil_markdown(rep)}
     return write_folder(folder, files, model=result.system.name, force=force, marker="report.json")

@@ -9,15 +9,11 @@ BENCHMARKS.md. Skipped only outside CI when the toolchain is missing (CI, or ESI
 
 from __future__ import annotations
 
-import dataclasses
 import os
 
 import pytest
 
 from esiac_sym.verify import target
-from esiac_sym.verify.run import scenario_design
-from esiac_sym.verify.sampled import run_sampled
-from esiac_sym.verify.simulate import Simulator
 
 REQUIRED = bool(os.environ.get("CI") or os.environ.get("ESIAC_REQUIRE_PIL"))
 
@@ -30,13 +26,8 @@ def recorded(designs, request):
         pytest.skip("processor in the loop needs gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm "
                     "(not installed here; CI installs them)")
     res = designs[request.param]
-    sc = dataclasses.replace([s for s in res.spec.scenarios if s.name == "paper"][0], iterations=2)
-    des = scenario_design(res, sc)
-    sm = run_sampled(des, sc, Simulator(des, sc).run(2, False), keep_samples=True)
-    N = sm.samples_per_cycle
-    ops = [(target.OP_STEP, j * sm.T_s, x, None) for j, x in enumerate(sm.X[0])]
-    ops += [(target.OP_STEP, j * sm.T_s, x, None) for j, x in enumerate(sm.X[1][:40])]
-    assert len(ops) == N + 40
+    des, ops, _ = target.recorded_ops(res, [s for s in res.spec.scenarios if s.name == "paper"][0])
+    assert len(ops) == des.samples_per_cycle + 40
     return des, ops
 
 

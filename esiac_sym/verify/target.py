@@ -42,7 +42,7 @@ from ..codegen.generate import generate
 from ..errors import CodegenError
 
 __all__ = ["OP_STEP", "OP_STEP_YD", "OP_RESET", "OP_HOLD", "OP_LEARN", "Replay", "driver_source", "encode_inputs",
-           "decode_outputs", "run_host", "pil_available", "pil_report", "PIL_RTOL"]
+           "decode_outputs", "run_host", "recorded_ops", "pil_available", "pil_report", "PIL_RTOL"]
 
 OP_STEP, OP_STEP_YD, OP_RESET, OP_HOLD, OP_LEARN = 0, 1, 2, 3, 4
 #: Target against host (float builds): relative to each output's scale.
@@ -206,6 +206,36 @@ def run_host(result, inputs: bytes, real: str = "double", cc: str = "gcc", extra
     finally:
         if work is None:
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def recorded_ops(result, scenario, extra: int = 40):
+    """Replay inputs from a host sampled run of ``scenario``: ``(design, ops, T_s)``.
+
+    The scenario's design (its variant applied) runs sampled for two cycles
+    (:func:`esiac_sym.verify.sampled.run_sampled`); the ops are the states of the first cycle and of the first
+    ``extra`` samples of the second, so that one MES update runs.
+
+    Raises
+    ------
+    DesignError
+        The sampled run stopped before two cycles.
+    """
+    import dataclasses
+
+    from ..errors import DesignError
+    from .run import scenario_design
+    from .sampled import run_sampled
+    from .simulate import Simulator
+
+    sc = dataclasses.replace(scenario, iterations=2)
+    des = scenario_design(result, sc)
+    sm = run_sampled(des, sc, Simulator(des, sc).run(2, False), keep_samples=True)
+    if sm is None or sm.iterations < 2:
+        raise DesignError(f"scenario {sc.name}: no two cycles of a sampled run to replay "
+                          f"({'no runtime' if sm is None else sm.fault})")
+    ops = [(OP_STEP, j * sm.T_s, x, None) for j, x in enumerate(sm.X[0])]
+    ops += [(OP_STEP, j * sm.T_s, x, None) for j, x in enumerate(sm.X[1][:extra])]
+    return des, ops, sm.T_s
 
 
 def pil_available() -> bool:
