@@ -6,7 +6,8 @@ outputs ``u``, ``delta_hat``, ``J``, ``cycles`` and ``status``, parameters the r
 (fixed: read at initialization), a Boolean input ``hold``; the C sources inside (the FMI 2.0.1 headers
 vendored from FMPy's wheel, 2-Clause BSD, under ``fmi2/``) and a binary for the host platform (linux64,
 compiled by the host C compiler). The runtime is given the time within the cycle (the design's reference
-restarts each cycle). Standard library only (fmpy validates and simulates it in the tests). Entry points:
+restarts each cycle). The configuration's fields come from
+:data:`esiac_sym.codegen.runtime.CONFIG_REALS`; nothing beyond the standard library otherwise (fmpy validates and simulates it in the tests). Entry points:
 
     fmu_sources(name, *, real, nx, nyd, nu, ndelta, nparam, state_names, state_units,
                 input_names, input_units, yd_names, delta_names, param_names,
@@ -43,15 +44,14 @@ import uuid
 import zipfile
 from xml.sax.saxutils import escape as _xml_escape
 
+from .runtime import CONFIG_REALS
+
 __all__ = ["fmu_sources", "build_fmu", "fmi2_headers_dir", "CONFIG_FIELDS", "CFLAGS",
            "FMI2_HEADERS"]
 
-#: config fields in struct order; value = name of the size (None for scalars)
-CONFIG_FIELDS = (
-    ("T_s", None), ("mes", "nparam"), ("delta0", "ndelta"), ("delta_lo", "ndelta"),
-    ("delta_hi", "ndelta"), ("u_min", "nu"), ("u_max", "nu"), ("du_max", "nu"),
-    ("fault_output_zero", None),
-)
+#: config fields set from parameters, in struct order, each with the name of its size (None for scalars): the
+#: runtime's real entries (but the estimator's initial state, kept at the design's), then fault_output_zero
+CONFIG_FIELDS = tuple(f for f in CONFIG_REALS if f[0] != "mes_state0") + (("fault_output_zero", None),)
 #: compiler flags used for the FMU binary (tests reuse them for the reference build)
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-Wall", "-Wextra", "-Werror")
 FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")

@@ -52,7 +52,7 @@ from ..errors import CodegenError
 from ..synthesis.mes import ParametricStep, parametric_step
 from .files import Context, format_number
 
-__all__ = ["STATUS", "CODES", "cycle_cost", "RuntimeLayout", "PyRuntime", "default_config", "runtime_layout",
+__all__ = ["STATUS", "CODES", "CONFIG_REALS", "cycle_cost", "RuntimeLayout", "PyRuntime", "default_config", "runtime_layout",
            "runtime_files", "runtime_manifest"]
 
 #: Status codes of ``<name>_esiac_step`` / ``_init``: (name, value, meaning).
@@ -74,6 +74,10 @@ STATUS = (
 )
 #: Status name -> value.
 CODES = {nm: v for nm, v, _ in STATUS}
+#: The real entries of ``<name>_esiac_config`` in struct order, each with the :class:`RuntimeLayout` size
+#: that is its length (None: one); two ``uint32_t`` follow (``fault_output_zero``, ``reserved``).
+CONFIG_REALS = (("T_s", None), ("mes", "nparam"), ("mes_state0", "nmes"), ("delta0", "ndelta"),
+                ("delta_lo", "ndelta"), ("delta_hi", "ndelta"), ("u_min", "nu"), ("u_max", "nu"), ("du_max", "nu"))
 _MAX_SAMPLES = 2 ** 24  # counters and sample indices stay exact in float
 
 
@@ -115,7 +119,7 @@ class RuntimeLayout:
         return len(self.mes_values)
 
     def config_reals(self) -> int:
-        return 1 + self.nparam + self.nmes + 3 * self.ndelta + 3 * self.nu
+        return sum(1 if size is None else getattr(self, size) for _, size in CONFIG_REALS)
 
     def context_reals(self) -> int:
         return self.config_reals() + self.nparam + 2 * self.ndelta + self.nmes + self.ndelta + self.nu + 5

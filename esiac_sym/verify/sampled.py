@@ -102,8 +102,8 @@ class SampledResult:
 def config_array(lay: cruntime.RuntimeLayout, cfg: dict, real: str = "double") -> bytes:
     """``<name>_esiac_config`` as bytes (the layout of the header: reals, then two ``uint32_t``)."""
     ft = np.float32 if real == "float" else np.float64
-    reals = [cfg["T_s"]]
-    for key in ("mes", "mes_state0", "delta0", "delta_lo", "delta_hi", "u_min", "u_max", "du_max"):
+    reals: list = []
+    for key, _ in cruntime.CONFIG_REALS:
         reals += [float(v) for v in np.asarray(cfg[key], dtype=float).ravel()]
     if len(reals) != lay.config_reals():
         raise CodegenError(f"internal: runtime configuration of {len(reals)} reals, the layout has {lay.config_reals()}")
