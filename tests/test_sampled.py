@@ -106,3 +106,8 @@ def test_off_when_asked():
     rep = verify_scenario(res, dataclasses.replace(SC, iterations=2), sampled=True, probes=False)
     assert rep.sampled is not None and rep.sampled.passed
     assert np.array_equal(rep.sampled.J.shape, (2,))
+    # the report's figure of it: the runtime's u over cycles 0 and 1, as held between samples
+    from esiac_sym.report.figures import scenario_figures
+
+    assert rep.sampled.last_cycle == 1 and rep.sampled.u_first.shape == (rep.sampled.samples_per_cycle, 1)
+    assert f"{SC.name}_sampled.png" in [name for name, _ in scenario_figures(rep)]

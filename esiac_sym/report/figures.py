@@ -189,6 +189,43 @@ def _limits(ax, u, lo: float, up: float, unit: str) -> None:
                 fontsize=7.5, color="C3")
 
 
+def _sampled(rep):
+    """The sampled run of the compiled runtime against the continuous-time run: J per iteration, and u over the
+    first and the last recorded cycle (the runtime's, held between samples) with the runtime's saturation."""
+    sm, m, s = rep.sampled, rep.metrics, rep.design.system
+    N = min(sm.iterations, rep.simulation.iterations)
+    fig, ax = _figure(1 + s.p, 1, 7.5, f"{rep.name}: the compiled runtime sampled at T_s = {sm.T_s:g} against the "
+                      "continuous-time run", sharex=False)
+    k = np.arange(N)
+    a = ax[0][0]
+    a.plot(k, m.J[:N], "-", color="0.4", label="continuous-time run")
+    a.plot(k, sm.J[:N], ".", color=_FIRST, label="sampled runtime")
+    a.set_ylabel("J")
+    _iteration_axis(a)
+    a.legend(loc="best")
+    tau = np.arange(sm.samples_per_cycle) * sm.T_s
+    lo = [float(v) for v in np.atleast_1d(_config_value(sm.config["u_min"]))]
+    hi = [float(v) for v in np.atleast_1d(_config_value(sm.config["u_max"]))]
+    for j in range(s.p):
+        a = ax[1 + j][0]
+        a.plot(m.tau, m.u[0, j], "-", color="0.4", lw=1.0, label="continuous, iteration 0")
+        a.plot(tau, sm.u_first[:, j], color=_FIRST, lw=1.2, drawstyle="steps-post", label="sampled, iteration 0")
+        if sm.last_cycle > 0:
+            a.plot(tau, sm.u_last[:, j], color=_LAST, lw=1.0, drawstyle="steps-post",
+                   label=f"sampled, iteration {sm.last_cycle}")
+        both = np.concatenate([sm.u_first[:, j], sm.u_last[:, j], m.u[0, j]])
+        _limits(a, both, lo[j], hi[j], s.input_units[j])
+        a.set_ylabel(unit_label(s.input_names[j], s.input_units[j]))
+        a.set_xlabel(_time_label(s))
+    ax[1][0].legend(loc="best", fontsize=7.5)
+    return fig
+
+
+def _config_value(v):
+    """A configuration entry of the JSON record back to numbers (``"inf"``/``"-inf"`` strings)."""
+    return np.array([float(x) for x in v]) if isinstance(v, list) else float(v)
+
+
 def _cost(rep):
     m, N = rep.metrics, rep.simulation.iterations
     k = np.arange(N)
@@ -293,6 +330,9 @@ def scenario_figures(rep) -> List[Tuple[str, object]]:
             out.append((f"{tag}_iss.png", _iss(rep)))
         if getattr(rep, "analysis", None) is not None and rep.analysis.prediction is not None:
             out.append((f"{tag}_convergence.png", _convergence(rep)))
+        sm = getattr(rep, "sampled", None)
+        if sm is not None and sm.iterations and m.u is not None:
+            out.append((f"{tag}_sampled.png", _sampled(rep)))
     return out
 
 

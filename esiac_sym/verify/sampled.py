@@ -83,6 +83,10 @@ class SampledResult:
     timing: Tuple[Tuple[str, float], ...] = ()
     X: np.ndarray = field(default=None, repr=False)   # iterations x N x n (recorded states)
     U: np.ndarray = field(default=None, repr=False)   # iterations x N x p
+    #: the runtime's u over the first and the last recorded completed cycle (N x p each), for the report's figure
+    u_first: np.ndarray = field(default=None, repr=False)
+    u_last: np.ndarray = field(default=None, repr=False)
+    last_cycle: int = -1
 
     @property
     def passed(self) -> bool:
@@ -405,6 +409,7 @@ def run_sampled(result, scenario, continuous=None, iterations: Optional[int] = N
         fault += (f": the loop's fastest mode (spectral radius of the closed-loop Jacobian at the reference) is "
                   f"rho = {rho:.3g} 1/s, T_s rho = {T_s * rho:.3g}; a sampled high-gain law needs T_s rho of order "
                   "1 or below (set Design.sample_period or Scenario.sample_period)")
+    last = max((k for k in range(k_ok) if slot[k] >= 0), default=-1)  # the last completed cycle recorded
     counts = {nm: int(np.sum(status[:k_ok] == v)) for nm, v, _ in cruntime.STATUS}
     counts = {k: v for k, v in counts.items() if v}
     rep = _replay(result, lay, cfg, X, U, slot, J[:k_ok], dh[:k_ok + 1], status[:k_ok], T_s)
@@ -417,7 +422,9 @@ def run_sampled(result, scenario, continuous=None, iterations: Optional[int] = N
         limits=limits, config=_jsonable(cfg),
         timing=(("build", t_built - t_start), ("run", t_run - t_built), ("replay", t_end - t_run),
                 ("cache_hit", float(hit))),
-        X=X[:k_ok] if keep_samples else None, U=U[:k_ok] if keep_samples else None)
+        X=X[:k_ok] if keep_samples else None, U=U[:k_ok] if keep_samples else None,
+        u_first=U[slot[0]].copy() if k_ok else None, u_last=U[slot[last]].copy() if k_ok else None,
+        last_cycle=last)
     _log.info("sampled run of %s: %d iterations, replay %s", scenario.name, k_ok,
               "passed" if rep["passed"] else "FAILED")
     return res
