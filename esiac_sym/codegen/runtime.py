@@ -10,7 +10,9 @@ A program calls ``<name>_esiac_step`` once per sample period ``T_s``:
 2. ``u = <name>_controller(x, yd, delta_hat)`` with the cycle's estimate, then
    saturated to ``[u_min, u_max]`` and rate-limited to ``|u - u_prev| <=
    du_max T_s`` (``u_prev``: the last finite ``u`` computed; none after
-   ``init``/``reset``), both off by default (infinite bounds) except that
+   ``init``/``reset``; it carries over a cycle boundary, so a task that
+   resets the plant between cycles sees ``u`` ramp from the previous cycle's
+   last value), both off by default (infinite bounds) except that
    ``u_min``/``u_max`` default to the model's ``input_limits``;
 3. the cost integrand ``F_j = <name>_cost_integrand(x, yd)`` is accumulated
    (compensated summation);
@@ -463,7 +465,7 @@ static void {p}fallback(const {p}ctx* c, {rt}* u) {{
   for (i = 0; i < {E}NU; ++i) u[i] = (c->have_u && !c->cfg.fault_output_zero) ? c->u_prev[i] : {zero};
 }}
 
-/* Saturation, then the rate limit around the last computed u. */
+/* Saturation, then the rate limit around the last computed u (the previous cycle's last one at a cycle start). */
 static void {p}limit({p}ctx* c, {rt}* u) {{
   int i;
   for (i = 0; i < {E}NU; ++i) {{

@@ -143,7 +143,7 @@ static void manipulator_state_dependent_esiac_fallback(const manipulator_state_d
   for (i = 0; i < MANIPULATOR_STATE_DEPENDENT_ESIAC_NU; ++i) u[i] = (c->have_u && !c->cfg.fault_output_zero) ? c->u_prev[i] : 0.0;
 }
 
-/* Saturation, then the rate limit around the last computed u. */
+/* Saturation, then the rate limit around the last computed u (the previous cycle's last one at a cycle start). */
 static void manipulator_state_dependent_esiac_limit(manipulator_state_dependent_esiac_ctx* c, manipulator_state_dependent_real* u) {
   int i;
   for (i = 0; i < MANIPULATOR_STATE_DEPENDENT_ESIAC_NU; ++i) {

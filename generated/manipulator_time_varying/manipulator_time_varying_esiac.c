@@ -147,7 +147,7 @@ static void manipulator_time_varying_esiac_fallback(const manipulator_time_varyi
   for (i = 0; i < MANIPULATOR_TIME_VARYING_ESIAC_NU; ++i) u[i] = (c->have_u && !c->cfg.fault_output_zero) ? c->u_prev[i] : 0.0;
 }
 
-/* Saturation, then the rate limit around the last computed u. */
+/* Saturation, then the rate limit around the last computed u (the previous cycle's last one at a cycle start). */
 static void manipulator_time_varying_esiac_limit(manipulator_time_varying_esiac_ctx* c, manipulator_time_varying_real* u) {
   int i;
   for (i = 0; i < MANIPULATOR_TIME_VARYING_ESIAC_NU; ++i) {
