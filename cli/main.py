@@ -6,7 +6,8 @@ the linearization assumptions, the design choices, writing the output);
 3 verification failed (``--verify``: a scenario failed a criterion, faulted,
 or the compiled C deviated from the symbolic loop); 4 stale (``--check``: the
 output on disk differs from what this run makes, beyond rounding); 130
-interrupted.
+interrupted (``--campaign``: the finished chunks are kept, ``--resume`` goes on).
+A campaign whose samples fail exits 0: its report gives the pass rate.
 """
 
 from __future__ import annotations
@@ -85,6 +86,18 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--tune-form", choices=("esa", "esa_gen_discrete", "filtered_es", "newton_es"),
                    help="--tune-mes: the MES form to tune (default: the design's discrete form, else filtered_es)")
     p.add_argument("--tune-scenario", metavar="NAME", help="--tune-mes: the scenario to tune on (default: the first)")
+    g = p.add_argument_group("robustness campaigns (Design(campaigns=[es.Campaign(...)]))")
+    g.add_argument("--campaign", nargs="?", const="", metavar="NAME",
+                   help="run the model file's campaign NAME (default: all) and write "
+                        "reports/<model name>/campaign_<NAME>/; nothing else is written")
+    g.add_argument("--samples", type=int, metavar="N", help="--campaign: override the declared sample count")
+    g.add_argument("--campaign-out", metavar="DIR", help="--campaign: the campaign's output folder")
+    g.add_argument("--dask", metavar="ADDRESS", help="--campaign: run on the dask.distributed scheduler ADDRESS, or "
+                                                     "'local[:W]' for a LocalCluster of W workers")
+    g.add_argument("--workers", type=int, metavar="N", help="--campaign: worker processes (default: every core)")
+    g.add_argument("--chunk-size", type=int, metavar="N", help="--campaign: samples per chunk")
+    g.add_argument("--resume", action="store_true", help="--campaign: finish an interrupted run (<folder>.partial/)")
+    g.add_argument("--sample", type=int, metavar="K", help="--campaign: re-run sample K alone (its own report)")
     p.add_argument("--json", action="store_true", help="print the design record (JSON) instead of the summary")
     p.add_argument("--allow-internal-dynamics", action="store_true",
                    help="accept sum(r_i) < n (internal dynamics): reported, their stability not checked")
@@ -131,6 +144,22 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--check writes nothing; it cannot be combined with --fmu or --pil")
     if args.check and (args.no_write or args.force):
         parser.error("--check writes nothing; it cannot be combined with --no-write or --force")
+    campaign_only = (args.samples, args.campaign_out, args.dask, args.workers, args.chunk_size, args.sample)
+    if args.campaign is None and (any(v is not None for v in campaign_only) or args.resume):
+        parser.error("--samples, --campaign-out, --dask, --workers, --chunk-size, --resume and --sample go with "
+                     "--campaign")
+    if args.campaign is not None:
+        if len(args.model) > 1:
+            parser.error("--campaign takes one model file")
+        if args.verify or args.check or args.tune_mes or args.fmu or args.pil or args.json or args.out:
+            parser.error("--campaign runs alone: not with --verify, --check, --tune-mes, --fmu, --pil, --json, --out")
+        for flag, v in (("--samples", args.samples), ("--workers", args.workers), ("--chunk-size", args.chunk_size)):
+            if v is not None and v < 1:
+                parser.error(f"{flag} must be a positive integer")
+        if args.sample is not None and args.sample < 0:
+            parser.error("--sample must be a sample index >= 0")
+        if args.sample is not None and (args.resume or args.dask):
+            parser.error("--sample runs one sample here; not with --resume or --dask")
     for path in args.model:
         if not os.path.exists(path):
             raise SystemExit(_fail(f"{path}: model file does not exist", EXIT_USAGE))
@@ -188,35 +217,59 @@ def _captured():
                 log.info("%s:%s: %s: %s", w.filename, w.lineno, w.category.__name__, w.message)
 
 
-def _run_one(path: str, args) -> int:
+def _guarded(path: str, args, call, interrupted: str):
+    """``(call(), None)``, or ``(None, exit code)`` after printing the one-line error of what it raised."""
     from esiac_sym import EsiacError
-    from esiac_sym.artifacts import dumps_json
-    from esiac_sym.report.tables import claims_table, summary_table
-    from esiac_sym.runner import run_model_file
+    from esiac_sym.verify.engines import CampaignInterrupted
 
     try:
         with _captured():
-            run = run_model_file(path, out=args.out, write=not args.no_write,
-                                 allow_internal_dynamics=args.allow_internal_dynamics, force=args.force,
-                                 real=args.real, codegen=not args.no_codegen, verify=args.verify,
-                                 reports=args.reports, sil=not args.no_sil, iterations=args.iterations,
-                                 check=args.check, tune=args.tune_mes, tune_iterations=args.tune_iterations,
-                                 tune_form=args.tune_form, tune_scenario=args.tune_scenario,
-                                 tune_target=args.tune_target, fmu=args.fmu, pil=args.pil)
-    except KeyboardInterrupt:
+            return call(), None
+    except (KeyboardInterrupt, CampaignInterrupted) as exc:
         if args.debug:
             raise
-        return _fail(f"{path}: interrupted; every output folder is whole (the previous or the new one)",
-                     EXIT_INTERRUPTED)
+        return None, _fail(f"{path}: {exc if isinstance(exc, CampaignInterrupted) else interrupted}", EXIT_INTERRUPTED)
     except EsiacError as exc:
         if args.debug:
             raise
         msg = str(exc)
-        return _fail(msg if msg.startswith(path) else f"{path}: {msg}", EXIT_ERROR)
+        return None, _fail(msg if msg.startswith(path) else f"{path}: {msg}", EXIT_ERROR)
     except Exception as exc:  # noqa: BLE001 - an unexpected failure still gets one line
         if args.debug:
             raise
-        return _fail(f"{path}: internal error {type(exc).__name__}: {exc} (rerun with --debug)", EXIT_ERROR)
+        return None, _fail(f"{path}: internal error {type(exc).__name__}: {exc} (rerun with --debug)", EXIT_ERROR)
+
+
+def _run_campaign(path: str, args) -> int:
+    from esiac_sym.campaigns import run_campaigns
+
+    outcomes, code = _guarded(path, args, lambda: run_campaigns(
+        path, name=args.campaign or None, samples=args.samples, out=args.campaign_out, reports=args.reports,
+        engine=args.dask, workers=args.workers, resume=args.resume, chunk_size=args.chunk_size, sample=args.sample),
+        "interrupted; the finished chunks are kept: rerun with --resume")
+    if code is not None:
+        return code
+    for o in outcomes:
+        shown = os.path.relpath(o.folder)
+        print(o.line())
+        print(f"report: {os.path.join(o.folder if shown.startswith('..') else shown, 'report.md')}")
+    return EXIT_OK
+
+
+def _run_one(path: str, args) -> int:
+    from esiac_sym.artifacts import dumps_json
+    from esiac_sym.report.tables import claims_table, summary_table
+    from esiac_sym.runner import run_model_file
+
+    run, code = _guarded(path, args, lambda: run_model_file(
+        path, out=args.out, write=not args.no_write, allow_internal_dynamics=args.allow_internal_dynamics,
+        force=args.force, real=args.real, codegen=not args.no_codegen, verify=args.verify, reports=args.reports,
+        sil=not args.no_sil, iterations=args.iterations, check=args.check, tune=args.tune_mes,
+        tune_iterations=args.tune_iterations, tune_form=args.tune_form, tune_scenario=args.tune_scenario,
+        tune_target=args.tune_target, fmu=args.fmu, pil=args.pil),
+        "interrupted; every output folder is whole (the previous or the new one)")
+    if code is not None:
+        return code
     if args.json:
         sys.stdout.write(dumps_json(run.result.to_dict()))
     else:
@@ -281,9 +334,11 @@ def main(argv=None) -> int:
         _usage(parser, args)
     except SystemExit as exc:
         return int(exc.code)
-    jobs = _jobs(args)
+    jobs = _jobs(args) if args.campaign is None else 1
     if jobs > 1:
         return _run_parallel(args, jobs)
+    if args.campaign is not None:
+        return _run_campaign(args.model[0], args)
     worst = EXIT_OK
     for i, path in enumerate(args.model):
         if i:

@@ -13,6 +13,7 @@ The package's folders are the pipeline's stages, in the direction the data flows
 
 Above them: :mod:`esiac_sym.modelfile` loads a model file,
 :mod:`esiac_sym.runner` runs the stages in order (the command line's one call),
+:mod:`esiac_sym.campaigns` runs and reports a model file's robustness campaigns (``--campaign``),
 :mod:`esiac_sym.errors` and :mod:`esiac_sym.artifacts` serve every stage.
 Each stage's ``__init__`` docstring says what it takes, returns and may import.
 """
@@ -33,6 +34,8 @@ from .synthesis.pipeline import Design, DesignResult, design
 from .verify.scenario import (Claim, CostBelow, CostBounded, CostDecrease, EstimateError, InitialCost, IntegratorSpec,
                               ISSMargin, Scenario, TrackingErrorBelow)
 from .verify.simulate import SimulationResult, simulate
+from .verify.campaign import Campaign
+from .verify.distributions import Choice, Grid, Normal, TruncatedNormal, Uniform
 from .verify.run import VerificationResult
 from .runner import verify_design
 from .tuning.identifiability import analyse_estimator
@@ -55,4 +58,5 @@ __all__ = [
     "Scenario", "IntegratorSpec", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease", "CostBounded",
     "EstimateError", "TrackingErrorBelow", "simulate", "SimulationResult", "verify_design", "VerificationResult",
     "analyse_estimator", "tune_mes", "library",
+    "Campaign", "Uniform", "Normal", "TruncatedNormal", "Choice", "Grid",
 ]

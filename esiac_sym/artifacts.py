@@ -21,6 +21,7 @@ a real change.
 from __future__ import annotations
 
 import contextlib
+import fnmatch
 import json
 import math
 import os
@@ -165,11 +166,13 @@ def _png_agree(a: bytes, b: bytes) -> bool:
     return float(diff.mean()) <= 1e-3
 
 
-def read_folder(folder: str, skip: Tuple[str, ...] = ()) -> Dict[str, bytes]:
-    """Every file under ``folder`` (relative name -> bytes), hidden files and ``skip`` names left out."""
+def read_folder(folder: str, skip: Tuple[str, ...] = (), keep: Sequence[str] = ()) -> Dict[str, bytes]:
+    """Every file under ``folder`` (relative name -> bytes), hidden files, ``skip`` names and top-level folders
+    matching ``keep`` (nested outputs, see :func:`write_folder`) left out."""
     out: Dict[str, bytes] = {}
     for root, dirs, files in os.walk(folder):
-        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        top = os.path.samefile(root, folder)
+        dirs[:] = sorted(d for d in dirs if not d.startswith(".") and not (top and _kept(d, keep)))
         for f in sorted(files):
             rel = os.path.relpath(os.path.join(root, f), folder)
             if f.startswith(".") or f in skip:
@@ -179,7 +182,8 @@ def read_folder(folder: str, skip: Tuple[str, ...] = ()) -> Dict[str, bytes]:
     return out
 
 
-def compare_files(new: Mapping[str, Union[str, bytes]], folder: str, skip: Tuple[str, ...] = ()) -> list:
+def compare_files(new: Mapping[str, Union[str, bytes]], folder: str, skip: Tuple[str, ...] = (),
+                  keep: Sequence[str] = ()) -> list:
     """What differs between the files a run would write (``new``) and ``folder``, rounding apart.
 
     Missing and extra files, text outside float literals, JSON structure,
@@ -191,7 +195,7 @@ def compare_files(new: Mapping[str, Union[str, bytes]], folder: str, skip: Tuple
     """
     if not os.path.isdir(folder):
         return [": does not exist"]  # the folder itself (each entry is "relative name: what")
-    old = read_folder(folder, skip)
+    old = read_folder(folder, skip, keep)
     enc = {k: v.encode("utf-8") if isinstance(v, str) else v for k, v in new.items() if k not in skip}
     out = [f"{k}: missing" for k in sorted(set(enc) - set(old))]
     out += [f"{k}: not written by this run" for k in sorted(set(old) - set(enc))]
@@ -259,11 +263,16 @@ def _owner(folder: str, marker: str) -> Tuple[str, Optional[dict]]:
     return "listed", record
 
 
-def _first_foreign(folder: str, owned: Set[str]) -> Optional[str]:
+def _kept(name: str, keep: Sequence[str]) -> bool:
+    return any(fnmatch.fnmatchcase(name, pat) for pat in keep)
+
+
+def _first_foreign(folder: str, owned: Set[str], keep: Sequence[str] = ()) -> Optional[str]:
     """The first entry under ``folder`` (sorted, hidden ones included) that is not an ``owned`` regular file.
 
     A symbolic link, a special file, or a folder that holds no owned file is foreign
-    as a whole (named with a trailing ``/`` for a folder).
+    as a whole (named with a trailing ``/`` for a folder). Top-level folders matching ``keep``
+    (nested outputs, carried over by :func:`write_folder`) are not looked at.
     """
     needed = {"/".join(f.split("/")[:i]) for f in owned for i in range(1, f.count("/") + 1)}
 
@@ -272,6 +281,8 @@ def _first_foreign(folder: str, owned: Set[str]) -> Optional[str]:
             entries = sorted(it, key=lambda e: e.name)
         for e in entries:
             rel = f"{rel_dir}/{e.name}" if rel_dir else e.name
+            if not rel_dir and e.is_dir(follow_symlinks=False) and _kept(e.name, keep):
+                continue
             if e.is_symlink():
                 return rel
             if e.is_dir():
@@ -295,7 +306,7 @@ def _unremovable(folder: str) -> Optional[str]:
 
 
 def _check_existing(folder: str, shown: str, names: Optional[Sequence[str]], model: Optional[str], force: bool,
-                    marker: str, legacy: Optional[Callable[[dict], Iterable[str]]]) -> None:
+                    marker: str, legacy: Optional[Callable[[dict], Iterable[str]]], keep: Sequence[str] = ()) -> None:
     """Raise unless the existing ``folder`` (shown to the user as ``shown``) may be replaced."""
     try:
         if not os.listdir(folder):
@@ -307,7 +318,7 @@ def _check_existing(folder: str, shown: str, names: Optional[Sequence[str]], mod
             owned = set(names or ()) | set(legacy(record) if legacy else ()) | {marker}
         else:
             owned = set()
-        foreign = _first_foreign(folder, owned)
+        foreign = _first_foreign(folder, owned, keep)
     except OSError as exc:
         raise CodegenError(f"{shown}: cannot read the existing output folder: {exc.strerror or exc}") from None
     if foreign is not None:
@@ -331,14 +342,14 @@ def _check_existing(folder: str, shown: str, names: Optional[Sequence[str]], mod
 
 def _check_target(target: str, names: Optional[Sequence[str]] = None, model: Optional[str] = None,
                   force: bool = False, marker: str = MARKER,
-                  legacy: Optional[Callable[[dict], Iterable[str]]] = None) -> Tuple[str, str]:
+                  legacy: Optional[Callable[[dict], Iterable[str]]] = None, keep: Sequence[str] = ()) -> Tuple[str, str]:
     """``(shown, real)``: the target as given (absolute) and the folder it resolves to; raise if it may not be written."""
     shown = os.path.abspath(target)
     real = os.path.realpath(shown)  # a symbolic link is followed: the folder it points to is replaced
     if os.path.lexists(real) and not os.path.isdir(real):
         raise CodegenError(f"{shown}: exists and is not a folder; will not replace it")
     if os.path.isdir(real):
-        _check_existing(real, shown, names, model, force, marker, legacy)
+        _check_existing(real, shown, names, model, force, marker, legacy, keep)
     probe = os.path.dirname(real)
     while not os.path.exists(probe):
         probe = os.path.dirname(probe)
@@ -351,13 +362,13 @@ def _check_target(target: str, names: Optional[Sequence[str]] = None, model: Opt
 
 def check_folder(target: str, names: Optional[Sequence[str]] = None, model: Optional[str] = None,
                  force: bool = False, marker: str = MARKER,
-                 legacy: Optional[Callable[[dict], Iterable[str]]] = None) -> str:
+                 legacy: Optional[Callable[[dict], Iterable[str]]] = None, keep: Sequence[str] = ()) -> str:
     """Raise :class:`CodegenError` now if :func:`write_folder` would refuse ``target`` (same parameters).
 
     For a check before a long computation; ``write_folder`` checks again. Returns
     the absolute target path.
     """
-    return _check_target(target, names, model, force, marker, legacy)[0]
+    return _check_target(target, names, model, force, marker, legacy, keep)[0]
 
 
 def _listing(folder: str) -> list:
@@ -437,7 +448,7 @@ def _sigint_held():
 
 def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Callable[[str], None]],
                  model: Optional[str] = None, force: bool = False, marker: str = MARKER,
-                 legacy: Optional[Callable[[dict], Iterable[str]]] = None) -> str:
+                 legacy: Optional[Callable[[dict], Iterable[str]]] = None, keep: Sequence[str] = ()) -> str:
     """Replace folder ``target`` by one holding ``files`` (name -> content), atomically.
 
     ``files`` may also be a callable that fills a given temporary folder. The
@@ -464,6 +475,10 @@ def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Call
     model is replaced only with ``force``; ``force`` never deletes a file the
     tool did not write.
 
+    Nested outputs: top-level folders of the previous ``target`` whose names match a pattern of ``keep``
+    (``fnmatch``, e.g. ``"campaign_*"``: outputs written on their own into the folder) are not the
+    folder's files: they are moved into the new folder unchanged.
+
     Symbolic links: a ``target`` that is a symbolic link (or lies below one)
     is followed: the temporary sibling is made next to the folder the link
     points to, that folder is replaced, and the link is kept.
@@ -478,7 +493,7 @@ def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Call
         writing fails.
     """
     names = None if callable(files) else sorted(files)
-    shown, real = _check_target(target, names, model, force, marker, legacy)
+    shown, real = _check_target(target, names, model, force, marker, legacy, keep)
     parent, base = os.path.split(real)
     try:
         os.makedirs(parent, exist_ok=True)
@@ -504,7 +519,7 @@ def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Call
         _check_record(tmp, shown, written, marker)
         os.chmod(tmp, 0o755)
         with _sigint_held():
-            _swap(tmp, real, shown, written, model, force, marker, legacy)
+            _swap(tmp, real, shown, written, model, force, marker, legacy, keep)
             tmp = None
     except BaseException as exc:  # noqa: BLE001 - anything, SIGINT included: the temporary folder goes
         with _sigint_held():
@@ -525,24 +540,34 @@ def _raise_failure(exc: BaseException, shown: str, left: Optional[str] = None) -
 
 
 def _swap(tmp: str, real: str, shown: str, written: list, model: Optional[str], force: bool, marker: str,
-          legacy) -> None:
+          legacy, keep: Sequence[str] = ()) -> None:
     """Move the previous folder aside, check it again, move ``tmp`` into place, delete the previous one.
 
     On a failure before ``tmp`` is in place the previous folder is moved back;
     ``tmp`` is the caller's to remove.
     """
     parent, base = os.path.split(real)
-    old = None
+    old, moved = None, []
     try:
         if os.path.isdir(real):
             old = tempfile.mkdtemp(prefix=f".{base}.old-", dir=parent)
             os.rmdir(old)
             os.rename(real, old)
             # again, on a folder only this process knows by name: nothing can be added to it any more
-            _check_existing(old, shown, written, model, force, marker, legacy)
+            _check_existing(old, shown, written, model, force, marker, legacy, keep)
+            for name in sorted(os.listdir(old)):  # nested outputs move into the new folder
+                if _kept(name, keep) and os.path.isdir(os.path.join(old, name)) and \
+                        not os.path.islink(os.path.join(old, name)) and not os.path.lexists(os.path.join(tmp, name)):
+                    os.rename(os.path.join(old, name), os.path.join(tmp, name))
+                    moved.append(name)
         os.rename(tmp, real)
     except BaseException as exc:  # noqa: BLE001 - OSError, a refusal, or SIGINT from inside a rename
         left = None
+        for name in moved:  # back where they were
+            try:
+                os.rename(os.path.join(tmp, name), os.path.join(old, name))
+            except OSError as err:
+                left = f"{name}, moved to {tmp}, could not be moved back ({err.strerror})"
         if old is not None and os.path.lexists(old):
             try:
                 os.rename(old, real)

@@ -20,7 +20,7 @@ import numpy as np
 
 from .artifacts import check_folder, compare_files, dumps_json, read_folder, round_sig, write_folder
 from .modelfile import load_model_file
-from .report.write import check_report_folder, write_report
+from .report.write import NESTED, check_report_folder, write_report
 from .synthesis.pipeline import Design, DesignResult, design
 from .verify.run import VerificationResult, check_scenarios, verify_scenarios
 
@@ -363,6 +363,7 @@ def _check(result: DesignResult, model_file: str, target: str, report_dir: str, 
             sil_arg = (gen if codegen and real == "double" else "auto") if sil else None
             verification = verify_design(result, out_dir=os.path.join(tmp, "report"), sil=sil_arg,
                                          iterations=iterations, progress=progress, scenarios=scenarios)
-            diffs[report_dir] = compare_files(read_folder(verification.out_dir, VOLATILE), report_dir, VOLATILE)
+            diffs[report_dir] = compare_files(read_folder(verification.out_dir, VOLATILE), report_dir, VOLATILE,
+                                              keep=NESTED)
         verification = dataclasses.replace(verification, out_dir=None)
     return RunResult(result=result, output_dir=None, verification=verification, differences=diffs)

@@ -57,6 +57,20 @@ SCENARIOS = [
                             "the falling J."),
 ]
 
+# Robustness (esiac-design examples/manipulator_state_dependent.py --campaign): eq. case2's controller and Table 2's
+# MES on arms whose link masses and lengths are +-20 % off the design model (es.library.uniform_rod_arm: uniform
+# rods, Table 1 at its defaults), with another true Delta (+-20 % around (-1, -3)) and x0 up to 0.05 off the
+# reference. Each sample integrates the exact sign (0.25 s per sample), so CI runs 32; `--samples 2000 --dask
+# SCHEDULER` runs a large one.
+CAMPAIGNS = [
+    es.Campaign(name="robustness", scenario="paper", samples=32, seed=2026, plant=es.library.uniform_rod_arm,
+                vary={"plant.m1": es.Uniform(8.0, 12.0), "plant.m2": es.Uniform(4.0, 6.0),
+                      "plant.l1": es.Uniform(0.8, 1.2), "plant.l2": es.Uniform(0.8, 1.2),
+                      "delta": es.Uniform([-1.2, -3.6], [-0.8, -2.4]), "dx0": es.Uniform(-0.05, 0.05)},
+                description="Link masses and lengths +-20 %, the true Delta +-20 %, x0 near the reference: the "
+                            "paper's scenario and criteria on arms that are not the design model."),
+]
+
 design = es.Design(
     reference=es.Reference.symbolic(t, ca.vertcat(q_d, q_d)),
     gains=es.ExplicitGains([[1, 1], [1, 1]]),  # K^i_j = 1 (Sec. 5)
@@ -68,4 +82,5 @@ design = es.Design(
     sample_period=1e-4,
     cost=es.QuadraticCost(weights=(5.0, 5.0)),  # Table 2: Q1 = Q2 = 5
     scenarios=SCENARIOS,
+    campaigns=CAMPAIGNS,
 )

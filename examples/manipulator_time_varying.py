@@ -20,7 +20,14 @@ q_d = 1 / (1 + ca.exp(-t))  # Sec. 5: q_id(t) = 1 / (1 + exp(-t)), i = 1, 2
 # k t_f + tau. The paper does not state x0: every cycle starts on the reference (z(0) = 0), so J measures only
 # the uncertainty; "at_rest" shows the other common choice. Claims are Sec. 5.4's, checked literally; the
 # neighbourhood of "track Delta(t)" is taken as 20 % of |Delta(0)| = 1.33, i.e. 0.27.
-DELTA_T = lambda t: ca.vertcat(1 - 0.14 * ca.sin(0.01 * t), 1 - 0.12 * ca.cos(0.01 * t))  # noqa: E731
+
+
+def delta_family(t, a1=1.0, a2=1.0, b1=0.14, b2=0.12):
+    """Eq. time-varying with its offsets and amplitudes as arguments (the defaults are the paper's)."""
+    return ca.vertcat(a1 - b1 * ca.sin(0.01 * t), a2 - b2 * ca.cos(0.01 * t))
+
+
+DELTA_T = delta_family  # Delta_1(t) = 1 - 0.14 sin(0.01 t), Delta_2(t) = 1 - 0.12 cos(0.01 t)
 CLAIMS = [
     es.Claim("J starts at an initial value around 7", es.InitialCost(7.0, rtol=0.25), source="Sec. 5.4, Figs. 6-7"),
     es.Claim("J decreases below 1 within 20 iterations", es.CostBelow(1.0, within=20), source="Sec. 5.4, Fig. 7"),
@@ -73,6 +80,23 @@ SCENARIOS = [
                             "falls tenfold and the error stays within 25 % of |Delta| (0.333)."),
 ]
 
+# Robustness (esiac-design examples/manipulator_time_varying.py --campaign): the designed controller and Table 3's
+# MES on arms whose link masses and lengths are +-20 % off the design model (es.library.uniform_rod_arm: uniform
+# rods, Table 1 at its defaults), with another Delta(t) of the family of eq. time-varying (offsets +-20 %,
+# amplitudes 0 to 0.3) and x0 up to 0.05 off the reference. 256 samples run in CI; `--samples 10000 --dask
+# SCHEDULER` (or `--dask local:W`) runs a large one.
+CAMPAIGNS = [
+    es.Campaign(name="robustness", scenario="paper", samples=256, seed=2026, plant=es.library.uniform_rod_arm,
+                delta=delta_family,
+                vary={"plant.m1": es.Uniform(8.0, 12.0), "plant.m2": es.Uniform(4.0, 6.0),
+                      "plant.l1": es.Uniform(0.8, 1.2), "plant.l2": es.Uniform(0.8, 1.2),
+                      "delta.a1": es.Uniform(0.8, 1.2), "delta.a2": es.Uniform(0.8, 1.2),
+                      "delta.b1": es.Uniform(0.0, 0.3), "delta.b2": es.Uniform(0.0, 0.3),
+                      "dx0": es.Uniform(-0.05, 0.05)},
+                description="Link masses and lengths +-20 %, Delta(t) of the family of eq. time-varying, x0 near "
+                            "the reference: the paper's scenario and criteria on arms that are not the design model."),
+]
+
 design = es.Design(
     reference=es.Reference.symbolic(t, ca.vertcat(q_d, q_d)),
     gains=es.ExplicitGains([[1, 1], [1, 1]]),  # K^i_j = 1 (Sec. 5)
@@ -80,4 +104,5 @@ design = es.Design(
     mes=es.DiscreteMESGen(alpha=[0.01, 0.01], kappa=[0.01, 0.01], omega=[9.9, 9.8], t_f=4.0),  # Table 3
     cost=es.QuadraticCost(weights=(0.325, 0.325)),  # Table 3: Q1 = Q2 = 0.325
     scenarios=SCENARIOS,
+    campaigns=CAMPAIGNS,
 )

@@ -29,7 +29,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PKG = os.path.join(ROOT, "esiac_sym")
 
 STAGES = ("model", "synthesis", "codegen", "verify", "tuning", "report", "library")
-TOP_LEVEL = ("errors", "version", "artifacts", "modelfile", "runner")
+TOP_LEVEL = ("errors", "version", "artifacts", "modelfile", "runner", "campaigns")
 _BASE = {"errors", "version", "artifacts"}
 #: What each part of the package may import (besides itself and third-party packages).
 ALLOWED = {
@@ -45,6 +45,7 @@ ALLOWED = {
     "report": _BASE | {"model", "synthesis", "verify", "tuning"},
     "modelfile": {"errors", "model", "synthesis"},
     "runner": _BASE | {"model", "synthesis", "codegen", "verify", "tuning", "report", "modelfile"},
+    "campaigns": _BASE | {"model", "synthesis", "verify", "report", "modelfile"},
 }
 
 
@@ -205,6 +206,7 @@ PUBLIC = [
     "EstimateError", "TrackingErrorBelow", "simulate", "SimulationResult", "verify_design", "VerificationResult",
     "analyse_estimator", "tune_mes",
     "library",
+    "Campaign", "Uniform", "Normal", "TruncatedNormal", "Choice", "Grid",
 ]
 
 
@@ -214,7 +216,7 @@ def test_public_api_is_pinned():
         assert hasattr(es, name), name
     assert callable(es.design) and callable(es.simulate) and callable(es.verify_design)
     assert es.library.__all__ == ["TABLE_1", "ManipulatorParams", "TwoLinkManipulator", "two_link_manipulator",
-                                  "PlanarManipulator", "planar_manipulator"]
+                                  "PlanarManipulator", "planar_manipulator", "uniform_rod_arm"]
     # the stage modules import by their paths (the design stage is not named after the function es.design)
     import esiac_sym.synthesis.lie as lie
 

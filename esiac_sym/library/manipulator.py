@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import ModelError
 from ..model.system import System
 
-__all__ = ["ManipulatorParams", "TABLE_1", "TwoLinkManipulator", "two_link_manipulator"]
+__all__ = ["ManipulatorParams", "TABLE_1", "TwoLinkManipulator", "two_link_manipulator", "uniform_rod_arm"]
 
 
 @dataclass(frozen=True)
@@ -101,3 +101,17 @@ def two_link_manipulator(name: str = "manipulator", params: ManipulatorParams = 
                                output_names=["q1", "q2"], state_units=["rad", "rad", "rad/s", "rad/s"],
                                input_units=["N m", "N m"], output_units=["rad", "rad"], time_unit="s")
     return TwoLinkManipulator(system=system, q=q, dq=dq, H=H, C=C, G=G, params=p, gravity=gravity)
+
+
+def uniform_rod_arm(m1: float = 10.0, m2: float = 5.0, l1: float = 1.0, l2: float = 1.0, name: str = "manipulator",
+                    gravity: str = "paper") -> System:
+    """The two-link arm with links of masses ``m1, m2`` and lengths ``l1, l2``, each a uniform rod.
+
+    Centres of mass at mid-link (``lc = l / 2``) and inertias ``I = m l^2 / 12``, as Table 1 (whose values are
+    the defaults: the design model exactly). Made for a campaign's true plant
+    (``es.Campaign(plant=es.library.uniform_rod_arm, vary={"plant.m1": ...})``); the arguments may be CasADi
+    symbols there.
+    """
+    links = ManipulatorParams(m1=m1, m2=m2, l1=l1, l2=l2, lc1=l1 / 2, lc2=l2 / 2, I1=m1 * l1 ** 2 / 12,
+                              I2=m2 * l2 ** 2 / 12)
+    return two_link_manipulator(name=name, params=links, gravity=gravity).system

@@ -13,6 +13,8 @@ caller's stage).
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 import numbers
 import re
@@ -24,6 +26,7 @@ import numpy as np
 from ..errors import ModelError
 
 __all__ = ["C_KEYWORDS", "MAX_NAME_LENGTH", "check_c_identifier", "as_sx", "non_finite_constants", "check_expression",
+           "model_parameters", "parameter_symbols",
            "check_names", "check_units", "check_number", "check_count", "check_numbers"]
 
 #: Keywords of C89 to C23 and names the generated code reserves for itself.
@@ -238,9 +241,35 @@ def non_finite_constants(fn: ca.Function) -> list:
     return bad
 
 
+#: Symbols a model may use besides its state while :func:`model_parameters` is active (a campaign's true plant).
+_PARAMETERS: contextvars.ContextVar = contextvars.ContextVar("esiac_model_parameters", default=None)
+
+
+@contextlib.contextmanager
+def model_parameters(symbols: ca.SX):
+    """While active, models may depend on ``symbols`` besides their state (a plant built with symbolic parameters).
+
+    A robustness campaign calls the user's ``plant(**args)`` with the varied arguments as CasADi symbols inside
+    this context, so ``System`` and the library's models accept them; such a ``System`` is a plant for
+    simulation, never a design model.
+    """
+    token = _PARAMETERS.set(symbols)
+    try:
+        yield
+    finally:
+        _PARAMETERS.reset(token)
+
+
+def parameter_symbols() -> ca.SX:
+    """The symbols :func:`model_parameters` allows (an empty column outside it)."""
+    extra = _PARAMETERS.get()
+    return ca.SX(0, 1) if extra is None else extra
+
+
 def check_expression(expr: ca.SX, x: ca.SX, quantity: str) -> None:
     """Check that ``expr`` depends on no symbol but ``x`` and holds no NaN/Inf constant."""
-    fn = ca.Function("check", [x], [expr], {"allow_free": True})
+    extra = _PARAMETERS.get()
+    fn = ca.Function("check", [x] + ([extra] if extra is not None else []), [expr], {"allow_free": True})
     if fn.has_free():
         names = sorted({s.name() for s in fn.free_sx()})
         msg = f"{quantity} uses symbol(s) {', '.join(names)} that are not elements of the state x"

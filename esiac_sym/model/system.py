@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ModelError
-from .expressions import as_sx, check_c_identifier, check_expression, check_names, check_units
+from .expressions import as_sx, check_c_identifier, check_expression, check_names, check_units, parameter_symbols
 
 __all__ = ["System", "MechanicalForm", "json_float"]
 
@@ -192,13 +192,17 @@ class System:
                 raise ModelError(f"form.{k} must be {shape[0]} x {shape[1]}, got {parts[k].size1()} x {parts[k].size2()}")
             check_expression(parts[k], x, f"form.{k}")
         # f and g must be what the factors say: compare at a few points
-        fn = ca.Function("form_check", [x], [f - parts["f0"] - ca.mtimes(parts["gB"], ca.solve(parts["M"], parts["fM"])),
-                                             ca.mtimes(g, parts["M"]) - parts["gB"]])
+        # a plant with symbolic parameters (expressions.model_parameters): the identities hold for every value,
+        # checked at parameters drawn in [0.5, 1.5]
+        par = parameter_symbols()
+        fn = ca.Function("form_check", [x, par], [f - parts["f0"] - ca.mtimes(parts["gB"], ca.solve(parts["M"], parts["fM"])),
+                                                  ca.mtimes(g, parts["M"]) - parts["gB"], f])
         rng = np.random.default_rng(0)
+        pv = rng.uniform(0.5, 1.5, par.numel())
         for _ in range(5):
             v = rng.uniform(domain[0], domain[1])
-            df, dg = (np.abs(np.array(a, dtype=float)).max() for a in fn(v))
-            if not (df <= 1e-8 * (1 + np.abs(np.array(ca.Function("f", [x], [f])(v))).max()) and dg <= 1e-8):
+            df, dg, fv = (np.abs(np.array(a, dtype=float)).max() for a in fn(v, pv))
+            if not (df <= 1e-8 * (1 + fv) and dg <= 1e-8):
                 raise ModelError("form does not match f and g: f != f0 + gB M^-1 fM or g != gB M^-1 "
                                  "(build the system with System.mechanical)")
         if idyn is not None:
@@ -213,10 +217,10 @@ class System:
             if tau.shape != (p, 1):
                 raise ModelError(f"form.inverse_dynamics must return a {p} x 1 SX expression, got {tau.size1()} x "
                                  f"{tau.size2()}")
-            chk = ca.Function("idyn_check", [x, w], [tau - (ca.mtimes(parts["M"], w) - parts["fM"])])
+            chk = ca.Function("idyn_check", [x, w, par], [tau - (ca.mtimes(parts["M"], w) - parts["fM"])])
             for _ in range(5):
                 v, wv = rng.uniform(domain[0], domain[1]), rng.standard_normal(p)
-                if np.abs(np.array(chk(v, wv), dtype=float)).max() > 1e-8 * (1 + np.abs(wv).max()) * 1e3:
+                if np.abs(np.array(chk(v, wv, pv), dtype=float)).max() > 1e-8 * (1 + np.abs(wv).max()) * 1e3:
                     raise ModelError("form.inverse_dynamics(w) differs from M w - fM")
         return MechanicalForm(**parts, inverse_dynamics=idyn)
 

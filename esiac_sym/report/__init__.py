@@ -21,6 +21,9 @@ write
     :func:`~esiac_sym.report.write.write_report`: the whole folder.
 pil
     the processor-in-the-loop report (``reports/pil/<name>/report.md``).
+campaign
+    a robustness campaign's report (``reports/<name>/campaign_<campaign>/``): bands, histograms,
+    pass rate, worst samples, sensitivity.
 
 May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`
 and the model, design (``synthesis``) and verify stages (it reads their data); nothing imports it but

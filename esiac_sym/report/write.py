@@ -21,7 +21,7 @@ from .figures import write_figures
 from .markdown import report_markdown
 from .record import report_record, timing_record
 
-__all__ = ["write_report", "check_report_folder", "REPORT_MARKER", "REPORT_FILES"]
+__all__ = ["write_report", "check_report_folder", "REPORT_MARKER", "REPORT_FILES", "NESTED"]
 
 _log = logging.getLogger(__name__)
 
@@ -43,13 +43,17 @@ def _legacy_report(record: dict) -> Iterable[str]:
     return names
 
 
+#: Folders of the report folder written on their own (campaign reports, ``--campaign``): kept when it is rewritten.
+NESTED = ("campaign_*",)
+
+
 def check_report_folder(out_dir: str, model: str, force: bool = False) -> str:
     """Raise :class:`~esiac_sym.errors.CodegenError` now if :func:`write_report` would refuse ``out_dir``.
 
     (Before a verification that takes minutes.) Returns the absolute path.
     """
     return check_folder(out_dir, REPORT_FILES, model=model, force=force, marker=REPORT_MARKER,
-                        legacy=_legacy_report)
+                        legacy=_legacy_report, keep=NESTED)
 
 
 _FIGURE_JOBS: tuple = ()
@@ -105,6 +109,7 @@ def write_report(vr, out_dir: str, force: bool = False) -> str:
         with open(os.path.join(tmp, "timing.json"), "w", encoding="utf-8", newline="\n") as fh:
             fh.write(dumps_json(timing_record(vr)))
 
-    target = write_folder(out_dir, fill, model=vr.model, force=force, marker=REPORT_MARKER, legacy=_legacy_report)
+    target = write_folder(out_dir, fill, model=vr.model, force=force, marker=REPORT_MARKER, legacy=_legacy_report,
+                          keep=NESTED)
     _log.info("wrote %s", target)
     return target

@@ -85,6 +85,8 @@ class Design:
         Cycle time, when the MES does not fix it.
     scenarios : sequence
         Verification scenarios (used by ``--verify``).
+    campaigns : sequence
+        Robustness campaigns over the scenarios (``es.Campaign``, run by ``--campaign``).
     allow_internal_dynamics : bool
         Accept ``sum r_i < n``; the outputs are still tracked but the zero dynamics are not checked.
     linearization : LinearizationOptions, optional
@@ -104,6 +106,7 @@ class Design:
     cost: Any = None
     t_f: Optional[float] = None
     scenarios: Sequence[Any] = ()
+    campaigns: Sequence[Any] = ()
     allow_internal_dynamics: bool = False
     linearization: Optional[LinearizationOptions] = None
     sample_period: Optional[float] = None
@@ -133,6 +136,14 @@ class Design:
         if isinstance(self.scenarios, (str, bytes, Mapping)) or not isinstance(self.scenarios, Iterable):
             raise DesignError(f"Design.scenarios must be a list of es.Scenario, got {type(self.scenarios).__name__}")
         object.__setattr__(self, "scenarios", tuple(self.scenarios))
+        if isinstance(self.campaigns, (str, bytes, Mapping)) or not isinstance(self.campaigns, Iterable):
+            raise DesignError(f"Design.campaigns must be a list of es.Campaign, got {type(self.campaigns).__name__}")
+        object.__setattr__(self, "campaigns", tuple(self.campaigns))
+        names = [getattr(c, "name", None) for c in self.campaigns]
+        if any(type(c).__name__ != "Campaign" for c in self.campaigns):
+            raise DesignError("Design.campaigns must be a list of es.Campaign")
+        if len(set(names)) != len(names):
+            raise DesignError(f"Design.campaigns: two campaigns are named {[x for x in names if names.count(x) > 1][0]!r}")
         if self.uncertainty is None and self.mes is not None and not _is_default(self.mes):
             raise DesignError("Design.mes given but Design.uncertainty is None: there is nothing to estimate")
         mes_t_f = None if self.mes is None or _is_default(self.mes) else self.mes.t_f

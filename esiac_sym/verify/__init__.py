@@ -28,6 +28,14 @@ pil
     Cortex-M4F under QEMU: cross builds, semihosting runs, sizes, stack, instruction counts.
 run
     :func:`~esiac_sym.verify.run.verify_scenarios`: simulate, then check the ISS certificate, criteria and claims.
+distributions
+    the distributions a campaign draws from (uniform, normal, truncated normal, choice, grid).
+campaign
+    ``Campaign``: what a robustness campaign varies (plant, Delta, x0, noise) and each sample's values.
+campaign_run
+    the campaign's runner, built once per worker: one scenario's learning run per sample, its record.
+engines
+    a campaign's chunks on local processes or a Dask cluster, stored as they arrive, resumable.
 
 May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`,
 the model, design (``synthesis``) and codegen stages; never report.

@@ -22,7 +22,7 @@ from ..errors import DesignError, SimulationError
 from ..synthesis.lie import LinearizationOptions, sample_domain
 from .scenario import Scenario
 
-__all__ = ["ClosedLoop", "build_closed_loop", "spectral_radius"]
+__all__ = ["ClosedLoop", "SampleInputs", "build_closed_loop", "spectral_radius"]
 
 _log = logging.getLogger(__name__)
 
@@ -55,6 +55,29 @@ class ClosedLoop:
     #: ``(x, tau, delta_hat, t0) -> (F, G, s, F_cost, u_c, U)`` with ``xdot = F + G sign(s)`` and
     #: ``u = u_c + U sign(s)`` exactly, for a law that switches with the exact sign; None otherwise.
     switched: Optional[ca.Function] = field(default=None, repr=False)
+    #: Entries appended to every function's ``delta_hat`` input (:class:`SampleInputs`): 0 outside campaigns.
+    n_extra: int = 0
+
+
+@dataclass(frozen=True)
+class SampleInputs:
+    """What a robustness campaign varies per sample, as inputs of the closed loop (no rebuild per sample).
+
+    Every function of the :class:`ClosedLoop` then takes ``[delta_hat; theta; v]`` where it took
+    ``delta_hat``: ``theta`` are the symbols of the true plant's parameters and of the uncertainty
+    family, ``v`` (``n`` entries, when ``noise``) the measurement noise added to the state the
+    controller and the cost see (the plant integrates the true state).
+
+    ``system`` is the true plant (its ``f`` and ``g`` in its own ``x`` and ``theta``; None: the
+    design model); its matched uncertainty is ``g A^+ Delta b`` with its own decoupling matrix.
+    ``delta`` (``t -> SX`` in ``t`` and ``theta``; None: the scenario's) replaces the scenario's
+    true ``Delta``.
+    """
+
+    theta: ca.SX = field(repr=False)
+    system: object = field(default=None, repr=False)
+    delta: Optional[object] = field(default=None, repr=False)
+    noise: bool = False
 
 
 def _fn(nm, ins, outs, names_in, names_out):
@@ -140,8 +163,21 @@ def _true_delta_b(result, scenario, x, t, dtrue) -> Tuple[ca.SX, str]:
     return ca.mtimes(D, L), "Delta b = Delta(t) L(x), L of the design (as eq. robot_case2 with L = G)"
 
 
-def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:
+def _decoupling(result, f: ca.SX, g: ca.SX, x: ca.SX) -> ca.SX:
+    """``A(x)`` of a plant ``(f, g)`` with the design's outputs and relative degrees (Lie derivatives)."""
+    h, rows = result.system.h, []
+    for i, r in enumerate(result.linearization.relative_degree):
+        phi = h[i]
+        for _ in range(r - 1):
+            phi = ca.jtimes(phi, x, f)
+        rows.append(ca.mtimes(ca.jacobian(phi, x), g))
+    return ca.vertcat(*rows)
+
+
+def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs] = None) -> ClosedLoop:
     """The closed loop of ``scenario`` for the design ``result`` (see :class:`ClosedLoop`).
+
+    ``sample`` makes the true plant, the uncertainty and measurement noise inputs (campaigns).
 
     Raises
     ------
@@ -159,33 +195,46 @@ def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:
     dh = ca.SX.sym("delta_hat", npar)
     tu = t0 + tau if scenario.time == "global" else tau
     tsym = ca.SX.sym("t")
-    if npar and scenario.delta is None:
+    theta = sample.theta if sample is not None else ca.SX(0, 1)
+    v = ca.SX.sym("v", n) if sample is not None and sample.noise else ca.SX(0, 1)
+    ext = ca.vertcat(dh, theta, v)  # what every function takes as "delta_hat"
+    xm = x + v if v.numel() else x  # the state the controller and the cost see
+    if sample is not None and sample.delta is not None:
+        dt_expr = _only(_as_sx(sample.delta(tsym), npar, f"{where}: the campaign's delta(t)"), (tsym, theta),
+                        f"{where}: the campaign's delta(t)", "the time t and the campaign's parameters")
+    elif npar and scenario.delta is None:
         raise DesignError(f"{where}: delta (the true parameters, {npar} entries like delta_hat) is required")
-    if scenario.delta is None:
+    elif scenario.delta is None:
         dt_expr = ca.SX.zeros(npar, 1)
     elif callable(scenario.delta):
         dt_expr = _call(scenario.delta, (tsym,), npar, f"{where}: delta(t)",
                         "the time t (an uncertainty that depends on the state is delta_b(x, t))")
     else:
         dt_expr = _as_sx(scenario.delta, npar, f"{where}: delta")
-    delta_true = _fn("delta_true", [tsym], [dt_expr], ["t"], ["delta"])
-    dtrue = delta_true(tu)
+    extra = ext.numel() > npar  # campaign inputs: the functions of the true plant and Delta take them too
+    delta_true = _fn("delta_true", [tsym] + ([ext] if extra else []), [dt_expr], ["t"] + (["delta_hat"] if extra else []),
+                     ["delta"])
+    dtrue = delta_true(tu, ext) if extra else delta_true(tu)
     yd = result.reference.generator(tau)
-    u = c.controller(x, yd, dh)
+    u = c.controller(xm, yd, dh)
     db, injection = _true_delta_b(result, scenario, x, tu, dtrue)
+    f_true, g_true = system.f, system.g
+    if sample is not None and sample.system is not None:
+        f_true = ca.substitute(sample.system.f, sample.system.x, x)
+        g_true = ca.substitute(sample.system.g, sample.system.x, x)
     if scenario.delta_f is not None:
         df = _call(scenario.delta_f, (x, tu), n, f"{where}: delta_f(x, t)", "the state x and the time t")
         injection = "Delta f(x, t) of the scenario (state coordinates)"
     else:
-        A = result.linearization.A(x)
+        A = result.linearization.A(x) if f_true is system.f else _decoupling(result, f_true, g_true, x)
         sol = ca.solve(A, db) if A.size1() == A.size2() else ca.mtimes(A.T, ca.solve(ca.mtimes(A, A.T), db))
-        df = ca.mtimes(system.g, sol)
+        df = ca.mtimes(g_true, sol)
         injection += "; matched: Delta f = g(x) A(x)^+ Delta b"
     us = ca.SX.sym("u", system.p)
-    plant = _fn("plant", [x, us, tau, t0], [system.f + ca.mtimes(system.g, us) + df], ["x", "u", "tau", "t0"],
-                ["xdot"])
-    xdot = system.f + ca.mtimes(system.g, u) + df
-    args, names = [x, tau, dh, t0], ["x", "tau", "delta_hat", "t0"]
+    plant = _fn("plant", [x, us, tau, t0] + ([ext] if extra else []), [f_true + ca.mtimes(g_true, us) + df],
+                ["x", "u", "tau", "t0"] + (["delta_hat"] if extra else []), ["xdot"])
+    xdot = f_true + ca.mtimes(g_true, u) + df
+    args, names = [x, tau, ext, t0], ["x", "tau", "delta_hat", "t0"]
     rhs = _fn("closed_loop", args, [xdot], names, ["xdot"])
     jac = _fn("closed_loop_jac", args, [ca.jacobian(xdot, x)], names, ["J"])
     z = c.error(x, yd)
@@ -199,30 +248,30 @@ def build_closed_loop(result, scenario: Scenario) -> ClosedLoop:
         off += r
     probe = _fn("probe", args,
                 [z, u, w, V, c.vdot(x, yd, dh, db), vdot_chain, c.iss_bound(x, yd, dh, dtrue), dtrue, db,
-                 result.cost_integrand(x, yd), z[idx]],
+                 result.cost_integrand(xm, yd), z[idx]],
                 names, ["z", "u", "w", "V", "vdot", "vdot_chain", "bound", "delta", "delta_b", "F", "e"])
     tl, tau0 = ca.SX.sym("t"), ca.SX.sym("tau0")
-    p = ca.vertcat(dh, t0, tau0)
+    p = ca.vertcat(ext, t0, tau0)
 
     def sub(e):  # the integrator's time is tau - tau0
         return ca.substitute(e, tau, tau0 + tl)
 
     # J and int |u|^2 ride along as two extra states (one evaluation of u per step, not two)
     acc = ca.SX.sym("acc", 2)
-    quad = ca.vertcat(result.cost_integrand(x, yd), ca.sumsqr(u))
+    quad = ca.vertcat(result.cost_integrand(xm, yd), ca.sumsqr(u))
     dae = {"x": ca.vertcat(x, acc), "p": p, "t": tl, "ode": sub(ca.vertcat(xdot, quad))}
     x0, src = _initial_state(result, scenario)
     exact_sign = type(c.switching).__name__ == "Sign" and c.switches
     switched = None
     if exact_sign and c.switched is not None:
-        uc, U, s = c.switched(x, yd, dh)
+        uc, U, s = c.switched(xm, yd, dh)
         switched = _fn("switched_loop", args,
-                       [system.f + ca.mtimes(system.g, uc) + df, ca.mtimes(system.g, U), s,
-                        result.cost_integrand(x, yd), uc, U],
+                       [f_true + ca.mtimes(g_true, uc) + df, ca.mtimes(g_true, U), s,
+                        result.cost_integrand(xm, yd), uc, U],
                        names, ["F", "G", "s", "F_cost", "u_c", "U"])
     return ClosedLoop(dae=dae, rhs=rhs, plant=plant, jac=jac, probe=probe, delta_true=delta_true,
                       x0=tuple(float(v) for v in x0), x0_source=src, t_f=float(result.cost.t_f), n_params=npar,
-                      exact_sign=exact_sign, injection=injection, switched=switched)
+                      exact_sign=exact_sign, injection=injection, switched=switched, n_extra=ext.numel() - npar)
 
 
 def spectral_radius(result, cl: ClosedLoop, delta_hat) -> float:

@@ -155,10 +155,12 @@ class Simulator:
     """
 
     def __init__(self, result, scenario: Scenario, *, jit: Optional[bool] = None, step: Optional[float] = None,
-                 rtol: Optional[float] = None, atol: Optional[float] = None):
+                 rtol: Optional[float] = None, atol: Optional[float] = None, sample=None, extra=None):
         t_start = time.perf_counter()
         self.result, self.scenario = result, scenario
-        self.cl = build_closed_loop(result, scenario)
+        self.cl = build_closed_loop(result, scenario, sample)
+        #: the campaign's inputs appended to delta_hat (closed_loop.SampleInputs); set per sample by set_sample
+        self.extra = np.zeros(self.cl.n_extra) if extra is None else np.asarray(extra, dtype=float).ravel()
         spec = scenario.integrator
         self.tau = np.linspace(0.0, self.cl.t_f, spec.samples)
         self._rtol = spec.rtol if rtol is None else rtol
@@ -172,6 +174,16 @@ class Simulator:
         self.build_time = time.perf_counter() - t_start
         _log.info("scenario %s: %s (%s), built in %.3f s", scenario.name, self.info.method, self.info.reason,
                   self.build_time)
+
+    def set_sample(self, extra, x0) -> None:
+        """A campaign's sample: the closed loop's extra inputs (true plant, Delta) and the initial state."""
+        self.extra = np.asarray(extra, dtype=float).ravel()
+        self._x0aug = np.concatenate([np.asarray(x0, dtype=float).ravel(), [0.0, 0.0]])
+        if self._eval is not None:
+            self._arg_x0[:] = self._x0aug
+
+    def _ext(self, delta_hat) -> np.ndarray:
+        return np.concatenate([np.asarray(delta_hat, dtype=float).ravel(), self.extra])
 
     # -- integrator -------------------------------------------------------------------------------------------
     def _build(self, spec, jit, step):
@@ -198,7 +210,7 @@ class Simulator:
                               f"{self.result.controller.equation} does not")
         h = step if step is not None else spec.step
         if method in ("rk4", "rosenbrock", "collocation", stiff.METHOD) or h is not None:
-            rho = spectral_radius(self.result, cl, self._initial_delta_hat())
+            rho = spectral_radius(self.result, cl, self._ext(self._initial_delta_hat()))
         if method == "rk4" and h is None:
             h = dt if rho == 0 else min(dt, STEP_FRACTION * RK4_STABILITY / rho)
             reason += f"; step {STEP_FRACTION:g} * 2.785 / rho = {h:.3g} s (rho = {rho:.4g} 1/s)" if h < dt else \
@@ -217,8 +229,8 @@ class Simulator:
         jit = bool(jit and cc)
         opts, plugin = self._options(method, h, dt, rho)
         if method == stiff.METHOD:
-            I, nsteps = stiff.cycle_function(cl.switched, len(cl.x0), self.result.system.m, cl.n_params, self.tau,
-                                             h, opts["h0"])
+            I, nsteps = stiff.cycle_function(cl.switched, len(cl.x0), self.result.system.m, cl.n_params + cl.n_extra,
+                                             self.tau, h, opts["h0"])
             opts["steps_per_cycle"] = nsteps
         else:
             I = ca.integrator("cycle", plugin, self._dae(), 0.0, self.tau, opts)
@@ -272,13 +284,14 @@ class Simulator:
         """
         if self._eval is None:  # evaluate in place: no DM conversions (a third of a cycle's time otherwise)
             self._buf, self._eval = self._I.buffer()
-            self._arg_x0, self._arg_p = self._x0aug.copy(), np.zeros(self.cl.n_params + 2)
+            self._arg_x0, self._arg_p = self._x0aug.copy(), np.zeros(self.cl.n_params + self.cl.n_extra + 2)
             self._res_xf = np.zeros(self._x0aug.size * self.tau.size)
             self._buf.set_arg(0, memoryview(self._arg_x0))
             self._buf.set_arg(2, memoryview(self._arg_p))
             self._buf.set_res(0, memoryview(self._res_xf))
-        self._arg_p[:self.cl.n_params] = np.asarray(delta_hat, dtype=float).ravel()
-        self._arg_p[self.cl.n_params] = k * self.cl.t_f
+        npe = self.cl.n_params + self.cl.n_extra
+        self._arg_p[:npe] = self._ext(delta_hat)
+        self._arg_p[npe] = k * self.cl.t_f
         self._res_xf.fill(np.nan)  # a failed evaluation may leave the buffer as it was: never read old results
         try:
             self._eval()
@@ -309,7 +322,8 @@ class Simulator:
         if self._localizer is None:
             if self.info.method == stiff.METHOD:
                 self._localizer, _ = stiff.cycle_function(
-                    self.cl.switched, len(self.cl.x0), self.result.system.m, self.cl.n_params, self.tau[:2],
+                    self.cl.switched, len(self.cl.x0), self.result.system.m, self.cl.n_params + self.cl.n_extra,
+                    self.tau[:2],
                     self.info.step, dict(self.info.options)["h0"], final_only=True)
             else:
                 opts, plugin = self._options(self.info.method, self.info.step, self.tau[1] - self.tau[0])
@@ -318,7 +332,7 @@ class Simulator:
         x = self._x0aug.copy()
         deadline = time.perf_counter() + 30.0
         for j in range(self.tau.size - 1):
-            p = np.concatenate([np.asarray(delta_hat, float).ravel(), [k * self.cl.t_f, self.tau[j]]])
+            p = np.concatenate([self._ext(delta_hat), [k * self.cl.t_f, self.tau[j]]])
             good = f"last good state x = {np.array2string(x[:n], precision=4)}, J so far {x[n]:.4g}"
             try:
                 x = np.array(self._localizer(x0=x, p=p)["xf"]).ravel()

@@ -1,0 +1,315 @@
+"""Verification stage: a campaign's samples run in chunks, on local processes or a Dask cluster, and stored as they arrive.
+
+Samples go in chunks of ``chunk_size`` (chunk ``c`` holds samples
+``c * chunk_size`` to ``(c + 1) * chunk_size - 1``). A worker builds the
+campaign's :class:`~esiac_sym.verify.campaign_run.CampaignRunner` once (the
+``factory``, a picklable callable, is called once per process) and runs its
+chunks. Each finished chunk is appended by the driver, as one line of JSON, to
+``results.jsonl`` in the work folder and flushed to disk, so nothing finished is
+lost:
+
+* ``resume=True`` reads the folder, drops a line cut short by a kill, and
+  computes only the chunks that are missing;
+* a worker process that dies has its chunks run again (up to ``retries``
+  times; then the chunk's samples are recorded as failed with the reason) and a
+  chunk is stored once: a line for a chunk already stored is never written;
+* SIGINT stops the workers and leaves the folder resumable
+  (:class:`CampaignInterrupted`).
+
+Engines: ``"local"`` (``workers`` forked processes, or the driver itself for
+one worker; the runner is built in the driver before the fork) and
+``"dask"`` (an existing ``dask.distributed`` scheduler address, or
+``"local[:W]"`` for a ``LocalCluster`` of W single-threaded worker processes).
+A sample's record depends only on the campaign and its index, so every engine,
+worker count and chunk size gives the same records, bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+from ..errors import DesignError, SimulationError
+
+__all__ = ["Chunking", "CampaignStore", "CampaignInterrupted", "run_chunks", "parse_engine", "RESULTS", "SPEC",
+           "RETRIES", "run_chunk", "runner_for"]
+
+_log = logging.getLogger(__name__)
+
+#: The results file of a campaign's work folder and its description.
+RESULTS, SPEC = "results.jsonl", "campaign.json"
+#: How often a chunk whose worker died is run again before its samples are recorded as failed.
+RETRIES = 2
+_RUNNERS: Dict[str, object] = {}  # per process: factory key -> CampaignRunner
+
+
+class CampaignInterrupted(SimulationError):
+    """SIGINT during a campaign: the finished chunks are stored and ``--resume`` continues."""
+
+
+@dataclass(frozen=True)
+class Chunking:
+    samples: int
+    chunk_size: int
+
+    @property
+    def chunks(self) -> int:
+        return -(-self.samples // self.chunk_size)
+
+    def bounds(self, c: int) -> Tuple[int, int]:
+        return c * self.chunk_size, min((c + 1) * self.chunk_size, self.samples)
+
+
+def parse_engine(engine: Optional[str], workers: Optional[int]) -> Tuple[str, Optional[str], int]:
+    """``(kind, address, workers)`` of ``None`` (local processes), ``"local[:W]"`` or a scheduler address.
+
+    Raises
+    ------
+    DesignError
+        A malformed ``local:W``.
+    """
+    from ..artifacts import available_cores
+
+    if engine is None:
+        return "local", None, workers or available_cores()
+    if engine == "local" or engine.startswith("local:"):
+        w = engine.partition(":")[2]
+        if w and (not w.isdigit() or int(w) < 1):
+            raise DesignError(f"--dask local:W needs a positive worker count, got {w!r}")
+        return "dask-local", None, int(w) if w else (workers or available_cores())
+    return "dask", engine, workers or 0
+
+
+class CampaignStore:
+    """The work folder: ``campaign.json`` (what the chunks belong to) and ``results.jsonl`` (one line per chunk)."""
+
+    def __init__(self, folder: str, spec: dict, resume: bool):
+        self.folder = folder
+        self.path = os.path.join(folder, RESULTS)
+        self.done: Dict[int, list] = {}
+        spec_path = os.path.join(folder, SPEC)
+        if resume:
+            if not os.path.isfile(spec_path):
+                raise DesignError(f"{folder}: nothing to resume (no {SPEC}); run without --resume")
+            with open(spec_path, encoding="utf-8") as fh:
+                old = json.load(fh)
+            if old.get("fingerprint") != spec["fingerprint"]:
+                diff = ", ".join(k for k in spec if k != "fingerprint" and old.get(k) != spec[k]) or "the model file"
+                raise DesignError(f"{folder}: the campaign changed since it started ({diff}); it cannot be resumed: "
+                                  "delete the folder or run it again")
+            self._read()
+        else:
+            os.makedirs(folder, exist_ok=True)
+            tmp = spec_path + ".tmp"
+            with open(tmp, "w", encoding="utf-8") as fh:
+                json.dump(spec, fh, indent=1, sort_keys=True)
+            os.replace(tmp, spec_path)
+            open(self.path, "w").close()
+        self._fh = open(self.path, "a", encoding="utf-8")
+
+    def _read(self) -> None:
+        good = 0
+        if os.path.exists(self.path):
+            with open(self.path, "rb") as fh:
+                data = fh.read()
+            for raw in data.split(b"\n"):
+                if not raw.endswith(b"}"):
+                    break  # a line cut short by a kill: it and anything after it is dropped
+                try:
+                    line = json.loads(raw)
+                except ValueError:
+                    break
+                self.done.setdefault(int(line["chunk"]), line["records"])
+                good += len(raw) + 1
+            if good < len(data):
+                _log.warning("%s: dropped %d bytes of an unfinished line", self.path, len(data) - good)
+                with open(self.path, "r+b") as fh:
+                    fh.truncate(good)
+
+    def add(self, chunk: int, records: list) -> bool:
+        """Append a finished chunk (once: False when it is already stored)."""
+        if chunk in self.done:
+            return False
+        line = json.dumps({"chunk": chunk, "records": records}, separators=(",", ":"), allow_nan=True)
+        self._fh.write(line + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self.done[chunk] = records
+        return True
+
+    def close(self) -> None:
+        self._fh.close()
+
+    def records(self) -> List[dict]:
+        return sorted((r for recs in self.done.values() for r in recs), key=lambda r: r["index"])
+
+
+def runner_for(factory, built=None):
+    """The runner of ``factory`` in this process (built on first use; ``built``: one the caller has)."""
+    key = factory.key
+    if built is not None:
+        _RUNNERS[key] = built
+    if key not in _RUNNERS:
+        _RUNNERS[key] = factory()
+    return _RUNNERS[key]
+
+
+def run_chunk(factory, lo: int, hi: int) -> list:
+    """The records of samples ``lo`` to ``hi - 1`` (in a worker; the runner is built once per process)."""
+    runner = runner_for(factory)
+    return [runner.run(i).record for i in range(lo, hi)]
+
+
+def _died(chunking: Chunking, c: int, why: str, factory) -> list:
+    lo, hi = chunking.bounds(c)
+    runner = _RUNNERS.get(factory.key)
+    out = []
+    for i in range(lo, hi):
+        params = runner.params(runner.values(i)) if runner is not None else {}
+        out.append({"index": i, "params": params, "iterations": 0, "J": [], "estimate_error": [], "iss_worst": [],
+                    "iss_worst_margin": None, "converged_at": None, "final_error": None, "final_J": None,
+                    "passed": False, "failure": "fault", "fault": why, "checks": []})
+    return out
+
+
+def _progress(total: int, done_records: list, show: Optional[bool]):
+    show = sys.stderr.isatty() if show is None else show
+    if not show:
+        return None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="sample", desc="campaign", leave=False)
+    bar.update(len(done_records))
+    return bar
+
+
+def _update(bar, records: list, passed: List[int]) -> None:
+    passed[0] += sum(1 for r in records if r["passed"])
+    passed[1] += len(records)
+    if bar is not None:
+        bar.update(len(records))
+        bar.set_postfix_str(f"pass {100 * passed[0] / max(passed[1], 1):.1f} %")
+
+
+def run_chunks(factory: Callable, store: CampaignStore, chunking: Chunking, engine: str = "local",
+               address: Optional[str] = None, workers: int = 1, progress: Optional[bool] = None,
+               on_chunk: Optional[Callable[[int], None]] = None) -> List[dict]:
+    """Run the chunks ``store`` does not hold and return every record, sorted by sample index.
+
+    ``factory()`` builds the runner (``factory.key`` names it); ``on_chunk(c)`` is called after chunk ``c``
+    is stored. Raises :class:`CampaignInterrupted` on SIGINT (the stored chunks stay).
+    """
+    todo = [c for c in range(chunking.chunks) if c not in store.done]
+    done_records = store.records()
+    bar = _progress(chunking.samples, done_records, progress)
+    passed = [sum(1 for r in done_records if r["passed"]), len(done_records)]
+
+    def stored(c, records):
+        if store.add(c, records):
+            _update(bar, records, passed)
+            if on_chunk is not None:
+                on_chunk(c)
+
+    try:
+        if not todo:
+            pass
+        elif engine == "local":
+            _local(factory, chunking, todo, workers, stored)
+        else:
+            _dask(factory, chunking, todo, engine, address, workers, stored)
+    except KeyboardInterrupt:
+        raise CampaignInterrupted(f"interrupted: {len(store.done)} of {chunking.chunks} chunks are stored in "
+                                  f"{store.folder}; run again with --resume to finish") from None
+    finally:
+        if bar is not None:
+            bar.close()
+        store.close()
+    return store.records()
+
+
+def _local(factory, chunking: Chunking, todo: Sequence[int], workers: int, stored) -> None:
+    runner_for(factory)  # built once, in the driver: forked workers inherit it compiled
+    if workers <= 1:
+        for c in todo:
+            stored(c, run_chunk(factory, *chunking.bounds(c)))
+        return
+    import multiprocessing as mp
+
+    tries = {c: 0 for c in todo}
+    pending = list(todo)
+    while pending:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+            futures = {pool.submit(run_chunk, factory, *chunking.bounds(c)): c for c in pending}
+            broken = False
+            try:
+                while futures:
+                    finished, _ = wait(futures, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        c = futures.pop(fut)
+                        try:
+                            stored(c, fut.result())
+                        except BrokenProcessPool:
+                            broken = True
+                            futures[fut] = c
+                    if broken:
+                        break
+            except KeyboardInterrupt:
+                for p in list(getattr(pool, "_processes", {}).values()):
+                    p.kill()
+                raise
+            if broken:
+                for p in list(getattr(pool, "_processes", {}).values()):
+                    p.kill()
+        pending = [c for c in futures.values()] if broken else []
+        for c in pending:
+            tries[c] += 1
+        for c in [c for c in pending if tries[c] > RETRIES]:
+            stored(c, _died(chunking, c, f"the worker process died {tries[c]} times running this sample's chunk",
+                            factory))
+        pending = [c for c in pending if tries[c] <= RETRIES]
+        if pending:
+            _log.warning("a worker process died: %d chunk(s) run again on a new pool", len(pending))
+
+
+def _dask(factory, chunking: Chunking, todo: Sequence[int], engine: str, address: Optional[str], workers: int,
+          stored) -> None:
+    try:
+        from distributed import Client, LocalCluster, as_completed
+        from distributed.client import FutureCancelledError
+        from distributed.scheduler import KilledWorker
+    except ImportError:
+        raise DesignError("--dask needs dask.distributed: pip install 'esiac_sym[campaign]'") from None
+    cluster = None
+    if engine == "dask-local":
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                               silence_logs=logging.ERROR)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(address, timeout=30)
+        except (OSError, TimeoutError) as exc:
+            raise DesignError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+    try:
+        futures = {}
+        for c in todo:
+            lo, hi = chunking.bounds(c)
+            fut = client.submit(run_chunk, factory, lo, hi, key=f"esiac-campaign-{factory.key}-{c}", pure=False,
+                                retries=RETRIES)
+            futures[fut] = c
+        for fut in as_completed(list(futures)):
+            c = futures[fut]
+            try:
+                stored(c, fut.result())
+            except (KilledWorker, FutureCancelledError) as exc:
+                stored(c, _died(chunking, c, f"the Dask worker running this sample's chunk died ({type(exc).__name__})",
+                                factory))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
