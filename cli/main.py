@@ -253,6 +253,8 @@ def _run_campaign(path: str, args) -> int:
         shown = os.path.relpath(o.folder)
         print(o.line())
         print(f"report: {os.path.join(o.folder if shown.startswith('..') else shown, 'report.md')}")
+        if o.engine:
+            print(f"... {o.samples} samples in {o.seconds:.1f} s on {o.engine}")
     return EXIT_OK
 
 

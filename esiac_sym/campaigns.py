@@ -55,6 +55,7 @@ class CampaignOutcome:
     pass_interval: tuple
     seconds: float
     sample: Optional[int] = None
+    engine: str = ""
 
     def line(self) -> str:
         if self.sample is not None:
@@ -63,7 +64,7 @@ class CampaignOutcome:
         fails = ", ".join(f"{k} {v}" for k, v in sorted(self.failures.items()) if v) or "none"
         return (f"campaign {self.name}: {self.passed} of {self.samples} samples passed "
                 f"({100 * self.passed / self.samples:.1f} %, 95 % interval {100 * lo:.1f} to {100 * hi:.1f} %; "
-                f"failures: {fails}) in {self.seconds:.1f} s")
+                f"failures: {fails})")
 
 
 @dataclass(frozen=True)
@@ -233,7 +234,7 @@ def _one_campaign(path, result, camp, n, samples_override, folder, engine, worke
     for r in records:
         if r["failure"]:
             failures[r["failure"]] = failures.get(r["failure"], 0) + 1
-    return CampaignOutcome(camp.name, folder, n, passed, failures, _interval(passed, n), seconds)
+    return CampaignOutcome(camp.name, folder, n, passed, failures, _interval(passed, n), seconds, engine=desc)
 
 
 def _interval(passed: int, n: int) -> tuple:

@@ -4,6 +4,9 @@ import json
 import os
 import shutil
 import signal
+import subprocess
+import sys
+import time
 
 import casadi as ca
 import numpy as np
@@ -291,3 +294,52 @@ def test_campaign_folder_statistics_and_rerun(tmp_path):
         again = json.load(fh)
     assert again["record"]["J"] == recs[5]["J"]  # bit for bit: the same sample
     shutil.rmtree(one.folder)
+
+
+# -- the command line: Ctrl-C, --resume, errors --------------------------------------------------------------------
+CLI = [sys.executable, "-c", "import sys; from esiac_cli.main import main; sys.exit(main())"]
+
+
+def test_ctrl_c_leaves_a_resumable_folder_and_resume_finishes_it(tmp_path):
+    out = str(tmp_path / "camp")
+    args = CLI + [TV, "--campaign", "--samples", "48", "--chunk-size", "2", "--workers", "2", "--campaign-out", out]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    results = os.path.join(out + ".partial", engines.RESULTS)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if os.path.exists(results) and len(open(results).read().splitlines()) >= 2:
+            break
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the driver and its workers
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "--resume" in err and len(err.strip().splitlines()) == 1, err
+    assert not os.path.exists(out) and os.path.isdir(out + ".partial")
+    kept = _lines(out + ".partial")
+    assert 2 <= len(kept) < 24
+    again = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 1 and "add --resume" in again.stderr
+    done = subprocess.run(args + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert not os.path.exists(out + ".partial")
+    straight = str(tmp_path / "straight")
+    run_campaigns(TV, samples=48, out=straight, workers=1, progress=False)
+    with open(os.path.join(out, "results.jsonl"), "rb") as a, open(os.path.join(straight, "results.jsonl"), "rb") as b:
+        assert a.read() == b.read()
+    assert open(os.path.join(out, "report.md")).read() == open(os.path.join(straight, "report.md")).read()
+
+
+@pytest.mark.parametrize("extra, code, match", [
+    (["--campaign", "nope"], 1, "no campaign 'nope' (the design has robustness)"),
+    (["--campaign", "--resume"], 1, "nothing to resume"),
+    (["--campaign", "--samples", "0"], 2, "--samples must be a positive integer"),
+    (["--samples", "3"], 2, "go with --campaign"),
+    (["--campaign", "--verify"], 2, "--campaign runs alone"),
+    (["--campaign", "--dask", "local:x"], 1, "positive worker count"),
+])
+def test_campaign_errors_are_one_line(tmp_path, extra, code, match):
+    r = subprocess.run(CLI + [TV] + extra + ["--campaign-out", str(tmp_path / "c")] if "--campaign" in extra else
+                       CLI + [TV] + extra, capture_output=True, text=True, timeout=300, cwd=str(tmp_path))
+    assert r.returncode == code, r.stderr
+    assert match in r.stderr and len(r.stderr.strip().splitlines()) == 1 if code == 1 else match in r.stderr
+    assert not os.path.exists(tmp_path / "c")

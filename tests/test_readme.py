@@ -148,13 +148,22 @@ def test_main_job_reproduces_the_committed_output_and_the_readme_output(tmp_path
         committed = _committed_folder(top, tmp_path / "committed" / top)
         made = sorted(os.listdir(tmp_path / top))
         assert sorted(os.listdir(committed)) == made, f"{top}/: committed {sorted(os.listdir(committed))}, made {made}"
+        volatile = ("timing.json", "results.jsonl", "run.json")  # a campaign's raw records and run are not committed
         for name in made:
-            new = read_folder(str(tmp_path / top / name), ("timing.json",))
-            stale += [f"{top}/{name}/{d}" for d in compare_files(new, os.path.join(committed, name), ("timing.json",))]
+            new = read_folder(str(tmp_path / top / name), volatile)
+            stale += [f"{top}/{name}/{d}" for d in compare_files(new, os.path.join(committed, name), volatile)]
     assert not stale, "committed output is stale (regenerate with the README's main job):\n" + "\n".join(stale)
+    # the README's campaign on a Dask LocalCluster gives the records of local processes, bit for bit
+    dask_runs = [c[c.index("--campaign-out") + 1] for c in main if "--dask" in c]
+    assert dask_runs, "the README shows no campaign on Dask"
+    for folder in dask_runs:
+        local = tmp_path / "reports" / "manipulator_time_varying" / "campaign_robustness"
+        assert (tmp_path / folder / "results.jsonl").read_bytes() == (local / "results.jsonl").read_bytes()
+        assert (tmp_path / folder / "report.md").read_bytes() == (local / "report.md").read_bytes()
     # every line the README shows as this command's output is printed by it
     lines = set(line.rstrip() for line in out.splitlines())
-    shown = [b for info, b, _ in blocks() if info == "" and ("model manipulator" in b or "scenario  kind" in b)]
+    shown = [b for info, b, _ in blocks() if info == "" and ("model manipulator" in b or "scenario  kind" in b
+                                                             or "campaign robustness:" in b)]
     assert shown, "the README shows no output of the main job"
     for b in shown:
         for line in b.splitlines():
