@@ -221,13 +221,20 @@ def _one_campaign(path, result, camp, n, samples_override, folder, engine, worke
     seconds = time.perf_counter() - t_start
     files = campaign_files(spec, records)
     report = json.loads(files["report.json"])
-    files["results.jsonl"] = "".join(json.dumps(r, separators=(",", ":"), allow_nan=True) + "\n" for r in records)
     files["run.json"] = dumps_json({"engine": desc, "workers": nworkers, "chunk_size": cs,
                                     "chunks": -(-n // cs), "wall_time_s": round(seconds, 2),
                                     "resumed": bool(resume), "how": runner.how})
-    report.update({"model": result.name, "files": sorted(files)})
+    report.update({"model": result.name, "files": sorted(set(files) | {engines.RESULTS})})
     files["report.json"] = dumps_json(report)
-    write_folder(folder, files, model=result.name, marker="report.json")
+
+    def fill(tmp: str) -> None:
+        for rel, content in sorted(files.items()):
+            with open(os.path.join(tmp, rel), "wb" if isinstance(content, bytes) else "w",
+                      **({} if isinstance(content, bytes) else {"encoding": "utf-8", "newline": "\n"})) as fh:
+                fh.write(content)
+        store.write_sorted(os.path.join(tmp, engines.RESULTS))  # streamed from the work folder, a chunk at a time
+
+    write_folder(folder, fill, model=result.name, marker="report.json")
     shutil.rmtree(work, ignore_errors=True)
     passed = sum(1 for r in records if r["passed"])
     failures = {}

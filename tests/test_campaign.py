@@ -187,6 +187,11 @@ def _run(tv, folder, engine="local", workers=1, resume=False, on_chunk=None, cs=
                               progress=False, on_chunk=on_chunk)
 
 
+def _js(records) -> str:
+    """The records as JSON (their series are array('d') in the driver), to compare bit for bit."""
+    return json.dumps(records, default=list)
+
+
 def _lines(folder):
     with open(os.path.join(folder, engines.RESULTS)) as fh:
         return [json.loads(line)["chunk"] for line in fh]
@@ -194,14 +199,14 @@ def _lines(folder):
 
 @pytest.fixture(scope="module")
 def reference(tv, tmp_path_factory):
-    return json.dumps(_run(tv, str(tmp_path_factory.mktemp("ref") / "w")))
+    return _js(_run(tv, str(tmp_path_factory.mktemp("ref") / "w")))
 
 
 def test_engines_workers_and_chunks_give_identical_records(tv, tmp_path, reference):
     assert len(json.loads(reference)) == N
-    assert json.dumps(_run(tv, str(tmp_path / "a"), workers=2)) == reference
-    assert json.dumps(_run(tv, str(tmp_path / "b"), workers=2, cs=5)) == reference
-    assert json.dumps(_run(tv, str(tmp_path / "c"), engine="dask-local", workers=2)) == reference
+    assert _js(_run(tv, str(tmp_path / "a"), workers=2)) == reference
+    assert _js(_run(tv, str(tmp_path / "b"), workers=2, cs=5)) == reference
+    assert _js(_run(tv, str(tmp_path / "c"), engine="dask-local", workers=2)) == reference
 
 
 def test_resume_after_an_interrupted_driver(tv, tmp_path, reference):
@@ -220,7 +225,7 @@ def test_resume_after_an_interrupted_driver(tv, tmp_path, reference):
     with open(os.path.join(folder, engines.RESULTS), "a") as fh:
         fh.write('{"chunk": 99, "records": [{"ind')  # a line cut short by a kill
     computed = []
-    assert json.dumps(_run(tv, folder, workers=2, resume=True, on_chunk=computed.append)) == reference
+    assert _js(_run(tv, folder, workers=2, resume=True, on_chunk=computed.append)) == reference
     assert sorted(computed) == sorted(set(range(N // CS)) - set(first))  # no chunk computed twice
     lines = _lines(folder)
     assert sorted(lines) == list(range(N // CS)) and len(lines) == len(set(lines))
@@ -244,7 +249,7 @@ def test_a_killed_local_worker_has_its_chunk_retried(tv, tmp_path, reference):
             os.kill(victim, signal.SIGKILL)
             killed.append(victim)
 
-    assert json.dumps(_run(tv, folder, workers=2, on_chunk=kill)) == reference
+    assert _js(_run(tv, folder, workers=2, on_chunk=kill)) == reference
     lines = _lines(folder)
     assert killed and sorted(lines) == list(range(N // CS))
 
@@ -259,7 +264,7 @@ def test_a_killed_dask_worker_has_its_chunk_retried(tv, tmp_path, reference):
             os.kill(workers[0], signal.SIGKILL)
             killed.append(workers[0])
 
-    assert json.dumps(_run(tv, folder, engine="dask-local", workers=2, on_chunk=kill)) == reference
+    assert _js(_run(tv, folder, engine="dask-local", workers=2, on_chunk=kill)) == reference
     lines = _lines(folder)
     assert killed and sorted(lines) == list(range(N // CS))
 

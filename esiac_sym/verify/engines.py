@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import logging
+from array import array
 import os
 import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -125,7 +126,7 @@ class CampaignStore:
                     line = json.loads(raw)
                 except ValueError:
                     break
-                self.done.setdefault(int(line["chunk"]), line["records"])
+                self.done.setdefault(int(line["chunk"]), [_compact(r) for r in line["records"]])
                 good += len(raw) + 1
             if good < len(data):
                 _log.warning("%s: dropped %d bytes of an unfinished line", self.path, len(data) - good)
@@ -140,14 +141,42 @@ class CampaignStore:
         self._fh.write(line + "\n")
         self._fh.flush()
         os.fsync(self._fh.fileno())
-        self.done[chunk] = records
+        self.done[chunk] = [_compact(r) for r in records]
         return True
+
+    def write_sorted(self, path: str) -> None:
+        """Write the stored records to ``path``, one JSON line per sample in index order (a chunk at a time)."""
+        where = []
+        with open(self.path, "rb") as fh:
+            offset = 0
+            for raw in fh:
+                if raw.endswith(b"}\n"):
+                    where.append((json.loads(raw[:raw.index(b",")] + b"}")["chunk"], offset, len(raw)))
+                offset += len(raw)
+            with open(path, "w", encoding="utf-8", newline="\n") as out:
+                seen = set()
+                for chunk, off, size in sorted(where):
+                    if chunk in seen:
+                        continue
+                    seen.add(chunk)
+                    fh.seek(off)
+                    for rec in sorted(json.loads(fh.read(size))["records"], key=lambda r: r["index"]):
+                        out.write(json.dumps(rec, separators=(",", ":"), allow_nan=True) + "\n")
 
     def close(self) -> None:
         self._fh.close()
 
     def records(self) -> List[dict]:
+        """The stored records by sample index (series as ``array('d')``)."""
         return sorted((r for recs in self.done.values() for r in recs), key=lambda r: r["index"])
+
+
+def _compact(record: dict) -> dict:
+    """``record`` with its per-iteration series as ``array('d')`` (8 bytes a value, not a Python float's 32)."""
+    out = dict(record)
+    for key in ("J", "estimate_error", "iss_worst"):
+        out[key] = array("d", record[key])
+    return out
 
 
 def runner_for(factory, built=None):
