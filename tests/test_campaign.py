@@ -155,6 +155,22 @@ def test_faulting_sample_is_recorded_and_others_go_on(tv):
     assert all(r["fault"] and r["iterations"] < 100 and not r["passed"] for r in bad)
 
 
+def test_measurement_noise_is_seeded_continuous_and_enters_where_documented(tv):
+    mf, res = tv
+    base = CampaignRunner(res, es.Campaign(scenario="paper", vary={}, seed=4)).run(2).record
+
+    def run(vary):
+        r = CampaignRunner(res, es.Campaign(scenario="paper", vary=vary, seed=4))
+        return r.run(2).record, r.run(2).record
+
+    (a, a2), (z, _) = run({"noise.J": 0.05}), run({"noise.J": 0.0})
+    assert a == a2 and z["J"] == base["J"]  # reproducible; zero noise is no noise
+    assert a["J"][0] == base["J"][0] and a["J"][5:] != base["J"][5:]  # the MES sees the noisy J, the plant not
+    (tiny, _), (big, _) = run({"noise.x": 1e-9}), run({"noise.y": 0.01})
+    assert tiny["J"][0] == pytest.approx(base["J"][0], rel=1e-6) and tiny["J"][0] != base["J"][0]
+    assert abs(big["J"][0] / base["J"][0] - 1) > 1e-4
+
+
 def test_state_dependent_sample_uses_its_simulator():
     """A varied constant Delta is the plant's: the sample equals the scenario's Simulator with that Delta."""
     import dataclasses
@@ -289,11 +305,14 @@ def test_campaign_folder_statistics_and_rerun(tmp_path):
     passed = sum(r["passed"] for r in recs)
     assert o.passed == passed and o.samples == 16
     with open(os.path.join(out, "report.json")) as fh:
-        rep = json.load(fh)
-    text = json.dumps(rep)
-    assert str(passed) in text
+        st = json.load(fh)["statistics"]
+    assert st["passed"] == passed and st["samples"] == 16  # the report's statistics against the stored records
+    last = np.array([r["J"][-1] for r in recs])
+    for p in (5, 50, 95):
+        assert st["bands"]["J"][f"p{p}"][-1] == pytest.approx(np.percentile(last, p), rel=1e-5)
+    assert st["worst"][0]["index"] in [r["index"] for r in recs if not r["passed"]] or all(r["passed"] for r in recs)
     md = open(os.path.join(out, "report.md")).read()
-    assert f"{passed} of 16" in md or f"{passed} / 16" in md or f"{passed}/16" in md
+    assert f"{passed} of 16 samples pass" in md
     [one] = run_campaigns(TV, samples=16, out=out, sample=5, progress=False)
     with open(os.path.join(one.folder, "sample.json")) as fh:
         again = json.load(fh)

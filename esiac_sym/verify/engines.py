@@ -314,6 +314,18 @@ def _dask(factory, chunking: Chunking, todo: Sequence[int], engine: str, address
         from distributed.scheduler import KilledWorker
     except ImportError:
         raise DesignError("--dask needs dask.distributed: pip install 'esiac_sym[campaign]'") from None
+    quiet = logging.getLogger("distributed")  # its INFO lines (cluster start, workers, close) are not ours to print
+    level = quiet.level
+    quiet.setLevel(max(level, logging.WARNING))
+    try:
+        _dask_run(Client, LocalCluster, as_completed, (KilledWorker, FutureCancelledError), factory, chunking, todo,
+                  engine, address, workers, stored)
+    finally:
+        quiet.setLevel(level)
+
+
+def _dask_run(Client, LocalCluster, as_completed, lost, factory, chunking, todo, engine, address, workers,
+              stored) -> None:
     cluster = None
     if engine == "dask-local":
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
@@ -335,7 +347,7 @@ def _dask(factory, chunking: Chunking, todo: Sequence[int], engine: str, address
             c = futures[fut]
             try:
                 stored(c, fut.result())
-            except (KilledWorker, FutureCancelledError) as exc:
+            except lost as exc:
                 stored(c, _died(chunking, c, f"the Dask worker running this sample's chunk died ({type(exc).__name__})",
                                 factory))
     finally:
