@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass
 from typing import List, Optional
 
-from .artifacts import check_folder, dumps_json, round_sig, write_folder
+from .artifacts import ROUNDOFF_FLOOR, check_folder, dumps_json, round_sig, write_folder
 from .errors import DesignError
 from .modelfile import load_model_file
 from .report.campaign import campaign_files
@@ -188,7 +188,8 @@ def _spec(path, result, camp, runner, n, samples_override) -> dict:
     spec = {"name": camp.name, "model": path, "model_name": result.name, "scenario": camp.scenario, "samples": n,
             "seed": camp.seed, "description": camp.description, "command": _command(path, camp.name, samples_override)}
     spec.update(runner.spec())
-    spec["plant_nominal_difference"] = round_sig(spec["plant_nominal_difference"], 3)
+    diff = spec["plant_nominal_difference"]  # round-off (the same model) written as 0: the same bytes on any CPU
+    spec["plant_nominal_difference"] = None if diff is None else (0.0 if diff < ROUNDOFF_FLOOR else round_sig(diff, 3))
     return spec
 
 

@@ -402,6 +402,12 @@ def _header(spec, st, records) -> List[str]:
          f"{spec['iterations']} learning iterations each, {spec.get('n_params', 0)} estimated parameter(s)"
          + (f"; {spec['how']}" if spec.get("how") else "") + f". The campaign is run again by `{spec['command']}`.",
          "", f"Numbers: {_DIGITS_TEXT}.", ""]
+    diff = spec.get("plant_nominal_difference")
+    if diff is not None:
+        L += ["The true plant at its nominal parameters against the design model: largest relative difference of f "
+              "and g at 32 states of the domain " + (f"below {ROUNDOFF_FLOOR:g} (the same model)." if diff == 0 else
+                                                     f"{_f(diff)} (not the design model: every sample is biased by it)."),
+              ""]
     if not qs:
         return L + ["No quantity is varied: the samples differ only in what the scenario draws itself.", ""]
     rows = []

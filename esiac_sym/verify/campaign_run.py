@@ -218,6 +218,7 @@ class CampaignRunner:
         compiled = jit_mod.compile_function(fn, cc)[0] if cc else None
         self.fn = _Buffered(compiled if compiled is not None else fn)
         self.plant_difference = self._nominal_difference()
+        self._weights = None
 
     # -- building -------------------------------------------------------------------------------------------
     def _plant(self, sym):
@@ -319,8 +320,12 @@ class CampaignRunner:
             dh = np.array(mes.output(0.0, state)).ravel()
         extra = np.concatenate([theta, np.zeros(n if self.noise_keys else 0)])
         sim.set_sample(extra, x0)
-        Js, errs, margins, scales, einf, dhs = [], [], [], [], [], []
-        fault, failure, X_first, X_last = None, None, None, None
+        S = tau.size
+        # preallocated: a cycle allocates (almost) nothing, which matters where malloc trims its heap on every free
+        # (Dask's workers set MALLOC_TRIM_THRESHOLD_ = 64 KiB)
+        Js, errs, margins, scales = np.zeros(N), np.zeros(N), np.zeros((N, S)), np.zeros((N, S))
+        einf, dhs = np.zeros(N), np.zeros((N, npar))
+        fault, failure, X_first, X_last, done = None, None, None, None, 0
         for k in range(N):
             try:
                 X, J, dtrue, pr = self._cycle(k, dh, theta, x0, std, noise)
@@ -328,15 +333,13 @@ class CampaignRunner:
                 msg = str(exc)
                 fault, failure = f"iteration {k}: {msg}", "divergence" if "diverg" in msg else "fault"
                 break
-            Js.append(J)
-            errs.append(float(np.linalg.norm(dh - dtrue)) if npar else 0.0)
-            margins.append(pr[0])
-            scales.append(pr[1])
-            einf.append(float(np.max(pr[2])))
-            dhs.append(dh.copy())
+            Js[k] = J
+            errs[k] = float(np.linalg.norm(dh - dtrue)) if npar else 0.0
+            margins[k], scales[k], einf[k], dhs[k] = pr[0], pr[1], pr[2].max(), dh
+            done = k + 1
             if keep:
-                X_first = X if X_first is None else X_first
-                X_last = X
+                X_first = X.copy() if X_first is None else X_first
+                X_last = X.copy()
             Jm = J + sJ * float(noise.standard_normal()) if sJ else J
             try:
                 state, nxt = sim._mes_next(k, Jm, state, dh)
@@ -346,10 +349,13 @@ class CampaignRunner:
                 fault, failure = f"iteration {k}: estimator failure: {' '.join(str(exc).split())[-160:]}", "fault"
                 break
             dh = np.asarray(nxt, float)
-        record = self._record(index, values, Js, errs, margins, scales, einf, dhs, fault, failure)
-        return SampleRun(record, tau, X_first, X_last, np.array(dhs) if dhs else np.zeros((0, npar)))
+        d = done
+        record = self._record(index, values, Js[:d], errs[:d], margins[:d], scales[:d], einf[:d], dhs[:d], fault,
+                              failure)
+        return SampleRun(record, tau, X_first, X_last, dhs[:d].copy())
 
     def _cycle(self, k, dh, theta, x0, std, noise):
+        """Cycle ``k``: views of the state on the grid and of the probe (valid until the next cycle), J, mean Delta."""
         cl, sim = self.cl, self.sim
         n, npar, S = self.result.system.n, cl.n_params, sim.tau.size
         ext = np.concatenate([dh, theta])
@@ -363,8 +369,8 @@ class CampaignRunner:
                 P[:, ext.size:] = std * noise.standard_normal((S - 1, n))
             f.ins[2][0] = k * cl.t_f
             status = f()
-            Xa = f.outs[0].reshape(S, n + 2).T.copy()
-            pr = f.outs[1].reshape(S, -1).T.copy()  # the buffer is overwritten by the next cycle
+            Xa = f.outs[0].reshape(S, n + 2).T
+            pr = f.outs[1].reshape(S, -1).T
             if status != 0:
                 raise SimulationError(f"integrator stopped (status {status}): NaN or Inf in the closed loop")
         else:
@@ -377,31 +383,36 @@ class CampaignRunner:
             f.ins[2][:] = np.tile(np.concatenate([ext, np.zeros(cl.n_extra - theta.size)]), S)
             f.ins[3][:] = k * cl.t_f
             f()
-            pr = f.outs[0].reshape(S, -1).T.copy()
+            pr = f.outs[0].reshape(S, -1).T
         X, q = Xa[:n], Xa[n:, -1]
-        if not np.all(np.isfinite(X)):
+        big = max(X.max(), -X.min())  # NaN when any entry is NaN; no temporary array
+        if not np.isfinite(big):
             raise SimulationError("non-finite state")
         if not np.all(np.isfinite(q)):
             raise SimulationError("non-finite cost J")
-        if np.max(np.abs(X)) > DIVERGENCE:
-            raise SimulationError(f"diverged: |x| reached {np.max(np.abs(X)):.3g}")
-        tau = sim.tau
-        dtrue = np.sum(0.5 * (pr[3:3 + npar, 1:] + pr[3:3 + npar, :-1]) * np.diff(tau), axis=1) / cl.t_f
+        if big > DIVERGENCE:
+            raise SimulationError(f"diverged: |x| reached {big:.3g}")
+        if self._weights is None:  # the trapezoid rule over the grid, divided by t_f: the cycle's mean
+            w = np.zeros(S)
+            w[1:] += 0.5 * np.diff(sim.tau)
+            w[:-1] += 0.5 * np.diff(sim.tau)
+            self._weights = w / cl.t_f
+        dtrue = pr[3:3 + npar] @ self._weights
         return X, float(q[0]), dtrue, pr
 
     def _record(self, index, values, Js, errs, margins, scales, einf, dhs, fault, failure) -> dict:
         N = len(Js)
         tau = self.sim.tau
         npar = self.cl.n_params
-        e = np.array(errs)
+        e = np.asarray(errs)
         S = tau.size
-        margin = np.array(margins) if N else np.zeros((0, S))
+        margin = np.asarray(margins) if N else np.zeros((0, S))
         metrics = ScenarioMetrics(
-            tau=tau, J=np.array(Js), J_sampled=np.zeros(N), effort=np.zeros(N),
-            delta_hat=np.array(dhs) if N else np.zeros((0, npar)), delta_true=np.zeros((N, npar)), estimate_error=e,
-            iss_margin=margin, iss_scale=np.array(scales) if N else np.zeros((0, S)),
+            tau=tau, J=np.asarray(Js), J_sampled=np.zeros(N), effort=np.zeros(N),
+            delta_hat=np.asarray(dhs) if N else np.zeros((0, npar)), delta_true=np.zeros((N, npar)), estimate_error=e,
+            iss_margin=margin, iss_scale=np.asarray(scales) if N else np.zeros((0, S)),
             iss_worst_per_iteration=margin.min(axis=1) if N else np.zeros(0), vdot_consistency=float("nan"),
-            max_output_error=np.array(einf), rms_output_error=np.zeros(N), z_l2=np.zeros(N), u_max=np.zeros(N),
+            max_output_error=np.asarray(einf), rms_output_error=np.zeros(N), z_l2=np.zeros(N), u_max=np.zeros(N),
             u_total_variation=np.zeros(N), w_switch_rate=np.zeros(N), domain_exit_fraction=0.0,
             xi=np.zeros((0, 0, 0)), xi_ref=np.zeros((0, 0, 0)), delta_true_samples=np.zeros((0, 0, 0)))
         checks = [c.evaluate(metrics) for c in self.scenario.criteria]

@@ -328,8 +328,16 @@ def _dask_run(Client, LocalCluster, as_completed, lost, factory, chunking, todo,
               stored) -> None:
     cluster = None
     if engine == "dask-local":
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.ERROR)
+        import dask
+
+        # Dask starts workers with MALLOC_TRIM_THRESHOLD_ = 64 KiB, so glibc returns memory on (almost) every free;
+        # a sample then ran up to a third slower than in a local process. The campaign's own cluster keeps glibc's
+        # default (an external cluster keeps its configuration).
+        env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+               if k != "MALLOC_TRIM_THRESHOLD_"}
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": env}):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   silence_logs=logging.ERROR)
         client = Client(cluster)
     else:
         try:
