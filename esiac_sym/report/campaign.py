@@ -296,11 +296,14 @@ def _hist_panel(ax, values, passed, xlabel: str, line: Optional[float] = None) -
     else:
         bins = int(np.clip(round(math.sqrt(keep.sum())), 5, 30))
         if _positive_decades(v[keep]):
-            from matplotlib.ticker import NullFormatter
+            from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
             edges = np.geomspace(v[keep].min(), v[keep].max(), bins + 1)
             ax.set_xscale("log")
-            ax.xaxis.set_minor_formatter(NullFormatter())  # the 2x, 3x, ... labels of a narrow decade overlap
+            # labels at 1, 2 and 5 of each decade, plainly written: matplotlib's minor labels of a narrow range overlap
+            ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+            ax.xaxis.set_minor_formatter(NullFormatter())
         else:
             edges = np.histogram_bin_edges(v[keep], bins=bins)
         groups = [(v[keep & ok], _PASS, f"passed ({int((keep & ok).sum())})"),
