@@ -330,12 +330,14 @@ def _dask_run(Client, LocalCluster, as_completed, lost, factory, chunking, todo,
     if engine == "dask-local":
         import dask
 
-        # Dask starts workers with MALLOC_TRIM_THRESHOLD_ = 64 KiB, so glibc returns memory on (almost) every free;
-        # a sample then ran up to a third slower than in a local process. The campaign's own cluster keeps glibc's
-        # default (an external cluster keeps its configuration).
+        # The campaign's own cluster (an external one keeps its configuration):
+        # - Dask starts workers with MALLOC_TRIM_THRESHOLD_ = 64 KiB, so glibc returns memory on (almost) every free;
+        #   a 64-sample chunk then took 1.28-1.7 s against 1.17 s in a local process: glibc's default is kept;
+        # - the workers' statistical profiler (the task thread's stack every 10 ms) cost about 9 % of a 1200-sample
+        #   run on one worker: it is off.
         env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
                if k != "MALLOC_TRIM_THRESHOLD_"}
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": env}):
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": env, "distributed.worker.profile.enabled": False}):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
                                    silence_logs=logging.ERROR)
         client = Client(cluster)
