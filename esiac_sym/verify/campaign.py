@@ -71,7 +71,7 @@ class Campaign:
         Estimate error below which a sample counts as converged. Default: the scenario's
         ``EstimateError`` criterion's value (or its claim's).
     chunk_size : int, optional
-        Samples per chunk (default: about 8 chunks per worker, at most 64 samples).
+        Samples per chunk (default: about 32 chunks of at most 64 samples, whatever the workers).
     description : str
     """
 

@@ -289,12 +289,14 @@ def _local(factory, chunking: Chunking, todo: Sequence[int], workers: int, store
                     if broken:
                         break
             except KeyboardInterrupt:
-                for p in list(getattr(pool, "_processes", {}).values()):
-                    p.kill()
+                _kill(pool)
                 raise
             if broken:
-                for p in list(getattr(pool, "_processes", {}).values()):
-                    p.kill()
+                for fut, c in list(futures.items()):  # chunks that finished before the pool broke are kept
+                    if fut.done() and not fut.cancelled() and fut.exception() is None:
+                        stored(c, fut.result())
+                        futures.pop(fut)
+                _kill(pool)
         pending = [c for c in futures.values()] if broken else []
         for c in pending:
             tries[c] += 1
@@ -304,6 +306,12 @@ def _local(factory, chunking: Chunking, todo: Sequence[int], workers: int, store
         pending = [c for c in pending if tries[c] <= RETRIES]
         if pending:
             _log.warning("a worker process died: %d chunk(s) run again on a new pool", len(pending))
+
+
+def _kill(pool) -> None:
+    """Stop a pool's worker processes now (ProcessPoolExecutor has no public call for it: its ``_processes``)."""
+    for p in list(getattr(pool, "_processes", {}).values()):
+        p.kill()
 
 
 def _dask(factory, chunking: Chunking, todo: Sequence[int], engine: str, address: Optional[str], workers: int,
