@@ -446,12 +446,14 @@ def _sigint_held():
                 os.kill(os.getpid(), signal.SIGINT)
 
 
-def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Callable[[str], None]],
+def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes, Callable[[str], None]]], Callable[[str], None]],
                  model: Optional[str] = None, force: bool = False, marker: str = MARKER,
                  legacy: Optional[Callable[[dict], Iterable[str]]] = None, keep: Sequence[str] = ()) -> str:
     """Replace folder ``target`` by one holding ``files`` (name -> content), atomically.
 
-    ``files`` may also be a callable that fills a given temporary folder. The
+    A content may be a callable that writes the file at the path it is given (a file
+    too big to hold in memory). ``files`` may also be a callable that fills a given
+    temporary folder. The
     new folder is built in a temporary sibling ``.<name>.tmp-*``; the previous
     one is renamed to ``.<name>.old-*``, the new one renamed into place, and
     the old one deleted. Any failure, or SIGINT, before the second rename
@@ -512,6 +514,9 @@ def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes]], Call
             for rel, content in sorted(files.items()):
                 path = os.path.join(tmp, rel)
                 os.makedirs(os.path.dirname(path), exist_ok=True)
+                if callable(content):  # a file too big to hold in memory: the callable writes it at path
+                    content(path)
+                    continue
                 mode = "wb" if isinstance(content, bytes) else "w"
                 with open(path, mode, **({} if mode == "wb" else {"encoding": "utf-8", "newline": "\n"})) as fh:
                     fh.write(content)

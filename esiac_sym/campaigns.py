@@ -225,27 +225,11 @@ def _one_campaign(path, result, camp, n, samples_override, folder, engine, worke
     files["run.json"] = dumps_json({"engine": desc, "workers": nworkers, "chunk_size": cs,
                                     "chunks": -(-n // cs), "wall_time_s": round(seconds, 2),
                                     "resumed": bool(resume), "how": runner.how})
-    report.update({"model": result.name, "files": sorted(set(files) | {engines.RESULTS})})
+    files[engines.RESULTS] = store.write_sorted  # streamed from the work folder, a chunk at a time
+    report.update({"model": result.name, "files": sorted(files)})
     files["report.json"] = dumps_json(report)
-
-    def fill(tmp: str) -> None:
-        for rel, content in sorted(files.items()):
-            with open(os.path.join(tmp, rel), "wb" if isinstance(content, bytes) else "w",
-                      **({} if isinstance(content, bytes) else {"encoding": "utf-8", "newline": "\n"})) as fh:
-                fh.write(content)
-        store.write_sorted(os.path.join(tmp, engines.RESULTS))  # streamed from the work folder, a chunk at a time
-
-    write_folder(folder, fill, model=result.name, marker="report.json")
+    write_folder(folder, files, model=result.name, marker="report.json")
     shutil.rmtree(work, ignore_errors=True)
-    passed = sum(1 for r in records if r["passed"])
-    failures = {}
-    for r in records:
-        if r["failure"]:
-            failures[r["failure"]] = failures.get(r["failure"], 0) + 1
-    return CampaignOutcome(camp.name, folder, n, passed, failures, _interval(passed, n), seconds, engine=desc)
-
-
-def _interval(passed: int, n: int) -> tuple:
-    from .report.campaign import wilson_interval
-
-    return wilson_interval(passed, n)
+    st = report["statistics"]  # the report's own counts (its interval rounded to 6 digits)
+    return CampaignOutcome(camp.name, folder, n, int(st["passed"]), dict(st["failures"]), tuple(st["pass_rate_interval"]),
+                           seconds, engine=desc)

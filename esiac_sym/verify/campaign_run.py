@@ -29,7 +29,7 @@ from .campaign import Campaign, campaign_quantities, defaults, sample_values
 from .closed_loop import SampleInputs
 from .run import ScenarioMetrics, scenario_design
 from .scenario import EstimateError, Scenario
-from .simulate import DIVERGENCE, Simulator, _compiler
+from .simulate import DIVERGENCE, Simulator, _Buffered, _compiler
 
 __all__ = ["CampaignRunner", "SampleRun", "MAX_SUBSTEPS"]
 
@@ -68,26 +68,6 @@ def _selection(system) -> Optional[np.ndarray]:
     ok = np.all((S == 0) | (S == 1)) and np.all(S.sum(axis=1) == 1)
     return S if ok and np.allclose(np.array(ca.evalf(ca.substitute(system.h, system.x, ca.DM.zeros(system.n)))), 0) \
         else None
-
-
-class _Buffered:
-    """A CasADi function evaluated in place on NumPy arrays (no DM conversions per call)."""
-
-    def __init__(self, fn: ca.Function):
-        self.fn = fn
-        self.buf, self.eval = fn.buffer()
-        self.ins = [np.zeros(fn.numel_in(i)) for i in range(fn.n_in())]
-        self.outs = [np.zeros(fn.numel_out(i)) for i in range(fn.n_out())]
-        for i, a in enumerate(self.ins):
-            self.buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(self.outs):
-            self.buf.set_res(i, memoryview(a))
-
-    def __call__(self) -> int:
-        for a in self.outs:
-            a.fill(np.nan)
-        self.eval()
-        return self.buf.ret()
 
 
 def _probe_lite(cl, n: int) -> Tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
@@ -187,7 +167,10 @@ class CampaignRunner:
             raise DesignError(f"Campaign {campaign.name}: argument(s) {', '.join(bad)} need a number as default (the "
                               "design model's value)")
         extra = np.concatenate([self.theta_nominal, np.zeros(n if sample.noise else 0)])
-        self.sim = Simulator(res, self.scenario, jit=False, sample=sample, extra=extra)
+        # a fixed-step RK4 scenario runs as the fused cycle below: its integrator is not compiled (any other is, as
+        # in --verify)
+        rk4 = self.scenario.integrator.method == "rk4"
+        self.sim = Simulator(res, self.scenario, jit=False if rk4 else None, sample=sample, extra=extra)
         cl = self.cl = self.sim.cl
         self.x0 = np.array(cl.x0)
         d0 = None
@@ -209,7 +192,8 @@ class CampaignRunner:
             fn = _fused_cycle(cl, n, self.sim.tau, int(round(ratio)))
             self.how = f"fused RK4 cycle (step {info.step:.3g} s) with the ISS probe at every sample, compiled"
         else:
-            self.sim = Simulator(res, self.scenario, sample=sample, extra=self.sim.extra)  # compiled as --verify
+            if rk4:  # RK4 whose step does not divide the sample interval evenly: the Simulator, compiled
+                self.sim = Simulator(res, self.scenario, sample=sample, extra=self.sim.extra)
             x, tt, ext, t0, pr = _probe_lite(cl, n)
             S = self.sim.tau.size
             fn = ca.Function("campaign_probe", [x, tt, ext, t0], [pr]).map(S)

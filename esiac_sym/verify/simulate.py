@@ -136,6 +136,30 @@ class SimulationResult:
         return np.arange(self.iterations) * self.closed_loop.t_f
 
 
+class _Buffered:
+    """A CasADi function evaluated in place on NumPy arrays ``ins`` and ``outs`` (no DM conversions per call).
+
+    Calling it fills ``outs`` with NaN (a failed evaluation never leaves old results), evaluates, and
+    returns the function's status.
+    """
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self.buf, self.eval = fn.buffer()
+        self.ins = [np.zeros(fn.numel_in(i)) for i in range(fn.n_in())]
+        self.outs = [np.zeros(fn.numel_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.ins):
+            self.buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.outs):
+            self.buf.set_res(i, memoryview(a))
+
+    def __call__(self) -> int:
+        for a in self.outs:
+            a.fill(np.nan)
+        self.eval()
+        return self.buf.ret()
+
+
 def _compiler() -> Optional[str]:
     for cc in ("gcc", "cc", "clang"):
         if shutil.which(cc):
@@ -425,18 +449,13 @@ class Simulator:
             return state, dh
         if mes.kind == "discrete":
             if self._mes_buf is None:  # evaluated in place, as the cycle (no DM conversions)
-                self._mes_buf, self._mes_eval = mes.step.buffer()
-                self._mes_in = [np.zeros(mes.step.numel_in(i)) for i in range(mes.step.n_in())]
-                self._mes_out = [np.zeros(mes.step.numel_out(i)) for i in range(mes.step.n_out())]
-                for i, a in enumerate(self._mes_in):
-                    self._mes_buf.set_arg(i, memoryview(a))
-                for i, a in enumerate(self._mes_out):
-                    self._mes_buf.set_res(i, memoryview(a))
-            self._mes_in[0][:] = k
-            self._mes_in[1][:] = J
-            self._mes_in[2][:] = np.asarray(state, dtype=float).ravel()
-            self._mes_eval()
-            return self._mes_out[0].copy(), self._mes_out[1].copy()
+                self._mes_buf = _Buffered(mes.step)
+            f = self._mes_buf
+            f.ins[0][:] = k
+            f.ins[1][:] = J
+            f.ins[2][:] = np.asarray(state, dtype=float).ravel()
+            f()
+            return f.outs[0].copy(), f.outs[1].copy()
         return self._mes_continuous(k, state, J)
 
     def run(self, iterations: Optional[int] = None, progress: Optional[bool] = None) -> SimulationResult:
