@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import Any, Optional, Tuple
 
 from .errors import EsiacError, ModelError
+from .model.expressions import model_folder
 from .model.system import System
 from .synthesis.pipeline import Design
 
@@ -174,7 +175,7 @@ def _exec_model_file(path: str) -> Tuple[dict, str]:
     module = importlib.util.module_from_spec(spec)
     module.__file__ = os.path.abspath(path)
     failure: Optional[BaseException] = None
-    with _contained(path) as held:
+    with _contained(path) as held, model_folder(os.path.dirname(os.path.abspath(path))):
         try:
             exec(code, module.__dict__)  # noqa: S102 - a model file is Python by contract (README)
         except KeyboardInterrupt:

@@ -216,7 +216,8 @@ def test_public_api_is_pinned():
         assert hasattr(es, name), name
     assert callable(es.design) and callable(es.simulate) and callable(es.verify_design)
     assert es.library.__all__ == ["TABLE_1", "ManipulatorParams", "TwoLinkManipulator", "two_link_manipulator",
-                                  "PlanarManipulator", "planar_manipulator", "uniform_rod_arm"]
+                                  "PlanarManipulator", "planar_manipulator", "uniform_rod_arm", "from_urdf", "load_urdf",
+                                  "URDFRobot", "URDFJoint"]
     # the stage modules import by their paths (the design stage is not named after the function es.design)
     import esiac_sym.synthesis.lie as lie
 

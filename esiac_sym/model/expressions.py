@@ -26,7 +26,7 @@ import numpy as np
 from ..errors import ModelError
 
 __all__ = ["C_KEYWORDS", "MAX_NAME_LENGTH", "check_c_identifier", "as_sx", "non_finite_constants", "check_expression",
-           "model_parameters", "parameter_symbols",
+           "model_parameters", "parameter_symbols", "model_folder", "resolve_path",
            "check_names", "check_units", "check_number", "check_count", "check_numbers"]
 
 #: Keywords of C89 to C23 and names the generated code reserves for itself.
@@ -258,6 +258,30 @@ def model_parameters(symbols: ca.SX):
         yield
     finally:
         _PARAMETERS.reset(token)
+
+
+_MODEL_FOLDER: contextvars.ContextVar = contextvars.ContextVar("esiac_model_folder", default=None)
+
+
+@contextlib.contextmanager
+def model_folder(folder: str):
+    """While a model file runs: the folder that relative file paths in it (a URDF, a MuJoCo model) start from."""
+    token = _MODEL_FOLDER.set(folder)
+    try:
+        yield
+    finally:
+        _MODEL_FOLDER.reset(token)
+
+
+def resolve_path(path) -> str:
+    """``path`` as given when absolute or outside a model file; else joined to the model file's folder."""
+    import os
+
+    path = os.fspath(path)
+    folder = _MODEL_FOLDER.get()
+    if folder is None or os.path.isabs(path):
+        return path
+    return os.path.join(folder, path)
 
 
 def parameter_symbols() -> ca.SX:

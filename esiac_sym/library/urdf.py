@@ -1,0 +1,550 @@
+"""A fixed-base serial manipulator from a URDF file (``es.library.from_urdf``).
+
+``H(q) q'' + C(q, q') q' + G(q) = tau`` of the URDF's rigid bodies, as a
+:meth:`~esiac_sym.System.mechanical` system with ``x = [q; q']``,
+``M = H``, ``fM = -(C q' + G)`` and ``y = q`` (or a given output), the
+recursive Newton-Euler algorithm as its inverse dynamics (the controller
+``u = H (v - rho) + C q' + G`` is evaluated by it) and the URDF's position and
+velocity limits as the default domain.
+
+Built on adam-robotics (``pip install 'esiac_sym[urdf]'``, imported only
+here), with its CasADi backend. Why adam and not urdf2casadi (both agree with
+Pinocchio to 1e-15 on the UR5 of example-robot-data): adam is maintained
+(release 0.5.0 in 2025-12; urdf2casadi's last is 1.2.0 of 2022-03, on
+urdf_parser_py 0.0.4 of 2021) and models trees (locked branches keep their
+mass); urdf2casadi's inverse dynamics takes 676 operations on the UR5 against
+735 here, not a reason to build on an unmaintained parser. What each part comes from:
+
+* the URDF's links and joints are read here (ElementTree) to check the
+  structure and to name precisely what is not a fixed-base serial chain;
+  adam parses the subtree handed to it (inertials, origins), with the joints
+  not actuated made fixed at 0;
+* the inverse dynamics ``tau(q, q', q'')``: adam's recursive Newton-Euler
+  carries no joint accelerations (its ``rnea`` is the reduced one, for bias
+  forces), so :func:`_rnea` runs the algorithm (Featherstone, *Rigid Body
+  Dynamics Algorithms*, Table 5.1) over adam's tree with adam's link spatial
+  inertias and joint transforms, plus the ``S_i q''_i`` term; 735 operations for
+  the UR5, 868 for the Panda;
+* ``H = d tau / d q''`` (exact: tau is affine in ``q''``), ``C q' + G = tau(q, q', 0)``,
+  ``G = tau(q, 0, 0)``; :meth:`System.mechanical` checks ``tau`` against ``H w - fM``;
+* two defects of adam 0.5.0 for prismatic joints are worked around here: its
+  motion subspace has 12 rows, and its transform translates along the axis
+  before the joint origin's rotation (wrong for ``rpy != 0``); the tests check
+  prismatic joints on tilted origins against Pinocchio.
+
+Choices (each a parameter):
+
+* the model is the subtree of ``root`` (default: the URDF's root link), fixed to
+  the world; ``gravity`` is in ``root``'s frame (default ``(0, 0, -9.80665)``
+  m/s^2, z up as ROS's REP 103);
+* the joints are ``joints`` (in that order), or the movable joints from ``root``
+  to ``tip``, or (neither given) every movable joint of the subtree, which must
+  then be one chain. Every other movable joint is locked at its zero position,
+  and the bodies behind it stay on as a rigid payload (as Pinocchio's
+  ``buildReducedModel``): a gripper past ``tip`` keeps its mass;
+* the domain: ``[lower, upper]`` of each joint's ``<limit>`` and ``|q'| <=
+  velocity``; a continuous joint (no position limit) gets ``[-pi, pi]`` and a
+  missing or zero velocity limit ``DEFAULT_VELOCITY``;
+* ``input_limits="effort"``: the joints' ``effort`` limits become the
+  actuator limits (the runtime saturates there, the report draws them).
+
+Floating and planar joints, closed chains (a link that is the child of two
+joints), mimic joints among the selected ones, and branches are errors that
+name the joint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ModelError
+from ..model.expressions import resolve_path
+from ..model.system import System
+
+__all__ = ["URDFJoint", "URDFRobot", "from_urdf", "load_urdf", "DEFAULT_GRAVITY", "DEFAULT_VELOCITY"]
+
+#: Gravity in the root link's frame: standard gravity along -z (REP 103, z up).
+DEFAULT_GRAVITY = (0.0, 0.0, -9.80665)
+#: |q'| bound of the domain for a joint whose URDF gives no (or a zero) velocity limit [rad/s or m/s].
+DEFAULT_VELOCITY = 10.0
+
+_MOVABLE = ("revolute", "continuous", "prismatic")
+_KNOWN = _MOVABLE + ("fixed", "floating", "planar")
+
+
+@dataclass(frozen=True)
+class URDFJoint:
+    """One ``<joint>`` of the URDF, as read."""
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    lower: Optional[float] = None
+    upper: Optional[float] = None
+    velocity: Optional[float] = None
+    effort: Optional[float] = None
+    damping: float = 0.0
+    friction: float = 0.0
+    mimic: Optional[str] = None
+    axis: Tuple[float, float, float] = (1.0, 0.0, 0.0)
+
+    @property
+    def movable(self) -> bool:
+        return self.type in _MOVABLE
+
+
+@dataclass(frozen=True)
+class URDFRobot:
+    """What :func:`load_urdf` built: the ``System`` and the parts it was built from (in ``system.x``)."""
+
+    system: System
+    path: str
+    joints: Tuple[URDFJoint, ...]
+    locked: Tuple[str, ...]
+    root: str
+    gravity: Tuple[float, float, float]
+    H: ca.SX = field(repr=False)
+    bias: ca.SX = field(repr=False)  # C(q, q') q' + G(q)
+    G: ca.SX = field(repr=False)
+    rnea: ca.Function = field(repr=False)  # (q, dq, ddq) -> tau
+
+    @property
+    def joint_names(self) -> Tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    def to_dict(self) -> dict:
+        return {"path": self.path, "root": self.root, "joints": list(self.joint_names), "locked": list(self.locked),
+                "gravity": list(self.gravity)}
+
+
+def _fail(path: str, msg: str) -> ModelError:
+    return ModelError(f"{path}: {msg}")
+
+
+def _float(el, attr: str, path: str, where: str, default=None) -> Optional[float]:
+    v = el.get(attr) if el is not None else None
+    if v is None:
+        return default
+    try:
+        x = float(v)
+    except ValueError:
+        raise _fail(path, f"{where}: {attr}={v!r} is not a number") from None
+    if not math.isfinite(x):
+        raise _fail(path, f"{where}: {attr}={v!r} is not finite")
+    return x
+
+
+def _read(path: str) -> Tuple[ET.Element, Dict[str, URDFJoint], List[str]]:
+    """Parse the URDF: its XML root, joints by name (file order kept) and link names."""
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        raise _fail(path, f"cannot read the URDF: {exc.strerror or exc}") from None
+    try:
+        robot = ET.fromstring(data)
+    except ET.ParseError as exc:
+        raise _fail(path, f"not valid XML: {exc}") from None
+    if robot.tag != "robot":
+        hint = " (an MJCF model: from_urdf reads URDF; es.MuJoCoPlant runs MJCF)" if robot.tag == "mujoco" else ""
+        raise _fail(path, f"not a URDF: its root element is <{robot.tag}>, not <robot>{hint}")
+    links = []
+    for el in robot.findall("link"):
+        nm = el.get("name")
+        if not nm:
+            raise _fail(path, "a <link> has no name")
+        if nm in links:
+            raise _fail(path, f"link {nm!r} is defined twice")
+        links.append(nm)
+    joints: Dict[str, URDFJoint] = {}
+    child_of: Dict[str, str] = {}
+    for el in robot.findall("joint"):
+        nm, typ = el.get("name"), el.get("type")
+        if not nm:
+            raise _fail(path, "a <joint> has no name")
+        where = f"joint {nm!r}"
+        if nm in joints:
+            raise _fail(path, f"{where} is defined twice")
+        if typ not in _KNOWN:
+            raise _fail(path, f"{where} has type {typ!r}; URDF joints are {', '.join(_KNOWN)}")
+        par, chi = el.find("parent"), el.find("child")
+        parent = par.get("link") if par is not None else None
+        child = chi.get("link") if chi is not None else None
+        if not parent or not child:
+            raise _fail(path, f"{where} needs <parent link=...> and <child link=...>")
+        for ln in (parent, child):
+            if ln not in links:
+                raise _fail(path, f"{where} refers to link {ln!r}, which the URDF does not define")
+        if child in child_of:
+            raise _fail(path, f"{where} makes link {child!r} the child of a second joint (joint {child_of[child]!r} is "
+                              "the first): a closed kinematic chain; from_urdf models fixed-base serial chains")
+        child_of[child] = nm
+        lim, dyn, mim, ax = el.find("limit"), el.find("dynamics"), el.find("mimic"), el.find("axis")
+        axis = (1.0, 0.0, 0.0)  # URDF's default
+        if ax is not None and ax.get("xyz") is not None:
+            try:
+                axis = tuple(float(v) for v in ax.get("xyz").split())
+            except ValueError:
+                axis = ()
+            norm = math.sqrt(sum(v * v for v in axis)) if len(axis) == 3 else 0.0
+            if not (math.isfinite(norm) and norm > 0):
+                raise _fail(path, f"{where}: axis xyz={ax.get('xyz')!r} is not a nonzero 3-vector")
+            axis = tuple(v / norm for v in axis)
+        joints[nm] = URDFJoint(
+            name=nm, type=typ, parent=parent, child=child,
+            lower=_float(lim, "lower", path, where), upper=_float(lim, "upper", path, where),
+            velocity=_float(lim, "velocity", path, where), effort=_float(lim, "effort", path, where),
+            damping=_float(dyn, "damping", path, where, 0.0), friction=_float(dyn, "friction", path, where, 0.0),
+            mimic=None if mim is None else (mim.get("joint") or "?"), axis=axis)
+    return robot, joints, links
+
+
+def _tree(path: str, joints: Dict[str, URDFJoint], links: List[str], root: Optional[str]):
+    """The root link, each link's parent joint, and the subtree of the root (links in depth-first order)."""
+    parent_joint = {j.child: j for j in joints.values()}
+    roots = [ln for ln in links if ln not in parent_joint]
+    if not roots:
+        raise _fail(path, "every link is the child of a joint: the joints form a closed loop")
+    if root is None:
+        if len(roots) > 1:
+            raise _fail(path, f"the URDF has {len(roots)} root links ({', '.join(roots)}); give root=")
+        root = roots[0]
+    elif root not in links:
+        raise _fail(path, f"root link {root!r} is not in the URDF (links: {', '.join(links)})")
+    children: Dict[str, List[URDFJoint]] = {}
+    for j in joints.values():
+        children.setdefault(j.parent, []).append(j)
+    order, stack, seen = [], [root], set()
+    while stack:
+        ln = stack.pop()
+        if ln in seen:  # unreachable after the two-parents check, kept as a guard against loops
+            raise _fail(path, f"link {ln!r} is reached twice: a closed kinematic chain")
+        seen.add(ln)
+        order.append(ln)
+        stack.extend(j.child for j in reversed(children.get(ln, [])))
+    return root, parent_joint, order
+
+
+def _path_joints(parent_joint, root: str, link: str) -> List[URDFJoint]:
+    """The joints from ``root`` down to ``link`` (root first)."""
+    out = []
+    while link != root:
+        j = parent_joint[link]
+        out.append(j)
+        link = j.parent
+    return out[::-1]
+
+
+def _select(path, joints, parent_joint, root, subtree, names, tip) -> List[URDFJoint]:
+    """The actuated joints, checked to be one serial chain of revolute/prismatic joints."""
+    inside = {parent_joint[ln].name for ln in subtree if ln != root}
+    for nm in sorted(inside):
+        j = joints[nm]
+        if j.type in ("floating", "planar"):
+            raise _fail(path, f"joint {nm!r} is {j.type}: a floating base or planar joint is not a fixed-base serial "
+                              "chain of revolute and prismatic joints (give root= below it to fix the base there)")
+    if tip is not None:
+        if tip not in subtree:
+            raise _fail(path, f"tip link {tip!r} is not in the URDF below root {root!r}")
+        chain = [j for j in _path_joints(parent_joint, root, tip) if j.movable]
+        if names is None:
+            names = [j.name for j in chain]
+    if names is None:
+        names = [parent_joint[ln].name for ln in subtree if ln != root and parent_joint[ln].movable]
+    names = list(names)
+    if not names:
+        raise _fail(path, f"no revolute, continuous or prismatic joint below root {root!r}")
+    for nm in names:
+        if not isinstance(nm, str):
+            raise _fail(path, f"joints must be joint names (strings), got {nm!r}")
+        if nm not in joints:
+            raise _fail(path, f"joint {nm!r} is not in the URDF (movable joints: "
+                              f"{', '.join(j.name for j in joints.values() if j.movable)})")
+        if nm not in inside:
+            raise _fail(path, f"joint {nm!r} is not below root {root!r}")
+        if not joints[nm].movable:
+            raise _fail(path, f"joint {nm!r} is {joints[nm].type}, not revolute, continuous or prismatic")
+    if len(set(names)) != len(names):
+        raise _fail(path, f"joints lists a joint twice: {names}")
+    sel = [joints[nm] for nm in names]
+    # one chain: sorted by depth, each joint lies on the path from the root to the deepest one
+    depth = {j.name: len(_path_joints(parent_joint, root, j.child)) for j in sel}
+    deepest = max(sel, key=lambda j: depth[j.name])
+    on_path = {j.name for j in _path_joints(parent_joint, root, deepest.child)}
+    for j in sel:
+        if j.name not in on_path:
+            raise _fail(path, f"joints {j.name!r} and {deepest.name!r} are on different branches: from_urdf models "
+                              "one serial chain; choose its end with tip= (or list its joints with joints=)")
+    selected = set(names)
+    for j in joints.values():
+        if j.mimic is None:
+            continue
+        if j.name in selected:
+            raise _fail(path, f"joint {j.name!r} mimics joint {j.mimic!r}: mimic (coupled) joints are not modelled; "
+                              "leave it out of joints= (it is then locked at 0)")
+        if j.mimic in selected and j.name in inside:
+            raise _fail(path, f"joint {j.name!r} mimics the selected joint {j.mimic!r}: it would have to move with it; "
+                              "coupled joints are not modelled (remove it from the URDF)")
+    return sel
+
+
+def _pruned(robot: ET.Element, subtree: List[str], root: str, selected: Dict[str, URDFJoint]) -> str:
+    """The URDF of ``root``'s subtree for adam: links (inertials only: no meshes) and joints, those not
+    ``selected`` made fixed at their zero position, the selected ones with their axis normalized."""
+    keep = set(subtree)
+    out = ET.Element("robot", {"name": robot.get("name") or "robot"})
+    for el in robot.findall("link"):
+        if el.get("name") in keep:
+            ln = ET.SubElement(out, "link", {"name": el.get("name")})
+            inertial = el.find("inertial")
+            if inertial is not None:
+                if inertial.find("origin") is None:  # URDF's default; adam 0.5.0 needs it written
+                    ET.SubElement(inertial, "origin", {"xyz": "0 0 0", "rpy": "0 0 0"})
+                ln.append(inertial)
+    for el in robot.findall("joint"):
+        chi = el.find("child")
+        if chi is not None and chi.get("link") in keep and chi.get("link") != root:
+            sel = selected.get(el.get("name"))
+            j = ET.SubElement(out, "joint", {"name": el.get("name"), "type": sel.type if sel else "fixed"})
+            for tag in ("origin", "parent", "child"):
+                sub = el.find(tag)
+                if sub is not None:
+                    j.append(sub)
+            if el.find("origin") is None:  # URDF's default; adam 0.5.0 needs it written
+                ET.SubElement(j, "origin", {"xyz": "0 0 0", "rpy": "0 0 0"})
+            if sel:  # limits do not enter the dynamics; urdf_parser_py wants a complete <limit>
+                ET.SubElement(j, "axis", {"xyz": " ".join(repr(v) for v in sel.axis)})
+                ET.SubElement(j, "limit", {"lower": "-1", "upper": "1", "effort": "1", "velocity": "1"})
+    return ET.tostring(out, encoding="unicode")
+
+
+def _adam(urdf: str, names: Sequence[str]):
+    """adam's parsed model of the (pruned) URDF, with its CasADi spatial algebra."""
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            from adam.casadi.casadi_like import SpatialMath
+            from adam.model import Model, build_model_factory
+    except ImportError as exc:
+        raise ModelError(f"from_urdf needs adam-robotics with its CasADi backend: pip install 'esiac_sym[urdf]' "
+                         f"({exc})") from None
+    math_ = SpatialMath()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        model = Model.build(factory=build_model_factory(description=urdf, math=math_), joints_name_list=list(names))
+    return model, math_
+
+
+def _crm(v: ca.SX) -> ca.SX:
+    """Spatial motion cross product ``v x`` (adam's order: linear part first)."""
+    lin, ang = v[0:3], v[3:6]
+    return ca.vertcat(ca.horzcat(ca.skew(ang), ca.skew(lin)), ca.horzcat(ca.SX.zeros(3, 3), ca.skew(ang)))
+
+
+#: Constants of the joints' fixed transforms and the links' inertias below this (relative to the matrix's largest
+#: entry) are taken as exact zeros: the rounding of cos(pi/2) = 6e-17 in an rpy of pi/2, which would otherwise cost
+#: a multiplication each in every product of the recursion.
+ZERO = 1e-14
+
+
+def _snap(m) -> ca.DM:
+    a = np.array(ca.DM(m), dtype=float)
+    a[np.abs(a) <= ZERO * max(1.0, np.abs(a).max())] = 0.0
+    return ca.DM(a)
+
+
+def _transform(math_, joint, sel: Optional[URDFJoint], qk) -> ca.SX:
+    """The joint's spatial transform ``X_J(q) X_T`` (Featherstone's ``X_i``, parent to child coordinates).
+
+    ``X_T``: the fixed origin (adam's ``X_fixed_joint``), its rounding-level constants zeroed (:data:`ZERO`);
+    ``X_J``: the motion in the joint frame, a rotation by ``q`` about the axis (adam's ``X_revolute_joint`` at the
+    origin) or a translation by ``q`` along it (the axis is in the joint frame, URDF: adam 0.5.0's
+    ``X_prismatic_joint`` translates along the unrotated axis, wrong when the origin has a rotation).
+    """
+    X_T = _snap(math_.X_fixed_joint(joint.origin.xyz, joint.origin.rpy).array)
+    if sel is None or qk is None:  # fixed, or locked at 0
+        return ca.SX(X_T)
+    zero = math_.asarray(np.zeros(3))
+    if sel.type == "prismatic":
+        X_J = ca.SX(math_.X_fixed_joint(math_.asarray(ca.SX(list(sel.axis)) * qk), zero).array)
+    else:
+        X_J = ca.SX(math_.X_revolute_joint(zero, zero, math_.asarray(np.array(sel.axis)), math_.asarray(qk)).array)
+    return ca.mtimes(X_J, X_T)
+
+
+def _rnea(model, math_, sel: Sequence[URDFJoint], q: ca.SX, dq: ca.SX, ddq: ca.SX, gravity) -> ca.SX:
+    """Fixed-base recursive Newton-Euler with joint accelerations over adam's tree (Featherstone, Table 5.1).
+
+    Gravity enters as the base's acceleration ``-g``. The motion subspace ``S`` of joint ``i`` is
+    ``[0; a_i]`` (revolute) or ``[a_i; 0]`` (prismatic) in adam's order (linear part first), built
+    here: adam 0.5.0's ``motion_subspace`` of a prismatic joint has 12 rows.
+    """
+    axes = {j.name: j for j in sel}
+    n = q.numel()
+    nodes = list(model.tree)
+    index = {nd.name: i for i, nd in enumerate(nodes)}
+    X, S, I, v, a, f, par, jidx = ([None] * len(nodes) for _ in range(8))
+    a0 = ca.vertcat(*[-float(c) for c in gravity], 0, 0, 0)
+    for i, nd in enumerate(nodes):
+        link, joint, parent = nd.get_elements()
+        I[i] = ca.SX(_snap(link.spatial_inertia().array))
+        if joint is None:  # the root, fixed to the world
+            v[i], a[i], par[i] = ca.SX.zeros(6), a0, -1
+            f[i] = ca.mtimes(I[i], a[i])
+            continue
+        k = joint.idx
+        dqi, ddqi = (dq[k], ddq[k]) if k is not None else (0, 0)
+        X[i] = _transform(math_, joint, axes.get(joint.name), q[k] if k is not None else None)
+        if k is None:
+            S[i] = ca.SX.zeros(6)
+        else:
+            ax, zeros = ca.SX(list(axes[joint.name].axis)), ca.SX.zeros(3)
+            S[i] = ca.vertcat(ax, zeros) if axes[joint.name].type == "prismatic" else ca.vertcat(zeros, ax)
+        par[i], jidx[i] = index[parent.name], k
+        vj = S[i] * dqi
+        v[i] = ca.mtimes(X[i], v[par[i]]) + vj
+        a[i] = ca.mtimes(X[i], a[par[i]]) + S[i] * ddqi + ca.mtimes(_crm(v[i]), vj)
+        Iv = ca.mtimes(I[i], v[i])
+        f[i] = ca.mtimes(I[i], a[i]) - ca.mtimes(_crm(v[i]).T, Iv)  # v x* (I v) = -(v x)' I v
+    tau = [ca.SX(0)] * n
+    for i in reversed(range(len(nodes))):
+        if par[i] < 0:
+            continue
+        if jidx[i] is not None:
+            tau[jidx[i]] = ca.mtimes(S[i].T, f[i])
+        f[par[i]] = f[par[i]] + ca.mtimes(X[i].T, f[i])
+    return ca.vertcat(*tau)
+
+
+def _domain(path, sel: Sequence[URDFJoint]):
+    lo, up = [], []
+    for j in sel:
+        if j.type == "continuous" or (j.lower is None and j.upper is None and j.type == "revolute"):
+            ql, qu = -math.pi, math.pi
+        else:
+            if j.lower is None or j.upper is None:
+                raise _fail(path, f"joint {j.name!r} ({j.type}) has no <limit lower=... upper=...>; give domain=")
+            ql, qu = j.lower, j.upper
+            if not ql < qu:
+                raise _fail(path, f"joint {j.name!r}: limit lower {ql} is not below upper {qu}; give domain=")
+        lo.append(ql)
+        up.append(qu)
+    vel = [j.velocity if j.velocity else DEFAULT_VELOCITY for j in sel]
+    return lo + [-v for v in vel], up + vel
+
+
+def _c_name(text: str) -> str:
+    out = "".join(c if c.isalnum() or c == "_" else "_" for c in text)[:35] or "robot"
+    return out if not out[0].isdigit() else "r" + out[:34]
+
+
+def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[str] = None,
+              tip: Optional[str] = None, gravity: Sequence[float] = DEFAULT_GRAVITY, domain=None,
+              output: Optional[Callable[[ca.SX, ca.SX], ca.SX]] = None, output_names: Optional[Sequence[str]] = None,
+              name: Optional[str] = None, input_limits: Optional[str] = "effort") -> URDFRobot:
+    """Build the manipulator of a URDF and keep its parts (see :func:`from_urdf` for the parameters)."""
+    path = resolve_path(path)
+    robot, urdf_joints, links = _read(path)
+    root, parent_joint, subtree = _tree(path, urdf_joints, links, root)
+    sel = _select(path, urdf_joints, parent_joint, root, subtree, joints, tip)
+    try:
+        grav = tuple(float(v) for v in np.asarray(gravity, dtype=float).ravel())
+    except (TypeError, ValueError):
+        raise _fail(path, f"gravity must be 3 numbers (m/s^2, in the root link's frame), got {gravity!r}") from None
+    if len(grav) != 3 or not all(math.isfinite(v) for v in grav):
+        raise _fail(path, f"gravity must be 3 finite numbers (m/s^2, in the root link's frame), got {gravity!r}")
+    if input_limits not in ("effort", None):
+        raise _fail(path, f"input_limits must be 'effort' (the URDF's effort limits) or None, got {input_limits!r}")
+    names = [j.name for j in sel]
+    model, math_ = _adam(_pruned(robot, subtree, root, {j.name: j for j in sel}), names)
+    n = len(sel)
+    x = ca.SX.sym("x", 2 * n)
+    q, dq = x[:n], x[n:]
+    w = ca.SX.sym("ddq", n)
+    tau = _rnea(model, math_, sel, q, dq, w, grav)
+    rnea = ca.Function("rnea", [q, dq, w], [tau], ["q", "dq", "ddq"], ["tau"])
+    zero = ca.SX.zeros(n)
+    H = ca.jacobian(tau, w)  # tau is affine in q'': its Jacobian is H(q), exactly
+    H = ca.triu(H) + ca.triu(H, False).T  # symmetric by construction (the upper triangle)
+    bias = rnea(q, dq, zero)
+    G = rnea(q, zero, zero)
+    if output is None:
+        h, out_names = q, names
+    else:
+        if not callable(output):
+            raise _fail(path, f"output must be a callable (q, dq) -> SX, got {type(output).__name__}")
+        h = output(q, dq)
+        out_names = output_names
+    unit_q = ["m" if j.type == "prismatic" else "rad" for j in sel]
+    lim = None
+    if input_limits == "effort":
+        eff = [j.effort if j.effort else math.inf for j in sel]
+        lim = ([-e for e in eff], eff)
+    kw = dict(state_names=names + [f"d{nm}" for nm in names], input_names=[f"tau_{nm}" for nm in names],
+              output_names=out_names, state_units=unit_q + [u + "/s" for u in unit_q],
+              input_units=["N" if u == "m" else "N m" for u in unit_q],
+              output_units=unit_q if output is None else None, time_unit="s", input_limits=lim)
+
+    def inverse_dynamics(acc: ca.SX) -> ca.SX:
+        return rnea(q, dq, acc)
+
+    system = System.mechanical(
+        name=name or _c_name(robot.get("name") or os.path.splitext(os.path.basename(path))[0]), x=x,
+        f0=ca.vertcat(dq, ca.SX.zeros(n, 1)), gB=ca.vertcat(ca.SX.zeros(n, n), ca.SX.eye(n)), M=H, fM=-bias, h=h,
+        domain=domain if domain is not None else _domain(path, sel), inverse_dynamics=inverse_dynamics, **kw)
+    locked = tuple(parent_joint[ln].name for ln in subtree
+                   if ln != root and parent_joint[ln].movable and parent_joint[ln].name not in set(names))
+    return URDFRobot(system=system, path=path, joints=tuple(sel), locked=locked, root=root, gravity=grav, H=H,
+                     bias=bias, G=G, rnea=rnea)
+
+
+def from_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[str] = None,
+              tip: Optional[str] = None, gravity: Sequence[float] = DEFAULT_GRAVITY, domain=None,
+              output: Optional[Callable[[ca.SX, ca.SX], ca.SX]] = None, output_names: Optional[Sequence[str]] = None,
+              name: Optional[str] = None, input_limits: Optional[str] = "effort") -> System:
+    """The fixed-base manipulator of a URDF as a mechanical ``System`` (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or path
+        The URDF file. In a model file, a relative path is taken from the model file's folder.
+    joints : sequence of str, optional
+        The actuated joints, in the order of ``q`` (one serial chain).
+        Default: the movable joints from ``root`` to ``tip``.
+    root, tip : str, optional
+        The base link (fixed to the world; default the URDF's root link) and the
+        chain's last link (default: the subtree must be one chain).
+    gravity : 3 floats
+        In ``root``'s frame, m/s^2 (default ``(0, 0, -9.80665)``).
+    domain : (lower, upper), optional
+        The ``2 n`` bounds of ``x = [q; q']``; default from the URDF's limits.
+    output : callable, optional
+        ``(q, dq) -> SX`` (default ``y = q``), with ``output_names``.
+    name : str, optional
+        Model name (the C prefix); default the URDF's robot name.
+    input_limits : {"effort", None}
+        Actuator limits from the joints' ``effort`` (default) or none.
+
+    Returns
+    -------
+    System
+        ``System.mechanical`` with ``M = H(q)``, ``fM = -(C q' + G)``, the
+        recursive Newton-Euler inverse dynamics; states ``q_j`` (the joint names)
+        then ``d<joint>``, inputs ``tau_<joint>``.
+
+    Raises
+    ------
+    ModelError
+        Unreadable file, not a URDF, floating/planar joints, closed chains,
+        mimic joints, branches, unknown joints or links, a missing adam.
+    """
+    return load_urdf(path, joints=joints, root=root, tip=tip, gravity=gravity, domain=domain, output=output,
+                     output_names=output_names, name=name, input_limits=input_limits).system

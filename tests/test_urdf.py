@@ -1,0 +1,343 @@
+"""es.library.from_urdf: URDF to a mechanical System, checked against Pinocchio, MuJoCo and the library's arm."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import mujoco  # the independent implementations: the test extra installs both
+import pinocchio as pin
+
+import esiac_sym as es
+from esiac_sym.library.urdf import DEFAULT_VELOCITY, load_urdf
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+URDF = os.path.join(ROOT, "examples", "urdf")
+PANDA = os.path.join(URDF, "panda.urdf")
+TWO_LINK = os.path.join(URDF, "two_link_arm.urdf")
+G0 = 9.80665
+N_STATES = 1000
+RTOL = 1e-9
+
+
+def _rel(a, b):
+    """Largest |a - b| over the largest |b|, per state (rows), then the worst state."""
+    scale = np.maximum(np.abs(b).max(axis=1), 1e-300)
+    return float((np.abs(a - b).max(axis=1) / scale).max())
+
+
+def _states(lo, hi, n, seed):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(lo, hi, size=(N_STATES, n))
+
+
+def _pin_reduced(path, joints, gravity):
+    """Pinocchio's model of the URDF with every joint not in ``joints`` locked at 0 (its buildReducedModel)."""
+    full = pin.buildModelFromUrdf(path)
+    lock = [full.getJointId(full.names[i]) for i in range(1, full.njoints) if full.names[i] not in joints]
+    model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
+    model.gravity.linear = np.asarray(gravity, dtype=float)
+    ids = [model.getJointId(j) for j in joints]
+    assert [model.names[i] for i in ids] == list(joints)
+    return model, model.createData(), ids
+
+
+def _pin_q(model, ids, q):
+    """Pinocchio's configuration for our joint angles (a continuous joint is (cos q, sin q) there)."""
+    out = pin.neutral(model)
+    for jid, v in zip(ids, q):
+        jm = model.joints[jid]
+        if jm.nq == 2:
+            out[jm.idx_q:jm.idx_q + 2] = np.cos(v), np.sin(v)
+        else:
+            out[jm.idx_q] = v
+    return out
+
+
+def _ours(robot):
+    """Batched evaluation of H, C q', G and the RNEA at many states."""
+    s = robot.system
+    n = s.n // 2
+    fn = ca.Function("parts", [s.x], [ca.vec(robot.H), robot.bias - robot.G, robot.G])
+    return n, fn, robot.rnea
+
+
+def _check_against_pinocchio(robot, path, seed, qlim=np.pi, vlim=3.0, alim=10.0):
+    n, parts, rnea = _ours(robot)
+    model, data, ids = _pin_reduced(path, robot.joint_names, robot.gravity)
+    order = np.array([model.joints[j].idx_v for j in ids])
+    Q = _states(-qlim, qlim, n, seed)
+    V = _states(-vlim, vlim, n, seed + 1)
+    A = _states(-alim, alim, n, seed + 2)
+    Hm, Cd, Gm = (np.array(v).T for v in parts.map(N_STATES)(np.hstack([Q, V]).T))
+    tau = np.array(rnea.map(N_STATES)(Q.T, V.T, A.T)).T
+    ref = {k: np.zeros((N_STATES, n * n if k == "H" else n)) for k in ("H", "C", "G", "tau")}
+    for k in range(N_STATES):
+        qp = _pin_q(model, ids, Q[k])
+        vp, ap = np.zeros(model.nv), np.zeros(model.nv)
+        vp[order], ap[order] = V[k], A[k]
+        M = pin.crba(model, data, qp)
+        M = np.triu(M) + np.triu(M, 1).T
+        g = pin.computeGeneralizedGravity(model, data, qp).copy()
+        nle = pin.nonLinearEffects(model, data, qp, vp).copy()
+        ref["H"][k] = M[np.ix_(order, order)].ravel(order="F")
+        ref["G"][k] = g[order]
+        ref["C"][k] = (nle - g)[order]
+        ref["tau"][k] = pin.rnea(model, data, qp, vp, ap)[order]
+    return {"H": _rel(Hm, ref["H"]), "C": _rel(Cd, ref["C"]), "G": _rel(Gm, ref["G"]), "tau": _rel(tau, ref["tau"])}
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_urdf(PANDA, tip="panda_hand")
+
+
+def test_panda_against_pinocchio_at_1000_states(panda):
+    """H, C q', G and the inverse dynamics of the 7-joint Panda (fingers locked) against Pinocchio: 1e-9 relative."""
+    assert panda.joint_names == tuple(f"panda_joint{i}" for i in range(1, 8))
+    assert panda.locked == ("panda_finger_joint1", "panda_finger_joint2")
+    err = _check_against_pinocchio(panda, PANDA, seed=16)
+    assert max(err.values()) < RTOL, err
+
+
+def test_panda_against_mujoco(panda):
+    """A second, independent implementation: MuJoCo's mass matrix (mj_fullM) and bias forces (mj_rne) of the URDF."""
+    m = mujoco.MjModel.from_xml_path(PANDA)
+    m.opt.gravity[:] = panda.gravity
+    d = mujoco.MjData(m)
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)]
+    idx = np.array([m.jnt_dofadr[names.index(j)] for j in panda.joint_names])
+    n, parts, _ = _ours(panda)
+    Q, V = _states(-2.5, 2.5, n, 3)[:200], _states(-3, 3, n, 4)[:200]
+    worst = 0.0
+    for q, v in zip(Q, V):
+        d.qpos[:], d.qvel[:] = 0, 0
+        d.qpos[idx], d.qvel[idx] = q, v
+        mujoco.mj_forward(m, d)
+        M = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, M)
+        Hm, Cd, Gm = (np.array(a).ravel() for a in parts(np.concatenate([q, v])))
+        ref_H = M[np.ix_(idx, idx)].ravel(order="F")
+        ref_b = d.qfrc_bias[idx]
+        worst = max(worst, np.abs(Hm - ref_H).max() / np.abs(ref_H).max(),
+                    np.abs(Cd + Gm - ref_b).max() / np.abs(ref_b).max())
+    assert worst < RTOL, worst
+
+
+PRISMATIC = """<?xml version="1.0"?>
+<robot name="rpr">
+  <link name="world"/>
+  <joint name="mount" type="fixed"><parent link="world"/><child link="base"/>
+    <origin xyz="0.1 -0.2 0.3" rpy="0.3 -0.2 0.5"/></joint>
+  <link name="base"><inertial><mass value="3"/>
+    <inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>
+  <joint name="yaw" type="continuous"><parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="0 0 2"/></joint>
+  <link name="l1"><inertial><origin xyz="0.05 0.02 0.1" rpy="0.1 0.2 0.3"/><mass value="2.0"/>
+    <inertia ixx="0.05" ixy="0.001" ixz="-0.002" iyy="0.04" iyz="0.003" izz="0.03"/></inertial></link>
+  <joint name="slide" type="prismatic"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0.1 0 0.3" rpy="0 1.2 0"/><axis xyz="1 1 0"/>
+    <limit lower="-0.3" upper="0.5" effort="80" velocity="0.7"/></joint>
+  <link name="l2"><inertial><origin xyz="0.2 0 0" rpy="0 0 0"/><mass value="1.5"/>
+    <inertia ixx="0.02" ixy="0" ixz="0" iyy="0.03" iyz="0" izz="0.025"/></inertial></link>
+  <joint name="roll" type="revolute"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0.4 0 0" rpy="-0.4 0 0.2"/><axis xyz="0.3 -0.5 0.8"/>
+    <limit lower="-2" upper="2" effort="10" velocity="0"/><dynamics damping="0.5"/></joint>
+  <link name="l3"><inertial><origin xyz="0.1 0.05 0" rpy="0 0 0"/><mass value="0.8"/>
+    <inertia ixx="0.01" ixy="0.002" ixz="0" iyy="0.012" iyz="0" izz="0.009"/></inertial></link>
+  <joint name="tool" type="fixed"><parent link="l3"/><child link="tool"/><origin xyz="0.1 0 0"/></joint>
+  <link name="tool"><inertial><mass value="0.4"/>
+    <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.001"/></inertial></link>
+</robot>
+"""
+
+
+@pytest.fixture(scope="module")
+def rpr(tmp_path_factory):
+    path = tmp_path_factory.mktemp("urdf") / "rpr.urdf"
+    path.write_text(PRISMATIC)
+    return str(path)
+
+
+def test_prismatic_continuous_and_tilted_axes_against_pinocchio(rpr):
+    """A model of our own: continuous, prismatic and revolute joints on tilted, unnormalized axes, a tilted mount,
+    products of inertia, gravity not along an axis."""
+    robot = load_urdf(rpr, gravity=(1.0, -2.0, -9.0))
+    assert robot.joint_names == ("yaw", "slide", "roll") and robot.root == "world"
+    err = _check_against_pinocchio(robot, rpr, seed=5, qlim=1.0)
+    assert max(err.values()) < RTOL, err
+    s = robot.system
+    # domain: continuous -> [-pi, pi] and the default velocity; the prismatic and revolute joints' limits
+    assert s.domain[0] == (-np.pi, -0.3, -2.0, -DEFAULT_VELOCITY, -0.7, -DEFAULT_VELOCITY)
+    assert s.domain[1] == (np.pi, 0.5, 2.0, DEFAULT_VELOCITY, 0.7, DEFAULT_VELOCITY)
+    assert s.input_limits == ((-np.inf, -80.0, -10.0), (np.inf, 80.0, 10.0))
+    assert s.state_units == ("rad", "m", "rad", "rad/s", "m/s", "rad/s") and s.input_units == ("N m", "N", "N m")
+    assert s.state_names[:3] == ("yaw", "slide", "roll") and s.input_names == ("tau_yaw", "tau_slide", "tau_roll")
+    # the URDF's damping is read (and reported by a MuJoCo plant), not put into the model
+    assert [j.damping for j in robot.joints] == [0.0, 0.0, 0.5]
+    assert es.library.from_urdf(rpr, input_limits=None).input_limits is None
+
+
+def test_joint_order_and_subchain(rpr):
+    """joints= sets the order of q (H permuted); root= below the mount gives the chain's dynamics in its frame."""
+    a = load_urdf(rpr)
+    b = load_urdf(rpr, joints=["roll", "yaw", "slide"])
+    perm = [2, 0, 1]
+    xa = np.array([0.3, 0.1, -0.7, 0.2, -0.4, 0.9])
+    xb = np.concatenate([xa[:3][perm], xa[3:][perm]])
+    Ha = np.array(ca.Function("h", [a.system.x], [a.H])(xa))
+    Hb = np.array(ca.Function("h", [b.system.x], [b.H])(xb))
+    np.testing.assert_allclose(Hb, Ha[np.ix_(perm, perm)], rtol=1e-13, atol=1e-14)
+    # root="base": the mount's tilt no longer rotates gravity; with gravity given in base's frame it is the same arm
+    R = _rpy(0.3, -0.2, 0.5)
+    g_world = np.array([1.0, -2.0, -9.0])
+    c = load_urdf(rpr, root="base", gravity=R.T @ g_world)
+    d = load_urdf(rpr, gravity=g_world)
+    bc = np.array(ca.Function("b", [c.system.x], [c.bias])(xa)).ravel()
+    bd = np.array(ca.Function("b", [d.system.x], [d.bias])(xa)).ravel()
+    np.testing.assert_allclose(bc, bd, rtol=1e-12, atol=1e-12)
+    # tip= selects the joints up to it; the rest are locked at 0 and keep their mass
+    e = load_urdf(rpr, tip="l2")
+    assert e.joint_names == ("yaw", "slide") and e.locked == ("roll",)
+
+
+def _rpy(r, p, y):
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+@pytest.mark.parametrize("which", ["H", "C", "G", "f", "g"])
+def test_two_link_urdf_is_the_library_arm(which):
+    """examples/urdf/two_link_arm.urdf gives es.library.two_link_manipulator(gravity="spong")'s H, C q', G to rounding."""
+    robot = load_urdf(TWO_LINK, gravity=(0, -9.8, 0))
+    arm = es.library.two_link_manipulator(gravity="spong")
+    x = robot.system.x
+    lib = {"H": arm.H, "C": ca.mtimes(arm.C, arm.dq), "G": arm.G, "f": arm.system.f, "g": arm.system.g}[which]
+    ours = {"H": robot.H, "C": robot.bias - robot.G, "G": robot.G, "f": robot.system.f, "g": robot.system.g}[which]
+    lib = ca.substitute(lib, ca.vertcat(arm.q, arm.dq), x)
+    diff = ca.Function("d", [x], [ours - lib, lib])
+    X = _states(-np.pi, np.pi, 4, 7)[:300] * np.array([1, 1, 3, 3])
+    d, ref = (np.array(v) for v in diff.map(300)(X.T))
+    assert np.abs(d).max() <= 1e-12 * max(1.0, np.abs(ref).max()), np.abs(d).max()
+    assert robot.system.domain == arm.system.domain
+
+
+def test_paper_gravity_is_not_a_potential():
+    """Why the URDF matches gravity="spong", not the paper: the paper's G_1 differs by m2 g (l2 - lc2) cos(q1 + q2)."""
+    paper = es.library.two_link_manipulator(gravity="paper")
+    robot = load_urdf(TWO_LINK, gravity=(0, -9.8, 0))
+    q = np.array([0.4, -1.1])
+    Gp = np.array(ca.Function("g", [paper.system.x], [paper.G])(np.r_[q, 0, 0])).ravel()
+    Gu = np.array(ca.Function("g", [robot.system.x], [robot.G])(np.r_[q, 0, 0])).ravel()
+    p = es.library.TABLE_1
+    np.testing.assert_allclose(Gp - Gu, [p.m2 * p.g * (p.l2 - p.lc2) * np.cos(q.sum()), 0.0], rtol=1e-12, atol=1e-12)
+
+
+def _write(tmp_path, body, name="bad.urdf"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(body))
+    return str(path)
+
+
+LINK = '<link name="{0}"><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/>' \
+       '</inertial></link>'
+
+
+def _robot(*joints, links=("a", "b", "c")):
+    out = ['<robot name="r">'] + [LINK.format(ln) for ln in links]
+    for nm, typ, par, chi, extra in joints:
+        out.append(f'<joint name="{nm}" type="{typ}"><parent link="{par}"/><child link="{chi}"/>{extra}</joint>')
+    return "\n".join(out + ["</robot>"])
+
+
+LIM = '<limit lower="-1" upper="1" effort="1" velocity="1"/>'
+
+
+@pytest.mark.parametrize("body, kw, match", [
+    (_robot(("free", "floating", "a", "b", ""), ("j2", "revolute", "b", "c", LIM)), {},
+     r"joint 'free' is floating: a floating base"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("flat", "planar", "b", "c", "")), {}, r"joint 'flat' is planar"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "revolute", "b", "c", LIM), ("loop", "revolute", "a", "c", LIM)),
+     {}, r"joint 'loop' makes link 'c' the child of a second joint \(joint 'j2' is the first\): a closed kinematic"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "revolute", "b", "c", LIM + '<mimic joint="j1"/>')), {},
+     r"joint 'j2' mimics joint 'j1'"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "revolute", "b", "c", LIM + '<mimic joint="j1"/>')),
+     {"joints": ["j1"]}, r"joint 'j2' mimics the selected joint 'j1'"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "revolute", "a", "c", LIM)), {},
+     r"joints 'j\d' and 'j\d' are on different branches"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "revolute", "b", "c", LIM)), {"joints": ["j1", "nope"]},
+     r"joint 'nope' is not in the URDF \(movable joints: j1, j2\)"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "fixed", "b", "c", "")), {"joints": ["j2"]},
+     r"joint 'j2' is fixed, not revolute"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "revolute", "b", "c", LIM)), {"root": "zz"},
+     r"root link 'zz' is not in the URDF"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "revolute", "b", "c", LIM)), {"tip": "zz"},
+     r"tip link 'zz' is not in the URDF below root 'a'"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "revolute", "b", "c", LIM)), {"root": "b", "joints": ["j1"]},
+     r"joint 'j1' is not below root 'b'"),
+    (_robot(("j1", "fixed", "a", "b", ""), ("j2", "fixed", "b", "c", "")), {},
+     r"no revolute, continuous or prismatic joint below root 'a'"),
+    (_robot(("j1", "revolute", "a", "b", '<limit lower="1" upper="1" effort="1" velocity="1"/>'),
+            ("j2", "revolute", "b", "c", LIM)), {}, r"joint 'j1': limit lower 1.0 is not below upper 1.0"),
+    (_robot(("j1", "prismatic", "a", "b", '<limit effort="1" velocity="1"/>'), links=("a", "b")), {},
+     r"joint 'j1' \(prismatic\) has no <limit lower=... upper=...>; give domain="),
+    (_robot(("j1", "revolute", "a", "b", LIM + '<axis xyz="0 0 0"/>'), links=("a", "b")), {},
+     r"joint 'j1': axis xyz='0 0 0' is not a nonzero 3-vector"),
+    (_robot(("j1", "hinge", "a", "b", LIM), links=("a", "b")), {}, r"joint 'j1' has type 'hinge'"),
+    (_robot(("j1", "revolute", "a", "q", LIM), links=("a", "b")), {},
+     r"joint 'j1' refers to link 'q', which the URDF does not define"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "revolute", "b", "c", LIM)), {"gravity": (0, 9.8)},
+     r"gravity must be 3 finite numbers"),
+    ('<mujoco model="m"><worldbody/></mujoco>', {}, r"not a URDF: its root element is <mujoco>.*es.MuJoCoPlant"),
+    ("<robot name='r'><link name='a'>", {}, r"not valid XML"),
+])
+def test_errors_name_the_joint(tmp_path, body, kw, match):
+    path = _write(tmp_path, body)
+    with pytest.raises(es.ModelError, match=r"bad\.urdf: " + match):
+        es.library.from_urdf(path, **kw)
+
+
+def test_missing_file_and_missing_adam(tmp_path, monkeypatch):
+    with pytest.raises(es.ModelError, match=r"nowhere\.urdf: cannot read the URDF: No such file"):
+        es.library.from_urdf(str(tmp_path / "nowhere.urdf"))
+    import builtins
+
+    real = builtins.__import__
+
+    def no_adam(name, *args, **kwargs):
+        if name.startswith("adam"):
+            raise ImportError("No module named 'adam'")
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_adam)
+    with pytest.raises(es.ModelError, match=r"pip install 'esiac_sym\[urdf\]'"):
+        es.library.from_urdf(TWO_LINK)
+
+
+THREE_LINES = """\
+import esiac_sym as es
+system = es.library.from_urdf("arm.urdf", gravity=(0, -9.8, 0), name="urdf_arm")
+design = es.Design(uncertainty=es.Case1())
+"""
+
+
+def test_model_file_around_a_urdf(tmp_path):
+    """A three-line model file next to its URDF, designed from another folder: the URDF's path is the model file's."""
+    folder = tmp_path / "robot"
+    folder.mkdir()
+    (folder / "arm.urdf").write_text(open(TWO_LINK).read())
+    (folder / "model.py").write_text(THREE_LINES)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "esiac_cli.main", os.path.join("robot", "model.py"), "--out", str(out)]
+    proc = subprocess.run(cmd, cwd=str(tmp_path), capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "design.json").exists() and (out / "urdf_arm_esiac.c").exists(), sorted(os.listdir(out))
+    mf = es.load_model_file(str(folder / "model.py"))
+    assert mf.system.name == "urdf_arm" and mf.system.state_names == ("q1", "q2", "dq1", "dq2")
