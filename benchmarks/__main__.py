@@ -45,7 +45,7 @@ def render(sections, mach: dict, total_s: float, command: str, commit: str, load
            + ": read single figures to about 10-20 %, ratios measured in one process to better than that.", ""]
     mt = Table("Machine", ["", ""], [[k, v] for k, v in mach.items()])
     out += [mt.markdown(), ""]
-    summary = Table("Targets (issues 5, 13, 14 and 15)", ["section", "figure and verdict"])
+    summary = Table("Targets (issues 5, 13, 14, 15 and 16)", ["section", "figure and verdict"])
     for s in sections:
         for v in s.verdicts:
             summary.rows.append([f"{s.number}. {s.title.split(':')[0]}", v])
