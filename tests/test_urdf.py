@@ -20,7 +20,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 URDF = os.path.join(ROOT, "examples", "urdf")
 PANDA = os.path.join(URDF, "panda.urdf")
 TWO_LINK = os.path.join(URDF, "two_link_arm.urdf")
-G0 = 9.80665
 N_STATES = 1000
 RTOL = 1e-9
 
@@ -101,6 +100,7 @@ def test_panda_against_pinocchio_at_1000_states(panda):
     """H, C q', G and the inverse dynamics of the 7-joint Panda (fingers locked) against Pinocchio: 1e-9 relative."""
     assert panda.joint_names == tuple(f"panda_joint{i}" for i in range(1, 8))
     assert panda.locked == ("panda_finger_joint1", "panda_finger_joint2")
+    assert panda.gravity == tuple(pin.Model().gravity.linear)  # the default gravity is Pinocchio's (and MuJoCo's)
     err = _check_against_pinocchio(panda, PANDA, seed=16)
     assert max(err.values()) < RTOL, err
 
@@ -108,7 +108,7 @@ def test_panda_against_pinocchio_at_1000_states(panda):
 def test_panda_against_mujoco(panda):
     """A second, independent implementation: MuJoCo's mass matrix (mj_fullM) and bias forces (mj_rne) of the URDF."""
     m = mujoco.MjModel.from_xml_path(PANDA)
-    m.opt.gravity[:] = panda.gravity
+    assert tuple(m.opt.gravity) == panda.gravity  # the default gravity is MuJoCo's
     d = mujoco.MjData(m)
     names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)]
     idx = np.array([m.jnt_dofadr[names.index(j)] for j in panda.joint_names])
@@ -181,6 +181,15 @@ def test_prismatic_continuous_and_tilted_axes_against_pinocchio(rpr):
     # the URDF's damping is read (and reported by a MuJoCo plant), not put into the model
     assert [j.damping for j in robot.joints] == [0.0, 0.0, 0.5]
     assert es.library.from_urdf(rpr, input_limits=None).input_limits is None
+    # a user-given output: joint names, or a callable of (q, dq)
+    sel = es.library.from_urdf(rpr, output=["roll", "slide"])
+    assert sel.output_names == ("roll", "slide") and sel.output_units == ("rad", "m")
+    xv = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    assert np.array(ca.Function("h", [sel.x], [sel.h])(xv)).ravel().tolist() == [0.3, 0.2]
+    tip_x = es.library.from_urdf(rpr, output=lambda q, dq: q[0] + 2 * q[2], output_names=["combo"])
+    assert tip_x.output_names == ("combo",) and float(ca.Function("h", [tip_x.x], [tip_x.h])(xv)) == 0.1 + 0.6
+    with pytest.raises(es.ModelError, match=r"output joint 'wrist' is not one of the joints \(yaw, slide, roll\)"):
+        es.library.from_urdf(rpr, output=["wrist"])
 
 
 def test_joint_order_and_subchain(rpr):

@@ -35,8 +35,8 @@ mass); urdf2casadi's inverse dynamics takes 676 operations on the UR5 against
 Choices (each a parameter):
 
 * the model is the subtree of ``root`` (default: the URDF's root link), fixed to
-  the world; ``gravity`` is in ``root``'s frame (default ``(0, 0, -9.80665)``
-  m/s^2, z up as ROS's REP 103);
+  the world; ``gravity`` is in ``root``'s frame (default ``(0, 0, -9.81)``
+  m/s^2, z up as ROS's REP 103, the default of Pinocchio and MuJoCo);
 * the joints are ``joints`` (in that order), or the movable joints from ``root``
   to ``tip``, or (neither given) every movable joint of the subtree, which must
   then be one chain. Every other movable joint is locked at its zero position,
@@ -72,8 +72,8 @@ from ..model.system import System
 
 __all__ = ["URDFJoint", "URDFRobot", "from_urdf", "load_urdf", "DEFAULT_GRAVITY", "DEFAULT_VELOCITY"]
 
-#: Gravity in the root link's frame: standard gravity along -z (REP 103, z up).
-DEFAULT_GRAVITY = (0.0, 0.0, -9.80665)
+#: Gravity in the root link's frame: 9.81 m/s^2 along -z (REP 103, z up), Pinocchio's and MuJoCo's default.
+DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 #: |q'| bound of the domain for a joint whose URDF gives no (or a zero) velocity limit [rad/s or m/s].
 DEFAULT_VELOCITY = 10.0
 
@@ -476,14 +476,20 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
     H = ca.triu(H) + ca.triu(H, False).T  # symmetric by construction (the upper triangle)
     bias = rnea(q, dq, zero)
     G = rnea(q, zero, zero)
+    unit_q = ["m" if j.type == "prismatic" else "rad" for j in sel]
+    out_units = unit_q
     if output is None:
         h, out_names = q, names
+    elif callable(output):
+        h, out_names, out_units = output(q, dq), output_names, None
+    elif not isinstance(output, str) and all(isinstance(v, str) for v in output) and len(output) > 0:
+        missing = [v for v in output if v not in names]
+        if missing:
+            raise _fail(path, f"output joint {missing[0]!r} is not one of the joints ({', '.join(names)})")
+        pick = [names.index(v) for v in output]
+        h, out_names, out_units = ca.vertcat(*[q[i] for i in pick]), list(output), [unit_q[i] for i in pick]
     else:
-        if not callable(output):
-            raise _fail(path, f"output must be a callable (q, dq) -> SX, got {type(output).__name__}")
-        h = output(q, dq)
-        out_names = output_names
-    unit_q = ["m" if j.type == "prismatic" else "rad" for j in sel]
+        raise _fail(path, f"output must be a callable (q, dq) -> SX or a list of joint names, got {output!r}")
     lim = None
     if input_limits == "effort":
         eff = [j.effort if j.effort else math.inf for j in sel]
@@ -491,7 +497,7 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
     kw = dict(state_names=names + [f"d{nm}" for nm in names], input_names=[f"tau_{nm}" for nm in names],
               output_names=out_names, state_units=unit_q + [u + "/s" for u in unit_q],
               input_units=["N" if u == "m" else "N m" for u in unit_q],
-              output_units=unit_q if output is None else None, time_unit="s", input_limits=lim)
+              output_units=out_units, time_unit="s", input_limits=lim)
 
     def inverse_dynamics(acc: ca.SX) -> ca.SX:
         return rnea(q, dq, acc)
@@ -523,11 +529,12 @@ def from_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
         The base link (fixed to the world; default the URDF's root link) and the
         chain's last link (default: the subtree must be one chain).
     gravity : 3 floats
-        In ``root``'s frame, m/s^2 (default ``(0, 0, -9.80665)``).
+        In ``root``'s frame, m/s^2 (default ``(0, 0, -9.81)``).
     domain : (lower, upper), optional
         The ``2 n`` bounds of ``x = [q; q']``; default from the URDF's limits.
-    output : callable, optional
-        ``(q, dq) -> SX`` (default ``y = q``), with ``output_names``.
+    output : callable or sequence of str, optional
+        ``(q, dq) -> SX`` with ``output_names``, or joint names (their
+        positions); default ``y = q``.
     name : str, optional
         Model name (the C prefix); default the URDF's robot name.
     input_limits : {"effort", None}
