@@ -35,11 +35,13 @@ from .verify.scenario import (Claim, CostBelow, CostBounded, CostDecrease, Estim
                               ISSMargin, Scenario, TrackingErrorBelow)
 from .verify.simulate import SimulationResult, simulate
 from .verify.campaign import Campaign
+from .verify.mujoco_plant import MuJoCoPlant
 from .verify.distributions import Choice, Grid, Normal, TruncatedNormal, Uniform
 from .verify.run import VerificationResult
 from .runner import verify_design
 from .tuning.identifiability import analyse_estimator
 from .tuning.tune import tune_mes
+from .codegen.pycontrol import ErrorDynamics, control_initial_state, to_control
 from . import library
 
 __all__ = [
@@ -55,8 +57,10 @@ __all__ = [
     "build_mes",
     "QuadraticCost", "CustomCost", "CostModel", "build_cost",
     "Design", "DesignResult", "design",
-    "Scenario", "IntegratorSpec", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease", "CostBounded",
+    "Scenario", "IntegratorSpec", "MuJoCoPlant", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease",
+    "CostBounded",
     "EstimateError", "TrackingErrorBelow", "simulate", "SimulationResult", "verify_design", "VerificationResult",
     "analyse_estimator", "tune_mes", "library",
     "Campaign", "Uniform", "Normal", "TruncatedNormal", "Choice", "Grid",
+    "to_control", "ErrorDynamics", "control_initial_state",
 ]

@@ -32,7 +32,7 @@ _log = logging.getLogger(__name__)
 def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
                   scenarios: Optional[Sequence[Any]] = None, progress: Optional[bool] = None, write: bool = True,
                   iterations: Optional[int] = None, probes: bool = True, force: bool = False,
-                  analysis: bool = True) -> VerificationResult:
+                  analysis: bool = True, mujoco: bool = True) -> VerificationResult:
     """Verify ``result`` on its scenarios and write the report.
 
     The verification stage (:func:`esiac_sym.verify.run.verify_scenarios`)
@@ -70,12 +70,23 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
         identifiability, the cost assumption, the averaged prediction); the
         local minimization runs for scenarios of kind ``nominal``, ``faithful``
         and ``improvement``.
+    mujoco : bool
+        Run the MuJoCo runs of the scenarios whose plant is an
+        :class:`~esiac_sym.verify.mujoco_plant.MuJoCoPlant` (with their sampled
+        runs; a C compiler and the mujoco package needed), compared per
+        iteration with the sampled run; False: those scenarios run as the
+        others (the command line's ``--no-sil``).
 
     Returns
     -------
     VerificationResult
         ``.passed`` is False when a scenario failed a criterion, faulted, or
-        its SIL deviated; ``.out_dir`` is the report folder when written.
+        its SIL deviated (or its MuJoCo run stopped); ``.out_dir`` is the report
+        folder when written. A scenario with a plant of its own has
+        ``.scenarios[i].plant`` (:class:`~esiac_sym.verify.plant.PlantInfo`) and,
+        for a MuJoCo plant, ``.scenarios[i].mujoco``
+        (:class:`~esiac_sym.verify.mujoco_run.MuJoCoComparison`: ``J_casadi``,
+        ``J_mujoco``, ``J_relative_difference``, ``agrees``, ``causes``, ...).
 
     Raises
     ------
@@ -90,7 +101,7 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
     if write:
         check_report_folder(out_dir, result.name, force=force)
     vr = verify_scenarios(result, sil=sil, scenarios=scenarios, progress=progress, iterations=iterations,
-                          probes=probes)
+                          probes=probes, mujoco=mujoco)
     if analysis:
         vr = _with_analyses(vr)
     if write:
@@ -220,7 +231,8 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     With ``verify``, the design's scenarios are simulated and reported into
     ``reports`` (default ``reports/<name>``) by :func:`esiac_sym.verify_design`,
     with the compiled C in the loop when ``sil`` (built from the folder just
-    written when there is one); ``iterations`` overrides every scenario's count.
+    written when there is one; also the MuJoCo runs of MuJoCo plants);
+    ``iterations`` overrides every scenario's count.
 
     With ``check``, nothing is written: the files are made as usual (the report
     in a temporary folder) and compared with ``out`` (and ``reports``) by
@@ -274,7 +286,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     if verify:
         sil_arg = (target if (target and codegen and real == "double") else "auto") if sil else None
         verification = verify_design(result, out_dir=report_dir, sil=sil_arg, iterations=iterations,
-                                     progress=progress, force=force, scenarios=extra)
+                                     progress=progress, force=force, scenarios=extra, mujoco=sil)
     fmu_path = pil_dir = None
     if fmu:
         from .codegen.fmu import design_fmu
@@ -362,7 +374,7 @@ def _check(result: DesignResult, model_file: str, target: str, report_dir: str, 
             gen = write_output(os.path.join(tmp, "generated"), files, model=result.name)
             sil_arg = (gen if codegen and real == "double" else "auto") if sil else None
             verification = verify_design(result, out_dir=os.path.join(tmp, "report"), sil=sil_arg,
-                                         iterations=iterations, progress=progress, scenarios=scenarios)
+                                         iterations=iterations, progress=progress, scenarios=scenarios, mujoco=sil)
             diffs[report_dir] = compare_files(read_folder(verification.out_dir, VOLATILE), report_dir, VOLATILE,
                                               keep=NESTED)
         verification = dataclasses.replace(verification, out_dir=None)

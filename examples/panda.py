@@ -28,6 +28,11 @@ SCENARIOS = [
                             "cycle starts on the reference. It barely learns in 20 iterations (the estimator analysis "
                             "predicts the error halves at iteration 221), so the criterion is that the certificate "
                             "holds and J stays within 1.5 J_0, not that it falls."),
+    es.Scenario("mujoco", kind="nominal", delta=DELTA, x0="reference", iterations=10, integrator=RK4,
+                criteria=[es.ISSMargin(), es.CostBounded(1.5)], plant=es.MuJoCoPlant("urdf/panda.urdf"),
+                description="As `table3` for 10 iterations, with MuJoCo as the plant: the Panda loaded from the same "
+                            "URDF, its joint damping (0.003 N m s/rad per joint in the file, which the rigid-body "
+                            "model leaves out) kept, so the comparison shows what the damping changes."),
     # Beyond the paper: the numbers of `esiac-design examples/panda.py --tune-mes --tune-target 0.25` (it reports that
     # the 25 % target is missed: the smallest input-sensitivity eigenvalue is 7e-6 of the largest)
     es.Scenario("tuned", kind="improvement", delta=DELTA, x0="reference", iterations=40, integrator=RK4,

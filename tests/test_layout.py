@@ -202,11 +202,13 @@ PUBLIC = [
     "ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "FilteredMES", "NewtonMES", "MESModel", "build_mes",
     "QuadraticCost", "CustomCost", "CostModel", "build_cost",
     "Design", "DesignResult", "design",
-    "Scenario", "IntegratorSpec", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease", "CostBounded",
+    "Scenario", "IntegratorSpec", "MuJoCoPlant", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease",
+    "CostBounded",
     "EstimateError", "TrackingErrorBelow", "simulate", "SimulationResult", "verify_design", "VerificationResult",
     "analyse_estimator", "tune_mes",
     "library",
     "Campaign", "Uniform", "Normal", "TruncatedNormal", "Choice", "Grid",
+    "to_control", "ErrorDynamics", "control_initial_state",
 ]
 
 

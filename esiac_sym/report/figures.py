@@ -13,7 +13,11 @@ Per scenario, each with the model's units on every axis:
   against the true parameters (cycle means);
 * ``<name>_iss.png``: the ISS certificate's margin ``bound - dV/dt``, worst
   per iteration and along the worst cycle (log scale where it is positive
-  over more than a decade, else linear with the zero line).
+  over more than a decade, else linear with the zero line);
+* ``<name>_mujoco.png`` (a MuJoCo plant): ``J`` per iteration of the MuJoCo
+  run and of the CasADi sampled run, their relative difference against the
+  tolerance, and the first output over the last cycle in both runs with their
+  difference.
 
 :func:`scenario_figures` returns the :class:`matplotlib.figure.Figure`
 objects (for inspection); :func:`write_figures` saves them. PNGs carry no
@@ -221,6 +225,52 @@ def _sampled(rep):
     return fig
 
 
+def _mujoco(rep):
+    """The MuJoCo run against the CasADi sampled run: J, its relative difference, one output and its difference.
+
+    Differences below the round-off floor are drawn at it (their digits differ between CPUs).
+    """
+    from ..artifacts import ROUNDOFF_FLOOR
+
+    mj, s = rep.mujoco, rep.design.system
+    K = mj.iterations
+    k = np.arange(K)
+    floor = ROUNDOFF_FLOOR
+    fig, ax = _figure(4, 1, 7.5, f"{rep.name}: the MuJoCo plant ({mj.setup.path}) against the CasADi sampled run, "
+                      "the same compiled runtime", sharex=False)
+    a = ax[0][0]
+    a.plot(k, mj.J_casadi, "-", color="0.4", lw=2.2, label="CasADi sampled run (design model)")
+    a.plot(k, mj.J_mujoco, ".", color=_FIRST, label="MuJoCo run")
+    a.set_ylabel("J")
+    _iteration_axis(a)
+    a.legend(loc="best")
+    b = ax[1][0]
+    rel = mj.J_relative_difference
+    b.semilogy(k, np.maximum(rel, floor), ".-", color=_FIRST, label="|J_MuJoCo - J_CasADi| / J_CasADi")
+    b.axhline(mj.rtol, color="C3", ls="--", lw=1.0, label=f"tolerance {mj.rtol:g}")
+    b.set_ylim(floor / 3, max(30 * mj.rtol, 3 * float(np.max(rel))))
+    b.set_title(f"relative J difference (below {floor:g}: drawn at {floor:g})")
+    b.set_ylabel("relative difference")
+    _iteration_axis(b)
+    b.legend(loc="best", fontsize=7.5)
+    tau = np.arange(mj.samples_per_cycle) * mj.T_s
+    name = s.output_names[0]
+    i = list(s.state_names).index(name) if name in s.state_names else 0
+    nm, unit = s.state_names[i], s.state_units[i]
+    c, d = ax[2][0], ax[3][0]
+    c.plot(tau, mj.X_casadi_last[:, i], "-", color="0.4", lw=2.2, label=f"CasADi, iteration {K - 1}")
+    c.plot(tau, mj.X_mujoco_last[:, i], "--", color=_FIRST, lw=1.2, label=f"MuJoCo, iteration {K - 1}")
+    c.set_ylabel(unit_label(nm, unit))
+    c.set_xlabel(_time_label(s))
+    c.legend(loc="best")
+    d.semilogy(tau, np.maximum(np.abs(mj.X_mujoco_last[:, i] - mj.X_casadi_last[:, i]), floor), color=_FIRST)
+    d.set_ylim(floor / 3, None)
+    d.set_title(f"|{nm} MuJoCo - {nm} CasADi|, iteration {K - 1} (below {floor:g}: drawn at {floor:g})")
+    d.set_ylabel(unit_label("difference", unit))
+    d.set_xlabel(_time_label(s))
+    return fig
+
+
 def _config_value(v):
     """A configuration entry of the JSON record back to numbers (``"inf"``/``"-inf"`` strings)."""
     return np.array([float(x) for x in v]) if isinstance(v, list) else float(v)
@@ -333,6 +383,9 @@ def scenario_figures(rep) -> List[Tuple[str, object]]:
         sm = getattr(rep, "sampled", None)
         if sm is not None and sm.iterations and m.u is not None:
             out.append((f"{tag}_sampled.png", _sampled(rep)))
+        mj = getattr(rep, "mujoco", None)
+        if mj is not None and mj.iterations:
+            out.append((f"{tag}_mujoco.png", _mujoco(rep)))
     return out
 
 

@@ -16,6 +16,9 @@ from typing import List
 
 import numpy as np
 
+from ..artifacts import ROUNDOFF_FLOOR
+from ..verify.mujoco_plant import CHECK_STATES
+from ..verify.plant import DIFFERENCE_STATES
 from .describe import (exact_sign, has_switching, integration_lines, integrator_short, law_text, parameter_labels,
                        switching_text, unit_label)
 from .record import ROUNDING
@@ -225,6 +228,97 @@ def _sampled_text(sm, model: str) -> str:
     return head + (f" Status codes: {codes}." if codes else "")
 
 
+def _joined(values, unit: str = "") -> str:
+    return ", ".join(_f(v) for v in values) + (f" {unit}" if unit else "")
+
+
+def _cause(c: dict) -> str:
+    if c["kind"] == "model":
+        return (f"the MuJoCo model's accelerations differ from the design model's by up to "
+                f"{_ro(c['acceleration_difference'])} relative at {CHECK_STATES} states of the domain (a different "
+                "model, gravity or passive joint forces)")
+    return (f"{c['change']}: J differs by {_ro(c['J_difference_max'])} instead of {_ro(c['before'])} (iterations 0 to "
+            f"{c['iterations'] - 1})")
+
+
+def _mujoco_lines(rep, model: str) -> List[str]:
+    """The MuJoCo run against the CasADi sampled run: its settings, the agreement in J, the measured causes."""
+    mj, s = rep.mujoco, rep.design.system
+    st = mj.setup
+    tu = s.time_unit or ""
+    aligned = st.integrator == "RK4" and mj.substeps == rep.sampled.substeps
+    inj = {"stage": "at every RK4 stage (a control callback, mjcb_control), as the CasADi plant evaluates it",
+           "step": "once per MuJoCo step (at its first stage, held over the others)",
+           "none": "not at all (the scenario has no uncertainty)"}[mj.injection]
+    align = ("the sampled run's scheme and step: aligned" if aligned else
+             f"the sampled run has RK4 with {rep.sampled.substeps} steps: **not aligned**")
+    L = [f"MuJoCo run (plant `{st.path}`, {st.format}, mujoco {st.mujoco_version}): the compiled runtime "
+         f"`{model}_esiac_step` of the sampled run every T_s = {_f(mj.T_s)}{' ' + tu if tu else ''} on MuJoCo's "
+         f"state, MuJoCo stepped by its {st.integrator} integrator at h = {_f(st.timestep)}{' ' + tu if tu else ''} "
+         f"({mj.substeps} steps per sample; {align}), u applied to the joints as generalized forces (qfrc_applied) "
+         "and held between samples; every cycle restarts at x0 with MuJoCo's time at k t_f. The uncertainty "
+         f"({mj.uncertainty}) enters as the generalized force M(q) Delta f_v, M MuJoCo's mass matrix (mj_mulM), {inj}.", ""]
+    lim = "; ".join("unlimited" if v is None else f"[{_f(v[0])}, {_f(v[1])}]" for v in st.limits)
+    L += [f"- joints: {', '.join(st.joints)}, mapped {st.mapping}"
+          + (f"; actuators of the file made forceless: {st.actuators}" if st.actuators else ""),
+          f"- gravity: ({_joined(st.gravity)}) m/s^2, {st.gravity_source}"
+          + (f" (residual {_ro(st.gravity_residual)} relative)" if st.gravity_residual is not None else ""),
+          f"- contact: {'on' if st.contact else 'off (mjDSBL_CONTACT)'}; geometry dropped (mesh files absent): "
+          + (", ".join(st.dropped) if st.dropped else "none"),
+          f"- read from the model, per joint: damping {_joined(st.damping)}, armature {_joined(st.armature)}, friction "
+          f"loss {_joined(st.frictionloss)}, stiffness {_joined(st.stiffness)}: "
+          + ("kept" if st.passive else "**zeroed** (MuJoCoPlant passive=False)"),
+          f"- joint limits: {lim}: constraints " + ("on" if st.limits_on else "**off** (MuJoCoPlant limits=False)")
+          + f"; MuJoCo had active constraints at {mj.constraint_steps} of its steps"
+          + (f" (at most {mj.max_constraints})" if mj.constraint_steps else ""),
+          f"- the model against the design model at {CHECK_STATES} states of the domain with random "
+          f"torques: accelerations {_ro(st.acceleration_difference)} relative, mass matrix "
+          f"{_ro(st.mass_matrix_difference)}", ""]
+    rel = mj.J_relative_difference
+    if mj.fault:
+        L += [f"**The MuJoCo run stopped**: {mj.fault}.", ""]
+    if rel.size:
+        k = int(np.argmax(rel))
+        at = f" (largest at iteration {k})" if rel.max() >= ROUNDOFF_FLOOR else ""  # below it, which one is noise
+        verdict = ("**holds**" if mj.agrees else "**does not hold**")
+        dd = np.linalg.norm(mj.delta_hat_mujoco - mj.delta_hat_casadi, axis=1) if mj.delta_hat_casadi.size else None
+        states = ", ".join(f"{_ro(v)} ({n})" for v, n in zip(mj.state_difference.max(axis=0), s.state_names))
+        L += [f"Agreement: over {mj.iterations} iterations J of the MuJoCo run is within {_ro(rel.max())} relative of "
+              f"the CasADi sampled run's{at}: the {_f(mj.rtol)} relative agreement on J "
+              f"{verdict}. delta_hat differs by at most {_ro(dd.max()) if dd is not None else 'n/a'}; the states by "
+              f"at most {states} over the cycles.", ""]
+    o = mj.injection_other
+    if o:
+        L += [f"The uncertainty injected {'once per step' if o['injection'] == 'step' else 'at every stage'} "
+              f"instead (measured, {o['iterations']} iterations): J differs from the CasADi run by up to "
+              f"{_ro(o['J_difference_max'])} and from this run by up to {_ro(o['J_difference_from_this_run_max'])} "
+              "relative.", ""]
+    if mj.measurements:
+        L += [f"Measured, one change at a time on iterations 0 to {mj.measurements[0]['iterations'] - 1} (the "
+              "largest relative J difference from the CasADi run):", ""]
+        L += _md_table(["change", "J difference", "before", "explains it"],
+                       [[m["change"], _ro(m["J_difference_max"]), _ro(m["before"]), "yes" if m["explains"] else "no"]
+                        for m in mj.measurements]) + [""]
+    causes = [_cause(c) for c in mj.causes]
+    if not mj.agrees:
+        L += ["Measured causes: " + ("; ".join(causes) if causes else
+                                     "none of the changes above explains the difference") + ".", ""]
+    elif causes:
+        L += ["Noted: " + "; ".join(causes) + ".", ""]
+    if rel.size:
+        rows = []
+        idx = list(range(mj.iterations)) if mj.iterations <= 20 else list(range(10)) + list(
+            range(mj.iterations - 10, mj.iterations))
+        for i in idx:
+            rows.append([str(i), _f(mj.J_casadi[i]), _f(mj.J_mujoco[i]), _ro(rel[i]),
+                         _ro(np.linalg.norm(mj.delta_hat_mujoco[i] - mj.delta_hat_casadi[i])) if
+                         mj.delta_hat_casadi.size else "n/a",
+                         _ro(np.max(mj.state_difference[i]))])
+        L += _md_table(["iteration", "J CasADi (sampled)", "J MuJoCo", "relative difference",
+                        "|delta_hat difference|", "max |x difference|"], rows) + [""]
+    return L
+
+
 def _sil_text(sil) -> str:
     ok = "within" if sil.passed else "**outside**"
     extra = (f" The compiled loop stopped: {sil.fault}." if sil.fault else "") + \
@@ -309,6 +403,11 @@ def _scenario_lines(vr, rep, figures) -> List[str]:
           f"- uncertainty: {cl.injection}",
           f"- integrator: {integrator_short(rep)} (see Integration)",
           f"- samples per cycle: {sim.tau.size} (every {_f(sim.tau[1] - sim.tau[0])}{tu})"]
+    pl = getattr(rep, "plant", None)
+    if pl is not None:
+        by = (f"; f and g differ from the design model's by up to {_ro(pl.difference)} relative at "
+              f"{DIFFERENCE_STATES} states of the domain") if pl.difference and not pl.same_as_design else ""
+        L += [f"- plant: {pl.description}{by}"]
     if sim.fault is not None:
         L += [f"- **fault**: {sim.fault}"]
     L += [""]
@@ -328,6 +427,10 @@ def _scenario_lines(vr, rep, figures) -> List[str]:
         L += [_sil_text(rep.sil), ""]
     if rep.sampled is not None:
         L += [_sampled_text(rep.sampled, vr.model), ""]
+    if getattr(rep, "mujoco", None) is not None:
+        L += _mujoco_lines(rep, vr.model)
+    elif getattr(rep, "plant", None) is not None and rep.plant.kind == "mujoco":
+        L += ["The MuJoCo run did not run (no compiled C in the loop: --no-sil, or no sampled run).", ""]
     for fname in (figures or {}).get(rep.name, []):
         L += [f"![{fname}]({fname})", ""]
     return L
@@ -345,7 +448,10 @@ def report_markdown(vr, figures=None) -> str:
           "estimate error |delta_hat - Delta| (last iteration, and its change from the first); min ISS margin: "
           "the smallest bound - dV/dt over all samples (>= 0: the certificate holds); sampled dJ: the largest "
           "relative difference in J between the sampled run of the compiled runtime and the continuous-time run "
-          "(fault: the sampled loop diverged).", ""]
+          "(fault: the sampled loop diverged)."
+          + (" MuJoCo dJ: the largest relative difference in J between the MuJoCo run and the sampled run "
+             "(the plant a MuJoCo model)." if any(getattr(r, "mujoco", None) is not None for r in vr.scenarios)
+             else ""), ""]
     L += ["## Integration", ""] + integration_lines(vr) + [""]
     for rep in vr.scenarios:
         L += _scenario_lines(vr, rep, figures)

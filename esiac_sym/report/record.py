@@ -36,7 +36,11 @@ ROUNDOFF_KEYS = {
     **{k: (2, ROUNDOFF_FLOOR) for k in (
         "vdot_general_vs_chain_rule_max_rel_difference", "residual_max_abs", "max_deviation", "max_state_deviation",
         "max_J_relative_deviation", "max_delta_hat_deviation", "max_deviation_from_run", "max_u_difference",
-        "J_relative_difference", "X_max_abs_difference")},
+        "J_relative_difference", "X_max_abs_difference",
+        # the MuJoCo run against the sampled run (verify.mujoco_run) and the model check (verify.mujoco_plant)
+        "J_difference_per_iteration", "J_difference_max", "J_difference_from_this_run_max", "before",
+        "delta_hat_difference_per_iteration", "state_difference_per_iteration", "state_difference_max",
+        "acceleration_difference", "mass_matrix_difference", "gravity_residual")},
     "worst_margin": (DIAGNOSTIC_DIGITS, ROUNDOFF_FLOOR), "iss_worst_margin": (DIAGNOSTIC_DIGITS, ROUNDOFF_FLOOR),
     "cost_change_percent": (DIAGNOSTIC_DIGITS, PCT_FLOOR),
     "estimate_error_change_percent": (DIAGNOSTIC_DIGITS, PCT_FLOOR),
@@ -79,7 +83,7 @@ def _design_record(res) -> dict:
 def _scenario_record(rep) -> dict:
     sim, m, cl = rep.simulation, rep.metrics, rep.simulation.closed_loop
     exceed = _limit_exceedance(rep)
-    return {
+    out = {
         "scenario": rep.scenario.to_dict(),
         "design_variant": None if not rep.scenario.variant else _design_record(rep.design),
         "x0": list(cl.x0), "x0_source": cl.x0_source, "t_f": cl.t_f, "uncertainty_injection": cl.injection,
@@ -111,6 +115,11 @@ def _scenario_record(rep) -> dict:
         "mes_state_final": np.asarray(sim.mes_state[-1]).tolist() if len(sim.mes_state) else [],
         "delta_hat_next": np.asarray(sim.delta_hat_next).tolist(),
     }
+    if rep.plant is not None:  # only when the scenario has a plant of its own (records of the others unchanged)
+        out["plant"] = rep.plant.to_dict()
+    if rep.mujoco is not None:
+        out["mujoco"] = rep.mujoco.to_dict()
+    return out
 
 
 def report_record(vr) -> dict:
@@ -130,5 +139,7 @@ def timing_record(vr) -> dict:
             t.update({f"sil_{k}": v for k, v in r.sil.timing})
         if r.sampled is not None:
             t.update({f"sampled_{k}": v for k, v in r.sampled.timing})
+        if r.mujoco is not None:
+            t.update({f"mujoco_{k}": v for k, v in r.mujoco.timing})
         out[r.name] = t
     return out

@@ -130,7 +130,17 @@ def _row_values(rep):
                                                           "J_relative_difference_max"])
                                                       if rep.sampled.versus_continuous else "n/a"),
         "method": sim.integrator.method, "result": "pass" if rep.passed else "FAIL",
+        "mujoco": _mujoco_cell(getattr(rep, "mujoco", None)),
     }
+
+
+def _mujoco_cell(mj) -> str:
+    if mj is None:
+        return "n/a"
+    if mj.fault:
+        return "fault"
+    rel = mj.J_relative_difference
+    return _pct(100 * float(rel.max())) if rel.size else "n/a"
 
 
 #: (key, header) of the summary columns; the legend under the table in report.md explains them.
@@ -155,6 +165,8 @@ def summary_table(vr) -> str:
     the last iteration ("n/a" without estimated parameters).
     """
     cols = SUMMARY_COLUMNS
+    if any(getattr(r, "mujoco", None) is not None for r in vr.scenarios):  # a column only where it says something
+        cols = cols[:-1] + (("mujoco", "MuJoCo dJ"),) + cols[-1:]
     rows = [_row_values(r) for r in vr.scenarios]
     widths = [max(len(h), *(len(r[k]) for r in rows)) for k, h in cols]
     line = _liner(widths)

@@ -10,6 +10,12 @@ Modules
 -------
 scenario
     ``Scenario``, ``IntegratorSpec``, pass/fail criteria and paper claims.
+plant
+    the scenario's true plant when it is not the design model: a System checked against the design, described.
+mujoco_plant
+    ``MuJoCoPlant``: a MuJoCo model (URDF or MJCF) as the plant, loaded, mapped to the design's joints and checked.
+mujoco_run
+    the MuJoCo run with the compiled runtime, compared per iteration with the CasADi sampled run.
 closed_loop
     the closed loop of plant, controller and cost as CasADi expressions.
 simulate

@@ -4,7 +4,10 @@ Eq. ``model`` with ``Delta f = g(x) A(x)^+ Delta b`` (the matched uncertainty
 of eq. ``model_un``; ``[0; Delta b]`` for the manipulator) or the scenario's
 ``Delta f``, driven by ``u = u_n + u_r`` (eq. ``full``), as CasADi functions
 of the state, the time in the cycle ``tau``, the estimate and the cycle's
-start ``t0 = k t_f``. Used by :mod:`esiac_sym.verify.simulate` (integration),
+start ``t0 = k t_f``. The plant is the design model, the scenario's true plant
+(``Scenario(plant=System)``, :func:`esiac_sym.verify.plant.true_plant`) or a
+campaign sample's (:class:`SampleInputs`); its matched uncertainty uses its own
+decoupling matrix. Used by :mod:`esiac_sym.verify.simulate` (integration),
 :mod:`esiac_sym.verify.run` (the ISS check at the samples) and
 :mod:`esiac_sym.verify.sil` (the plant around the compiled controller).
 """
@@ -20,6 +23,7 @@ import numpy as np
 
 from ..errors import DesignError, SimulationError
 from ..synthesis.lie import LinearizationOptions, sample_domain
+from .plant import true_plant
 from .scenario import Scenario
 
 __all__ = ["ClosedLoop", "SampleInputs", "build_closed_loop", "spectral_radius"]
@@ -57,6 +61,13 @@ class ClosedLoop:
     switched: Optional[ca.Function] = field(default=None, repr=False)
     #: Entries appended to every function's ``delta_hat`` input (:class:`SampleInputs`): 0 outside campaigns.
     n_extra: int = 0
+    #: ``(x, tau, t0) -> delta_f``: the true uncertainty in state coordinates (n), as the plant adds it (campaign
+    #: inputs: ``delta_hat`` last, as ``plant``)
+    uncertainty: Optional[ca.Function] = field(default=None, repr=False)
+    #: ``x -> g(x)`` of the plant integrated (n x p; ``(x, delta_hat)`` with campaign inputs)
+    input_matrix: Optional[ca.Function] = field(default=None, repr=False)
+    #: the System integrated instead of the design model (``Scenario(plant=...)`` or a campaign's); None: the design
+    true_plant: Optional[object] = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -69,7 +80,8 @@ class SampleInputs:
     controller and the cost see (the plant integrates the true state).
 
     ``system`` is the true plant (its ``f`` and ``g`` in its own ``x`` and ``theta``; None: the
-    design model); its matched uncertainty is ``g A^+ Delta b`` with its own decoupling matrix.
+    scenario's, :func:`esiac_sym.verify.plant.true_plant`); its matched uncertainty is
+    ``g A^+ Delta b`` with its own decoupling matrix.
     ``delta`` (``t -> SX`` in ``t`` and ``theta``; None: the scenario's) replaces the scenario's
     true ``Delta``.
     """
@@ -177,13 +189,14 @@ def _decoupling(result, f: ca.SX, g: ca.SX, x: ca.SX) -> ca.SX:
 def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs] = None) -> ClosedLoop:
     """The closed loop of ``scenario`` for the design ``result`` (see :class:`ClosedLoop`).
 
-    ``sample`` makes the true plant, the uncertainty and measurement noise inputs (campaigns).
+    ``sample`` makes the true plant, the uncertainty and measurement noise inputs (campaigns). The
+    plant is ``sample.system``, else the scenario's (``Scenario(plant=System)``), else the design model.
 
     Raises
     ------
     DesignError
         The scenario does not fit the design (sizes, missing ``delta``, ``eta``
-        or ``x0``, a run-time reference).
+        or ``x0``, a run-time reference, a true plant of other sizes or names).
     """
     system, c = result.system, result.controller
     n, npar = system.n, c.n_params
@@ -219,9 +232,10 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
     u = c.controller(xm, yd, dh)
     db, injection = _true_delta_b(result, scenario, x, tu, dtrue)
     f_true, g_true = system.f, system.g
-    if sample is not None and sample.system is not None:
-        f_true = ca.substitute(sample.system.f, sample.system.x, x)
-        g_true = ca.substitute(sample.system.g, sample.system.x, x)
+    plant_sys = sample.system if sample is not None and sample.system is not None else true_plant(result, scenario)
+    if plant_sys is not None:
+        f_true = ca.substitute(plant_sys.f, plant_sys.x, x)
+        g_true = ca.substitute(plant_sys.g, plant_sys.x, x)
     if scenario.delta_f is not None:
         df = _call(scenario.delta_f, (x, tu), n, f"{where}: delta_f(x, t)", "the state x and the time t")
         injection = "Delta f(x, t) of the scenario (state coordinates)"
@@ -233,6 +247,8 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
     us = ca.SX.sym("u", system.p)
     plant = _fn("plant", [x, us, tau, t0] + ([ext] if extra else []), [f_true + ca.mtimes(g_true, us) + df],
                 ["x", "u", "tau", "t0"] + (["delta_hat"] if extra else []), ["xdot"])
+    uncertainty = _fn("delta_f", [x, tau, t0] + ([ext] if extra else []), [df],
+                      ["x", "tau", "t0"] + (["delta_hat"] if extra else []), ["delta_f"])
     xdot = f_true + ca.mtimes(g_true, u) + df
     args, names = [x, tau, ext, t0], ["x", "tau", "delta_hat", "t0"]
     rhs = _fn("closed_loop", args, [xdot], names, ["xdot"])
@@ -271,7 +287,11 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
                        names, ["F", "G", "s", "F_cost", "u_c", "U"])
     return ClosedLoop(dae=dae, rhs=rhs, plant=plant, jac=jac, probe=probe, delta_true=delta_true,
                       x0=tuple(float(v) for v in x0), x0_source=src, t_f=float(result.cost.t_f), n_params=npar,
-                      exact_sign=exact_sign, injection=injection, switched=switched, n_extra=ext.numel() - npar)
+                      exact_sign=exact_sign, injection=injection, switched=switched, n_extra=ext.numel() - npar,
+                      uncertainty=uncertainty,
+                      input_matrix=_fn("g", [x] + ([ext] if extra else []), [g_true],
+                                       ["x"] + (["delta_hat"] if extra else []), ["g"]),
+                      true_plant=plant_sys)
 
 
 def spectral_radius(result, cl: ClosedLoop, delta_hat) -> float:

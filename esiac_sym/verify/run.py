@@ -20,6 +20,11 @@ estimate, at the true parameters and at a different vector with the same
 ``||Delta||_F`` (eq. ``case2`` sees ``delta_hat`` only through that norm), and
 an integration-accuracy probe (half step, or tolerances / 100). With ``sil``,
 the same loop runs with the compiled C controller and MES (:mod:`esiac_sym.verify.sil`).
+
+The plant is the scenario's (:mod:`esiac_sym.verify.plant`): the design model, a
+System of the same robot (every run integrates it), or a MuJoCo model, whose
+run (:mod:`esiac_sym.verify.mujoco_run`) is compared with the scenario's
+sampled run.
 """
 
 from __future__ import annotations
@@ -37,6 +42,8 @@ from ..errors import DesignError, EsiacError
 from ..synthesis.lie import LinearizationOptions, sample_domain
 from ..synthesis.pipeline import design as run_design
 from .closed_loop import build_closed_loop
+from .mujoco_plant import MuJoCoPlant
+from .plant import plant_info
 from .scenario import CheckResult, Scenario
 from .simulate import SimulationResult, Simulator
 
@@ -222,11 +229,18 @@ class ScenarioReport:
     sampled: Any = None
     #: the estimator analysis of the scenario (:mod:`esiac_sym.tuning`), added by the runner
     analysis: Any = None
+    #: the scenario's plant when it is not the design model (:class:`esiac_sym.verify.plant.PlantInfo`)
+    plant: Any = None
+    #: the MuJoCo run against the sampled run (:class:`esiac_sym.verify.mujoco_run.MuJoCoComparison`)
+    mujoco: Any = None
 
     @property
     def passed(self) -> bool:
+        """No fault, every criterion, the SIL and sampled runs' checks, a MuJoCo run that completed (its agreement
+        in ``J`` is reported, not judged)."""
         return self.simulation.fault is None and all(c.passed is not False for c in self.criteria) and \
-            (self.sil is None or self.sil.passed) and (self.sampled is None or self.sampled.passed)
+            (self.sil is None or self.sil.passed) and (self.sampled is None or self.sampled.passed) and \
+            (self.mujoco is None or self.mujoco.passed)
 
     @property
     def name(self) -> str:
@@ -385,7 +399,7 @@ def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None) -> T
 
 def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None, sil=None,
                     probes: bool = True, iterations: Optional[int] = None, first: bool = True,
-                    sampled: bool = False) -> ScenarioReport:
+                    sampled: bool = False, mujoco: bool = True) -> ScenarioReport:
     """Simulate and check one scenario (see the module docstring).
 
     ``iterations`` overrides the scenario's (a shorter run for tests). ``sil``
@@ -393,6 +407,8 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
     software in the loop (``Scenario.sil``, default: ``first``, the design's
     first scenario). ``sampled``: also the sampled run of the compiled runtime
     (:mod:`esiac_sym.verify.sampled`) unless ``Scenario.sample_period`` is False.
+    ``mujoco``: a scenario whose plant is a MuJoCo model runs its sampled run and
+    its MuJoCo run (:func:`esiac_sym.verify.mujoco_run.run_mujoco`) whatever ``sampled``.
     """
     design = scenario_design(result, scenario)
     sim = Simulator(design, scenario)
@@ -417,32 +433,49 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
         if scenario.variant and isinstance(sil, str) and sil != "auto":
             how = True if scenario.sil else "auto"
         sil_res = run_sil(design, scenario, simres, how)
-    sampled_res = None
-    if sampled and scenario.sample_period is not False:
+    sampled_res = mj = None
+    on_mujoco = mujoco and isinstance(scenario.plant, MuJoCoPlant)
+    if (sampled or on_mujoco) and scenario.sample_period is not False:
         from .sampled import run_sampled
 
-        sampled_res = run_sampled(design, scenario, simres, iterations=iterations)
+        sampled_res = run_sampled(design, scenario, simres, iterations=iterations, keep_samples=on_mujoco)
+    if on_mujoco and sampled_res is not None:
+        from .mujoco_run import run_mujoco
+
+        mj = run_mujoco(design, scenario, sampled_res, iterations=iterations)
+        sampled_res = dataclasses.replace(sampled_res, X=None, U=None)  # the states served the comparison
     rep = ScenarioReport(scenario=scenario, design=design, simulation=simres, metrics=metrics, criteria=criteria,
                          claims=claims, landscape=land, identifiable=ident, accuracy=acc, sil=sil_res,
-                         stall=stall, sampled=sampled_res)
+                         stall=stall, sampled=sampled_res, plant=plant_info(design, scenario), mujoco=mj)
     _log.info("scenario %s: %s", scenario.name, "passed" if rep.passed else "FAILED")
     return rep
 
 
 def verify_scenarios(result, sil=None, scenarios: Optional[Sequence[Scenario]] = None,
                      progress: Optional[bool] = None, iterations: Optional[int] = None,
-                     probes: bool = True, sampled: Optional[bool] = None) -> VerificationResult:
+                     probes: bool = True, sampled: Optional[bool] = None, mujoco: bool = True) -> VerificationResult:
     """Verify ``result`` on its scenarios; return the data (nothing is written).
 
     The parameters, the result and the errors are those of
     :func:`esiac_sym.verify_design` (the public call), which runs this and then
     has the report stage write the report (:func:`esiac_sym.report.write.write_report`).
+    With ``mujoco``, the MuJoCo models of the scenarios are loaded and checked
+    against the design before the first scenario runs.
     """
     scen = check_scenarios(result, scenarios)
     if sil is False:
         sil = None
     if sampled is None:  # with the compiled C in the loop (SIL on), the runtime runs sampled too
         sampled = sil is not None
+    if mujoco:
+        from .mujoco_plant import load
+
+        for s in scen:
+            if isinstance(s.plant, MuJoCoPlant):
+                try:
+                    load(s.plant, scenario_design(result, s))
+                except EsiacError as exc:
+                    raise type(exc)(f"scenario {s.name}: {exc}") from None
     reports = tuple(verify_scenario(result, s, progress=progress, sil=sil, probes=probes, iterations=iterations,
-                                    first=i == 0, sampled=sampled) for i, s in enumerate(scen))
+                                    first=i == 0, sampled=sampled, mujoco=mujoco) for i, s in enumerate(scen))
     return VerificationResult(model=result.name, design=result, scenarios=reports)

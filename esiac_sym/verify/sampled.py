@@ -87,6 +87,8 @@ class SampledResult:
     u_first: np.ndarray = field(default=None, repr=False)
     u_last: np.ndarray = field(default=None, repr=False)
     last_cycle: int = -1
+    #: the shared library of the run (the runtime, the plant step and the loop; the compile cache's file)
+    library: str = field(default="", repr=False)
 
     @property
     def passed(self) -> bool:
@@ -424,7 +426,7 @@ def run_sampled(result, scenario, continuous=None, iterations: Optional[int] = N
                 ("cache_hit", float(hit))),
         X=X[:k_ok] if keep_samples else None, U=U[:k_ok] if keep_samples else None,
         u_first=U[slot[0]].copy() if k_ok else None, u_last=U[slot[last]].copy() if k_ok else None,
-        last_cycle=last)
+        last_cycle=last, library=path)
     _log.info("sampled run of %s: %d iterations, replay %s", scenario.name, k_ok,
               "passed" if rep["passed"] else "FAILED")
     return res

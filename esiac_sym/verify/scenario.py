@@ -32,6 +32,13 @@ reference, ``xi(x0) = [y_d(0), ..., y_d^(r-1)(0)]`` (``z(0) = 0``), so ``J``
 measures only the effect of the uncertainty; give a vector for any other
 choice and say why in ``description``.
 
+The plant (``plant``): None, the design model; an :class:`~esiac_sym.System`
+of the same robot with other parameters (model mismatch), which every run of
+the scenario integrates (:mod:`esiac_sym.verify.plant`); or a
+:class:`~esiac_sym.verify.mujoco_plant.MuJoCoPlant`, a MuJoCo model stepped
+with the compiled runtime and compared with the CasADi sampled run
+(:mod:`esiac_sym.verify.mujoco_run`).
+
 Criteria decide pass/fail (``--verify`` exits non-zero on a failure); claims
 are statements of the paper, evaluated the same way and reported beside the
 measured value, never turned into pass/fail.
@@ -48,7 +55,8 @@ import numpy as np
 
 from ..errors import DesignError
 from ..model.expressions import check_count, check_number
-from ..model.system import json_float
+from ..model.system import System, json_float
+from .mujoco_plant import MuJoCoPlant
 
 __all__ = [
     "Scenario", "IntegratorSpec", "METHODS",
@@ -439,6 +447,18 @@ class Scenario:
         runtime's, the model's ``input_limits`` or none); ``-inf``/``inf`` for none.
     rate_limit : sequence of float, optional
         ``|du/dt|`` bound per input of the runtime in the sampled run (default none).
+    plant : None, System or MuJoCoPlant
+        The true plant. None (default): the design model. A
+        :class:`~esiac_sym.System`: every run of the scenario (continuous-time,
+        software in the loop, sampled, the probes) integrates it instead of the
+        design model, with the scenario's uncertainty matched through its own
+        decoupling matrix; it must have the design model's ``n``, ``m``, ``p``
+        and state, input and output names (checked with the design, a
+        DesignError naming the scenario). A
+        :class:`~esiac_sym.verify.mujoco_plant.MuJoCoPlant`: the CasADi runs
+        integrate the design model, and a MuJoCo run of the same robot, with
+        the compiled runtime computing the torques, is compared per iteration
+        with the sampled run (which it needs: ``sample_period`` may not be False).
     """
 
     name: str
@@ -459,6 +479,8 @@ class Scenario:
     sample_period: Union[None, bool, float] = None
     saturation: Optional[Tuple[Sequence[float], Sequence[float]]] = None
     rate_limit: Optional[Sequence[float]] = None
+    #: not compared (a System's expressions have no equality) nor in the repr (they can be long)
+    plant: Union[None, System, MuJoCoPlant] = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or not all(c.isalnum() or c in "_-" for c in self.name):
@@ -507,6 +529,11 @@ class Scenario:
             if not all(v > 0 for v in rl):
                 raise DesignError(f"{where}: rate_limit must be positive (inf: none), got {rl}")
             object.__setattr__(self, "rate_limit", rl)
+        if self.plant is not None and not isinstance(self.plant, (System, MuJoCoPlant)):
+            raise DesignError(f"{where}: plant must be None (the design model), an es.System or an es.MuJoCoPlant, "
+                              f"got {type(self.plant).__name__}")
+        if isinstance(self.plant, MuJoCoPlant) and self.sample_period is False:
+            raise DesignError(f"{where}: a MuJoCo plant runs against the sampled run; sample_period cannot be False")
         if isinstance(self.criteria, Criterion):
             raise DesignError(f"{where}: criteria must be a list of criteria, got a single {type(self.criteria).__name__}")
         crit = tuple(self.criteria)
@@ -529,8 +556,8 @@ class Scenario:
             object.__setattr__(self, "variant", dict(self.variant))
 
     def to_dict(self) -> dict:
-        """The scenario as data (callables by their source text when available)."""
-        return {
+        """The scenario as data (callables by their source text when available; ``plant`` only when given)."""
+        d = {
             "name": self.name,
             "kind": self.kind,
             "description": self.description,
@@ -550,6 +577,12 @@ class Scenario:
             "saturation": None if self.saturation is None else [[json_float(v) for v in b] for b in self.saturation],
             "rate_limit": None if self.rate_limit is None else [json_float(v) for v in self.rate_limit],
         }
+        if isinstance(self.plant, System):
+            d["plant"] = {"kind": "System", "name": self.plant.name, "n": self.plant.n, "p": self.plant.p,
+                          "m": self.plant.m}
+        elif self.plant is not None:
+            d["plant"] = self.plant.to_dict()
+        return d
 
 
 def _limits(value: Any, what: str) -> Tuple[float, ...]:

@@ -253,11 +253,12 @@ def _switched_pair(result, cl, ext):
     """``(x, tau, delta_hat, t0) -> (F, G, s, F_cost, u_c, U)`` on the generated C and on CasADi (``cl.switched``).
 
     The compiled one evaluates ``<name>_reference``, ``<name>_switching_parts`` and ``<name>_cost_integrand``;
-    the plant ``f + g u + Delta f`` is the symbolic model in both.
+    the plant ``f + g u + Delta f`` is the closed loop's (the design model or the scenario's true plant) in both.
     """
     system = result.system
     n, m, npar = system.n, system.m, result.controller.n_params
-    gfn = ca.Function("esiac_sil_g", [system.x], [system.g])  # the plant is affine in u: f + g u + Delta f
+    # the plant is affine in u: f + g u + Delta f, g of the plant integrated (the design model's, or a true plant's)
+    gfn = cl.input_matrix if cl.input_matrix is not None else ca.Function("esiac_sil_g", [system.x], [system.g])
     x, tau, dh, t0 = ca.MX.sym("x", n), ca.MX.sym("tau"), ca.MX.sym("delta_hat", npar), ca.MX.sym("t0")
     yd = ext["reference"](tau)
     uc, U, s = ext["switching_parts"](x, yd, dh)

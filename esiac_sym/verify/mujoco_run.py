@@ -1,0 +1,505 @@
+"""Verification stage: the MuJoCo run of a scenario, and its comparison with the CasADi sampled run.
+
+A scenario whose plant is a :class:`~esiac_sym.verify.mujoco_plant.MuJoCoPlant`
+runs the same loop twice, with the same compiled runtime computing the
+torques:
+
+* the CasADi sampled run (:mod:`esiac_sym.verify.sampled`): the design
+  model, RK4 with ``u`` held over each sample period ``T_s`` (``substeps``
+  steps of ``h = T_s / substeps``);
+* the MuJoCo run: the model of :func:`esiac_sym.verify.mujoco_plant.load`,
+  stepped by MuJoCo (``mj_step``, its RK4 at the same ``h`` by default)
+  ``substeps`` times per sample with ``qfrc_applied = u`` held; the runtime
+  ``<name>_esiac_step`` of the sampled run's library (the same machine code,
+  called through function pointers) reads MuJoCo's state every ``T_s``,
+  accumulates ``J`` and runs the MES update at the cycle's end. Every cycle
+  restarts at the scenario's ``x0`` (``mj_resetData``, then ``qpos``,
+  ``qvel``) with MuJoCo's time set to the global time ``k t_f``. The scenario's
+  true uncertainty (the velocity rows ``Delta f_v`` of the closed loop's
+  ``Delta f``, an acceleration: ``Delta(t)`` for Case 1) enters as the
+  generalized force ``M(q) Delta f_v`` with MuJoCo's mass matrix
+  (``mj_mulM``), from a control callback (``mjcb_control``) at every RK4 stage,
+  as the CasADi plant evaluates it, or (``injection="step"``) once per step.
+
+The loop is C (``esiac_mujoco_loop.c``, compiled once into the compile cache
+against the mujoco package's headers and library, :mod:`esiac_sym.verify.jit`);
+one call runs all iterations.
+
+:class:`MuJoCoComparison` holds, per iteration, ``J`` of both runs and their
+relative difference, the estimates ``delta_hat``, the largest difference of
+each state over the cycle, the run's settings, the uncertainty injected the
+other way (measured), and, when ``J`` does not agree within
+``MuJoCoPlant.rtol``, the measured effect of one change at a time (MuJoCo's
+step halved, the passive joint forces zeroed, the joint limits off, contact
+off, RK4) on the first iterations: the causes are the changes that bring the
+difference within the tolerance or halve it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import logging
+import os
+import tempfile
+import time
+from dataclasses import dataclass, field
+from typing import Optional, Tuple
+
+import casadi as ca
+import numpy as np
+
+from ..codegen import post
+from ..codegen import runtime as cruntime
+from ..codegen.build import compile_sources
+from ..errors import CodegenError, DesignError
+from . import jit
+from .closed_loop import build_closed_loop
+from .mujoco_plant import MuJoCoSetup, import_mujoco, load
+from .sampled import _runtime_config, config_array
+
+__all__ = ["MuJoCoComparison", "run_mujoco", "DIAGNOSTIC_ITERATIONS", "MODEL_TOLERANCE"]
+
+_log = logging.getLogger(__name__)
+
+#: Iterations each measurement of a cause reruns (the first ones: before the MES makes the runs differ further).
+DIAGNOSTIC_ITERATIONS = 3
+#: Accelerations of the MuJoCo model this far from the design model's (relative) are a cause of their own.
+MODEL_TOLERANCE = 1e-9
+_FAULTS = {1: "the state diverged (|x| > 1e6 or not finite)", 2: "MuJoCo's acceleration became bad (mjWARN_BADQACC)"}
+_MODES = {"stage": 1, "step": 2}
+
+
+@dataclass(frozen=True)
+class MuJoCoComparison:
+    """The MuJoCo run of a scenario against its CasADi sampled run (see the module docstring).
+
+    Per iteration ``k``: ``J_casadi``, ``J_mujoco`` and ``J_relative_difference``
+    (``|J_mujoco - J_casadi| / |J_casadi|``); ``delta_hat_*`` the estimate each
+    cycle ran with, then the next ((iterations + 1) x n_params);
+    ``state_difference`` the largest ``|x_mujoco - x_casadi|`` of each state
+    over the cycle's samples (iterations x n). ``agrees``: every ``J`` within
+    ``rtol``. ``injection_other``: the run with the uncertainty injected the
+    other way; ``measurements``: one change at a time on the first
+    iterations (only when ``J`` does not agree; ``J_difference_max`` against
+    ``before``, the run's, and whether the change ``explains`` the difference:
+    within ``rtol`` or halved); ``causes``: the model check's finding
+    (``kind="model"``, accelerations more than :data:`MODEL_TOLERANCE` from the
+    design model's) and the measurements that explain.
+    """
+
+    setup: MuJoCoSetup
+    T_s: float
+    samples_per_cycle: int
+    substeps: int
+    iterations: int
+    J_casadi: np.ndarray
+    J_mujoco: np.ndarray
+    delta_hat_casadi: np.ndarray
+    delta_hat_mujoco: np.ndarray
+    state_difference: np.ndarray
+    rtol: float
+    injection: str
+    uncertainty: str
+    constraint_steps: int
+    max_constraints: int
+    status_counts: dict
+    fault: Optional[str]
+    injection_other: Optional[dict] = None
+    measurements: Tuple[dict, ...] = ()
+    causes: Tuple[dict, ...] = ()
+    timing: Tuple[Tuple[str, float], ...] = ()
+    #: states of the first and the last cycle (samples x n), MuJoCo and CasADi, for the report's figure
+    X_mujoco_first: Optional[np.ndarray] = field(default=None, repr=False)
+    X_mujoco_last: Optional[np.ndarray] = field(default=None, repr=False)
+    X_casadi_first: Optional[np.ndarray] = field(default=None, repr=False)
+    X_casadi_last: Optional[np.ndarray] = field(default=None, repr=False)
+
+    @property
+    def J_relative_difference(self) -> np.ndarray:
+        return np.abs(self.J_mujoco - self.J_casadi) / np.maximum(np.abs(self.J_casadi), 1e-300)
+
+    @property
+    def agrees(self) -> bool:
+        """The fault-free run's ``J`` within ``rtol`` of the CasADi run's at every iteration."""
+        rel = self.J_relative_difference
+        return self.fault is None and rel.size > 0 and bool(np.all(rel <= self.rtol))
+
+    @property
+    def passed(self) -> bool:
+        """The MuJoCo run completed (no divergence, no fault status of the runtime); agreement is reported."""
+        return self.fault is None
+
+    def to_dict(self) -> dict:
+        rel = self.J_relative_difference
+        dd = np.linalg.norm(self.delta_hat_mujoco - self.delta_hat_casadi, axis=1) \
+            if self.delta_hat_casadi.size else np.zeros(0)
+        return {
+            "settings": self.setup.to_dict(), "T_s": self.T_s, "samples_per_cycle": self.samples_per_cycle,
+            "steps_per_sample": self.substeps, "iterations_compared": self.iterations, "rtol": self.rtol,
+            "agrees": self.agrees, "passed": self.passed, "fault": self.fault, "injection": self.injection,
+            "uncertainty": self.uncertainty,
+            "J_casadi": self.J_casadi.tolist(), "J_mujoco": self.J_mujoco.tolist(),
+            "J_difference_per_iteration": rel.tolist(),
+            "J_difference_max": float(rel.max()) if rel.size else None,
+            "delta_hat_casadi": self.delta_hat_casadi.tolist(), "delta_hat_mujoco": self.delta_hat_mujoco.tolist(),
+            "delta_hat_difference_per_iteration": dd.tolist(),
+            "state_difference_per_iteration": self.state_difference.tolist(),
+            "state_difference_max": self.state_difference.max(axis=0).tolist() if self.state_difference.size else [],
+            "constraint_steps": self.constraint_steps, "max_active_constraints": self.max_constraints,
+            "status_counts": dict(self.status_counts), "injection_other": self.injection_other,
+            "measurements": list(self.measurements), "causes": list(self.causes),
+        }
+
+
+# -- the C loop -----------------------------------------------------------------------------------------------
+def _driver(nq: int, fn: ca.Function) -> str:
+    return f"""/* The MuJoCo loop of esiac_sym's verification (generated; do not edit). */
+#include <math.h>
+#include <string.h>
+#include <mujoco/mujoco.h>
+
+#define NQ {nq}
+
+typedef int (*esiac_init_fn)(void* ctx, const void* cfg);
+typedef int (*esiac_step_fn)(void* ctx, double t, const double* x, const double* yd, double* u);
+typedef const double* (*esiac_delta_fn)(const void* ctx);
+typedef double (*esiac_cost_fn)(const void* ctx);
+
+int esiac_mujoco_delta_f(const double** arg, double** res, long long int* iw, double* w, int mem);
+
+/* what the control callback needs (mjcb_control takes the model and the data only) */
+static struct {{
+  int qadr[NQ], dadr[NQ], mode, fresh;
+  double u[NQ], t0, acc[NQ], frc[NQ];
+  long calls;
+}} G;
+static long long int G_iw[{max(int(fn.sz_iw()), 1)}];
+static double G_w[{max(int(fn.sz_w()), 1)}];
+
+/* qfrc_applied = u + M(q) Delta f_v(x, t): at every RK4 stage (mode 1) or at a step's first stage (mode 2) */
+static void esiac_mujoco_control(const mjModel* m, mjData* d) {{
+  double x[2 * NQ], df[2 * NQ], tau = d->time - G.t0;
+  const double* arg[{max(int(fn.sz_arg()), 3)}];
+  double* res[{max(int(fn.sz_res()), 1)}];
+  int i;
+  if (G.mode == 2 && !G.fresh) return;
+  G.fresh = 0;
+  ++G.calls;
+  for (i = 0; i < NQ; ++i) {{
+    x[i] = d->qpos[G.qadr[i]];
+    x[NQ + i] = d->qvel[G.dadr[i]];
+  }}
+  arg[0] = x;
+  arg[1] = &tau;
+  arg[2] = &G.t0;
+  res[0] = df;
+  esiac_mujoco_delta_f(arg, res, G_iw, G_w, 0);
+  for (i = 0; i < NQ; ++i) G.acc[G.dadr[i]] = df[NQ + i];
+  mj_mulM(m, d, G.frc, G.acc);
+  for (i = 0; i < NQ; ++i) d->qfrc_applied[G.dadr[i]] = G.u[i] + G.frc[G.dadr[i]];
+}}
+
+/* counts: steps with active constraints, most constraints, uncertainty evaluations, fault kind (1, 2) */
+int esiac_mujoco_run(const mjModel* m, mjData* d, esiac_init_fn init, esiac_step_fn step, esiac_delta_fn delta_hat,
+                     esiac_cost_fn last_cost, void* ctx, const void* cfg, int iterations, int samples, int substeps,
+                     double T_s, double t_f, int mode, const double* x0, const int* qadr, const int* dadr,
+                     int ndelta, double* J, double* dh, double* X, double* U, signed char* status, long* counts) {{
+  mjfGeneric previous = mjcb_control;
+  int k, j, s, i, done = iterations;
+  if (init(ctx, cfg) != 0) return -1;
+  for (i = 0; i < NQ; ++i) {{
+    G.qadr[i] = qadr[i];
+    G.dadr[i] = dadr[i];
+    G.acc[i] = 0.0;
+  }}
+  G.mode = mode;
+  G.calls = 0;
+  for (i = 0; i < 4; ++i) counts[i] = 0;
+  mjcb_control = mode ? esiac_mujoco_control : NULL;
+  for (k = 0; k < iterations && done == iterations; ++k) {{
+    const double* dd = delta_hat(ctx);
+    for (i = 0; i < ndelta; ++i) dh[k * ndelta + i] = dd[i];
+    G.t0 = (double)k * t_f;
+    mj_resetData(m, d);
+    for (i = 0; i < NQ; ++i) {{
+      d->qpos[qadr[i]] = x0[i];
+      d->qvel[dadr[i]] = x0[NQ + i];
+    }}
+    for (j = 0; j < samples; ++j) {{
+      long r = (long)k * samples + j;
+      double* x = X + r * 2 * NQ;
+      double* u = U + r * NQ;
+      d->time = G.t0 + (double)j * T_s;
+      for (i = 0; i < NQ; ++i) {{
+        x[i] = d->qpos[qadr[i]];
+        x[NQ + i] = d->qvel[dadr[i]];
+      }}
+      status[r] = (signed char)step(ctx, (double)j * T_s, x, NULL, u);
+      for (i = 0; i < NQ; ++i) {{
+        G.u[i] = u[i];
+        d->qfrc_applied[dadr[i]] = u[i];
+      }}
+      for (s = 0; s < substeps; ++s) {{
+        G.fresh = 1;
+        mj_step(m, d);
+        if (d->nefc > 0) {{
+          ++counts[0];
+          if (d->nefc > counts[1]) counts[1] = d->nefc;
+        }}
+      }}
+      if (d->warning[mjWARN_BADQACC].number > 0) counts[3] = 2;
+      for (i = 0; i < NQ && !counts[3]; ++i) {{
+        if (!isfinite(d->qpos[qadr[i]]) || !isfinite(d->qvel[dadr[i]]) || fabs(d->qpos[qadr[i]]) > 1e6 ||
+            fabs(d->qvel[dadr[i]]) > 1e6) counts[3] = 1;
+      }}
+      if (counts[3]) {{
+        done = k;
+        break;
+      }}
+    }}
+    J[k] = last_cost(ctx);
+  }}
+  if (done == iterations) {{
+    const double* dd = delta_hat(ctx);
+    for (i = 0; i < ndelta; ++i) dh[iterations * ndelta + i] = dd[i];
+  }}
+  counts[2] = G.calls;
+  mjcb_control = previous;
+  return done;
+}}
+"""
+
+
+def _mujoco_library() -> Tuple[str, str]:
+    """The mujoco package's include folder and shared library."""
+    mujoco = import_mujoco()
+    here = os.path.dirname(os.path.abspath(mujoco.__file__))
+    libs = sorted(glob.glob(os.path.join(here, "libmujoco.so*")) + glob.glob(os.path.join(here, "libmujoco*.dylib")))
+    inc = os.path.join(here, "include")
+    if not libs or not os.path.isfile(os.path.join(inc, "mujoco", "mujoco.h")):
+        raise CodegenError(f"the mujoco package at {here} has no C headers or libmujoco (needed to compile the "
+                           "MuJoCo loop); reinstall it: pip install 'esiac_sym[mujoco]'")
+    return inc, libs[-1]
+
+
+def _library(delta_f: ca.Function, nq: int, cc: str) -> str:
+    """The loop and the uncertainty (CasADi code) in one shared library of the compile cache, linked to libmujoco."""
+    inc, lib = _mujoco_library()
+    fn = ca.Function("esiac_mujoco_delta_f", delta_f.sx_in(), delta_f.call(delta_f.sx_in()))
+    with tempfile.TemporaryDirectory(prefix="esiac_mujoco_") as tmp:
+        cg = ca.CodeGenerator("esiac_mujoco_delta_f.c", {"with_header": False, "casadi_real": "double",
+                                                         "casadi_int": "long long int", "static_aux": True})
+        cg.add(fn)
+        cg.generate(tmp + os.sep)
+        with open(os.path.join(tmp, "esiac_mujoco_delta_f.c"), encoding="utf-8") as fh:
+            src = post.silence_unused_parameters(fh.read())
+    sources = {"esiac_mujoco_delta_f.c": src, "esiac_mujoco_loop.c": _driver(nq, fn)}
+    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
+    libs = ["-lm", lib, f"-Wl,-rpath,{os.path.dirname(lib)}"]
+    parts = [jit.compiler_id(cc).encode(), " ".join(flags + libs).encode()]
+    parts += [k.encode() + b"\0" + v.encode() for k, v in sorted(sources.items())]
+
+    def build(out: str) -> None:
+        with tempfile.TemporaryDirectory(prefix="esiac_mujoco_") as work:
+            for k, v in sources.items():
+                with open(os.path.join(work, k), "w", encoding="utf-8") as fh:
+                    fh.write(v)
+            compile_sources([os.path.join(work, k) for k in sorted(sources)], out, cc, flags, [inc], shared=True,
+                            libs=libs)
+    return jit.cached("esiac_mujoco", parts, build)[0]
+
+
+class _Loop:
+    """The compiled pieces of one scenario's MuJoCo run: the runtime (the sampled run's library) and the loop."""
+
+    def __init__(self, result, scenario, sampled, cl, cc: str):
+        self.lay = lay = cruntime.runtime_layout(result)
+        name = result.system.name
+        rt = ctypes.CDLL(sampled.library)
+        self.fns = [ctypes.cast(getattr(rt, f"{name}_esiac_{f}"), ctypes.c_void_p).value
+                    for f in ("init", "step", "delta_hat", "last_cost")]
+        self.rt = rt
+        self.cfg = config_array(lay, _runtime_config(lay, scenario, sampled.T_s))
+        nq = result.system.p
+        self.loop = ctypes.CDLL(_library(cl.uncertainty, nq, cc))
+        run = self.loop.esiac_mujoco_run
+        run.restype = ctypes.c_int
+        run.argtypes = [ctypes.c_void_p] * 8 + [ctypes.c_int] * 3 + [ctypes.c_double] * 2 + [ctypes.c_int] + \
+            [ctypes.c_void_p] * 3 + [ctypes.c_int] + [ctypes.c_void_p] * 6
+        self.run = run
+
+    def __call__(self, setup: MuJoCoSetup, K: int, N: int, substeps: int, T_s: float, t_f: float, mode: int,
+                 x0: np.ndarray) -> dict:
+        mujoco = import_mujoco()
+        model = setup.model
+        data = mujoco.MjData(model)
+        lay = self.lay
+        ctx = ctypes.create_string_buffer(lay.context_bytes("double"))
+        cfg = ctypes.create_string_buffer(self.cfg, lay.config_bytes("double"))
+        J = np.full(K, np.nan)
+        dh = np.zeros((K + 1, lay.ndelta))
+        X = np.zeros((K, N, lay.nx))
+        U = np.zeros((K, N, lay.nu))
+        status = np.zeros((K, N), dtype=np.int8)
+        counts = np.zeros(4, dtype=np.int_)
+        qadr = np.asarray(setup.qpos_address, dtype=np.int32)
+        dadr = np.asarray(setup.dof_address, dtype=np.int32)
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        t0 = time.perf_counter()
+        done = self.run(model._address, data._address, *self.fns, ctx, cfg, K, N, substeps, T_s, t_f, mode,
+                        x0.ctypes.data, qadr.ctypes.data, dadr.ctypes.data, lay.ndelta, J.ctypes.data, dh.ctypes.data,
+                        X.ctypes.data, U.ctypes.data, status.ctypes.data, counts.ctypes.data)
+        wall = time.perf_counter() - t0
+        if done < 0:
+            raise CodegenError("the runtime refused its configuration (E_CONFIG) in the MuJoCo run")
+        return {"done": int(done), "J": J[:done], "dh": dh[:done + 1], "X": X[:done], "U": U[:done],
+                "status": status[:done], "counts": [int(c) for c in counts], "wall": wall}
+
+
+def _substeps(plant, T_s: float, sampled_substeps: int) -> int:
+    if plant.timestep is None:
+        return sampled_substeps
+    r = T_s / plant.timestep
+    n = int(round(r))
+    if n < 1 or abs(r - n) > 1e-9 * r:
+        raise DesignError(f"MuJoCoPlant {plant.path}: timestep {plant.timestep:g} does not divide the sample period "
+                          f"T_s = {T_s:g}")
+    return n
+
+
+def _rel(Jm: np.ndarray, Jc: np.ndarray) -> float:
+    k = min(Jm.size, Jc.size)
+    if k == 0:
+        return float("nan")
+    return float(np.max(np.abs(Jm[:k] - Jc[:k]) / np.maximum(np.abs(Jc[:k]), 1e-300)))
+
+
+def _measure(loop, plant, setup, result, sampled, base: float, K: int, N: int, substeps: int, mode: int, x0,
+             constraint_steps: int) -> list:
+    """One change at a time, on the first iterations: its J difference from the CasADi run against the run's."""
+    import dataclasses
+
+    T_s, t_f = sampled.T_s, float(result.cost.t_f)
+    # (what, the plant, load's overrides, steps per sample, injection mode)
+    changes = [("MuJoCo's step halved", plant, dict(timestep=T_s / (2 * substeps)), 2 * substeps, mode)]
+    if setup.has_passive and setup.passive:
+        changes.append(("joint damping, armature, friction loss and stiffness zeroed", plant, dict(passive=False),
+                        substeps, mode))
+    if setup.limits_on and constraint_steps:
+        changes.append(("joint-limit constraints off", plant, dict(limits=False), substeps, mode))
+    if mode == 2:
+        changes.append(("the uncertainty at every RK4 stage", plant, {}, substeps, 1))
+    if plant.gravity is not None:
+        changes.append(("gravity fitted to the design model", dataclasses.replace(plant, gravity=None), {}, substeps,
+                        mode))
+    if plant.contact or plant.integrator != "RK4":
+        changes.append(("contact off and MuJoCo's RK4", dataclasses.replace(plant, contact=False, integrator="RK4"), {},
+                        substeps, mode))
+    out = []
+    for what, pl, kw, sub, md in changes:
+        kw.setdefault("timestep", T_s / sub)
+        r = loop(load(pl, result, **kw), K, N, sub, T_s, t_f, md, x0)
+        v = _rel(r["J"], sampled.J[:K]) if r["done"] == K else float("nan")
+        out.append({"change": what, "iterations": K, "J_difference_max": v, "before": base,
+                    "explains": bool(v <= plant.rtol or v <= 0.5 * base)})
+    return out
+
+
+def run_mujoco(result, scenario, sampled, iterations: Optional[int] = None,
+               cc: Optional[str] = None) -> Optional[MuJoCoComparison]:
+    """The MuJoCo run of ``scenario`` against its sampled run ``sampled`` (see the module docstring).
+
+    Parameters
+    ----------
+    result : DesignResult
+        The scenario's design (its variant applied).
+    scenario : Scenario
+        With ``plant=MuJoCoPlant(...)``.
+    sampled : SampledResult
+        The scenario's CasADi sampled run, with its states kept (``run_sampled(..., keep_samples=True)``).
+    iterations : int, optional
+        Default: those of the sampled run.
+
+    Returns
+    -------
+    MuJoCoComparison
+        None when the sampled run has no states (no runtime, or none kept).
+
+    Raises
+    ------
+    DesignError
+        No mujoco package, a model that does not fit the design, an uncertainty with a position part, a
+        timestep that does not divide ``T_s``.
+    CodegenError
+        No C compiler, or the loop does not compile.
+    """
+    from .sil import _compiler
+
+    if sampled is None or sampled.X is None:
+        return None
+    t_start = time.perf_counter()
+    plant = scenario.plant
+    cl = build_closed_loop(result, scenario)
+    nq = result.system.p
+    x, tau, t0 = ca.SX.sym("x", result.system.n), ca.SX.sym("tau"), ca.SX.sym("t0")
+    df = cl.uncertainty(x, tau, t0)
+    if not all(df[i].is_zero() for i in range(nq)):
+        raise DesignError(f"scenario {scenario.name}: its uncertainty Delta f has a part in the rows of q, which a "
+                          "MuJoCo plant cannot apply (it applies generalized forces); give delta_b or delta_f with "
+                          "zero position rows")
+    mode = _MODES[plant.injection] if not df.is_zero() else 0
+    T_s, N = sampled.T_s, sampled.samples_per_cycle
+    K = min(int(iterations if iterations is not None else sampled.iterations), sampled.iterations)
+    substeps = _substeps(plant, T_s, sampled.substeps)
+    setup = load(plant, result, timestep=T_s / substeps)
+    loop = _Loop(result, scenario, sampled, cl, _compiler(cc))
+    t_built = time.perf_counter()
+    x0 = np.asarray(cl.x0, dtype=float)
+    t_f = float(result.cost.t_f)
+    r = loop(setup, K, N, substeps, T_s, t_f, mode, x0)
+    t_run = time.perf_counter()
+    k = r["done"]
+    Jc, Xc = sampled.J[:k], sampled.X[:k]
+    diff = np.max(np.abs(r["X"] - Xc), axis=1) if k else np.zeros((0, result.system.n))
+    fault = None
+    if k < K:
+        fault = f"{_FAULTS.get(r['counts'][3], 'the run stopped')} in cycle {k} of the MuJoCo run"
+    st = r["status"]
+    counts = {nm: int(np.sum(st == v)) for nm, v, _ in cruntime.STATUS}
+    if fault is None and np.any(st < 0):
+        fault = "the runtime returned a fault status in the MuJoCo run: " + ", ".join(
+            f"{nm} {c}" for nm, c in counts.items() if c and cruntime.CODES[nm] < 0)
+    other = None
+    if mode and k:
+        alt = 3 - mode
+        ro = loop(setup, k, N, substeps, T_s, t_f, alt, x0)
+        other = {"injection": "step" if alt == 2 else "stage", "iterations": int(ro["done"]),
+                 "J_difference_max": _rel(ro["J"], Jc),
+                 "J_difference_from_this_run_max": _rel(ro["J"], r["J"]),
+                 "uncertainty_evaluations": ro["counts"][2]}
+    t_other = time.perf_counter()
+    rel = _rel(r["J"], Jc)
+    agrees = fault is None and k > 0 and rel <= plant.rtol
+    measured, causes = [], []
+    if setup.acceleration_difference > MODEL_TOLERANCE:
+        causes.append({"kind": "model", "acceleration_difference": setup.acceleration_difference})
+    if not agrees and k > 0:
+        Kd = min(k, DIAGNOSTIC_ITERATIONS)
+        base = _rel(r["J"][:Kd], Jc[:Kd])
+        measured = _measure(loop, plant, setup, result, sampled, base, Kd, N, substeps, mode, x0, r["counts"][0])
+        causes += [dict(m, kind="change") for m in measured if m["explains"]]
+    t_end = time.perf_counter()
+    last = k - 1
+    _log.info("MuJoCo run of %s: %d iterations, J within %.3g relative of the sampled run", scenario.name, k, rel)
+    return MuJoCoComparison(
+        setup=setup, T_s=T_s, samples_per_cycle=N, substeps=substeps, iterations=k, J_casadi=Jc, J_mujoco=r["J"],
+        delta_hat_casadi=sampled.delta_hat[:k + 1], delta_hat_mujoco=r["dh"], state_difference=diff,
+        rtol=plant.rtol, injection=plant.injection if mode else "none", uncertainty=cl.injection,
+        constraint_steps=r["counts"][0], max_constraints=r["counts"][1],
+        status_counts={nm: c for nm, c in counts.items() if c}, fault=fault, injection_other=other,
+        measurements=tuple(measured), causes=tuple(causes),
+        timing=(("build", t_built - t_start), ("run", t_run - t_built), ("run_wall_c", r["wall"]),
+                ("other_injection", t_other - t_run), ("measurements", t_end - t_other)),
+        X_mujoco_first=r["X"][0].copy() if k else None, X_mujoco_last=r["X"][last].copy() if k else None,
+        X_casadi_first=Xc[0].copy() if k else None, X_casadi_last=Xc[last].copy() if k else None)
