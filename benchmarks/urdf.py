@@ -117,8 +117,8 @@ def run(quick: bool = False) -> Section:
 
         q, dq, w = (ca.SX.sym(s, 6) for s in ("q", "dq", "w"))
         rod = np.full(6, 1.0)
-        rec["arm6"]["rnea_ops"] = _ops(ca.Function("rnea6", [q, dq, w], [nlink._rnea(q, dq, w, rod, rod, rod / 2,
-                                                                                      rod / 12, 9.8)]))
+        tau6 = nlink._rnea(q, dq, w, rod, rod, rod / 2, rod / 12, 9.8)  # planar_manipulator(6)'s uniform rods
+        rec["arm6"]["rnea_ops"] = _ops(ca.Function("rnea6", [q, dq, w], [tau6]))
         variants, srcs, incs, inputs = [], [], [], {}
         for name in ("panda", "arm6"):
             n, out = rec[name]["n"], rec[name]["out"]

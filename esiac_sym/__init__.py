@@ -41,7 +41,7 @@ from .verify.run import VerificationResult
 from .runner import verify_design
 from .tuning.identifiability import analyse_estimator
 from .tuning.tune import tune_mes
-from .codegen.pycontrol import ErrorDynamics, control_initial_state, to_control
+from .verify.pycontrol import ErrorDynamics, control_initial_state, to_control
 from . import library
 
 __all__ = [

@@ -22,8 +22,6 @@ runtime
     semantics in Python (``PyRuntime``).
 fmu
     the runtime as an FMI 2.0 co-simulation FMU (``--fmu``).
-pycontrol
-    the design as python-control systems (``es.to_control``): plant, controller, closed loop, MES, error dynamics.
 
 May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`,
 the model and design (``synthesis``) stages; never verify or report.

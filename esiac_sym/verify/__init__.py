@@ -16,6 +16,9 @@ mujoco_plant
     ``MuJoCoPlant``: a MuJoCo model (URDF or MJCF) as the plant, loaded, mapped to the design's joints and checked.
 mujoco_run
     the MuJoCo run with the compiled runtime, compared per iteration with the CasADi sampled run.
+pycontrol
+    the design as python-control systems (``es.to_control``): plant (a scenario's true plant, the simulator's),
+    controller, closed loop, discrete MES, error dynamics with the gains.
 closed_loop
     the closed loop of plant, controller and cost as CasADi expressions.
 simulate

@@ -1,4 +1,4 @@
-"""Codegen stage: a design as python-control objects (:func:`to_control`).
+"""Verification stage: a design as python-control objects (:func:`to_control`).
 
 ``to_control(result, which)`` hands the parts of a
 :class:`~esiac_sym.synthesis.pipeline.DesignResult` to python-control (0.10),
@@ -35,8 +35,8 @@ error inputs       ``v_<y>`` (chain input ``e^(r)``), ``delta_<y>`` (eq. ``delta
 
 Time: python-control's ``t`` is the time in the cycle (``tau``; the reference restarts each cycle);
 a scenario's ``Delta(t)`` with ``time="global"`` sees ``t0 + t``, ``t0 = k t_f`` the plant's parameter
-``params={"t0": ...}`` (default 0). The true plant is built here by the rules of
-:mod:`esiac_sym.verify.closed_loop` (code may not import verification); the tests compare the two.
+``params={"t0": ...}`` (default 0). A scenario's true plant and ``x0`` are the simulator's
+(:func:`~esiac_sym.verify.closed_loop.build_closed_loop`).
 """
 
 from __future__ import annotations
@@ -49,9 +49,9 @@ import casadi as ca
 import numpy as np
 
 from ..errors import DesignError, ModelError
-from ..model.system import System
 from ..synthesis.gains import chain_matrices
 from ..synthesis.pipeline import DesignResult
+from .simulate import _Buffered
 
 __all__ = ["WHICH", "REFERENCE_MODES", "ErrorDynamics", "SignalNames", "to_control", "control_initial_state",
            "signal_names"]
@@ -91,24 +91,14 @@ class ErrorDynamics:
                 "A0": np.asarray(ol.A).tolist(), "Bt": np.asarray(ol.B).tolist(), "At": np.asarray(cl.A).tolist()}
 
 
-class _Eval:
-    """A CasADi Function built once, evaluated in place on NumPy buffers (no DM conversion per call)."""
-
-    def __init__(self, fn: ca.Function):
-        self.fn = fn  # the buffer evaluates it: keep it alive
-        self._buf, self._eval = fn.buffer()
-        self._ins = [np.zeros(fn.numel_in(i)) for i in range(fn.n_in())]
-        self._outs = [np.zeros(fn.numel_out(i)) for i in range(fn.n_out())]
-        for i, a in enumerate(self._ins):
-            self._buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(self._outs):
-            self._buf.set_res(i, memoryview(a))
+class _Eval(_Buffered):
+    """The simulator's in-place evaluator, called with the arguments and returning copies of the results."""
 
     def __call__(self, *args) -> Tuple[np.ndarray, ...]:
-        for a, v in zip(self._ins, args):
+        for a, v in zip(self.ins, args):
             a[:] = np.asarray(v, dtype=float).ravel()
-        self._eval()
-        return tuple(o.copy() for o in self._outs)
+        super().__call__()
+        return tuple(o.copy() for o in self.outs)
 
 
 # -- names ------------------------------------------------------------------------------------------------------
@@ -219,106 +209,16 @@ def _scenario(result: DesignResult, scenario, which: str):
     return scenario
 
 
-def _as_sx(value, size: int, what: str) -> ca.SX:
-    try:
-        v = value if isinstance(value, ca.SX) else ca.SX(ca.DM(np.asarray(value, dtype=float)))
-    except (TypeError, ValueError, NotImplementedError, RuntimeError):
-        raise DesignError(f"{what} must return an SX (or numbers), got {type(value).__name__}") from None
-    if v.numel() != size:
-        raise DesignError(f"{what} must have {size} entries, got {v.size1()} x {v.size2()}")
-    return ca.reshape(v, size, 1)
+def _closed_loop(result: DesignResult, scenario):
+    """The simulator's closed loop of ``scenario`` (its true plant and ``x0``); a MuJoCo plant is refused."""
+    from .closed_loop import build_closed_loop
+    from .mujoco_plant import MuJoCoPlant
 
-
-def _call(user, args, size: int, what: str, allowed: str) -> ca.SX:
-    """A scenario's callable on symbols: an SX of ``size`` entries that depends on ``args`` only."""
-    try:
-        out = user(*args)
-    except Exception as exc:  # noqa: BLE001 - user code
-        raise DesignError(f"{what} raised {type(exc).__name__}: {exc}") from None
-    expr = _as_sx(out, size, what)
-    known = [a for arg in args for a in ca.symvar(arg)]
-    extra = [str(v) for v in ca.symvar(expr) if not any(ca.is_equal(v, a) for a in known)]
-    if extra:
-        raise DesignError(f"{what} uses {', '.join(extra)}, but may depend on {allowed} only")
-    return expr
-
-
-def _plant_system(result: DesignResult, scenario) -> Optional[System]:
-    """The scenario's ``plant`` System when it is not the design model (as ``verify.plant.true_plant``), else None."""
-    plant, d = getattr(scenario, "plant", None), result.system
-    if plant is None:
-        return None
-    where = f"scenario {scenario.name}"
-    if not isinstance(plant, System):
-        raise DesignError(f"{where}: its plant is not an es.System (a physics engine's model), which python-control "
-                          "cannot step; for the design model with the scenario's uncertainty give "
-                          "dataclasses.replace(scenario, plant=None)")
-    where += f": plant {plant.name}"
-    for what, a, b in (("states", plant.n, d.n), ("inputs", plant.p, d.p), ("outputs", plant.m, d.m)):
-        if a != b:
-            raise DesignError(f"{where} has {a} {what} but the design model {d.name} has {b}")
-    for what in ("state_names", "input_names", "output_names"):
-        a, b = getattr(plant, what), getattr(d, what)
-        if tuple(a) != tuple(b):
-            raise DesignError(f"{where} has {what.replace('_', ' ')} {', '.join(a)} but the design model {d.name} has "
-                              f"{', '.join(b)}")
-
-    def ops(s):
-        return ca.Function("plant", [s.x], [ca.vec(s.f), ca.vec(s.g)]).serialize()
-
-    return None if plant is d or ops(plant) == ops(d) else plant
-
-
-def _true_xdot(result: DesignResult, scenario, x: ca.SX, u: ca.SX, tu: ca.SX) -> ca.SX:
-    """``f + g u + Delta f`` of the scenario's true plant at uncertainty time ``tu`` (eq. ``model``)."""
-    system, c = result.system, result.controller
-    npar, m, where = c.n_params, system.m, f"scenario {scenario.name}"
-    plant = _plant_system(result, scenario)
-    f, g = system.f, system.g
-    if plant is not None:
-        f, g = ca.substitute(plant.f, plant.x, x), ca.substitute(plant.g, plant.x, x)
-    xdot = f + ca.mtimes(g, u)
-    tsym = ca.SX.sym("t")
-    if npar and scenario.delta is None:
-        raise DesignError(f"{where}: delta (the true parameters, {npar} entries like delta_hat) is required")
-    if scenario.delta is None:
-        dt_expr = ca.SX.zeros(npar, 1)
-    elif callable(scenario.delta):
-        dt_expr = _call(scenario.delta, (tsym,), npar, f"{where}: delta(t)",
-                        "the time t (an uncertainty that depends on the state is delta_b(x, t))")
-    else:
-        dt_expr = _as_sx(scenario.delta, npar, f"{where}: delta")
-    dtrue = ca.Function("delta_true", [tsym], [dt_expr], ["t"], ["delta"])(tu)
-    if scenario.delta_f is not None:
-        return xdot + _call(scenario.delta_f, (x, tu), system.n, f"{where}: delta_f(x, t)", "the state x and the time t")
-    if scenario.delta_b is not None:
-        db = _call(scenario.delta_b, (x, tu), m, f"{where}: delta_b(x, t)", "the state x and the time t")
-    elif c.case == "nominal":
-        db = ca.SX.zeros(m, 1)
-    elif c.case == "case1":
-        db = c.delta_matrix(dtrue)
-    elif c.case == "case3":
-        if scenario.eta is None:
-            raise DesignError(f"{where}: Case 3 needs eta(t) (eq. affine) or delta_b")
-        eta = _call(scenario.eta, (tu,), m, f"{where}: eta(t)", "the time t")
-        db = ca.mtimes(c.delta_matrix(dtrue), result.spec.uncertainty.Q + eta)
-    else:
-        L = result.spec.uncertainty.L
-        if L.shape != (m, 1):
-            raise DesignError(f"{where}: L is {L.size1()} x {L.size2()}, so Delta b = Delta L is undefined; give delta_b")
-        db = ca.mtimes(c.delta_matrix(dtrue), L)
-    if plant is None:  # matched: Delta f = g(x) A(x)^+ Delta b
-        A = result.linearization.A(x)
-    else:  # the true plant's own decoupling matrix, by Lie derivatives of the design's outputs
-        rows = []
-        for i, r in enumerate(result.linearization.relative_degree):
-            phi = system.h[i]
-            for _ in range(r - 1):
-                phi = ca.jtimes(phi, x, f)
-            rows.append(ca.mtimes(ca.jacobian(phi, x), g))
-        A = ca.vertcat(*rows)
-    sol = ca.solve(A, db) if A.size1() == A.size2() else ca.mtimes(A.T, ca.solve(ca.mtimes(A, A.T), db))
-    return xdot + ca.mtimes(g, sol)
+    if isinstance(getattr(scenario, "plant", None), MuJoCoPlant):
+        raise DesignError(f"scenario {scenario.name}: its plant is a MuJoCo model, which python-control cannot step; "
+                          "for the design model with the scenario's uncertainty give dataclasses.replace(scenario, "
+                          "plant=None)")
+    return build_closed_loop(result, scenario)
 
 
 def control_initial_state(result: DesignResult, which: str = "mes", scenario=None) -> np.ndarray:
@@ -346,29 +246,7 @@ def control_initial_state(result: DesignResult, which: str = "mes", scenario=Non
     sc = _scenario(result, scenario, "x0")
     if sc is None:
         raise DesignError("the plant's initial state is a scenario's x0: give scenario= (an es.Scenario or its name)")
-    system, n = result.system, result.system.n
-    if not isinstance(sc.x0, str):
-        x0 = np.asarray(sc.x0, dtype=float)
-        if x0.size != n:
-            raise DesignError(f"scenario {sc.name}: x0 has {x0.size} entries but the state has n = {n}")
-        return x0
-    gen = result.reference.generator
-    if gen is None:
-        raise DesignError(f"scenario {sc.name}: x0='reference' needs a symbolic reference; give x0")
-    yd0, target, off = np.array(gen(0.0)).ravel(), [], 0
-    for r in result.linearization.relative_degree:
-        target.extend(yd0[off:off + r])
-        off += r + 1
-    target, xi = np.array(target), result.linearization.xi
-    if np.allclose(np.array(xi(target)).ravel(), target, atol=1e-13, rtol=0):
-        return target
-    xs = ca.SX.sym("x", n)
-    rf = ca.rootfinder("x0", "newton", ca.Function("g", [xs], [xi(xs) - target]), {"error_on_fail": False})
-    x0 = np.array(rf(0.5 * (np.array(system.domain[0]) + np.array(system.domain[1])))).ravel()
-    res = float(np.max(np.abs(np.array(xi(x0)).ravel() - target)))
-    if not np.isfinite(res) or res > 1e-9:
-        raise DesignError(f"scenario {sc.name}: no x0 with xi(x0) = reference at t = 0 (residual {res:.3g}); give x0")
-    return x0
+    return np.array(_closed_loop(result, sc).x0, dtype=float)
 
 
 # -- the objects --------------------------------------------------------------------------------------------------
@@ -381,8 +259,8 @@ def _plant(result: DesignResult, scenario, outputs: str, names: SignalNames):
     u = ca.SX.sym("u", system.p)
     if scenario is None:
         xdot = system.f + ca.mtimes(system.g, u)
-    else:
-        xdot = _true_xdot(result, scenario, x, u, t0 + t if scenario.time == "global" else t)
+    else:  # the simulator's plant(x, u, tau, t0): the true plant and uncertainty of the scenario
+        xdot = _closed_loop(result, scenario).plant(x, u, t, t0)
     rhs = _Eval(ca.Function("plant", [t, x, u, t0], [xdot], ["t", "x", "u", "t0"], ["xdot"]))
     h = _Eval(ca.Function("output", [x], [system.h], ["x"], ["y"]))
     extra = [system.state_names.index(nm) for nm in names.extra_outputs] if outputs == "y+x" else []
