@@ -44,3 +44,16 @@ def test_cost_must_be_positive_definite():
     assert float(c.F([1.0, 2.0])) == pytest.approx(6.0)
     with pytest.raises(es.DesignError, match="non-negative"):
         es.build_cost(es.QuadraticCost(weights=(1.0, -1.0)), (2,), 4.0)
+
+
+def test_symbolic_reference_from_a_function_of_t():
+    """``Reference.symbolic(lambda t: ...)`` is ``Reference.symbolic(t, yd(t))`` with a symbol of its own."""
+    ref = es.Reference.symbolic(lambda t: [0.3 * t / (1 + t), 0.5])
+    t = ca.SX.sym("t")
+    explicit = es.Reference.symbolic(t, ca.vertcat(0.3 * t / (1 + t), 0.5))
+    for tv in (0.0, 0.7, 3.0):
+        a = ca.Function("a", [ref.t], [ref.yd])(tv)
+        b = ca.Function("b", [explicit.t], [explicit.yd])(tv)
+        assert float(ca.norm_inf(a - b)) == 0.0
+    with pytest.raises(es.DesignError, match=r"reference: yd\(t\) raised ZeroDivisionError"):
+        es.Reference.symbolic(lambda t: 1 / 0)

@@ -1,5 +1,6 @@
 """es.library.from_urdf: URDF to a mechanical System, checked against Pinocchio, MuJoCo and the library's arm."""
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -350,3 +351,43 @@ def test_model_file_around_a_urdf(tmp_path):
     assert (out / "design.json").exists() and (out / "urdf_arm_esiac.c").exists(), sorted(os.listdir(out))
     mf = es.load_model_file(str(folder / "model.py"))
     assert mf.system.name == "urdf_arm" and mf.system.state_names == ("q1", "q2", "dq1", "dq2")
+
+
+THREE_LINES_VERIFIED = "\n".join([  # the model file: three lines (the third split here for its length only)
+    "import esiac_sym as es",
+    'system = es.library.from_urdf("arm.urdf", gravity=(0, -9.8, 0), name="urdf_arm3")',
+    "design = es.Design(reference=es.Reference.symbolic(lambda t: [0.5 * t * t / (1 + t * t), 0.3]), "
+    'scenarios=[es.Scenario("mujoco", delta=[1.0, 1.0], iterations=3, plant=es.MuJoCoPlant("arm.urdf"))])',
+]) + "\n"
+
+
+@pytest.mark.slow
+def test_three_lines_around_a_urdf_design_verify_mujoco_and_python_control(tmp_path):
+    """Issue 16's "done when": a model file of three lines around a URDF is designed, generated, verified, verified
+    against MuJoCo, and handed to python-control."""
+    import control as ct
+
+    folder = tmp_path / "robot"
+    folder.mkdir()
+    (folder / "arm.urdf").write_text(open(TWO_LINK).read())
+    (folder / "model.py").write_text(THREE_LINES_VERIFIED)
+    assert len(THREE_LINES_VERIFIED.strip().splitlines()) == 3
+    cmd = [sys.executable, "-m", "esiac_cli.main", str(folder / "model.py"), "--verify", "--out", str(tmp_path / "gen"),
+           "--reports", str(tmp_path / "rep")]
+    proc = subprocess.run(cmd, cwd=str(tmp_path), capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert (tmp_path / "gen" / "urdf_arm3.c").exists()
+    import json
+
+    rec = json.loads((tmp_path / "rep" / "report.json").read_text())
+    assert rec["passed"] is True
+    mj = rec["scenarios"][0]["mujoco"]
+    assert mj["agrees"] is True, mj
+    mf = es.load_model_file(str(folder / "model.py"))
+    res = es.design(mf.system, mf.design)
+    loop = es.to_control(res, "closed_loop", scenario=dataclasses.replace(mf.design.scenarios[0], plant=None))
+    assert loop.input_labels == ["delta_hat1", "delta_hat2"] and loop.output_labels == ["q1", "q2", "tau_q1", "tau_q2"]
+    T = np.linspace(0.0, 1.0, 11)
+    sc = dataclasses.replace(mf.design.scenarios[0], plant=None)
+    out = ct.input_output_response(loop, T, U=np.ones((2, T.size)), X0=es.control_initial_state(res, "plant", sc))
+    assert np.all(np.isfinite(out.outputs))

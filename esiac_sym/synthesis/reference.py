@@ -56,8 +56,21 @@ class Reference:
         object.__setattr__(self, "yd", yd)
 
     @staticmethod
-    def symbolic(t: ca.SX, yd) -> "Reference":
-        """``y_d(t)``: ``t`` a scalar ``ca.SX.sym``, ``yd`` an m x 1 SX expression of ``t`` only."""
+    def symbolic(t, yd=None) -> "Reference":
+        """``y_d(t)``: ``t`` a scalar ``ca.SX.sym``, ``yd`` an m x 1 SX expression of ``t`` only.
+
+        Or ``Reference.symbolic(lambda t: ...)``: a function of the time symbol (its result SX, numbers or a
+        list of them), e.g. ``es.Reference.symbolic(lambda t: [0.3 * t / (1 + t), 0.5])``.
+        """
+        if yd is None and callable(t) and not isinstance(t, ca.SX):
+            sym = ca.SX.sym("t")
+            try:
+                out = t(sym)
+            except Exception as exc:  # noqa: BLE001 - user code
+                raise DesignError(f"reference: yd(t) raised {type(exc).__name__}: {exc}") from None
+            if isinstance(out, (list, tuple)):
+                out = ca.vertcat(*[ca.SX(v) if not isinstance(v, ca.SX) else v for v in out])
+            return Reference(t=sym, yd=out)
         return Reference(t=t, yd=yd)
 
     @staticmethod
