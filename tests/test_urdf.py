@@ -367,6 +367,11 @@ def test_three_lines_around_a_urdf_design_verify_mujoco_and_python_control(tmp_p
     against MuJoCo, and handed to python-control."""
     import control as ct
 
+    import re
+
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as fh:
+        shown = [b for b in re.findall(r"```text\n(.*?)```", fh.read(), re.S) if 'from_urdf("arm.urdf"' in b]
+    assert shown == [THREE_LINES_VERIFIED], "the README shows another three-line model file than the one tested"
     folder = tmp_path / "robot"
     folder.mkdir()
     (folder / "arm.urdf").write_text(open(TWO_LINK).read())

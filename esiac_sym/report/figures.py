@@ -82,6 +82,10 @@ def _iteration_axis(ax) -> None:
     ax.set_xlabel("iteration k")
 
 
+#: The longest y label that fits beside one row of a tall figure (about 1.3 in at the default font).
+_LABEL_CHARS = 24
+
+
 def _first_last(ax, tau, first, last, N, **kw) -> None:
     ax.plot(tau, first, color=_FIRST, lw=1.8, label="iteration 0", **kw)
     if N > 1:
@@ -106,7 +110,9 @@ def _tracking(rep):
         j = i if m.output_error is not None else 0
         b.axhline(0.0, color="k", lw=0.6)
         _first_last(b, m.tau, err[0, j], err[N - 1, j], N)
-        b.set_ylabel(unit_label(f"{name} - {name}_d", unit))
+        label = unit_label(f"{name} - {name}_d", unit)
+        # the row's output is on its left; a long name's difference would run into the next row
+        b.set_ylabel(label if len(label) <= _LABEL_CHARS else unit_label("error", unit))
     ax[0][0].set_title("output y and reference y_d")
     ax[0][1].set_title("tracking error y - y_d")
     ax[0][0].legend(loc="best")
