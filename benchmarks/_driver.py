@@ -60,6 +60,15 @@ def _timed(module, attr, stages, key):
 
 
 def _peak():
+    """Peak RSS of this process's image in KiB: VmHWM (reset by exec), else getrusage's ru_maxrss, which on Linux
+    also counts the parent's memory copied at fork before the exec (a large parent inflates it)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

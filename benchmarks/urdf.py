@@ -95,21 +95,24 @@ def run(quick: bool = False) -> Section:
         rec = {}
         for name, model in models.items():
             out = os.path.join(work, name)
-            walls, rss = [], []
+            walls = []
             for _ in range(reps):
                 child = run_child([*_cli(), model, "--out", out, "--force"])
                 if child.returncode != 0:
                     raise RuntimeError(f"esiac-design {model} failed: {child.stderr.strip()[-500:]}")
                 walls.append(child.wall)
-                rss.append(child.maxrss_kib)
             bd = run_child([sys.executable, driver, "pipeline", model, os.path.join(work, name + "_bd")])
             if bd.returncode != 0:
                 raise RuntimeError(f"driver failed: {bd.stderr.strip()[-500:]}")
-            stages = json.loads(bd.stdout.strip().splitlines()[-1])["stages"]
+            child_rec = json.loads(bd.stdout.strip().splitlines()[-1])
+            stages = child_rec["stages"]
             mf = es.load_model_file(model)
             res = es.design(mf.system, mf.design)
             gen = {g.role: g.function for g in codegen.c_functions(res)}["controller"]
-            rec[name] = {"wall": median(walls), "walls": walls, "rss": max(rss), "stages": stages, "out": out,
+            # peak RSS from the driver's own VmHWM: wait4's ru_maxrss of a child forked from this (by now large)
+            # process counts the parent's memory copied before the exec
+            rec[name] = {"wall": median(walls), "walls": walls, "rss": child_rec["maxrss_kib"], "stages": stages,
+                         "out": out,
                          "system": mf.system, "ops": _ops(gen), "n": mf.system.n // 2}
         panda = load_urdf(os.path.join(ROOT, "examples", "urdf", "panda.urdf"), tip="panda_hand")
         rec["panda"]["rnea_ops"] = _ops(panda.rnea)
@@ -165,7 +168,7 @@ def run(quick: bool = False) -> Section:
                         f"ns: {verdict(p['ns'] * 1e-9 <= TARGET_CALL_S)} (planar 6-link: {a['ns']:.0f} ns; "
                         f"{p['ops']} operations against its RNEA's {p['rnea_ops']}, {a['ops']} against "
                         f"{a['rnea_ops']})")
-    sec.memory.append(["panda: design process", "peak RSS (wait4)", f"{p['rss'] / 1024:.0f} MiB"])
+    sec.memory.append(["panda: design process", "peak RSS (VmHWM of the design process)", f"{p['rss'] / 1024:.0f} MiB"])
     sec.data = {k: {kk: vv for kk, vv in v.items() if kk not in ("system", "out")} for k, v in rec.items()}
     sec.seconds = time.perf_counter() - t0
     return sec
