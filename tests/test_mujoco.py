@@ -26,8 +26,11 @@ from esiac_sym.verify.run import verify_scenario, verify_scenarios
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 URDF = os.path.join(ROOT, "examples", "urdf", "two_link_arm.urdf")
 EXAMPLE = os.path.join(ROOT, "examples", "two_link_urdf.py")
-needs_mujoco = pytest.mark.skipif(importlib.util.find_spec("mujoco") is None or shutil.which("gcc") is None,
-                                  reason="needs the mujoco package (pip install 'esiac_sym[mujoco]') and gcc")
+_MISSING = importlib.util.find_spec("mujoco") is None or shutil.which("gcc") is None
+# In CI the test extra installs mujoco and .ci/run gcc: missing there is a failure, not a skip
+if os.environ.get("CI") and _MISSING:
+    raise RuntimeError("CI needs the mujoco package (the test extra) and gcc (installed by .ci/run)")
+needs_mujoco = pytest.mark.skipif(_MISSING, reason="needs the mujoco package (pip install 'esiac_sym[mujoco]') and gcc")
 
 
 def _delta(t):
@@ -220,8 +223,7 @@ def test_the_report_compares_the_runs_and_says_whether_j_agrees(arm, tmp_path):
 @pytest.mark.slow
 def test_the_committed_two_link_urdf_outputs_are_current(monkeypatch):
     """examples/two_link_urdf.py: 20 iterations on MuJoCo within 1e-3 of the CasADi run; committed files current."""
-    pytest.importorskip("adam")
-    monkeypatch.setattr(es, "MuJoCoPlant", MuJoCoPlant, raising=False)  # until the package root exports it
+    assert es.MuJoCoPlant is MuJoCoPlant
     monkeypatch.chdir(ROOT)
     from esiac_sym.runner import run_model_file
 

@@ -324,8 +324,6 @@ def test_own_models_through_every_which(pend, cart):
     assert names.plant_outputs == ("position", "x1", "x2") and names.to_dict()["error"] == ["e_position", "e_position_1"]
 
 
-@pytest.mark.skipif("plant" not in {f.name for f in dataclasses.fields(es.Scenario)},
-                    reason="es.Scenario has no plant= (a true plant other than the design model) in this version")
 def test_scenario_with_its_own_plant(pend):
     """Scenario(plant=System): that model's f, g and the matched uncertainty through its own A (here 2.5, not 2)."""
     x = ca.SX.sym("x", 2)
