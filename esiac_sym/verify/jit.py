@@ -25,7 +25,7 @@ import os
 import subprocess
 import tempfile
 from functools import lru_cache
-from typing import Optional, Tuple
+from typing import Dict, Optional, Sequence, Tuple
 
 import casadi as ca
 
@@ -104,6 +104,39 @@ def cached(name: str, parts, build) -> Tuple[str, bool]:
         if os.path.exists(part):
             os.remove(part)
     return path, False
+
+
+def casadi_source(fn: ca.Function, filename: str) -> str:
+    """``fn`` as C by CasADi's code generator (double, ``long long int``, static helpers, no header), its unused
+    parameters silenced as in the generated code: one file to compile with the strict flags."""
+    from ..codegen import post
+
+    with tempfile.TemporaryDirectory(prefix="esiac_cg_") as tmp:
+        cg = ca.CodeGenerator(filename, {"with_header": False, "casadi_real": "double", "casadi_int": "long long int",
+                                         "static_aux": True})
+        cg.add(fn)
+        cg.generate(tmp + os.sep)
+        with open(os.path.join(tmp, filename), encoding="utf-8") as fh:
+            return post.silence_unused_parameters(fh.read())
+
+
+def shared_library(name: str, sources: Dict[str, str], cc: str, flags: Sequence[str],
+                   include_dirs: Sequence[str] = (), libs: Sequence[str] = ("-lm",)) -> Tuple[str, bool]:
+    """The C files of ``sources`` (file name -> text; headers beside them) compiled into one shared library of the
+    cache, keyed by the compiler, the flags, the link arguments and every file: ``(path, hit)``."""
+    from ..codegen.build import compile_sources
+
+    parts = [compiler_id(cc).encode(), " ".join(list(flags) + ["-shared"] + list(libs)).encode()]
+    parts += [k.encode() + b"\0" + v.encode() for k, v in sorted(sources.items())]
+
+    def build(out: str) -> None:
+        with tempfile.TemporaryDirectory(prefix=f"esiac_{name}_") as work:
+            for k, v in sources.items():
+                with open(os.path.join(work, k), "w", encoding="utf-8") as fh:
+                    fh.write(v)
+            cfiles = [os.path.join(work, k) for k in sorted(sources) if k.endswith(".c")]
+            compile_sources(cfiles, out, cc, list(flags), [work, *include_dirs], shared=True, libs=list(libs))
+    return cached(name, parts, build)
 
 
 def compile_function(fn: ca.Function, cc: str) -> Tuple[Optional[ca.Function], bool, str]:

@@ -41,7 +41,6 @@ import ctypes
 import glob
 import logging
 import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
@@ -49,9 +48,7 @@ from typing import Optional, Tuple
 import casadi as ca
 import numpy as np
 
-from ..codegen import post
 from ..codegen import runtime as cruntime
-from ..codegen.build import compile_sources
 from ..errors import CodegenError, DesignError
 from . import jit
 from .closed_loop import build_closed_loop
@@ -287,27 +284,11 @@ def _library(delta_f: ca.Function, nq: int, cc: str) -> str:
     """The loop and the uncertainty (CasADi code) in one shared library of the compile cache, linked to libmujoco."""
     inc, lib = _mujoco_library()
     fn = ca.Function("esiac_mujoco_delta_f", delta_f.sx_in(), delta_f.call(delta_f.sx_in()))
-    with tempfile.TemporaryDirectory(prefix="esiac_mujoco_") as tmp:
-        cg = ca.CodeGenerator("esiac_mujoco_delta_f.c", {"with_header": False, "casadi_real": "double",
-                                                         "casadi_int": "long long int", "static_aux": True})
-        cg.add(fn)
-        cg.generate(tmp + os.sep)
-        with open(os.path.join(tmp, "esiac_mujoco_delta_f.c"), encoding="utf-8") as fh:
-            src = post.silence_unused_parameters(fh.read())
-    sources = {"esiac_mujoco_delta_f.c": src, "esiac_mujoco_loop.c": _driver(nq, fn)}
+    sources = {"esiac_mujoco_delta_f.c": jit.casadi_source(fn, "esiac_mujoco_delta_f.c"),
+               "esiac_mujoco_loop.c": _driver(nq, fn)}
     flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
-    libs = ["-lm", lib, f"-Wl,-rpath,{os.path.dirname(lib)}"]
-    parts = [jit.compiler_id(cc).encode(), " ".join(flags + libs).encode()]
-    parts += [k.encode() + b"\0" + v.encode() for k, v in sorted(sources.items())]
-
-    def build(out: str) -> None:
-        with tempfile.TemporaryDirectory(prefix="esiac_mujoco_") as work:
-            for k, v in sources.items():
-                with open(os.path.join(work, k), "w", encoding="utf-8") as fh:
-                    fh.write(v)
-            compile_sources([os.path.join(work, k) for k in sorted(sources)], out, cc, flags, [inc], shared=True,
-                            libs=libs)
-    return jit.cached("esiac_mujoco", parts, build)[0]
+    return jit.shared_library("esiac_mujoco", sources, cc, flags, [inc],
+                              ["-lm", lib, f"-Wl,-rpath,{os.path.dirname(lib)}"])[0]
 
 
 class _Loop:

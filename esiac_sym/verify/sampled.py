@@ -35,8 +35,6 @@ from __future__ import annotations
 import ctypes
 import logging
 import math
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from typing import Dict, Optional, Tuple
@@ -45,8 +43,7 @@ import casadi as ca
 import numpy as np
 
 from ..codegen import runtime as cruntime
-from ..codegen.build import compile_sources, compiler_flags
-from ..codegen import post
+from ..codegen.build import compiler_flags
 from ..codegen.generate import generate
 from ..errors import CodegenError, DesignError
 from ..model.system import json_float
@@ -193,27 +190,10 @@ def _library(result, lay, plant: ca.Function, cc: str) -> Tuple[str, bool]:
     """The runtime (double), the plant step and the loop in one shared library of the compile cache."""
     name = result.system.name
     files = generate(result, "double")
-    with tempfile.TemporaryDirectory(prefix="esiac_sampled_") as tmp:
-        cg = ca.CodeGenerator("esiac_sampled_plant.c", {"with_header": False, "casadi_real": "double",
-                                                       "casadi_int": "long long int", "static_aux": True})
-        cg.add(plant)
-        cg.generate(tmp + os.sep)
-        with open(os.path.join(tmp, "esiac_sampled_plant.c"), encoding="utf-8") as fh:
-            plant_src = fh.read()
     sources = {k: v for k, v in files.items() if k.endswith((".c", ".h")) and not k.startswith("example_")}
-    sources["esiac_sampled_plant.c"] = post.silence_unused_parameters(plant_src)  # as the generated C
+    sources["esiac_sampled_plant.c"] = jit.casadi_source(plant, "esiac_sampled_plant.c")  # as the generated C
     sources["esiac_sampled_loop.c"] = _driver(name, lay, plant, float(result.cost.t_f))
-    parts = [jit.compiler_id(cc).encode(), " ".join(compiler_flags("double", "-O2") + ["-shared"]).encode()]
-    parts += [k.encode() + b"\0" + v.encode() for k, v in sorted(sources.items())]
-
-    def build(out: str) -> None:
-        with tempfile.TemporaryDirectory(prefix="esiac_sampled_") as work:
-            for k, v in sources.items():
-                with open(os.path.join(work, k), "w", encoding="utf-8") as fh:
-                    fh.write(v)
-            cfiles = [os.path.join(work, k) for k in sorted(sources) if k.endswith(".c")]
-            compile_sources(cfiles, out, cc, compiler_flags("double", "-O2"), [work], shared=True)
-    return jit.cached(f"{name}_sampled", parts, build)
+    return jit.shared_library(f"{name}_sampled", sources, cc, compiler_flags("double", "-O2"))
 
 
 def _runtime_config(lay, scenario, T_s: float) -> dict:
