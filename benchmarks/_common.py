@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 __all__ = ["ROOT", "EXAMPLES", "Table", "Section", "median", "timeit", "Child", "run_child", "machine",
-           "fmt_time", "fmt_bytes", "verdict", "compiler_version"]
+           "fmt_time", "fmt_bytes", "verdict", "compiler_version", "design_once"]
 
 #: The repository root (benchmarks/ lives in it).
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -98,6 +98,16 @@ def run_child(argv: Sequence[str], cwd: Optional[str] = None) -> Child:
     for ext in (".out", ".err"):
         os.unlink(out_path + ext)
     return Child(wall=wall, maxrss_kib=int(usage.ru_maxrss), stdout=out, stderr=err, returncode=proc.returncode)
+
+
+def design_once(model: str, out: str) -> Child:
+    """``esiac-design MODEL --out OUT --force`` as a child process (the installed script, else ``-m``), checked."""
+    exe = os.path.join(os.path.dirname(sys.executable), "esiac-design")
+    cli = [exe] if os.path.exists(exe) else [sys.executable, "-m", "esiac_cli.main"]
+    child = run_child([*cli, model, "--out", out, "--force"])
+    if child.returncode != 0:
+        raise RuntimeError(f"esiac-design {model} failed: {child.stderr.strip()[-500:]}")
+    return child
 
 
 def _tmp() -> str:

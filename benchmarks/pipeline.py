@@ -16,9 +16,9 @@ import shutil
 import sys
 import tempfile
 import time
-from typing import Dict, List
+from typing import Dict
 
-from ._common import EXAMPLES, ROOT, Section, Table, median, run_child, verdict
+from ._common import EXAMPLES, ROOT, Section, Table, design_once, median, run_child, verdict
 
 __all__ = ["run", "TARGET_S", "TARGET_DESIGN_S"]
 
@@ -27,18 +27,6 @@ TARGET_S = 3.0
 TARGET_DESIGN_S = 0.5
 _STAGES = ("interpreter start", "imports", "model file", "linearization", "gains + Lyapunov",
            "controller, MES, cost", "code generation", "write files", "other (summary, record, exit)")
-
-
-def _cli() -> List[str]:
-    exe = os.path.join(os.path.dirname(sys.executable), "esiac-design")
-    return [exe] if os.path.exists(exe) else [sys.executable, "-m", "esiac_cli.main"]
-
-
-def _design_once(model: str, out: str):
-    child = run_child([*_cli(), model, "--out", out, "--force"])
-    if child.returncode != 0:
-        raise RuntimeError(f"esiac-design {model} failed: {child.stderr.strip()[-500:]}")
-    return child
 
 
 def _make_once(out: str):
@@ -102,7 +90,7 @@ def run(quick: bool = False) -> Section:
             out = os.path.join(work, name)
             d, c, rss = [], [], []
             for _ in range(reps):
-                child = _design_once(model, out)
+                child = design_once(model, out)
                 d.append(child.wall)
                 rss.append(child.maxrss_kib)
                 mk = _make_once(out)

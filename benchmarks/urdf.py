@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from . import charness
-from ._common import ROOT, Section, Table, median, run_child, verdict
+from ._common import ROOT, Section, Table, design_once, median, run_child, verdict
 
 __all__ = ["run", "TARGET_DESIGN_S", "TARGET_CALL_S"]
 
@@ -46,11 +46,6 @@ def _ops(f) -> int:
 
     return sum(1 for k in range(f.n_instructions()) if f.instruction_id(k) not in (ca.OP_INPUT, ca.OP_OUTPUT,
                                                                                    ca.OP_CONST))
-
-
-def _cli():
-    exe = os.path.join(os.path.dirname(sys.executable), "esiac-design")
-    return [exe] if os.path.exists(exe) else [sys.executable, "-m", "esiac_cli.main"]
 
 
 def _inputs(system, points: int, rng) -> np.ndarray:
@@ -97,10 +92,7 @@ def run(quick: bool = False) -> Section:
             out = os.path.join(work, name)
             walls = []
             for _ in range(reps):
-                child = run_child([*_cli(), model, "--out", out, "--force"])
-                if child.returncode != 0:
-                    raise RuntimeError(f"esiac-design {model} failed: {child.stderr.strip()[-500:]}")
-                walls.append(child.wall)
+                walls.append(design_once(model, out).wall)
             bd = run_child([sys.executable, driver, "pipeline", model, os.path.join(work, name + "_bd")])
             if bd.returncode != 0:
                 raise RuntimeError(f"driver failed: {bd.stderr.strip()[-500:]}")
