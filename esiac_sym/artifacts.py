@@ -36,8 +36,9 @@ from typing import Callable, Dict, Iterable, Mapping, Optional, Sequence, Set, T
 from .errors import CodegenError
 
 __all__ = ["write_folder", "check_folder", "dumps_json", "MARKER", "DIAGNOSTIC_DIGITS", "ROUNDOFF_FLOOR",
+           "ROUNDOFF_CEILING",
            "EXACT_DIGITS", "round_sig", "roundoff", "compare_numbers", "compare_texts", "compare_files", "read_folder",
-           "available_cores"]
+           "available_cores", "provenance", "PROVENANCE_KEYS", "round_to", "decade"]
 
 #: Significant digits of every floating-point diagnostic written to a file.
 DIAGNOSTIC_DIGITS = 6
@@ -45,6 +46,38 @@ DIAGNOSTIC_DIGITS = 6
 ROUNDOFF_FLOOR = 1e-12
 #: Digits to which a full-precision number (a gain, an entry of ``P``, a C literal) must agree.
 EXACT_DIGITS = 12
+#: Round-off-level values (deviations of two evaluations of one formula) between the floor and this are written
+#: as the decade above them (``"< 1e-11"``): their digits are another machine's rounding.
+ROUNDOFF_CEILING = 1e-9
+
+
+#: Top-level keys of a JSON record that say what made it (library releases), not what it found. The freshness
+#: check compares them as provenance: a difference there alone is no change of the results (it is named beside
+#: the differences of the results, as their likely cause).
+PROVENANCE_KEYS = ("provenance", "tool")
+#: The distributions whose releases decide what the records hold, in this order (the optional ones when installed).
+PROVENANCE_DISTRIBUTIONS = ("casadi", "numpy", "scipy", "control", "matplotlib", "adam-robotics", "mujoco", "dask",
+                            "distributed")
+
+
+def provenance() -> dict:
+    """What made a record: the releases of esiac_sym and of the libraries its numbers depend on.
+
+    Only what the pinned environment (``constraints.txt``) fixes, so that a committed record is the
+    same on any machine made from the pins: no host, no date, no Python patch release.
+    """
+    from importlib import metadata
+
+    from .version import __version__
+
+    packages = {"esiac_sym": __version__}
+    for dist in PROVENANCE_DISTRIBUTIONS:
+        try:
+            packages[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            continue
+    return {"packages": packages,
+            "environment": "the releases constraints.txt pins (pip install -e '.[test]' -c constraints.txt)"}
 
 
 def round_sig(value, digits: int = DIAGNOSTIC_DIGITS):
@@ -69,11 +102,47 @@ def round_sig(value, digits: int = DIAGNOSTIC_DIGITS):
     return value
 
 
-def roundoff(value: float, floor: float = ROUNDOFF_FLOOR, digits: int = 2):
-    """A round-off-level quantity for a file: ``"< floor"`` below ``floor``, else rounded to ``digits``."""
+def decade(quantum: float) -> float:
+    """The power of ten at or below ``quantum`` > 0: the place a number of that accuracy is written to (its last
+    digit is then uncertain by at most the accuracy)."""
+    e = math.floor(math.log10(quantum))
+    return 10.0 ** (e + 1) if 10.0 ** (e + 1) <= quantum else 10.0 ** e
+
+
+def round_to(value, quantum: float, digits: int = DIAGNOSTIC_DIGITS):
+    """``value`` written to its absolute accuracy ``quantum``: rounded to :func:`decade` ``(quantum)``.
+
+    For a number whose computation fixes it only to within ``quantum`` (a Hessian entry of an integrated
+    cost, an eigenvector of close eigenvalues): the digits below that place are another machine's rounding,
+    so they are not written (an entry below half that place is written as 0). Never more than
+    ``digits`` significant digits. Lists, tuples and dicts recursively; ``None``, integers, strings and
+    non-finite floats unchanged.
+    """
+    if isinstance(value, dict):
+        return {k: round_to(v, quantum, digits) for k, v in value.items()}
+    if isinstance(value, (list, tuple)) or hasattr(value, "tolist") and getattr(value, "ndim", 0) > 0:
+        return [round_to(v, quantum, digits) for v in (value.tolist() if hasattr(value, "tolist") else value)]
+    if isinstance(value, bool) or value is None or isinstance(value, (int, str)):
+        return value
+    v = float(value)
+    if not math.isfinite(v):
+        return v
+    if not (math.isfinite(quantum) and quantum > 0):
+        return round_sig(v, digits)
+    q = decade(quantum)
+    places = -int(round(math.log10(q)))
+    r = float(f"{v:.{places}f}") if places > 0 else float(round(v / q) * q)
+    return round_sig(r, digits) + 0.0  # + 0.0: no "-0.0"
+
+
+def roundoff(value: float, floor: float = ROUNDOFF_FLOOR, digits: int = 2, ceiling: Optional[float] = None):
+    """A round-off-level quantity for a file: ``"< floor"`` below ``floor``; below ``ceiling`` the decade above
+    it (``"< 1e-11"`` for 1.9e-12: only its order is fixed); else rounded to ``digits``."""
     v = float(value)
     if math.isfinite(v) and abs(v) < floor:
         return f"< {floor:g}"
+    if ceiling is not None and math.isfinite(v) and abs(v) < ceiling:
+        return f"< {10.0 ** (math.floor(math.log10(abs(v))) + 1):g}"
     return round_sig(v, digits)
 
 
@@ -189,7 +258,10 @@ def compare_files(new: Mapping[str, Union[str, bytes]], folder: str, skip: Tuple
     Missing and extra files, text outside float literals, JSON structure,
     strings and integers must be identical; floats may differ by rounding at
     the digits they are written with (:func:`compare_numbers`); figures may
-    differ in antialiased pixels only. Returns one line per difference,
+    differ in antialiased pixels only. A JSON record's provenance
+    (:data:`PROVENANCE_KEYS`: the library releases that made it) is not a
+    result: it is named beside the differences of a file, as their likely
+    cause, and is no difference on its own. Returns one line per difference,
     ``"name: what"`` with ``name`` relative to ``folder`` (empty for the folder
     itself), empty when ``folder`` is current.
     """
@@ -218,10 +290,31 @@ def compare_files(new: Mapping[str, Union[str, bytes]], folder: str, skip: Tuple
             except ValueError:
                 out += compare_texts(ta, tb, k)
                 continue
-            out += [f"{k}: {d.lstrip('/')}" for d in compare_numbers(ja, jb)][:5]
+            diffs = [f"{k}: {d.lstrip('/')}" for d in compare_numbers(_results(ja), _results(jb))][:5]
+            if diffs and _made_by(ja) != _made_by(jb):
+                diffs.append(f"{k}: provenance: made with {_made_by(ja)}, now {_made_by(jb)} (the pinned environment "
+                             "is pip install -e '.[test]' -c constraints.txt)")
+            out += diffs
         else:
             out += compare_texts(ta, tb, k)
     return out
+
+
+def _results(record):
+    """A JSON record without its provenance (:data:`PROVENANCE_KEYS`)."""
+    return {k: v for k, v in record.items() if k not in PROVENANCE_KEYS} if isinstance(record, dict) else record
+
+
+def _made_by(record) -> str:
+    """The releases a record names in its provenance, as ``"name version, ..."`` (empty when none)."""
+    if not isinstance(record, dict):
+        return ""
+    found: dict = {}
+    for key in PROVENANCE_KEYS:
+        v = record.get(key)
+        if isinstance(v, dict):
+            found.update(v.get("packages", v) if isinstance(v.get("packages", v), dict) else {})
+    return ", ".join(f"{k} {v}" for k, v in sorted(found.items()) if isinstance(v, str)) or "no provenance"
 
 
 def dumps_json(obj) -> str:

@@ -35,7 +35,7 @@ _BASE = {"errors", "version", "artifacts"}
 ALLOWED = {
     "errors": set(),
     "version": set(),
-    "artifacts": {"errors"},
+    "artifacts": {"errors", "version"},
     "model": {"errors"},
     "library": {"errors", "model"},
     "synthesis": _BASE | {"model"},

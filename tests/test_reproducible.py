@@ -10,6 +10,7 @@ change.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from fractions import Fraction
@@ -19,41 +20,19 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym.artifacts import compare_files, compare_numbers, compare_texts, round_sig
+import lastbit
+from esiac_sym.artifacts import compare_files, compare_numbers, compare_texts, round_sig, round_to, roundoff
 from esiac_sym.runner import output_files
-from esiac_sym.synthesis import gains as gains_mod
 from esiac_sym.synthesis import lie, lyapunov
 from esiac_sym.synthesis.lyapunov import error_matrices, exact_lyapunov_block
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _nudge(a):
-    """``a`` with every float entry moved by one ulp (up), or ``a`` itself when it is not a float array."""
-    if isinstance(a, np.ndarray) and a.dtype.kind == "f":
-        return np.nextafter(a, np.inf)
-    if isinstance(a, float):
-        return float(np.nextafter(a, np.inf))
-    return a
-
-
-def _perturbing(fn):
-    def wrapped(*args, **kwargs):
-        return fn(*[_nudge(np.asarray(a) if isinstance(a, (list, tuple)) else a) for a in args], **kwargs)
-    return wrapped
-
-
 @pytest.fixture
 def perturbed(monkeypatch):
-    """Every LAPACK call of the design stage (SVD, solve, eigvalsh, det, roots, lyap, lqr) sees inputs one ulp off."""
-    import control
-
-    for mod, name in ((lie.np.linalg, "svd"), (lie.np.linalg, "solve"), (lie.np.linalg, "det"),
-                      (lyapunov.np.linalg, "eigvalsh"), (gains_mod.np, "roots")):
-        monkeypatch.setattr(mod, name, _perturbing(getattr(mod, name)))
-    monkeypatch.setattr(lyapunov, "control_lyap", _perturbing(lyapunov.control_lyap))
-    monkeypatch.setattr(control, "lqr", _perturbing(control.lqr))
-    monkeypatch.setattr(control, "acker", _perturbing(control.acker))
+    """Every LAPACK and BLAS call (SVD, solve, eigvalsh, det, roots, lyap, lqr, ...) sees inputs one ulp off."""
+    lastbit.perturb(monkeypatch, integrators=False)
 
 
 def _files(path):
@@ -206,3 +185,61 @@ def test_report_is_the_same_when_the_simulation_moves_by_one_ulp(tmp_path):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f"{f} moved with one ulp of x0"
     per_a, per_b = ja["scenarios"][0]["per_iteration"], jb["scenarios"][0]["per_iteration"]
     assert per_a == per_b, "report.json's measured series moved with one ulp of x0"
+
+
+# ------------------------------------------------------------------------- digits the computation fixes
+def test_round_to_writes_a_number_to_its_absolute_accuracy():
+    # by hand: the place value is the power of ten at or below the accuracy
+    assert round_to(0.654812345, 6.5e-7) == 0.654812 and round_to(1.23456, 6.5e-3) == 1.235  # 6 digits at most
+    assert round_to(0.654812345, 1e-6) == 0.654812
+    assert round_to(-1e-14, 1e-6) == 0.0 and str(round_to(-1e-14, 1e-6)) == "0.0"  # no "-0.0"
+    assert round_to([9.557e-06, -5.198e-11], 5e-7) == [9.6e-06, 0.0]
+    assert round_to(123456.789, 40) == 123460.0 and round_to(123456.789, 1e-3) == 123457.0  # 6 digits at most
+    assert round_to(12.3456789, 1e-9) == 12.3457  # never more than 6 significant digits
+    assert round_to({"a": [0.30000000004]}, 1e-4) == {"a": [0.3]}
+    assert round_to(float("inf"), 1e-3) == float("inf") and round_to(None, 1e-3) is None
+
+
+def test_roundoff_writes_round_off_as_its_decade():
+    assert roundoff(3e-13) == "< 1e-12"
+    assert roundoff(1.9e-12, ceiling=1e-9) == "< 1e-11" == roundoff(1.8e-12, ceiling=1e-9)
+    assert roundoff(7.4e-10, ceiling=1e-9) == "< 1e-09"
+    assert roundoff(3.7e-8, ceiling=1e-9) == 3.7e-8  # above the ceiling: 2 digits
+    assert roundoff(1.9e-12) == 1.9e-12  # without a ceiling, as before
+
+
+def test_eigenvectors_are_written_to_the_accuracy_their_gap_allows():
+    from esiac_sym.tuning.identifiability import _written_vectors
+
+    rng = np.random.default_rng(3)
+    Q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+    vals = np.array([1.0, 1.0, 3.0])  # a double eigenvalue: only its subspace is fixed
+    H = Q @ np.diag(vals) @ Q.T
+    ev, V = np.linalg.eigh(H)
+    ev2, V2 = np.linalg.eigh(np.nextafter(H, np.inf))
+    # a last-bit change moves the vectors of the close pair completely (so the written form must not show them)
+    assert np.max(np.abs(np.abs(V[:, :2]) - np.abs(V2[:, :2]))) > 1e-3
+    w, w2 = _written_vectors(ev, V, 1e-6), _written_vectors(ev2, V2, 1e-6)
+    assert w[0] is None and w[1] is None and w == w2  # only their subspace is fixed
+    q = Q[:, 2] * np.sign(Q[np.argmax(np.abs(Q[:, 2])), 2])  # the separated one, largest entry positive
+    assert np.allclose(w[2], q, atol=1e-4) and max(abs(x) for x in w[2]) == max(w[2])
+
+
+def test_estimator_analysis_writes_the_same_record_when_its_inputs_move_by_one_ulp(monkeypatch):
+    """The Case 1 arm's cost Hessian has two equal eigenvalues: its eigenvectors are pure rounding."""
+    from esiac_sym.tuning.identifiability import analyse_estimator
+    from esiac_sym.verify.run import scenario_design
+
+    mf = es.load_model_file(os.path.join(ROOT, "examples", "manipulator_time_varying.py"))
+    res = es.design(mf.system, mf.design)
+    sc = dataclasses.replace(mf.design.scenarios[0], iterations=4)
+    d = scenario_design(res, sc)
+    a = analyse_estimator(d, sc)
+    with monkeypatch.context() as mp:
+        lastbit.perturb(mp)
+        b = analyse_estimator(d, sc)
+    assert json.dumps(a.to_dict(), sort_keys=True) == json.dumps(b.to_dict(), sort_keys=True)
+    pa, pb = a.first, b.first
+    assert pa.eigenvalues[1] - pa.eigenvalues[0] < 1e-9 * pa.eigenvalues[1]  # degenerate: equal curvatures
+    assert not np.allclose(np.abs(pa.eigenvectors), np.abs(pb.eigenvectors), atol=1e-3)  # the raw ones moved
+    assert a.to_dict()["points"][0]["hessian_eigenvectors"] == [None, None]

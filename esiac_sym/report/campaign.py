@@ -23,7 +23,7 @@ from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ..artifacts import DIAGNOSTIC_DIGITS, ROUNDOFF_FLOOR, dumps_json, round_sig
+from ..artifacts import DIAGNOSTIC_DIGITS, ROUNDOFF_FLOOR, dumps_json, provenance, round_sig
 from .describe import unit_label
 from .figures import _RC, _figure, _iteration_axis
 from .markdown import _md_table
@@ -538,7 +538,8 @@ def campaign_files(spec: dict, records: Sequence[dict]) -> Dict[str, Union[str, 
     md = _header(spec, st, records) + _pass_lines(spec, st) + _band_lines(spec, st) + _final_lines(spec, st) + \
         _worst_lines(spec, st) + _sensitivity_lines(spec, st, sens is not None)
     files: Dict[str, Union[str, bytes]] = {"report.md": "\n".join(md).rstrip("\n") + "\n", **figs}
-    record = {"model": spec["model"], "files": sorted(set(files) | {"report.json"}), "spec": spec, "statistics": st}
+    record = {"model": spec["model"], "files": sorted(set(files) | {"report.json"}), "spec": spec, "statistics": st,
+              "provenance": provenance()}
     files["report.json"] = dumps_json(round_sig(record))
     return files
 

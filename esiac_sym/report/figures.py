@@ -27,6 +27,7 @@ on the data and the matplotlib/FreeType build.
 
 from __future__ import annotations
 
+import math
 import os
 import textwrap
 from typing import List, Tuple
@@ -324,8 +325,9 @@ def _convergence(rep):
     a = ax[0][0]
     a.semilogy(k, np.maximum(m.estimate_error, 1e-12), ".-", color=_FIRST, label="simulated |delta_hat - Delta|")
     pred = np.asarray(an.prediction[:N], dtype=float)
+    to = "the minimizer of J" if an.first.written()["minimizer"] is not None else "Delta (J flat: no minimizer fixed)"
     a.semilogy(np.arange(pred.size), np.maximum(pred, 1e-12), "k--", lw=1.2,
-               label=f"predicted |e_k|, to the minimizer of J ({an.averaged.variant} averaged map)")
+               label=f"predicted |e_k|, to {to} ({an.averaged.variant} averaged map)")
     a.legend(loc="best")
     a.set_ylabel("estimate error (Euclidean)")
     _iteration_axis(a)
@@ -395,6 +397,26 @@ def scenario_figures(rep) -> List[Tuple[str, object]]:
     return out
 
 
+def _frozen_limits(fig) -> None:
+    """Every axis limit rounded to 10 significant digits (of the span; of the value on a log axis) and set.
+
+    The limits autoscaling takes from the data move with the data's last bits, and a tick at a limit is drawn
+    or not by a comparison in the last bit: rounded, the same data to 10 digits give the same pixels.
+    """
+    for ax in fig.axes:
+        for get, put, scale in ((ax.get_xlim, ax.set_xlim, ax.get_xscale()),
+                                (ax.get_ylim, ax.set_ylim, ax.get_yscale())):
+            lo, hi = get()
+            if not (np.isfinite(lo) and np.isfinite(hi)) or lo == hi:
+                continue
+            if scale == "log":
+                new = tuple(float(f"{v:.9e}") for v in (lo, hi))
+            else:
+                q = 10.0 ** (math.floor(math.log10(abs(hi - lo))) - 9)
+                new = tuple(float(round(v / q) * q) for v in (lo, hi))
+            put(*new)
+
+
 def write_figures(rep, folder: str) -> List[str]:
     """Save the figures of one scenario (PNG) into ``folder``; returns the file names."""
     import matplotlib
@@ -403,6 +425,7 @@ def write_figures(rep, folder: str) -> List[str]:
     figs = scenario_figures(rep)
     with matplotlib.rc_context(_RC):
         for name, fig in figs:
+            _frozen_limits(fig)
             fig.savefig(os.path.join(folder, name), format="png", metadata={"Software": None})
             names.append(name)
     return names

@@ -252,7 +252,7 @@ def _mujoco_lines(rep, model: str) -> List[str]:
            "none": "not at all (the scenario has no uncertainty)"}[mj.injection]
     align = ("the sampled run's scheme and step: aligned" if aligned else
              f"the sampled run has RK4 with {rep.sampled.substeps} steps: **not aligned**")
-    L = [f"MuJoCo run (plant `{st.path}`, {st.format}, mujoco {st.mujoco_version}): the compiled runtime "
+    L = [f"MuJoCo run (plant `{st.path}`, {st.format}): the compiled runtime "
          f"`{model}_esiac_step` of the sampled run every T_s = {_f(mj.T_s)}{' ' + tu if tu else ''} on MuJoCo's "
          f"state, MuJoCo stepped by its {st.integrator} integrator at h = {_f(st.timestep)}{' ' + tu if tu else ''} "
          f"({mj.substeps} steps per sample; {align}), u applied to the joints as generalized forces (qfrc_applied) "
@@ -441,7 +441,7 @@ def report_markdown(vr, figures=None) -> str:
     L = [f"# Verification report: {vr.model}", "",
          f"Result: **{'PASSED' if vr.passed else 'FAILED'}** ({sum(r.passed for r in vr.scenarios)} of "
          f"{len(vr.scenarios)} scenarios pass their criteria).", "",
-         f"Numbers: {ROUNDING}.", ""]
+         f"Numbers: {ROUNDING}. The library releases that made them are under `provenance` in report.json.", ""]
     L += _design_lines(vr.design)
     L += ["## Summary", "", "```", summary_table(vr), "```", "",
           f"J change: mean J of the last {COST_WINDOW} iterations (all when fewer) against J_0; |d^-d|: the "

@@ -10,8 +10,9 @@ Reproducible on any CPU: every float is rounded to
 (:func:`~esiac_sym.artifacts.round_sig`); quantities at round-off level (the
 SIL deviations, the ``dV/dt`` consistency, residuals, the probes' differences)
 go through :func:`~esiac_sym.artifacts.roundoff` (``"< 1e-12"`` below
-:data:`~esiac_sym.artifacts.ROUNDOFF_FLOOR`), and so do the ISS margins, whose
-sign is noise when the bound is tight. Run times are only in ``timing.json``.
+:data:`~esiac_sym.artifacts.ROUNDOFF_FLOOR`, the decade above them below
+:data:`~esiac_sym.artifacts.ROUNDOFF_CEILING`), and so do the ISS margins (to
+6 digits), whose sign is noise when the bound is tight. Run times are only in ``timing.json``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import math
 
 import numpy as np
 
-from ..artifacts import DIAGNOSTIC_DIGITS, ROUNDOFF_FLOOR, round_sig, roundoff
+from ..artifacts import DIAGNOSTIC_DIGITS, ROUNDOFF_CEILING, ROUNDOFF_FLOOR, provenance, round_sig, roundoff
 from .describe import has_switching
 from .tables import COST_WINDOW, PCT_FLOOR, _cost_change, _limit_exceedance
 
@@ -35,7 +36,7 @@ ROUNDING = (f"floats rounded to {DIAGNOSTIC_DIGITS} significant digits in report
 ROUNDOFF_KEYS = {
     **{k: (2, ROUNDOFF_FLOOR) for k in (
         "vdot_general_vs_chain_rule_max_rel_difference", "residual_max_abs", "max_deviation", "max_state_deviation",
-        "max_J_relative_deviation", "max_delta_hat_deviation", "max_deviation_from_run", "max_u_difference",
+        "max_J_relative_deviation", "max_delta_hat_deviation", "max_u_deviation", "max_J_deviation", "max_deviation_from_run", "max_u_difference",
         "J_relative_difference", "X_max_abs_difference",
         # the MuJoCo run against the sampled run (verify.mujoco_run) and the model check (verify.mujoco_plant)
         "J_difference_per_iteration", "J_difference_max", "J_difference_from_this_run_max", "before",
@@ -63,7 +64,7 @@ def _clean(value, key=None):
         v = float(value)
         if key in ROUNDOFF_KEYS and math.isfinite(v):
             digits, floor = ROUNDOFF_KEYS[key]
-            return roundoff(v, floor=floor, digits=digits)
+            return roundoff(v, floor=floor, digits=digits, ceiling=ROUNDOFF_CEILING if digits == 2 else None)
         return round_sig(v)
     return value
 
@@ -125,7 +126,8 @@ def _scenario_record(rep) -> dict:
 def report_record(vr) -> dict:
     """The deterministic JSON record (no run times; floats rounded, see the module docstring)."""
     return _clean({"model": vr.model, "passed": vr.passed, "rounding": ROUNDING, "design": _design_record(vr.design),
-                   "scenarios": [_scenario_record(r) for r in vr.scenarios], "timing": "see timing.json"})
+                   "scenarios": [_scenario_record(r) for r in vr.scenarios], "timing": "see timing.json",
+                   "provenance": provenance()})
 
 
 def timing_record(vr) -> dict:

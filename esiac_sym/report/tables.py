@@ -15,7 +15,7 @@ from typing import List, Optional
 
 import numpy as np
 
-from ..artifacts import ROUNDOFF_FLOOR
+from ..artifacts import ROUNDOFF_CEILING, ROUNDOFF_FLOOR, roundoff
 from ..verify.scenario import CostBelow, EstimateError, InitialCost
 
 __all__ = ["summary_table", "claims_table", "DIGITS", "COST_WINDOW", "PCT_FLOOR"]
@@ -38,13 +38,11 @@ def _f(v, fmt=f".{DIGITS}g") -> str:
 
 
 def _ro(v) -> str:
-    """A round-off-level quantity (a deviation, a residual): ``"< 1e-12"`` below the floor, else 2 digits."""
+    """A round-off-level quantity (a deviation, a residual), as the record writes it (:func:`roundoff`)."""
     if v is None:
         return "n/a"
-    x = float(v)
-    if math.isfinite(x) and abs(x) < ROUNDOFF_FLOOR:
-        return f"< {ROUNDOFF_FLOOR:g}"
-    return format(x, ".2g")
+    r = roundoff(float(v), ROUNDOFF_FLOOR, 2, ROUNDOFF_CEILING)
+    return r if isinstance(r, str) else format(r, ".2g")
 
 
 def _eq(v) -> str:

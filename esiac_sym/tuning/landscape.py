@@ -33,6 +33,7 @@ from typing import Optional, Tuple
 import casadi as ca
 import numpy as np
 
+from ..artifacts import round_sig
 from ..errors import SimulationError
 from ..verify.scenario import Scenario
 from ..verify.simulate import Simulator
@@ -97,7 +98,8 @@ class CycleCost:
         self.t_f = cl.t_f
         self.smooth = not cl.exact_sign
         scale = max(1.0, float(np.linalg.norm(self.true_delta(0))))
-        self.fd_step = float(fd_step) if fd_step is not None else FD_STEP_FRACTION * scale
+        # rounded to 6 digits: the step sets the cycles run, which must be the same on every machine
+        self.fd_step = float(fd_step) if fd_step is not None else round_sig(FD_STEP_FRACTION * scale)
         self._ad = self._jg = self._du = None
         self.evaluations = 0
 

@@ -21,6 +21,7 @@ from typing import Optional, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
+from ..artifacts import round_sig
 from ..errors import DesignError, SimulationError
 from ..synthesis.lie import LinearizationOptions, sample_domain
 from .plant import true_plant
@@ -297,6 +298,8 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
 def spectral_radius(result, cl: ClosedLoop, delta_hat) -> float:
     """Largest spectral radius of the closed-loop Jacobian at ``x0`` and sampled states of the domain.
 
+    Rounded to 6 significant digits: it chooses integrator steps, which must be the same on every machine.
+
     Where the closed loop is not differentiable the Jacobian is not finite:
     ``|L|`` (Frobenius norm, ``sqrt(sum L_ij^2)``) of eq. ``case2`` at a state
     where ``L`` vanishes gives ``0 / 0``. There the Jacobian is taken at a state
@@ -341,4 +344,5 @@ def spectral_radius(result, cl: ClosedLoop, delta_hat) -> float:
     if not good:
         raise SimulationError("the closed-loop Jacobian is not finite at any sampled state of the domain, so the "
                               "RK4 step cannot be chosen; give IntegratorSpec(step=...)")
-    return max(float(np.max(np.abs(np.linalg.eigvals(J)))) for J in good)
+    # rounded to 6 significant digits: it sets integrator steps, which must not carry LAPACK's last bits
+    return round_sig(max(float(np.max(np.abs(np.linalg.eigvals(J)))) for J in good))

@@ -238,7 +238,9 @@ class MuJoCoSetup:
         return any(v != 0 for v in self.damping + self.armature + self.frictionloss + self.stiffness)
 
     def to_dict(self) -> dict:
-        d = {k: v for k, v in self.__dict__.items() if k not in ("model", "qpos_address", "dof_address")}
+        # the release of MuJoCo is provenance (the record's "provenance"), not a setting of the run
+        d = {k: v for k, v in self.__dict__.items() if k not in ("model", "qpos_address", "dof_address",
+                                                                "mujoco_version")}
         d["limits"] = [None if lim is None else list(lim) for lim in self.limits]
         for k in ("joints", "locked", "dropped", "gravity", "damping", "armature", "frictionloss", "stiffness"):
             d[k] = list(d[k])

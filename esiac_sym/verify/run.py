@@ -13,7 +13,10 @@ sample of every cycle
   uncertainty enters as the certificate assumes;
 * per iteration: ``J``, ``delta_hat`` against the true parameters, tracking
   error norms, control effort and chattering (sign changes of ``w = Bt' P z``
-  and total variation of ``u``, both on the sample grid).
+  and total variation of ``u``, both on the sample grid; a sign change of
+  ``w_i`` counts when ``w_i`` goes from below ``-floor_i`` to above ``floor_i``
+  or back, ``floor_i = max(SWITCH_RTOL max |w_i|, ROUNDOFF_FLOOR)`` over the run,
+  so that round-off around ``z = 0`` is not counted as chattering).
 
 Two probes explain what the run shows: the cost of one cycle at the initial
 estimate, at the true parameters and at a different vector with the same
@@ -38,6 +41,7 @@ from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ..artifacts import ROUNDOFF_FLOOR, round_sig
 from ..errors import DesignError, EsiacError
 from ..synthesis.lie import LinearizationOptions, sample_domain
 from ..synthesis.pipeline import design as run_design
@@ -49,6 +53,10 @@ from .simulate import SimulationResult, Simulator
 
 __all__ = ["ScenarioMetrics", "ScenarioReport", "VerificationResult", "compute_metrics", "verify_scenario",
            "verify_scenarios", "check_scenarios", "identifiability", "scenario_design"]
+
+#: A sign change of w_i counts only beyond this fraction of max |w_i| over the run (and ROUNDOFF_FLOOR): below it,
+#: w is round-off around z = 0, whose sign is another machine's rounding.
+SWITCH_RTOL = 1e-9
 
 _log = logging.getLogger(__name__)
 
@@ -149,7 +157,9 @@ def compute_metrics(result, sim: SimulationResult) -> ScenarioMetrics:
     est = np.linalg.norm(sim.delta_hat - dtrue_cycle, axis=1) if npar else np.zeros(N)
     u = o["u"]
     w = o["w"]
-    sw = np.sign(w)
+    # signs beyond the floor only: round-off around z = 0 flips signs from machine to machine
+    floor = np.maximum(SWITCH_RTOL * np.max(np.abs(w), axis=(1, 2)), ROUNDOFF_FLOOR) if w.size else np.zeros(0)
+    sw = np.where(np.abs(w) > floor[:, None, None], np.sign(w), 0.0)
     switches = np.zeros(N)
     for i in range(w.shape[0]):
         for k in range(N):
@@ -287,8 +297,8 @@ def _landscape(sim: Simulator, ref: Optional[Simulator], result):
         alt = -dt
     n1 = float(np.linalg.norm(np.array(result.controller.delta_matrix(dt))))
     n2 = float(np.linalg.norm(np.array(result.controller.delta_matrix(alt))))
-    if n2 > 0:
-        alt = alt * n1 / n2
+    if n2 > 0:  # the ratio of two norms (BLAS) rounded, so that the cycle run gets the same input on every machine
+        alt = alt * round_sig(n1 / n2, 12)
     rows = []
     for label, d in (("initial estimate", d0), ("true parameters at t = 0", dt), ("same norm, other direction", alt)):
         vals = []

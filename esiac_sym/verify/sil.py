@@ -37,6 +37,7 @@ from typing import Optional, Tuple
 import casadi as ca
 import numpy as np
 
+from ..artifacts import ROUNDOFF_CEILING, ROUNDOFF_FLOOR, roundoff
 from ..errors import CodegenError
 from .closed_loop import spectral_radius
 from . import jit, stiff
@@ -421,7 +422,7 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
         how = (f"implicit_sign (the set-valued step of the sign, order {o['order']}, macro-step {compiled.step:.4g} s "
                "aligned with the samples); the compiled twin on the generated switching_parts")
         check = (f"the generated controller against the generated switching_parts u_c + U sign(s) at {checked} "
-                 f"samples of the compiled twin: largest relative difference {du:.1e} (limit {CONTROLLER_RTOL:g})"
+                 f"samples of the compiled twin: largest relative difference {_roundoff_text(du)} (limit {CONTROLLER_RTOL:g})"
                  + (f"; {skipped} samples on the switching surface (|s_i| <= {SLIDING_TOL:g} max |s|, where sign(s) "
                     "rounds either way) not compared" if skipped else ""))
         note = check if not note else note + "; " + check
@@ -431,6 +432,12 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
                      max_delta_hat_deviation=dd, max_deviation_from_run=dmain, step=compiled.step, passed=ok,
                      rtol=rtol, atol=atol, compiler=compiled.compiler, flags=compiled.flags, integrator=how,
                      fault=fault, note=note, timing=(("build_s", t_build), ("run_s", run_time)))
+
+
+def _roundoff_text(v: float) -> str:
+    """A round-off-level difference as the records write it (:func:`esiac_sym.artifacts.roundoff`)."""
+    r = roundoff(v, ROUNDOFF_FLOOR, 2, ROUNDOFF_CEILING)
+    return r if isinstance(r, str) else f"{r:.1e}"
 
 
 def _controller_check(maps, X, yd, dh, p: int) -> Tuple[float, int, int]:
