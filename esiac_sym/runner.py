@@ -212,7 +212,8 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
                    reports: Optional[str] = None, sil: bool = True, iterations: Optional[int] = None,
                    progress: Optional[bool] = None, check: bool = False, tune: bool = False,
                    tune_iterations: int = 20, tune_form: Optional[str] = None,
-                   tune_scenario: Optional[str] = None, tune_target: float = 0.1, fmu: bool = False,
+                   tune_scenario: Optional[str] = None, tune_target: float = 0.1,
+                   tune_runs: Optional[int] = None, fmu: bool = False,
                    pil: bool = False) -> RunResult:
     """Load ``path``, design, generate the C code and write the folder ``out``.
 
@@ -241,7 +242,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
 
     With ``tune``, the MES is tuned on the first scenario (or ``tune_scenario``)
     by :func:`esiac_sym.tuning.tune.tune_mes` (``tune_iterations``,
-    ``tune_form``, ``tune_target``); ``design.json`` records the proposal under ``mes_tuning``
+    ``tune_form``, ``tune_target``; ``tune_runs`` closed-loop runs at most); ``design.json`` records the proposal under ``mes_tuning``
     as a labelled alternative (the design itself is unchanged) and, with
     ``verify``, a scenario ``<name>_tuned`` (kind ``improvement``) runs it.
 
@@ -265,7 +266,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     result = design(mf.system, spec)
     if verify or tune:
         check_scenarios(result)
-    tuning = _tune(result, tune_scenario, tune_iterations, tune_form, tune_target) if tune else None
+    tuning = _tune(result, tune_scenario, tune_iterations, tune_form, tune_target, tune_runs) if tune else None
     extra = _tuned_scenarios(result, tuning) if (tuning is not None and verify) else None
     target = None
     report_dir = reports or os.path.join("reports", mf.system.name)
@@ -322,7 +323,8 @@ def run_pil(result: DesignResult, folder: str, force: bool = False) -> str:
     return write_folder(folder, files, model=result.system.name, force=force, marker="report.json")
 
 
-def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Optional[str], target: float = 0.1):
+def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Optional[str], target: float = 0.1,
+          runs: Optional[int] = None):
     from .errors import DesignError
     from .tuning.tune import tune_mes
 
@@ -335,7 +337,12 @@ def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Opti
     else:
         sc = scen[0]
     _log.info("tuning the MES on scenario %s", sc.name)
-    return tune_mes(result, sc, iterations=iterations, form=form, target=target)
+    budget = {}
+    if runs is not None:  # the predictions first, then the refinements, then the search
+        attempts = min(8, runs)
+        refine = min(24, runs - attempts)
+        budget = {"attempts": attempts, "refine": refine, "search": runs - attempts - refine}
+    return tune_mes(result, sc, iterations=iterations, form=form, target=target, **budget)
 
 
 def _tuned_scenarios(result: DesignResult, tuning) -> Optional[list]:

@@ -25,7 +25,6 @@ from esiac_sym.verify.run import verify_scenario, verify_scenarios
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 URDF = os.path.join(ROOT, "examples", "urdf", "two_link_arm.urdf")
-EXAMPLE = os.path.join(ROOT, "examples", "two_link_urdf.py")
 _MISSING = importlib.util.find_spec("mujoco") is None or shutil.which("gcc") is None
 # In CI the test extra installs mujoco and .ci/run gcc: missing there is a failure, not a skip
 if os.environ.get("CI") and _MISSING:
@@ -219,15 +218,12 @@ def test_the_report_compares_the_runs_and_says_whether_j_agrees(arm, tmp_path):
     assert "base" not in json.dumps(rec["settings"]) and vr.passed
 
 
-@needs_mujoco
-@pytest.mark.slow
-def test_the_committed_two_link_urdf_outputs_are_current(monkeypatch):
-    """examples/two_link_urdf.py: 20 iterations on MuJoCo within 1e-3 of the CasADi run; committed files current."""
+def test_the_committed_two_link_urdf_report_has_mujoco_agreeing_over_20_iterations():
+    """examples/two_link_urdf.py: 20 iterations on MuJoCo within 1e-3 of the CasADi run, as committed (the README's
+    main job remakes the committed files byte for byte: tests/test_readme.py)."""
     assert es.MuJoCoPlant is MuJoCoPlant
-    monkeypatch.chdir(ROOT)
-    from esiac_sym.runner import run_model_file
-
-    run = run_model_file(EXAMPLE, verify=True, check=True)
-    assert run.current, run.differences
-    rep = next(r for r in run.verification.scenarios if r.name == "mujoco")
-    assert rep.mujoco.iterations == 20 and rep.mujoco.agrees
+    with open(os.path.join(ROOT, "reports", "two_link_urdf", "report.json"), encoding="utf-8") as fh:
+        rec = json.load(fh)
+    mj = next(s for s in rec["scenarios"] if s["scenario"]["name"] == "mujoco")["mujoco"]
+    assert mj["iterations_compared"] == 20 and mj["agrees"] is True and mj["rtol"] == 1e-3
+    assert "mujoco" in rec["provenance"]["packages"] and "mujoco_version" not in mj["settings"]

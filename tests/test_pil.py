@@ -9,6 +9,7 @@ BENCHMARKS.md. Skipped only outside CI when the toolchain is missing (CI, or ESI
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import pytest
@@ -26,8 +27,12 @@ def recorded(designs, request):
         pytest.skip("processor in the loop needs gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm "
                     "(not installed here; CI installs them)")
     res = designs[request.param]
-    des, ops, _ = target.recorded_ops(res, [s for s in res.spec.scenarios if s.name == "paper"][0])
-    assert len(ops) == des.samples_per_cycle + 40
+    paper = [s for s in res.spec.scenarios if s.name == "paper"][0]
+    # the example's law and runtime with a cycle of t_f / 10: the same code (the MES update included), a tenth of
+    # the samples to emulate (QEMU's soft float: the state-dependent example's 40,000 samples took 20 s)
+    short = dataclasses.replace(paper, variant={"mes": dataclasses.replace(res.spec.mes, t_f=res.spec.mes.t_f / 10)})
+    des, ops, _ = target.recorded_ops(res, short)
+    assert len(ops) == des.samples_per_cycle + 40 and des.cost.t_f == res.cost.t_f / 10
     return des, ops
 
 

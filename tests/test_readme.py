@@ -228,8 +228,11 @@ def test_main_job_reproduces_the_committed_files_byte_for_byte_with_other_roundi
                                                                                   else [])
     out = ""
     for cmd in cmds:
-        r = subprocess.run(runner + _expand(cmd, str(tmp_path)), cwd=str(tmp_path), capture_output=True, text=True,
-                           timeout=900)
+        # a campaign's raw records are this machine's bits (not committed): the Dask run, whose spawned workers
+        # the perturbation does not reach, runs as it is, and is compared with a local run as it is below
+        plain = "--dask" in cmd
+        r = subprocess.run((CLI if plain else runner) + _expand(cmd, str(tmp_path)), cwd=str(tmp_path),
+                           capture_output=True, text=True, timeout=900)
         assert r.returncode == 0, f"esiac-design {' '.join(cmd)}: exit {r.returncode}\n{r.stdout}\n{r.stderr}"
         out += r.stdout
     stale = []
@@ -242,10 +245,18 @@ def test_main_job_reproduces_the_committed_files_byte_for_byte_with_other_roundi
     if gid == "campaigns":  # the README's campaign on a Dask LocalCluster gives the records of local processes
         dask_runs = [c[c.index("--campaign-out") + 1] for c in cmds if "--dask" in c]
         assert dask_runs, "the README shows no campaign on Dask"
-        for folder in dask_runs:
-            local = tmp_path / "reports" / "manipulator_time_varying" / "campaign_robustness"
-            assert (tmp_path / folder / "results.jsonl").read_bytes() == (local / "results.jsonl").read_bytes()
-            assert (tmp_path / folder / "report.md").read_bytes() == (local / "report.md").read_bytes()
+        for cmd in [c for c in cmds if "--dask" in c]:
+            folder = cmd[cmd.index("--campaign-out") + 1]
+            i = cmd.index("--dask")
+            local = [*cmd[:i], *cmd[i + 2:]]
+            local[local.index("--campaign-out") + 1] = "local_run"
+            r = _run(local, str(tmp_path))
+            assert r.returncode == 0, r.stderr
+            assert (tmp_path / folder / "results.jsonl").read_bytes() == \
+                (tmp_path / "local_run" / "results.jsonl").read_bytes()
+            assert (tmp_path / folder / "report.md").read_bytes() == (tmp_path / "local_run" / "report.md").read_bytes()
+            committed = tmp_path / "reports" / "manipulator_time_varying" / "campaign_robustness" / "report.md"
+            assert (tmp_path / folder / "report.md").read_bytes() == committed.read_bytes()
     # every line the README shows as this group's output is printed by it
     lines = set(line.rstrip() for line in out.splitlines())
     for b in _shown_outputs(gid):

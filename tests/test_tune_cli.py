@@ -23,7 +23,10 @@ def run(*args, cwd):
 @pytest.mark.slow
 def test_tune_mes_switches_law_when_not_identifiable_and_records_the_proposal(tmp_path):
     shutil.copy(os.path.join(ROOT, "examples", "manipulator_state_dependent.py"), tmp_path)
-    r = run("manipulator_state_dependent.py", "--tune-mes", "--tune-form", "filtered_es", cwd=tmp_path)
+    # 40 closed-loop runs (the 8 predictions, 24 refinements, 8 of the search) instead of the default 192: every
+    # phase runs, at a fifth of the time
+    r = run("manipulator_state_dependent.py", "--tune-mes", "--tune-form", "filtered_es", "--tune-runs", "40",
+            cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = r.stdout
     assert "not identifiable" in out and "cost assumption fails" in out
@@ -33,6 +36,7 @@ def test_tune_mes_switches_law_when_not_identifiable_and_records_the_proposal(tm
     tun = rec["mes_tuning"]
     assert tun["label"].startswith("tuned by esiac_sym") and tun["spec"]["class"] == "FilteredMES"
     assert tun["analysis_under_the_design_law"]["identifiable"] is False
+    assert 8 < len(tun["attempts"]) <= 40  # every closed-loop run tried, within --tune-runs
     assert tun["analysis"]["identifiable"] is True
     # the design itself keeps the paper's MES
     assert rec["mes"]["variant"] == "esa"
@@ -58,6 +62,10 @@ def test_tune_options_need_tune_mes(tmp_path):
     assert r.returncode == 2 and "go with --tune-mes" in r.stderr
     r = run("manipulator_time_varying.py", "--tune-mes", "--tune-target", "1.5", cwd=tmp_path)
     assert r.returncode == 2 and "--tune-target" in r.stderr
+    r = run("manipulator_time_varying.py", "--tune-runs", "5", cwd=tmp_path)
+    assert r.returncode == 2 and "go with --tune-mes" in r.stderr
+    r = run("manipulator_time_varying.py", "--tune-mes", "--tune-runs", "0", cwd=tmp_path)
+    assert r.returncode == 2 and "--tune-runs must be a positive integer" in r.stderr
 
 
 def test_tune_mes_rejects_bad_arguments():
