@@ -103,6 +103,7 @@ def _spec(name, H):
 VARIANTS = ("esa", "esa_gen_discrete", "mes", "esa_gen", "filtered_es", "filtered_es_lowpass", "newton_es")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("H", [H1, H2], ids=["diag", "full"])
 @pytest.mark.parametrize("name", VARIANTS)
 def test_halving_iteration_matches_simulation(name, H):

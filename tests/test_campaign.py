@@ -155,6 +155,7 @@ def test_faulting_sample_is_recorded_and_others_go_on(tv):
     assert all(r["fault"] and r["iterations"] < 100 and not r["passed"] for r in bad)
 
 
+@pytest.mark.slow
 def test_measurement_noise_is_seeded_continuous_and_enters_where_documented(tv):
     mf, res = tv
     base = CampaignRunner(res, es.Campaign(scenario="paper", vary={}, seed=4)).run(2).record
@@ -171,6 +172,7 @@ def test_measurement_noise_is_seeded_continuous_and_enters_where_documented(tv):
     assert abs(big["J"][0] / base["J"][0] - 1) > 1e-4
 
 
+@pytest.mark.slow
 def test_state_dependent_sample_uses_its_simulator():
     """A varied constant Delta is the plant's: the sample equals the scenario's Simulator with that Delta."""
     import dataclasses
@@ -218,6 +220,7 @@ def reference(tv, tmp_path_factory):
     return _js(_run(tv, str(tmp_path_factory.mktemp("ref") / "w")))
 
 
+@pytest.mark.slow
 def test_engines_workers_and_chunks_give_identical_records(tv, tmp_path, reference):
     assert len(json.loads(reference)) == N
     assert _js(_run(tv, str(tmp_path / "a"), workers=2)) == reference
@@ -225,6 +228,7 @@ def test_engines_workers_and_chunks_give_identical_records(tv, tmp_path, referen
     assert _js(_run(tv, str(tmp_path / "c"), engine="dask-local", workers=2)) == reference
 
 
+@pytest.mark.slow
 def test_resume_after_an_interrupted_driver(tv, tmp_path, reference):
     folder = str(tmp_path / "w")
     seen = []
@@ -255,6 +259,7 @@ def _children(pid):
     return out
 
 
+@pytest.mark.slow
 def test_a_killed_local_worker_has_its_chunk_retried(tv, tmp_path, reference):
     folder = str(tmp_path / "w")
     killed = []
@@ -270,6 +275,7 @@ def test_a_killed_local_worker_has_its_chunk_retried(tv, tmp_path, reference):
     assert killed and sorted(lines) == list(range(N // CS))
 
 
+@pytest.mark.slow
 def test_a_killed_dask_worker_has_its_chunk_retried(tv, tmp_path, reference):
     folder = str(tmp_path / "w")
     killed = []
@@ -293,6 +299,7 @@ def test_resume_refuses_a_changed_campaign(tv, tmp_path):
 
 
 # -- the whole command: report statistics against the stored results, a re-run sample -----------------------------
+@pytest.mark.slow
 def test_campaign_folder_statistics_and_rerun(tmp_path):
     out = str(tmp_path / "camp")
     [o] = run_campaigns(TV, samples=16, out=out, workers=2, progress=False)
@@ -324,6 +331,7 @@ def test_campaign_folder_statistics_and_rerun(tmp_path):
 CLI = [sys.executable, "-c", "import sys; from esiac_cli.main import main; sys.exit(main())"]
 
 
+@pytest.mark.slow
 def test_ctrl_c_leaves_a_resumable_folder_and_resume_finishes_it(tmp_path):
     out = str(tmp_path / "camp")
     args = CLI + [TV, "--campaign", "--samples", "48", "--chunk-size", "2", "--workers", "2", "--campaign-out", out]

@@ -125,6 +125,7 @@ def test_spearman_drops_non_finite_pairs_and_says_nan_when_undefined():
 # ------------------------------------------------------------------------------------------ the statistics
 
 
+@pytest.mark.slow
 def test_percentile_bands_against_numpy(campaign):
     spec, recs, st, files = campaign
     b = st["bands"]
@@ -139,6 +140,7 @@ def test_percentile_bands_against_numpy(campaign):
     assert faulted and b["J"]["samples"][-1] == N - len(faulted) < N
 
 
+@pytest.mark.slow
 def test_bands_leave_non_finite_values_out_and_count_them():
     spec, recs = make_spec(), make_records(n=30)
     recs[4]["J"][3] = math.inf
@@ -242,6 +244,7 @@ def test_sensitivity_against_scipy(campaign):
 # ------------------------------------------------------------------------------------------ the files
 
 
+@pytest.mark.slow
 def test_files_are_the_same_bytes_twice_and_ignore_the_users_rc(campaign):
     import matplotlib
 
@@ -310,6 +313,7 @@ def test_without_estimated_parameters():
     assert files == campaign_files(spec, recs)
 
 
+@pytest.mark.slow
 def test_without_a_threshold():
     spec, recs = make_spec(threshold=None), make_records(n=40, threshold=None)
     st = campaign_statistics(spec, recs)

@@ -207,6 +207,7 @@ def _tiny(path, name, gain="1.0", bad=False):
     return str(path)
 
 
+@pytest.mark.slow
 def test_several_model_files_run_side_by_side_and_print_in_their_order(tmp_path):
     """--jobs 2 (forked workers) prints exactly what --jobs 1 prints, file by file, with the worst exit code."""
     a = _tiny(tmp_path / "a.py", "plant_a")
@@ -223,6 +224,7 @@ def test_several_model_files_run_side_by_side_and_print_in_their_order(tmp_path)
     assert run(a, "--jobs", "0", cwd=tmp_path).returncode == 2
 
 
+@pytest.mark.slow
 def test_fmu_and_pil_flags(tmp_path):
     """--fmu writes <out>.fmu beside the folder (fmpy reads it); --pil writes reports/pil/<name>/ or fails in one
     line without the cross toolchain; both need writing (usage error with --no-write or --check)."""

@@ -151,6 +151,7 @@ def _roles(folders, name):
     return [g["role"] for g in cbuild.read_manifest(folders[name, "double"])["functions"].values()]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cc", COMPILERS)
 @pytest.mark.parametrize("name", MODELS)
 def test_double_matches_casadi(designs, libraries, name, cc):
@@ -166,6 +167,7 @@ def test_double_matches_casadi(designs, libraries, name, cc):
             assert err.max() <= 1e-12, f"{cf.symbol}: max relative error {err.max():.3g}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cc", COMPILERS)
 @pytest.mark.parametrize("name", MODELS)
 def test_float_matches_casadi(designs, libraries, name, cc):

@@ -180,6 +180,7 @@ def test_adaptive_methods_are_bounded_in_steps(tv, method):
     assert dict(sim.info.options)["max_num_steps"] == 123
 
 
+@pytest.mark.slow
 def test_faulted_scenarios_do_not_stop_the_others(tv):
     """Five scenarios, three faulting: all five are simulated, checked and written to the report."""
     scen = [good_scenario("good_a"), stiff_scenario(), diverging_scenario(), nan_scenario(), good_scenario("good_b")]

@@ -22,7 +22,9 @@ from esiac_sym.verify.run import scenario_design  # noqa: E402
 from esiac_sym.verify.sampled import _plant_step, run_sampled  # noqa: E402
 from esiac_sym.verify.simulate import Simulator  # noqa: E402
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="the FMU binary is built with gcc")
+#: an FMU built and co-simulated: the full suite only
+pytestmark = [pytest.mark.skipif(shutil.which("gcc") is None, reason="the FMU binary is built with gcc"),
+              pytest.mark.slow]
 
 
 @pytest.fixture(scope="module", params=["time_varying", "state_dependent"])

@@ -92,6 +92,7 @@ def _chain_system(rd, p, seed, transform):
 @budget(150)
 @given(rd=st.lists(st.integers(1, 3), min_size=1, max_size=3), extra=st.integers(0, 1),
        seed=st.integers(0, 2 ** 16), transform=st.booleans())
+@pytest.mark.slow
 @example(rd=[3], extra=0, seed=0, transform=True)
 @example(rd=[1, 2], extra=1, seed=7, transform=False)
 def test_linearize_finds_the_constructed_answer(rd, extra, seed, transform):

@@ -89,6 +89,7 @@ def test_free_fall_of_the_urdf_in_mujoco_is_the_design_models_rk4(arm):
     assert load(MuJoCoPlant(URDF, gravity="file"), arm).acceleration_difference > 0.1
 
 
+@pytest.mark.slow
 @needs_mujoco
 def test_mujoco_reproduces_the_casadi_sampled_runs_cost_per_iteration(arm):
     K = 5
@@ -108,6 +109,7 @@ def test_mujoco_reproduces_the_casadi_sampled_runs_cost_per_iteration(arm):
     assert mj.measurements == () and mj.causes == ()
 
 
+@pytest.mark.slow
 @needs_mujoco
 def test_joint_damping_is_read_reported_and_measured_as_the_cause(arm, tmp_path):
     damped = _urdf(tmp_path, "damped.urdf", lambda s: s.replace(
@@ -204,6 +206,7 @@ def test_a_relative_path_is_the_model_files_folders(tmp_path):
     assert dataclasses.replace(plant, passive=False).file == plant.file
 
 
+@pytest.mark.slow
 @needs_mujoco
 def test_the_report_compares_the_runs_and_says_whether_j_agrees(arm, tmp_path):
     vr = es.verify_design(arm, out_dir=str(tmp_path / "rep"), scenarios=[_scenario(iterations=2)], probes=False,

@@ -18,6 +18,9 @@ from esiac_sym.verify import target
 
 REQUIRED = bool(os.environ.get("CI") or os.environ.get("ESIAC_REQUIRE_PIL"))
 
+#: cross-compilation and QEMU: the full suite only
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module", params=["time_varying", "state_dependent"])
 def recorded(designs, request):

@@ -127,6 +127,7 @@ def _has_line(ax, y, atol=1e-9):
 
 
 # -- text written for the design at hand ----------------------------------------------------------------------
+@pytest.mark.slow
 def test_case1_report_names_its_law_and_no_switching_term(pend):
     res, runs = pend
     assert res.controller.case == "case1"
@@ -141,6 +142,7 @@ def test_case1_report_names_its_law_and_no_switching_term(pend):
     assert record["design"]["robust"]["switching"] is None  # not the unused default Sign()
 
 
+@pytest.mark.slow
 def test_switched_laws_name_the_sign_or_the_boundary_layer(two):
     res, vr = two
     md = _md(vr)
@@ -227,6 +229,7 @@ def test_actuator_limit_exceedance_is_counted(two):
     assert f"F outside [-0.2, 0.2] N at {100 * frac:.4g} % of the samples" in _md(vr)
 
 
+@pytest.mark.slow
 def test_three_outputs_are_all_plotted_and_nothing_is_clipped(arm3, two):
     rep = arm3.scenarios[0]
     figs = dict(scenario_figures(rep))

@@ -148,6 +148,7 @@ def test_runtime_equals_python_sample_by_sample(pend, form, real):
     assert np.all(np.isfinite(c.u))
 
 
+@pytest.mark.slow
 def test_the_bounds_hold_and_matter(pend):
     """The box of the filtered ES clips the estimate (its unbounded twin leaves it)."""
     res = pend["filtered_bounded"]
@@ -159,6 +160,7 @@ def test_the_bounds_hold_and_matter(pend):
     _assert_same(free, rows, "double")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("real", ["double", "float"])
 def test_manipulator_runtime_over_a_cycle(designs, real):
     res = designs["time_varying"]
@@ -194,6 +196,7 @@ def test_cycle_cost_is_the_stated_quadrature(pend):
     assert c.J[-1] == pytest.approx(want, rel=1e-13)
 
 
+@pytest.mark.slow
 def test_sample_period_must_divide_the_cycle(pend):
     with pytest.raises(DesignError, match=r"Design.sample_period = 0.03 does not divide the cycle time t_f = 2"):
         _pendulum(MES["esa"], sample_period=0.03)
@@ -209,6 +212,7 @@ def test_sample_period_must_divide_the_cycle(pend):
     assert list(ok.status) == [0, 0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("real", ["double", "float"])
 def test_saturation_and_rate_limit_are_exact(real):
     res = _pendulum(MES["esa_gen"], limits=([-3.0], [2.5]))
@@ -266,6 +270,7 @@ def test_a_cost_that_overflows_discards_the_cycle(pend, real):
     assert np.array_equal(c.delta_hat[2 * N - 1], c.delta_hat[N - 1])
 
 
+@pytest.mark.slow
 def test_runtime_reference_needs_yd_and_checks_it():
     res = _pendulum(MES["esa"], reference="runtime")
     lay = cr.runtime_layout(res)
@@ -349,6 +354,7 @@ int main(void) {
     assert got_a != got_b
 
 
+@pytest.mark.slow
 def test_sanitizers_find_nothing(pend):
     cc = shutil.which("clang") or shutil.which("gcc")
     res = pend["filtered_bounded"]

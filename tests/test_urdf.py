@@ -338,6 +338,7 @@ design = es.Design(uncertainty=es.Case1())
 """
 
 
+@pytest.mark.slow
 def test_model_file_around_a_urdf(tmp_path):
     """A three-line model file next to its URDF, designed from another folder: the URDF's path is the model file's."""
     folder = tmp_path / "robot"
