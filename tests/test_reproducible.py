@@ -2,10 +2,14 @@
 
 LAPACK, BLAS and libm give different last bits on different CPUs, BLAS builds
 and thread counts. These tests perturb the *inputs* of every such computation
-of the design by one ulp (as another machine's rounding would) and check that
-every written file stays byte-identical; then that the freshness check
+of the design by one ulp (as another machine's rounding would, :mod:`lastbit`)
+and check that every written file stays byte-identical; that numbers are
+written to the digits their computation fixes (:func:`round_to`, the estimator
+analysis' eigenvectors and minimizers); then that the freshness check
 (:func:`esiac_sym.artifacts.compare_files`) tells a rounding flip from a real
-change.
+change. The whole main job of every committed example (design, verification,
+estimator analysis, MuJoCo runs, campaigns) under the same perturbation, against
+the committed files byte for byte: ``tests/test_readme.py``.
 """
 
 from __future__ import annotations
