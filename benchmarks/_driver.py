@@ -77,7 +77,7 @@ def _peak():
 def pipeline(model: str, out: str) -> dict:
     stages = {}
     t = time.perf_counter()
-    import esiac_sym.runner
+    import esiac_sym.workflow.stages
     from esiac_cli import main as cli
 
     stages["imports"] = time.perf_counter() - t

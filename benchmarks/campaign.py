@@ -1,6 +1,6 @@
 """Section 10: robustness campaigns (issue 15), the time-varying example's declared campaign.
 
-``esiac_sym.campaigns.run_campaigns`` (what ``esiac-design
+``esiac_sym.workflow.campaigns.run_campaigns`` (what ``esiac-design
 examples/manipulator_time_varying.py --campaign`` calls) on the example's
 campaign ``robustness`` (link masses and lengths +-20 %, a Delta(t) of the family
 of eq. time-varying, x0 near the reference; 100 iterations per sample), each
@@ -51,7 +51,7 @@ def _deep_size(obj) -> int:
 
 
 def _run(samples: int, engine=None, workers=None, trace: bool = False):
-    from esiac_sym.campaigns import run_campaigns
+    from esiac_sym.workflow.campaigns import run_campaigns
 
     out = tempfile.mkdtemp(prefix="esiac_bench_campaign_")
     try:

@@ -5,7 +5,7 @@
   ``<name>_controller_eval`` and the reference plus the controller (what a program calls per sample without
   the runtime), all on the states of a host sampled run of the ``paper`` scenario, median of 7 runs of one
   C timing loop each (clock_gettime, the same process);
-* Cortex-M4F (QEMU ``mps2-an386``, arm-none-eabi-gcc -O2, newlib nano): :func:`esiac_sym.verify.target.pil_report`
+* Cortex-M4F (QEMU ``mps2-an386``, arm-none-eabi-gcc -O2, newlib nano): :func:`esiac_sym.verify.targets.pil.measure.pil_report`
   for both examples, float and double: flash, RAM, stack and exact instructions per step (instructions, not
   cycles);
 * the sampled run of the state-dependent ``paper`` scenario (eq. case2 with the exact sign) at several T_s:
@@ -33,7 +33,7 @@ PERIODS = (1e-3, 5e-4, 2.5e-4, 2e-4, 1.25e-4, 1e-4)
 
 def _recorded(res, extra: int = 40):
     """States of a host sampled run of ``paper`` (a cycle and ``extra`` samples), as the runtime's inputs."""
-    from esiac_sym.verify import target
+    from esiac_sym.verify.targets import replay as target
 
     return target.recorded_ops(res, [s for s in res.spec.scenarios if s.name == "paper"][0], extra)[:2]
 
@@ -112,8 +112,8 @@ def _host(res, ops, work: str) -> dict:
 
 
 def _periods(res) -> list:
-    from esiac_sym.verify.run import scenario_design
-    from esiac_sym.verify.sampled import run_sampled
+    from esiac_sym.verify.verification import scenario_design
+    from esiac_sym.verify.targets.sampled import run_sampled
     from esiac_sym.verify.simulate import Simulator
 
     sc0 = [s for s in res.spec.scenarios if s.name == "paper"][0]
@@ -127,7 +127,7 @@ def _periods(res) -> list:
 
 
 def run(quick: bool = False) -> Section:
-    from esiac_sym.verify import target
+    from esiac_sym.verify.targets.pil import measure as pil_measure
 
     t0 = time.perf_counter()
     sec = Section(9, "The runtime on the host and on a Cortex-M4F (issue 14)",
@@ -147,7 +147,7 @@ def run(quick: bool = False) -> Section:
                  "step / ctrl.", "flash B (runtime + libm/libgcc)", "RAM B (context + worst stack)",
                  "stack B (call graph / painted)", "target = host"])
     ratios = []
-    have_pil = target.pil_available()
+    have_pil = pil_measure.pil_available()
     for name in EXAMPLES:
         res = design_example(name)
         des, ops = _recorded(res)
@@ -158,7 +158,7 @@ def run(quick: bool = False) -> Section:
                           f"{h['update'] * 1e9:.0f}", f"{h['step'] / h['ctrl']:.2f}", f"{h['step'] / h['refctrl']:.2f}"])
         if not have_pil:
             continue
-        rep = target.pil_report(des, ops)
+        rep = pil_measure.pil_report(des, ops)
         for real in ("float", "double"):
             r = rep[real]
 

@@ -42,7 +42,7 @@ def _stiff_fn(sim, H, order):
     h0 = stiff.H0_FRACTION / sim.info.rho
     fn, steps = stiff.cycle_function(cl.switched, len(cl.x0), sim.result.system.m, cl.n_params, sim.tau, H, h0,
                                      order=order)
-    from esiac_sym.verify import jit
+    from esiac_sym.codegen import compile_cache as jit
 
     compiled, _, _ = jit.compile_function(fn, shutil.which("gcc") or "cc")  # as the simulator compiles its loops
     fn = compiled if compiled is not None else fn

@@ -1,4 +1,4 @@
-"""``esiac-design``: parse options, call :func:`esiac_sym.runner.run_model_file`, print.
+"""``esiac-design``: parse options, call :func:`esiac_sym.workflow.stages.run_model_file`, print.
 
 Exit codes: 0 success; 1 model or design error (the model file, its system,
 the linearization assumptions, the design choices, writing the output);
@@ -226,7 +226,7 @@ def _captured():
 def _guarded(path: str, args, call, interrupted: str):
     """``(call(), None)``, or ``(None, exit code)`` after printing the one-line error of what it raised."""
     from esiac_sym import EsiacError
-    from esiac_sym.verify.engines import CampaignInterrupted
+    from esiac_sym.verify.campaigns.engines import CampaignInterrupted
 
     try:
         with _captured():
@@ -247,7 +247,7 @@ def _guarded(path: str, args, call, interrupted: str):
 
 
 def _run_campaign(path: str, args) -> int:
-    from esiac_sym.campaigns import run_campaigns
+    from esiac_sym.workflow.campaigns import run_campaigns
 
     outcomes, code = _guarded(path, args, lambda: run_campaigns(
         path, name=args.campaign or None, samples=args.samples, out=args.campaign_out, reports=args.reports,
@@ -267,7 +267,7 @@ def _run_campaign(path: str, args) -> int:
 def _run_one(path: str, args) -> int:
     from esiac_sym.artifacts import dumps_json
     from esiac_sym.report.tables import claims_table, summary_table
-    from esiac_sym.runner import run_model_file
+    from esiac_sym.workflow.stages import run_model_file
 
     run, code = _guarded(path, args, lambda: run_model_file(
         path, out=args.out, write=not args.no_write, allow_internal_dynamics=args.allow_internal_dynamics,

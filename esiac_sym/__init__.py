@@ -12,8 +12,8 @@ The package's folders are the pipeline's stages, in the direction the data flows
 * :mod:`esiac_sym.library` -- ready-made models.
 
 Above them: :mod:`esiac_sym.modelfile` loads a model file,
-:mod:`esiac_sym.runner` runs the stages in order (the command line's one call),
-:mod:`esiac_sym.campaigns` runs and reports a model file's robustness campaigns (``--campaign``),
+:mod:`esiac_sym.workflow.stages` runs the stages in order (the command line's one call),
+:mod:`esiac_sym.workflow.campaigns` runs and reports a model file's robustness campaigns (``--campaign``),
 :mod:`esiac_sym.errors` and :mod:`esiac_sym.artifacts` serve every stage.
 Each stage's ``__init__`` docstring says what it takes, returns and may import.
 """
@@ -27,21 +27,21 @@ from .synthesis.gains import ExplicitGains, Gains, LQRGains, PoleGains, design_g
 from .synthesis.lyapunov import Certificate, error_matrices, lyapunov_certificate
 from .synthesis.reference import Reference, ReferenceModel, build_reference
 from .synthesis.robust import BoundaryLayer, Case1, Case2, Case3, Controller, Sign, StateDependent, build_controller
-from .synthesis.mes import (ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES, MESModel, NewtonMES,
-                            build_mes)
+from .synthesis.estimator.mes import (ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES,
+    MESModel, NewtonMES, build_mes)
 from .synthesis.cost import CostModel, CustomCost, QuadraticCost, build_cost
 from .synthesis.pipeline import Design, DesignResult, design
 from .verify.scenario import (Claim, CostBelow, CostBounded, CostDecrease, EstimateError, InitialCost, IntegratorSpec,
-                              ISSMargin, Scenario, TrackingErrorBelow)
+    ISSMargin, Scenario, TrackingErrorBelow)
 from .verify.simulate import SimulationResult, simulate
-from .verify.campaign import Campaign
-from .verify.mujoco_plant import MuJoCoPlant
-from .verify.distributions import Choice, Grid, Normal, TruncatedNormal, Uniform
-from .verify.run import VerificationResult
-from .runner import verify_design
+from .verify.campaigns.spec import Campaign
+from .verify.plants.mujoco import MuJoCoPlant
+from .verify.campaigns.distributions import Choice, Grid, Normal, TruncatedNormal, Uniform
+from .verify.verification import VerificationResult
+from .workflow.stages import verify_design
 from .tuning.identifiability import analyse_estimator
 from .tuning.tune import tune_mes
-from .verify.pycontrol import ErrorDynamics, control_initial_state, to_control
+from .interop.pycontrol import ErrorDynamics, control_initial_state, to_control
 from . import library
 
 __all__ = [

@@ -1,4 +1,4 @@
-"""Writing output folders atomically, and the numbers in them reproducibly.
+"""Writing output folders atomically, comparing them with what a run makes, and the records' provenance.
 
 Folders (:func:`write_folder`): built in a temporary sibling, then swapped in.
 A failure (or SIGINT) at any point leaves the previous folder as it was; the
@@ -6,16 +6,11 @@ swap itself is two ``os.rename`` calls on one file system. The folder's marker
 (``design.json``, ``report.json``) lists the files written, and a folder that
 holds anything else is never replaced: the tool deletes only files it wrote.
 
-Numbers: a diagnostic that is the result of floating-point computation (a
-singular value from LAPACK, an eigenvalue, a cost integrated over a cycle)
-differs in its last bits between CPUs, BLAS builds and thread counts. Written
-files carry such values rounded to :data:`DIAGNOSTIC_DIGITS` significant digits
-(:func:`round_sig`); values at round-off level (residuals, deviations between
-two evaluations of one formula) are written as ``"< floor"`` below
-:data:`ROUNDOFF_FLOOR` (:func:`roundoff`). Two machines then write the same
-bytes unless a value lies within one unit of the last kept digit of a rounding
-boundary; the freshness check (:func:`compare_numbers`) tells such a flip from
-a real change.
+Freshness (:func:`compare_files`): the files are written with the digits of
+:mod:`esiac_sym.numbers`, so two machines write the same bytes unless a value
+lies within one unit of the last kept digit of a rounding boundary; the check
+(:func:`compare_numbers`) tells such a flip from a real change, and a record's
+provenance (:func:`provenance`) from its results.
 """
 
 from __future__ import annotations
@@ -34,22 +29,10 @@ import threading
 from typing import Callable, Dict, Iterable, Mapping, Optional, Sequence, Set, Tuple, Union
 
 from .errors import CodegenError
+from .numbers import DIAGNOSTIC_DIGITS, EXACT_DIGITS
 
-__all__ = ["write_folder", "check_folder", "dumps_json", "MARKER", "DIAGNOSTIC_DIGITS", "ROUNDOFF_FLOOR",
-           "ROUNDOFF_CEILING",
-           "EXACT_DIGITS", "round_sig", "roundoff", "compare_numbers", "compare_texts", "compare_files", "read_folder",
-           "available_cores", "provenance", "PROVENANCE_KEYS", "round_to", "decade"]
-
-#: Significant digits of every floating-point diagnostic written to a file.
-DIAGNOSTIC_DIGITS = 6
-#: Values below this (in absolute value) are round-off and written as ``"< 1e-12"``.
-ROUNDOFF_FLOOR = 1e-12
-#: Digits to which a full-precision number (a gain, an entry of ``P``, a C literal) must agree.
-EXACT_DIGITS = 12
-#: Round-off-level values (deviations of two evaluations of one formula) between the floor and this are written
-#: as the decade above them (``"< 1e-11"``): their digits are another machine's rounding.
-ROUNDOFF_CEILING = 1e-9
-
+__all__ = ["write_folder", "check_folder", "dumps_json", "MARKER", "compare_numbers", "compare_texts", "compare_files",
+           "read_folder", "available_cores", "provenance", "PROVENANCE_KEYS"]
 
 #: Top-level keys of a JSON record that say what made it (library releases), not what it found. The freshness
 #: check compares them as provenance: a difference there alone is no change of the results (it is named beside
@@ -78,72 +61,6 @@ def provenance() -> dict:
             continue
     return {"packages": packages,
             "environment": "the releases constraints.txt pins (pip install -e '.[test]' -c constraints.txt)"}
-
-
-def round_sig(value, digits: int = DIAGNOSTIC_DIGITS):
-    """``value`` with every float rounded to ``digits`` significant digits (lists, tuples, dicts recursively).
-
-    Integers, bools, strings, None and non-finite floats are kept as they are.
-    """
-    if isinstance(value, bool) or value is None or isinstance(value, (int, str)):
-        return value
-    if isinstance(value, float) or hasattr(value, "dtype") and getattr(value, "ndim", 1) == 0:
-        v = float(value)
-        if not math.isfinite(v) or v == 0.0:
-            return v
-        return float(f"{v:.{digits - 1}e}")
-    if isinstance(value, dict):
-        return {k: round_sig(v, digits) for k, v in value.items()}
-    if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
-        seq = value.tolist() if hasattr(value, "tolist") else value
-        if not isinstance(seq, list):
-            return round_sig(seq, digits)
-        return [round_sig(v, digits) for v in seq]
-    return value
-
-
-def decade(quantum: float) -> float:
-    """The power of ten at or below ``quantum`` > 0: the place a number of that accuracy is written to (its last
-    digit is then uncertain by at most the accuracy)."""
-    e = math.floor(math.log10(quantum))
-    return 10.0 ** (e + 1) if 10.0 ** (e + 1) <= quantum else 10.0 ** e
-
-
-def round_to(value, quantum: float, digits: int = DIAGNOSTIC_DIGITS):
-    """``value`` written to its absolute accuracy ``quantum``: rounded to :func:`decade` ``(quantum)``.
-
-    For a number whose computation fixes it only to within ``quantum`` (a Hessian entry of an integrated
-    cost, an eigenvector of close eigenvalues): the digits below that place are another machine's rounding,
-    so they are not written (an entry below half that place is written as 0). Never more than
-    ``digits`` significant digits. Lists, tuples and dicts recursively; ``None``, integers, strings and
-    non-finite floats unchanged.
-    """
-    if isinstance(value, dict):
-        return {k: round_to(v, quantum, digits) for k, v in value.items()}
-    if isinstance(value, (list, tuple)) or hasattr(value, "tolist") and getattr(value, "ndim", 0) > 0:
-        return [round_to(v, quantum, digits) for v in (value.tolist() if hasattr(value, "tolist") else value)]
-    if isinstance(value, bool) or value is None or isinstance(value, (int, str)):
-        return value
-    v = float(value)
-    if not math.isfinite(v):
-        return v
-    if not (math.isfinite(quantum) and quantum > 0):
-        return round_sig(v, digits)
-    q = decade(quantum)
-    places = -int(round(math.log10(q)))
-    r = float(f"{v:.{places}f}") if places > 0 else float(round(v / q) * q)
-    return round_sig(r, digits) + 0.0  # + 0.0: no "-0.0"
-
-
-def roundoff(value: float, floor: float = ROUNDOFF_FLOOR, digits: int = 2, ceiling: Optional[float] = None):
-    """A round-off-level quantity for a file: ``"< floor"`` below ``floor``; below ``ceiling`` the decade above
-    it (``"< 1e-11"`` for 1.9e-12: only its order is fixed); else rounded to ``digits``."""
-    v = float(value)
-    if math.isfinite(v) and abs(v) < floor:
-        return f"< {floor:g}"
-    if ceiling is not None and math.isfinite(v) and abs(v) < ceiling:
-        return f"< {10.0 ** (math.floor(math.log10(abs(v))) + 1):g}"
-    return round_sig(v, digits)
 
 
 def _significant(v: float) -> int:

@@ -269,7 +269,7 @@ def reference_function(result, role: str):
 
         return _runtime_core(result)
     if role == "mes_update":
-        from esiac_sym.synthesis.mes import parametric_step
+        from esiac_sym.synthesis.estimator.mes import parametric_step
 
         return parametric_step(result.mes).function
     if role == "mes_rhs":
@@ -294,7 +294,7 @@ def typical(result, role: str, name: str, size: int, rng) -> np.ndarray:
     if name == "J":
         return rng.uniform(0.0, 10.0, size)
     if name == "p" and role == "mes_update":  # the design's constants, perturbed by up to 20 %; the box as designed
-        from esiac_sym.synthesis.mes import parametric_step
+        from esiac_sym.synthesis.estimator.mes import parametric_step
 
         v = np.array(parametric_step(result.mes).values)
         return np.where(np.isfinite(v), v * rng.uniform(0.8, 1.2, size), v)

@@ -62,7 +62,9 @@ def perturb(monkeypatch, integrators: bool = True) -> None:
 
     from esiac_sym.synthesis import lyapunov
     from esiac_sym.tuning import landscape
-    from esiac_sym.verify import closed_loop, mujoco_run, pycontrol, run, sampled, simulate
+    from esiac_sym.verify import closed_loop, verification as run, simulate
+    from esiac_sym.verify.targets import mujoco as mujoco_run, sampled
+    from esiac_sym.interop import pycontrol
 
     for name in LINALG:
         monkeypatch.setattr(np.linalg, name, _inputs_nudged(getattr(np.linalg, name)))

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym.synthesis.averaging import _halving, _washout, averaged_map, gain_warnings
+from esiac_sym.synthesis.estimator.averaging import _halving, _washout, averaged_map, gain_warnings
 
 H1 = np.diag([1.5, 0.4])
 H2 = np.array([[1.2, 0.5], [0.5, 0.7]])

@@ -15,13 +15,13 @@ from scipy import stats
 from scipy.integrate import solve_ivp
 
 import esiac_sym as es
-from esiac_sym.campaigns import _Factory, _fingerprint, run_campaigns
+from esiac_sym.workflow.campaigns import _Factory, _fingerprint, run_campaigns
 from esiac_sym.errors import DesignError
-from esiac_sym.verify import engines
-from esiac_sym.verify.campaign import sample_values
-from esiac_sym.verify.campaign_run import CampaignRunner
-from esiac_sym.verify.distributions import Fixed
-from esiac_sym.verify.run import compute_metrics
+from esiac_sym.verify.campaigns import engines
+from esiac_sym.verify.campaigns.spec import sample_values
+from esiac_sym.verify.campaigns.sample import CampaignRunner
+from esiac_sym.verify.campaigns.distributions import Fixed
+from esiac_sym.verify.verification import compute_metrics
 from esiac_sym.verify.simulate import Simulator
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -14,9 +14,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from esiac_sym.artifacts import DIAGNOSTIC_DIGITS, write_folder
-from esiac_sym.report.campaign import (FAILURE_KINDS, PERCENTILES, WORST_SAMPLES, campaign_files, campaign_statistics,
-                                       spearman, wilson_interval)
+from esiac_sym.artifacts import write_folder
+from esiac_sym.numbers import DIAGNOSTIC_DIGITS
+from esiac_sym.report.campaign import campaign_files
+from esiac_sym.verify.campaigns.statistics import (FAILURE_KINDS, PERCENTILES, WORST_SAMPLES, campaign_statistics,
+                                                  spearman, wilson_interval)
 
 N, ITER = 200, 40
 COMMAND = "esiac-design examples/manipulator_time_varying.py --campaign robustness"

@@ -230,7 +230,7 @@ def test_fmu_and_pil_flags(tmp_path):
     line without the cross toolchain; both need writing (usage error with --no-write or --check)."""
     import shutil
 
-    from esiac_sym.verify import target
+    from esiac_sym.verify.targets.pil import measure as pil_measure
 
     path = tmp_path / "m.py"
     path.write_text("import casadi as ca\nimport esiac_sym as es\nx = ca.SX.sym('x', 2)\nt = ca.SX.sym('t')\n"
@@ -244,7 +244,7 @@ def test_fmu_and_pil_flags(tmp_path):
     if shutil.which("gcc") is None:
         pytest.skip("the FMU binary is built with gcc")
     r = run(str(path), "--fmu", "--pil", cwd=tmp_path)
-    if target.pil_available():
+    if pil_measure.pil_available():
         assert r.returncode == 0, r.stderr
         assert "wrote reports/pil/clitiny/" in r.stdout
         rec = json.loads((tmp_path / "reports" / "pil" / "clitiny" / "report.json").read_text())

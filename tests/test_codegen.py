@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym.codegen import build as cbuild, generate as codegen, post, trig
+from esiac_sym.codegen import build as cbuild, generate as codegen, c_rewrite as post, trig
 from esiac_sym.artifacts import write_folder
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -116,7 +116,7 @@ def _sample(res, role: str, f: ca.Function, rng, real: str):
         elif name == "J":
             v = rng.uniform(0.0, 10.0, (N_POINTS, 1))
         elif name == "p" and role == "mes_update":  # the runtime's MES constants: the design's, within 20 %
-            from esiac_sym.synthesis.mes import parametric_step
+            from esiac_sym.synthesis.estimator.mes import parametric_step
 
             p0 = np.array(parametric_step(res.mes).values)
             # no box: +-1e30 rather than +-inf, whose 0 * inf in the input sensitivity would read as 0 below
@@ -608,7 +608,7 @@ def test_committed_generated_folder_is_current(name, tmp_path):
     :func:`esiac_sym.artifacts.compare_files` tells that from a real change.)
     """
     from esiac_sym.artifacts import compare_files
-    from esiac_sym.runner import output_files
+    from esiac_sym.workflow.stages import output_files
 
     path = os.path.join(ROOT, "examples", f"{name}.py")
     mf = es.load_model_file(path)

@@ -154,7 +154,7 @@ def test_casadi_jit_gets_no_shell_metacharacters(tmp_path, monkeypatch):
     """CasADi's JIT ("shell" compiler) builds an unquoted command line: a TMPDIR with ';' could run commands.
 
     Before the check, ``TMPDIR='.../a;touch PWNED;b'`` created the file PWNED in the working directory. The closed
-    loop is now compiled by esiac_sym.verify.jit with an argument vector (no shell): such a folder is just a name.
+    loop is now compiled by esiac_sym.codegen.compile_cache with an argument vector (no shell): such a folder is just a name.
     """
     import tempfile
 

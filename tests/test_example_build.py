@@ -6,7 +6,7 @@ passed by value and declared as scalars, so a design with a one-parameter MES (`
 Every design here is built with both tools in both precisions, with the Makefile's strict warnings as
 errors, run, and each printed line is compared entry by entry (inputs and outputs) with
 
-* :func:`esiac_sym.codegen.files.replay_example`: the same sequence of calls evaluated by CasADi in Python,
+* :func:`esiac_sym.codegen.folder_files.replay_example`: the same sequence of calls evaluated by CasADi in Python,
   values rounded to the build's precision at every call as the C program holds them, printed with 17 digits;
 * the design's own function for that role (:func:`cdriver.reference_function`: ``result.controller.controller``,
   ``result.mes.step`` ..., not the simplified copy handed to the code generator) at the inputs the program
@@ -36,7 +36,7 @@ import pytest
 
 import esiac_sym as es
 from esiac_sym.artifacts import write_folder
-from esiac_sym.codegen import files as cfiles, generate as codegen
+from esiac_sym.codegen import folder_files as cfiles, generate as codegen
 from esiac_sym.codegen.runtime import runtime_layout
 
 import systems

@@ -28,8 +28,8 @@ from esiac_sym.report.record import report_record
 from esiac_sym.report.tables import summary_table
 from esiac_sym.verify.scenario import IntegratorSpec, Scenario
 from esiac_sym.verify.simulate import Simulator, simulate
-from esiac_sym.runner import verify_design
-from esiac_sym.verify.run import compute_metrics
+from esiac_sym.workflow.stages import verify_design
+from esiac_sym.verify.verification import compute_metrics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.join(os.path.dirname(sys.executable), "esiac-design")
@@ -151,14 +151,14 @@ def test_nonfinite_cost_within_a_cycle_is_located(tv, exp_cost):
 
 def test_estimator_failure_ends_the_run_with_consistent_arrays(tv, monkeypatch):
     """The MES update after a cycle can fail too (the continuous MES runs CVODES): a fault, not a crash."""
-    real = Simulator._mes_next
+    real = Simulator.mes_next
 
     def failing(self, k, J, state, dh):
         if k == 1:
             raise RuntimeError('CVode returned "CV_TOO_MUCH_WORK"')
         return real(self, k, J, state, dh)
 
-    monkeypatch.setattr(Simulator, "_mes_next", failing)
+    monkeypatch.setattr(Simulator, "mes_next", failing)
     run = simulate(tv, good_scenario(), progress=False)
     _check(run.fault, "estimator failure", 1, T_F, "CV_TOO_MUCH_WORK", "MES tuning")
     assert run.iterations == 1 and run.mes_state.shape[0] == 2 and run.delta_hat.shape[0] == 1

@@ -3,7 +3,7 @@
 fmpy validates the FMU; then fmpy's FMU2Slave drives it at h = T_s against the plant in Python (the sampled
 run's own RK4 plant step, every cycle from x0, the FMU's u held over the sample) for two cycles and a few
 samples of each example, and u at every sample, J and the estimates equal the sampled run of the
-compiled runtime (:mod:`esiac_sym.verify.sampled`, the SIL of the runtime).
+compiled runtime (:mod:`esiac_sym.verify.targets.sampled`, the SIL of the runtime).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ fmpy = pytest.importorskip("fmpy", reason="the FMU tests need fmpy: pip install 
 
 from esiac_sym.codegen import runtime as cr  # noqa: E402
 from esiac_sym.codegen.fmu import design_fmu  # noqa: E402
-from esiac_sym.verify.run import scenario_design  # noqa: E402
-from esiac_sym.verify.sampled import _plant_step, run_sampled  # noqa: E402
+from esiac_sym.verify.verification import scenario_design  # noqa: E402
+from esiac_sym.verify.targets.sampled import _plant_step, run_sampled  # noqa: E402
 from esiac_sym.verify.simulate import Simulator  # noqa: E402
 
 #: an FMU built and co-simulated: the full suite only

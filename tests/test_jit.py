@@ -1,4 +1,4 @@
-"""The compile cache of the closed loops (esiac_sym.verify.jit): keyed by the generated source, safe to share."""
+"""The compile cache of the closed loops (esiac_sym.codegen.compile_cache): keyed by the generated source, safe to share."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from esiac_sym.verify import jit
+from esiac_sym.codegen import compile_cache as jit
 
 CC = shutil.which("gcc") or shutil.which("cc") or shutil.which("clang")
 pytestmark = pytest.mark.skipif(CC is None and not os.environ.get("CI"), reason="no C compiler")

@@ -8,7 +8,7 @@ included, relative imports resolved) holds the rules that the stage folders'
 * the design stage (``synthesis/``) does not import codegen, verify or report;
 * ``codegen/`` does not import verify or report; ``verify/`` does not import
   report (verification returns data, the report stage alone renders it);
-* only the top-level ``runner`` knows every stage; nothing imports the CLI or
+* only the ``workflow`` knows every stage; nothing imports the CLI or
   the package root;
 * private names (a leading underscore) are not imported across stages.
 
@@ -28,14 +28,15 @@ import esiac_sym as es
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PKG = os.path.join(ROOT, "esiac_sym")
 
-STAGES = ("model", "synthesis", "codegen", "verify", "tuning", "report", "library")
-TOP_LEVEL = ("errors", "version", "artifacts", "modelfile", "runner", "campaigns")
-_BASE = {"errors", "version", "artifacts"}
+STAGES = ("model", "synthesis", "codegen", "verify", "tuning", "report", "library", "interop", "workflow")
+TOP_LEVEL = ("errors", "version", "numbers", "artifacts", "modelfile")
+_BASE = {"errors", "version", "numbers", "artifacts"}
 #: What each part of the package may import (besides itself and third-party packages).
 ALLOWED = {
     "errors": set(),
     "version": set(),
-    "artifacts": {"errors", "version"},
+    "numbers": set(),
+    "artifacts": {"errors", "version", "numbers"},
     "model": {"errors"},
     "library": {"errors", "model"},
     "synthesis": _BASE | {"model"},
@@ -43,9 +44,9 @@ ALLOWED = {
     "verify": _BASE | {"model", "synthesis", "codegen"},
     "tuning": _BASE | {"model", "synthesis", "codegen", "verify"},
     "report": _BASE | {"model", "synthesis", "verify", "tuning"},
+    "interop": _BASE | {"model", "synthesis", "verify"},
     "modelfile": {"errors", "model", "synthesis"},
-    "runner": _BASE | {"model", "synthesis", "codegen", "verify", "tuning", "report", "modelfile"},
-    "campaigns": _BASE | {"model", "synthesis", "verify", "report", "modelfile"},
+    "workflow": _BASE | {"model", "synthesis", "codegen", "verify", "tuning", "report", "modelfile"},
 }
 
 
@@ -142,14 +143,14 @@ def test_imports_follow_the_pipeline():
     ("esiac_sym.synthesis.lie", "from ..codegen.generate import generate\n", 1),
     ("esiac_sym.synthesis.lie", "import esiac_sym.verify.simulate\n", 1),
     ("esiac_sym.codegen.generate", "from ..verify import run\n", 1),
-    ("esiac_sym.verify.run", "from ..report.tables import summary_table\n", 1),
-    ("esiac_sym.verify.run", "from ..synthesis.lie import _private, sample_domain\n", 1),
-    ("esiac_sym.verify.run", "from .simulate import _private\n", 0),
+    ("esiac_sym.verify.verification", "from ..report.tables import summary_table\n", 1),
+    ("esiac_sym.verify.verification", "from ..synthesis.lie import _private, sample_domain\n", 1),
+    ("esiac_sym.verify.verification", "from .simulate import _private\n", 0),
     ("esiac_sym.report.tables", "from ..verify.scenario import CostBelow\n", 0),
     ("esiac_sym.report.tables", "from ..codegen import _secret\n", 2),
     ("esiac_sym.synthesis.pipeline", "from .. import __version__\n", 1),
-    ("esiac_sym.runner", "from esiac_cli import main\n", 1),
-    ("esiac_sym.runner", "from .report.write import write_report\nfrom .codegen.generate import generate\n", 0),
+    ("esiac_sym.workflow.stages", "from esiac_cli import main\n", 1),
+    ("esiac_sym.workflow.stages", "from .report.write import write_report\nfrom .codegen.generate import generate\n", 0),
     ("esiac_sym", "from .verify.run import VerificationResult\n", 0),
 ])
 def test_the_layout_check_is_not_vacuous(module, src, n):

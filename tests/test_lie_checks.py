@@ -295,7 +295,7 @@ def test_kink_rules_by_hand(rule, lo, hi, kink):
 
 
 def test_ties_are_ordered_by_sample_and_rounding_flips_do_not_reorder():
-    assert list(lie._stable_order(np.array([1.0 + 1e-15, 1.0, 0.5, np.inf]))) == [2, 0, 1, 3]
+    assert list(lie.stable_order(np.array([1.0 + 1e-15, 1.0, 0.5, np.inf]))) == [2, 0, 1, 3]
 
 
 # ------------------------------------------------------------------------------------------------ 4. options

@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym.synthesis.mes import check_frequencies, default_frequencies
+from esiac_sym.synthesis.estimator.mes import check_frequencies, default_frequencies
 from esiac_sym.synthesis.pipeline import DEFAULT_T_F, default_mes
 
 CMD = [sys.executable, "-m", "esiac_cli.main"]

@@ -20,8 +20,8 @@ import pytest
 
 import esiac_sym as es
 from esiac_sym.errors import DesignError
-from esiac_sym.verify.mujoco_plant import MuJoCoPlant, import_mujoco, load
-from esiac_sym.verify.run import verify_scenario, verify_scenarios
+from esiac_sym.verify.plants.mujoco import MuJoCoPlant, import_mujoco, load
+from esiac_sym.verify.verification import verify_scenario, verify_scenarios
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 URDF = os.path.join(ROOT, "examples", "urdf", "two_link_arm.urdf")
@@ -193,7 +193,7 @@ def test_a_relative_path_is_the_model_files_folders(tmp_path):
     folder = tmp_path / "model"
     (folder / "urdf").mkdir(parents=True)
     shutil.copy(URDF, folder / "urdf" / "arm.urdf")
-    (folder / "m.py").write_text("import esiac_sym as es\nfrom esiac_sym.verify.mujoco_plant import MuJoCoPlant\n"
+    (folder / "m.py").write_text("import esiac_sym as es\nfrom esiac_sym.verify.plants.mujoco import MuJoCoPlant\n"
                                  "system = es.library.two_link_manipulator().system\n"
                                  "PLANT = MuJoCoPlant('urdf/arm.urdf')\n")
     ns = es.load_model_file(str(folder / "m.py"))

@@ -19,7 +19,7 @@ from esiac_sym import artifacts
 from esiac_sym.artifacts import check_folder, dumps_json, write_folder
 from esiac_sym.errors import CodegenError
 from esiac_sym.report.write import check_report_folder
-from esiac_sym.runner import write_output
+from esiac_sym.workflow.stages import write_output
 
 BIN = os.path.join(os.path.dirname(sys.executable), "esiac-design")
 CMD = [BIN] if os.path.exists(BIN) else [sys.executable, "-m", "esiac_cli.main"]
@@ -362,7 +362,7 @@ def test_a_failing_software_in_the_loop_build_leaves_no_build_folder(tmp_path, m
     import numpy as np
 
     import esiac_sym as es
-    from esiac_sym.verify import sil
+    from esiac_sym.verify.targets import sil
     from esiac_sym.verify.closed_loop import build_closed_loop
 
     if shutil.which("false") is None:

@@ -14,7 +14,8 @@ import os
 
 import pytest
 
-from esiac_sym.verify import target
+from esiac_sym.verify.targets import replay as target
+from esiac_sym.verify.targets.pil import measure as pil_measure
 
 REQUIRED = bool(os.environ.get("CI") or os.environ.get("ESIAC_REQUIRE_PIL"))
 
@@ -24,7 +25,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module", params=["time_varying", "state_dependent"])
 def recorded(designs, request):
-    if not target.pil_available():
+    if not pil_measure.pil_available():
         if REQUIRED:
             pytest.fail("CI: arm-none-eabi-gcc / qemu-system-arm missing (.ci/run installs them)")
         pytest.skip("processor in the loop needs gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm "
@@ -41,10 +42,10 @@ def recorded(designs, request):
 
 def test_target_equals_host_float(recorded):
     des, ops = recorded
-    rep = target.pil_report(des, ops, real_builds=("float",))
+    rep = pil_measure.pil_report(des, ops, real_builds=("float",))
     f = rep["float"]
     assert f["versus_host"]["status_equal"] and f["versus_host"]["passed"], f["versus_host"]
-    assert max(f["versus_host"][k] for k in ("u", "delta_hat", "J")) <= target.PIL_RTOL
+    assert max(f["versus_host"][k] for k in ("u", "delta_hat", "J")) <= pil_measure.PIL_RTOL
     assert f["instructions_per_step_with_update"]["calls"] == 1
     assert f["instructions_per_step_with_update"]["median"] > f["instructions_per_step"]["median"]
     assert f["instructions_per_step"]["median"] > f["instructions_per_reference_and_controller_call"]["median"] \
@@ -60,7 +61,7 @@ def test_the_comparison_can_fail(recorded):
     """Not vacuous: states 1e-4 off (relative) move u by more than the PIL tolerance."""
     import numpy as np
 
-    from esiac_sym.verify.sampled import config_array
+    from esiac_sym.verify.targets.sampled import config_array
 
     des, ops = recorded
     lay = target.cruntime.runtime_layout(des)
@@ -69,5 +70,5 @@ def test_the_comparison_can_fail(recorded):
     off = [(op, t, np.asarray(x) * (1 + 1e-4), yd) for op, t, x, yd in short]
     a = target.run_host(des, target.encode_inputs(lay, cfg, short, "float"), "float")
     b = target.run_host(des, target.encode_inputs(lay, cfg, off, "float"), "float")
-    assert target._compare(a, a)["u"] == 0.0
-    assert target._compare(b, a)["u"] > target.PIL_RTOL
+    assert pil_measure.compare(a, a)["u"] == 0.0
+    assert pil_measure.compare(b, a)["u"] > pil_measure.PIL_RTOL

@@ -17,11 +17,11 @@ import esiac_sym as es
 from esiac_sym.errors import DesignError
 from esiac_sym.report.markdown import report_markdown
 from esiac_sym.report.record import report_record
-from esiac_sym.verify.campaign_run import CampaignRunner
-from esiac_sym.verify.mujoco_plant import MuJoCoPlant
-from esiac_sym.verify.plant import plant_info, same_expressions, true_plant
-from esiac_sym.verify.run import check_scenarios, verify_scenarios
-from esiac_sym.verify.sampled import run_sampled
+from esiac_sym.verify.campaigns.sample import CampaignRunner
+from esiac_sym.verify.plants.mujoco import MuJoCoPlant
+from esiac_sym.verify.plants.model_plant import plant_info, same_expressions, true_plant
+from esiac_sym.verify.verification import check_scenarios, verify_scenarios
+from esiac_sym.verify.targets.sampled import run_sampled
 from esiac_sym.verify.simulate import Simulator
 
 K = 3

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym.verify.pycontrol import WHICH, ErrorDynamics, control_initial_state, signal_names, to_control
+from esiac_sym.interop.pycontrol import WHICH, ErrorDynamics, control_initial_state, signal_names, to_control
 from esiac_sym.verify.simulate import Simulator
 
 #: The comparison integrators: CVODES for ours, SciPy for python-control, both far tighter than the 1e-6 asked.

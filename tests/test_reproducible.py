@@ -25,8 +25,9 @@ import pytest
 
 import esiac_sym as es
 import lastbit
-from esiac_sym.artifacts import compare_files, compare_numbers, compare_texts, round_sig, round_to, roundoff
-from esiac_sym.runner import output_files
+from esiac_sym.artifacts import compare_files, compare_numbers, compare_texts
+from esiac_sym.numbers import round_sig, round_to, roundoff
+from esiac_sym.workflow.stages import output_files
 from esiac_sym.synthesis import lie, lyapunov
 from esiac_sym.synthesis.lyapunov import error_matrices, exact_lyapunov_block
 
@@ -109,8 +110,8 @@ def test_exact_lyapunov_matches_hand_derivation_and_control_lyap():
 
 def test_worst_condition_point_is_the_first_of_tied_samples():
     v = np.array([3.0, 1.0 + 1e-15, 1.0, 2.0, 1.0])
-    assert lie._first_near_min(v) == 1
-    assert lie._first_near_min(v[::-1]) == 0
+    assert lie.first_near_min(v) == 1
+    assert lie.first_near_min(v[::-1]) == 0
 
 
 # ------------------------------------------------------------------------------------- freshness check
@@ -232,7 +233,7 @@ def test_eigenvectors_are_written_to_the_accuracy_their_gap_allows():
 def test_estimator_analysis_writes_the_same_record_when_its_inputs_move_by_one_ulp(monkeypatch):
     """The Case 1 arm's cost Hessian has two equal eigenvalues: its eigenvectors are pure rounding."""
     from esiac_sym.tuning.identifiability import analyse_estimator
-    from esiac_sym.verify.run import scenario_design
+    from esiac_sym.verify.verification import scenario_design
 
     mf = es.load_model_file(os.path.join(ROOT, "examples", "manipulator_time_varying.py"))
     res = es.design(mf.system, mf.design)

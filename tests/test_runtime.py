@@ -2,7 +2,7 @@
 
 :class:`esiac_sym.codegen.runtime.PyRuntime` evaluates the design's own CasADi functions (reference,
 controller, cost integrand, the parametric MES step) with the runtime's rules; the C runs through the replay
-driver of :mod:`esiac_sym.verify.target` (built with the strict flags, and under ASan/UBSan). Tolerances:
+driver of :mod:`esiac_sym.verify.targets.replay` (built with the strict flags, and under ASan/UBSan). Tolerances:
 double 1e-12 relative to ``max(1, |y_i|)`` per entry, float 1e-5 relative to ``max(1, max |y|)`` per vector
 (as the example-program test: single precision cancels inside the controller's vector).
 
@@ -27,8 +27,8 @@ import esiac_sym as es
 from esiac_sym.codegen import runtime as cr
 from esiac_sym.codegen.generate import generate
 from esiac_sym.errors import DesignError
-from esiac_sym.verify import target
-from esiac_sym.verify.sampled import config_array
+from esiac_sym.verify.targets import replay as target
+from esiac_sym.verify.targets.sampled import config_array
 
 CC = shutil.which("gcc") or shutil.which("clang") or shutil.which("cc")
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler on PATH")

@@ -1,4 +1,4 @@
-"""The sampled run (:mod:`esiac_sym.verify.sampled`): the compiled runtime with a zero-order hold in closed loop.
+"""The sampled run (:mod:`esiac_sym.verify.targets.sampled`): the compiled runtime with a zero-order hold in closed loop.
 
 Independent references: the continuous-time run of the same scenario (the sampled loop converges to it as
 T_s -> 0, at first order: halving T_s about halves the difference in J), the design's CasADi functions on the
@@ -16,8 +16,8 @@ import pytest
 
 import esiac_sym as es
 from esiac_sym.errors import DesignError
-from esiac_sym.verify.run import scenario_design
-from esiac_sym.verify.sampled import run_sampled
+from esiac_sym.verify.verification import scenario_design
+from esiac_sym.verify.targets.sampled import run_sampled
 from esiac_sym.verify.simulate import Simulator
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
@@ -94,7 +94,7 @@ def test_scenario_sampling_options_are_checked():
 
 
 def test_off_when_asked():
-    from esiac_sym.verify.run import verify_scenario, verify_scenarios
+    from esiac_sym.verify.verification import verify_scenario, verify_scenarios
 
     res = _design(0.01)
     vr = verify_scenarios(res, sil=None, scenarios=[dataclasses.replace(SC, iterations=2)], probes=False)

@@ -359,6 +359,6 @@ def test_stack_use_is_static_small_and_reported(models, folders, tmp_path, name)
 
 
 def cbuild_math():
-    from esiac_sym.codegen import post
+    from esiac_sym.codegen import c_rewrite as post
 
     return post.C99_MATH | {n + "f" for n in post.C99_MATH} | {"sincos", "sincosf"}

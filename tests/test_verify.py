@@ -12,8 +12,8 @@ import pytest
 import esiac_sym as es
 from esiac_sym.verify.scenario import Claim, CostBelow, EstimateError, InitialCost, IntegratorSpec, Scenario
 from esiac_sym.report.tables import summary_table
-from esiac_sym.runner import verify_design
-from esiac_sym.verify.run import compute_metrics, identifiability, verify_scenario
+from esiac_sym.workflow.stages import verify_design
+from esiac_sym.verify.verification import compute_metrics, identifiability, verify_scenario
 from esiac_sym.verify.simulate import simulate
 
 FAST = IntegratorSpec(method="rk4", step=0.01, jit=False)  # no compile time in the tests
@@ -139,7 +139,7 @@ def test_report_files_are_complete_and_deterministic(designs, tmp_path):
 def test_sil_compiled_loop_matches_and_a_tampered_controller_is_caught(designs, tmp_path):
     from esiac_sym.codegen import generate as codegen
     from esiac_sym.artifacts import write_folder
-    from esiac_sym.verify.sil import run_sil
+    from esiac_sym.verify.targets.sil import run_sil
 
     res = designs["time_varying"]
     sc = _tv(name="sil", iterations=3)
@@ -223,7 +223,7 @@ def test_samples_beyond_the_input_limits_are_counted():
     kw = dict(name="lim", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])), g=ca.vertcat(0, 1), h=x[0],
               domain=([-1.5, -5], [1.5, 5]))
     sc = Scenario("s", x0=(0.5, 0.0), iterations=1, integrator=FAST)
-    from esiac_sym.report.tables import _limit_exceedance
+    from esiac_sym.report.tables import limit_exceedance as _limit_exceedance
 
     free = verify_scenario(es.design(es.System(**kw), spec), sc, probes=False)
     assert _limit_exceedance(free) is None

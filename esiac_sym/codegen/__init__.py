@@ -11,12 +11,15 @@ generate
     :func:`~esiac_sym.codegen.generate.generate`: CasADi code generation, renamed and prefixed symbols, float builds.
 trig
     trigonometric rewriting before generation (shared sin/cos of angle sums).
-post
-    post-processing of CasADi's C text (helpers made static, unused parameters, float literals).
-files
+c_rewrite
+    rewrites of CasADi's C text (helpers made static, unused parameters, float literals, sin/cos pairs).
+folder_files
     the other files of the folder: header, build files, example, manifest, README.
 build
-    compile the generated C with the system's compilers (argument lists, no shell) and load it.
+    the one compiler: finding it, its flags, compiling the generated C (argument lists, no shell) and loading it.
+compile_cache
+    CasADi functions and C sources compiled once into shared libraries of a compile cache keyed by the
+    source (the closed loops, SIL, the sampled runtime, MuJoCo).
 runtime
     the embedded runtime ``<name>_esiac.c``: the whole adaptive loop per sample in one context, and its
     semantics in Python (``PyRuntime``).

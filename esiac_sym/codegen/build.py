@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import CodegenError
 
-__all__ = ["STRICT_FLAGS", "compiler_flags", "find_compiler", "read_manifest", "compile_sources", "build_shared",
+__all__ = ["STRICT_FLAGS", "HOST_COMPILERS", "compiler_flags", "find_compiler", "host_compiler", "read_manifest", "compile_sources", "build_shared",
            "build_example", "CFunction", "CLibrary", "load_library"]
 
 _log = logging.getLogger(__name__)
@@ -37,22 +37,57 @@ _NUMPY_REAL = {"double": np.float64, "float": np.float32}
 _CTYPES_INT = {"long long int": ctypes.c_longlong, "long int": ctypes.c_long, "int": ctypes.c_int}
 
 
-def compiler_flags(real: str = "double", opt: str = "-O2", strict: bool = True) -> List[str]:
-    """Flags for a generated folder: ``STRICT_FLAGS`` (+ ``-Wdouble-promotion`` for float) and ``opt``."""
+#: The host C compilers tried, in this order, when none is named.
+HOST_COMPILERS = ("gcc", "cc", "clang")
+
+
+def compiler_flags(real: str = "double", opt: str = "-O2", strict: bool = True, pedantic: bool = True) -> List[str]:
+    """The one flag set: C99 and ``STRICT_FLAGS`` (+ ``-Wdouble-promotion`` for float), then ``opt``.
+
+    Parameters
+    ----------
+    real : {"double", "float"}
+        The build's type; a float build is also checked for implicit promotions to double.
+    opt : str
+        The optimization flag (``""``: none).
+    strict : bool
+        The warnings as errors (else ``-std=c99`` only).
+    pedantic : bool
+        ``-Wpedantic``: for the generated code and its drivers; off for C that includes a third-party header
+        (MuJoCo's, FMI's) or start-up code (the Cortex-M4F's).
+
+    Returns
+    -------
+    list of str
+    """
     if real not in _CTYPES_REAL:
         raise CodegenError(f"real must be double or float, got {real!r}")
-    flags = list(STRICT_FLAGS) if strict else ["-std=c99"]
+    flags = [f for f in STRICT_FLAGS if pedantic or f != "-Wpedantic"] if strict else ["-std=c99"]
     if strict and real == "float":
         flags.append("-Wdouble-promotion")
     return flags + ([opt] if opt else [])
 
 
 def find_compiler(cc: str) -> str:
-    """Absolute path of compiler ``cc`` on PATH, or CodegenError."""
+    """Absolute path of compiler (or tool) ``cc`` on PATH, or CodegenError."""
     path = shutil.which(cc)
     if path is None:
         raise CodegenError(f"C compiler {cc!r} not found on PATH")
     return path
+
+
+def host_compiler(cc: Optional[str] = None, needed_for: Optional[str] = None) -> Optional[str]:
+    """The host C compiler to use: ``cc`` when given, else the first of :data:`HOST_COMPILERS` on PATH.
+
+    Returns the name as given (it appears in reports and cache keys). With ``needed_for``, a missing compiler
+    is a :class:`CodegenError` naming what needs it; without, None.
+    """
+    for c in ([cc] if cc else HOST_COMPILERS):
+        if shutil.which(c):
+            return c
+    if needed_for is None:
+        return None
+    raise CodegenError(f"no C compiler ({', '.join([cc] if cc else HOST_COMPILERS)}) on PATH: {needed_for} needs one")
 
 
 def read_manifest(folder: str) -> dict:

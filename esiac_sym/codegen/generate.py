@@ -4,7 +4,7 @@
 ``generated/<name>/`` (a mapping *relative name -> text*, nothing written):
 
 * ``<name>.c``: CasADi's code generator output for the functions below,
-  post-processed (:mod:`esiac_sym.codegen.post`) to build warning-free under
+  post-processed (:mod:`esiac_sym.codegen.c_rewrite`) to build warning-free under
   ``-std=c99 -Wall -Wextra -Wpedantic -Werror`` with gcc and clang (and
   ``-Wdouble-promotion`` for ``real="float"``), plus ``<symbol>_eval`` wrappers
   that take plain arrays, every argument an array whatever its length
@@ -44,7 +44,7 @@ when that needs fewer distinct angles, and common subexpressions are merged
 (CasADi's SX graphs repeat them). gcc then computes each angle with one
 ``sincos`` call (double); a float build calls its own static
 ``<name>_casadi_sincosf`` instead (one argument reduction on any libm, see
-:func:`esiac_sym.codegen.post.fuse_sincosf`). Results agree with the design's CasADi evaluation to rounding
+:func:`esiac_sym.codegen.c_rewrite.fuse_sincosf`). Results agree with the design's CasADi evaluation to rounding
 (a few ulp where an angle sum was rewritten, bit for bit elsewhere).
 
 Every C symbol starts with ``<name>_``: CasADi's own helpers (``casadi_f0``,
@@ -71,8 +71,8 @@ from ..artifacts import dumps_json
 from ..errors import CodegenError
 from ..version import __version__
 from ..model.system import json_float
-from ..synthesis.mes import parametric_step
-from . import files as cfiles, post, runtime as cruntime, trig
+from ..synthesis.estimator.mes import parametric_step
+from . import folder_files as cfiles, c_rewrite as post, runtime as cruntime, trig
 
 __all__ = ["ROLES", "REALS", "CASADI_INT", "GeneratedFunction", "c_functions", "generate", "generate_source"]
 
@@ -343,7 +343,7 @@ def generate_source(name: str, functions, real: str = "double",
     pair_trig : bool
         Generate without register reuse (``live_variables=False``) and put
         ``sin`` and ``cos`` of each angle next to each other
-        (:func:`esiac_sym.codegen.post.pair_sincos`), so that the C compiler merges
+        (:func:`esiac_sym.codegen.c_rewrite.pair_sincos`), so that the C compiler merges
         them into one ``sincos``.
 
     Returns
@@ -448,7 +448,7 @@ def generate(result, real: str = "double", optimize: bool = True) -> Dict[str, s
         The output of :func:`esiac_sym.design`.
     real : {"double", "float"}
         Scalar type of the generated code. ``"float"`` rewrites literals and
-        math calls to single precision (see :mod:`esiac_sym.codegen.post`).
+        math calls to single precision (see :mod:`esiac_sym.codegen.c_rewrite`).
     optimize : bool
         Simplify the trigonometric terms and merge common subexpressions
         first (see :func:`c_functions`). The results then agree with the

@@ -51,8 +51,8 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from ..errors import CodegenError
-from ..synthesis.mes import ParametricStep, parametric_step
-from .files import Context, format_number
+from ..synthesis.estimator.mes import ParametricStep, parametric_step
+from .folder_files import Context, format_number
 
 __all__ = ["STATUS", "CODES", "CONFIG_REALS", "cycle_cost", "RuntimeLayout", "PyRuntime", "default_config", "runtime_layout",
            "runtime_files", "runtime_manifest"]

@@ -1,6 +1,6 @@
 """Stage 5, the report: a verification rendered for an engineer, ``reports/<name>/``.
 
-Takes a :class:`~esiac_sym.verify.run.VerificationResult`; returns text
+Takes a :class:`~esiac_sym.verify.verification.VerificationResult`; returns text
 (tables, ``report.md``), JSON records and PNG figures, and writes them as one
 folder, atomically.
 

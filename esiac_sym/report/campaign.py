@@ -1,246 +1,35 @@
 """The report of a robustness campaign: one scenario run on N random samples of the plant.
 
 Takes the campaign's spec and one record per sample (plain dicts, see
-:func:`campaign_statistics`); returns the statistics (full precision) and the
-report's files, not written (:func:`campaign_files`): ``report.md``,
-``report.json`` (spec and statistics, rounded by
-:func:`esiac_sym.artifacts.round_sig`; it lists the files, so it can mark the
+:func:`esiac_sym.verify.campaigns.statistics.campaign_statistics`, which computes
+what they say); returns the report's files, not written (:func:`campaign_files`):
+``report.md``, ``report.json`` (spec and statistics, rounded by
+:func:`esiac_sym.numbers.round_sig`; it lists the files, so it can mark the
 folder), ``bands.png``, ``histograms.png`` and ``sensitivity.png``.
-
-At iteration k the statistics are over the samples that completed iteration k
-(a faulted run contributes the iterations before its fault), non-finite values
-left out and counted. Final values are each record's ``final_J`` and
-``final_error`` (its last iteration's when None). The pass rate carries a
-Wilson score interval (:func:`wilson_interval`), each quantity's influence is a
-Spearman rank correlation (:func:`spearman`).
 """
 
 from __future__ import annotations
 
 import io
 import math
-from typing import Dict, List, Optional, Sequence, Tuple, Union
+from typing import Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
-from ..artifacts import DIAGNOSTIC_DIGITS, ROUNDOFF_FLOOR, dumps_json, provenance, round_sig
+from ..artifacts import dumps_json, provenance
+from ..numbers import DIAGNOSTIC_DIGITS, ROUNDOFF_FLOOR, fmt, fmt_zero, round_sig
 from .describe import unit_label
-from .figures import _RC, _figure, _iteration_axis
-from .markdown import _md_table
-from .tables import _f, _f0
+from .figures import RC, new_figure, iteration_axis
+from ..verify.campaigns.statistics import (FAILURE_KINDS, PERCENTILES, campaign_statistics,
+                                           nan_for_none)
+from .markdown import md_table
 
-__all__ = ["campaign_statistics", "campaign_files", "sample_files", "wilson_interval", "spearman", "PERCENTILES",
-           "TABLE_ITERATIONS", "WORST_SAMPLES", "FAILURE_KINDS"]
+__all__ = ["campaign_files", "sample_files", "TABLE_ITERATIONS"]
 
-#: The percentiles of the bands and of the final values.
-PERCENTILES = (5, 50, 95)
 #: Iterations shown in the table of the bands (those that exist, and the last).
 TABLE_ITERATIONS = (0, 1, 5, 10, 20, 50)
-#: Samples listed in the table of the worst samples.
-WORST_SAMPLES = 5
-#: Why a sample failed, in the order the worst samples are listed (faults and divergences first).
-FAILURE_KINDS = ("fault", "divergence", "criterion")
-_Z95 = 1.959963984540054
 _PASS, _FAIL = "C0", "C3"
-_RHO = ("final_J", "final_error", "passed")  # the final values each quantity is correlated with
 _DIGITS_TEXT = f"4 significant digits here, {DIAGNOSTIC_DIGITS} in report.json"
-
-
-def wilson_interval(passed: int, n: int, z: float = _Z95) -> Tuple[float, float]:
-    """The Wilson score interval of a proportion ``passed / n`` (``z = 1.96``: 95 %).
-
-    ``(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)`` with ``p = passed / n``,
-    in [0, 1] (exactly 0 below ``passed == 0``, 1 above ``passed == n``); ``(0, 1)`` when ``n == 0``.
-
-    Raises
-    ------
-    ValueError
-        If ``passed`` is not in ``0 .. n``.
-    """
-    if not 0 <= passed <= n:
-        raise ValueError(f"passed must be in 0 .. n = {n}, got {passed}")
-    if n == 0:
-        return 0.0, 1.0
-    p, z2 = passed / n, z * z
-    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
-    half = z / (1 + z2 / n) * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return (0.0 if passed == 0 else max(0.0, centre - half)), (1.0 if passed == n else min(1.0, centre + half))
-
-
-def _ranks(a: np.ndarray) -> np.ndarray:
-    """Ranks 1 .. n, tied values sharing the mean of their ranks."""
-    order = np.argsort(a, kind="mergesort")
-    s = a[order]
-    edges = np.flatnonzero(s[1:] != s[:-1]) + 1
-    starts, ends = np.r_[0, edges], np.r_[edges, a.size]
-    r = np.empty(a.size)
-    r[order] = np.repeat((starts + ends + 1) / 2.0, ends - starts)
-    return r
-
-
-def spearman(x, y) -> float:
-    """Spearman's rank correlation of the finite pairs of ``x`` and ``y`` (average ranks for ties).
-
-    NaN when fewer than 3 pairs are finite or either side is constant over them.
-    """
-    x, y = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
-    keep = np.isfinite(x) & np.isfinite(y)
-    if keep.sum() < 3:
-        return math.nan
-    rx, ry = _ranks(x[keep]), _ranks(y[keep])
-    rx, ry = rx - rx.mean(), ry - ry.mean()
-    den = math.sqrt(float(np.dot(rx, rx)) * float(np.dot(ry, ry)))
-    return math.nan if den == 0.0 else max(-1.0, min(1.0, float(np.dot(rx, ry)) / den))
-
-
-def _nan(values) -> list:
-    return [math.nan if v is None else v for v in values]
-
-
-def _num(v) -> Optional[float]:
-    """``v`` as a finite float, else None."""
-    return None if v is None or not math.isfinite(float(v)) else float(v)
-
-
-def _final(rec: dict, key: str, series: str) -> Optional[float]:
-    v = rec.get(key)
-    if v is None and rec.get(series):
-        v = rec[series][-1]
-    return _num(v)
-
-
-def _summary(values) -> Optional[dict]:
-    """Percentiles, min, max and count of the finite ``values`` (None when there is none)."""
-    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
-    if not v.size:
-        return None
-    out = {f"p{p}": float(q) for p, q in zip(PERCENTILES, np.percentile(v, PERCENTILES))}
-    return {**out, "min": float(v.min()), "max": float(v.max()), "samples": int(v.size)}
-
-
-def _bands(records: Sequence[dict], key: str, length: int) -> dict:
-    """Per iteration k: the samples that completed it, the non-finite values left out, the percentiles."""
-    out: dict = {"samples": [], "nonfinite": [], **{f"p{p}": [] for p in PERCENTILES}}
-    for k in range(length):
-        col = np.asarray([r[key][k] for r in records if len(r[key]) > k], dtype=float)
-        fin = col[np.isfinite(col)]
-        out["samples"].append(int(col.size))
-        out["nonfinite"].append(int(col.size - fin.size))
-        q = np.percentile(fin, PERCENTILES) if fin.size else [None] * len(PERCENTILES)
-        for p, v in zip(PERCENTILES, q):
-            out[f"p{p}"].append(None if v is None else float(v))
-    return out
-
-
-def _ratio(rec: dict) -> float:
-    """final J / J_0; +inf without a finite final J (or J_0); 1 when both are at round-off level."""
-    j0, jf = (_num(rec["J"][0]) if rec.get("J") else None), _final(rec, "final_J", "J")
-    if j0 is None or jf is None:
-        return math.inf
-    if abs(j0) < ROUNDOFF_FLOOR:
-        return 1.0 if abs(jf) < ROUNDOFF_FLOOR else math.inf
-    return jf / j0
-
-
-def _worst_key(rec: dict):
-    kind = rec.get("failure") if not rec["passed"] else None
-    rank = 2 if rec["passed"] else (1 if kind == "criterion" else 0)
-    return rank, -_ratio(rec), rec["index"]
-
-
-def _check(spec: dict, records: Sequence[dict]) -> None:
-    idx = [r.get("index") for r in records]
-    if idx != list(range(len(records))):
-        raise ValueError(f"campaign {spec.get('name')!r}: the records must be sorted by index 0 .. "
-                         f"{len(records) - 1}, each once; got indices {idx[:10]}{' ...' if len(idx) > 10 else ''}")
-    for r in records:
-        if any(q["name"] not in r.get("params", {}) for q in spec.get("quantities", [])):
-            raise ValueError(f"campaign {spec.get('name')!r}: sample {r['index']} lacks a varied quantity; it has "
-                             f"{sorted(r.get('params', {}))}")
-
-
-def campaign_statistics(spec: dict, records: Sequence[dict]) -> dict:
-    """All statistics of the campaign report, JSON-ready (plain floats, ints, lists; full precision).
-
-    Parameters
-    ----------
-    spec : dict
-        ``name``, ``model``, ``scenario``, ``samples``, ``seed``, ``iterations``, ``n_params``,
-        ``quantities`` (``name``, ``distribution``, ``nominal``, ``unit``), ``threshold`` (or None),
-        ``criteria``, ``command`` (re-runs the campaign), ``engine``.
-    records : sequence of dict
-        One per sample, sorted by ``index`` (0 .. N-1): ``params`` (one float per quantity),
-        ``iterations``, the per-iteration ``J``, ``estimate_error`` and ``iss_worst``,
-        ``iss_worst_margin``, ``converged_at``, ``final_error``, ``final_J``, ``passed``,
-        ``failure`` (None, ``"fault"``, ``"divergence"`` or ``"criterion"``), ``fault`` and ``checks``.
-
-    Returns
-    -------
-    dict
-        ``samples``, ``passed``, ``pass_rate``, ``pass_rate_interval`` (95 % Wilson), ``failures`` (per
-        kind), ``criteria`` (samples failing each, samples where it was not evaluated), ``bands`` (per
-        iteration, of J and the estimate error: samples, non-finite values left out, percentiles),
-        ``final`` (final J, J / J_0, estimate error, convergence iteration, worst ISS margin),
-        ``worst`` (ordered as the report says), ``sensitivity`` (Spearman rho of each quantity with
-        the final J, final error and pass; None for n/a; largest first) and ``per_sample``.
-
-    Raises
-    ------
-    ValueError
-        If the records are not indexed 0 .. N-1 in order, or one lacks a quantity of the spec.
-    """
-    _check(spec, records)
-    n, est, qs = len(records), bool(spec.get("n_params")), spec.get("quantities", [])
-    threshold = spec.get("threshold") if est else None
-    passed = sum(bool(r["passed"]) for r in records)
-    lo, hi = wilson_interval(passed, n)
-    seen = list(dict.fromkeys(c["name"] for r in records for c in r.get("checks", [])))
-    crit = [c for c in spec.get("criteria", []) if c in seen or not seen] + \
-        [c for c in seen if c not in spec.get("criteria", [])]  # the spec's order, then what the checks name
-    criteria = []
-    for name in crit:
-        res = [next((c["passed"] for c in r.get("checks", []) if c["name"] == name), None) for r in records]
-        criteria.append({"name": name, "failed": res.count(False), "not_evaluated": res.count(None)})
-    length = max((len(r["J"]) for r in records), default=0)
-    final_J = [_final(r, "final_J", "J") for r in records]
-    final_err = [_final(r, "final_error", "estimate_error") if est else None for r in records]
-    conv = [r.get("converged_at") for r in records]
-    final = {"J": _summary(final_J), "J_ratio": _summary([_ratio(r) for r in records]),
-             "estimate_error": _summary(final_err) if est else None, "convergence": None, "iss_worst_margin": None}
-    if threshold is not None:
-        final["convergence"] = {"threshold": float(threshold), "converged": n - conv.count(None),
-                                "never": conv.count(None), "iteration": _summary([float(c) for c in conv if c is not None])}
-    margins = [_num(r.get("iss_worst_margin")) for r in records]
-    if any(m is not None for m in margins):
-        violated = sum(m is not None and m < -ROUNDOFF_FLOOR for m in margins)
-        final["iss_worst_margin"] = {**_summary(margins), "violated": violated}
-    worst = []
-    for r in sorted(records, key=_worst_key)[:WORST_SAMPLES]:
-        ratio = _ratio(r)
-        worst.append({"index": r["index"], "passed": bool(r["passed"]), "failure": r.get("failure"),
-                      "fault": r.get("fault"), "iterations": int(r["iterations"]),
-                      "params": {q["name"]: float(r["params"][q["name"]]) for q in qs},
-                      "J_0": _num(r["J"][0]) if r["J"] else None, "final_J": _final(r, "final_J", "J"),
-                      "J_ratio": None if math.isinf(ratio) else ratio,
-                      "final_error": _final(r, "final_error", "estimate_error") if est else None,
-                      "failed_checks": [c for c in r.get("checks", []) if c["passed"] is False],
-                      "command": f"{spec['command']} --sample {r['index']}"})
-    sens = []
-    for i, q in enumerate(qs):
-        x = [float(r["params"][q["name"]]) for r in records]
-        rho = [spearman(x, _nan(y)) for y in (final_J, final_err, [float(r["passed"]) for r in records])]
-        sens.append((-max([abs(v) for v in rho if not math.isnan(v)], default=-1.0), i,
-                     {"quantity": q["name"], **{k: None if math.isnan(v) else v for k, v in zip(_RHO, rho)}}))
-    per = [{"index": r["index"], "passed": bool(r["passed"]), "failure": r.get("failure"),
-            "params": {q["name"]: float(r["params"][q["name"]]) for q in qs}, "iterations": int(r["iterations"]),
-            "final_J": fj, "final_error": fe, "converged_at": c, "iss_worst_margin": m}
-           for r, fj, fe, c, m in zip(records, final_J, final_err, conv, margins)]
-    return {"samples": n, "passed": passed, "pass_rate": passed / n if n else None, "confidence": 0.95,
-            "pass_rate_interval": [lo, hi], "criteria": criteria,
-            "failures": {k: sum(not r["passed"] and r.get("failure") == k for r in records) for k in FAILURE_KINDS},
-            "bands": {"iteration": list(range(length)), "J": _bands(records, "J", length),
-                      "estimate_error": _bands(records, "estimate_error", length) if est else None},
-            "final": final, "worst": worst, "sensitivity": [e[2] for e in sorted(sens)], "per_sample": per}
 
 
 # ---------------------------------------------------------------------------------------------------- figures
@@ -258,7 +47,7 @@ def _positive_decades(values) -> bool:
 
 
 def _band_panel(ax, k, band, label: str, log: bool, n: int) -> None:
-    lo, mid, hi = (np.array(_nan(band[f"p{p}"])) for p in PERCENTILES)
+    lo, mid, hi = (np.array(nan_for_none(band[f"p{p}"])) for p in PERCENTILES)
     ax.fill_between(k, lo, hi, color=_PASS, alpha=0.25, lw=0,
                     label=f"{PERCENTILES[0]}-{PERCENTILES[2]} % of the samples that completed the iteration")
     ax.plot(k, mid, ".-" if k.size <= 30 else "-", color=_PASS, label="median")
@@ -275,21 +64,21 @@ def _bands_png(spec, st) -> bytes:
     k = np.asarray(b["iteration"], dtype=float)
     err = b["estimate_error"]
     what = "cost J and estimate error" if err else "cost J"
-    fig, ax = _figure(2 if err else 1, 1, 7.5, f"{spec['name']}: {what} per iteration over {n} samples "
+    fig, ax = new_figure(2 if err else 1, 1, 7.5, f"{spec['name']}: {what} per iteration over {n} samples "
                       f"({spec['model']}, scenario {spec['scenario']})")
     _band_panel(ax[0][0], k, b["J"], "J", True, n)
     if err:
         _band_panel(ax[1][0], k, err, "|delta_hat - Delta|", _positive_decades(err["p50"]), n)
         if spec.get("threshold") is not None:
-            ax[1][0].axhline(spec["threshold"], color="k", ls="--", lw=1.0, label=f"threshold {_f(spec['threshold'])}")
+            ax[1][0].axhline(spec["threshold"], color="k", ls="--", lw=1.0, label=f"threshold {fmt(spec['threshold'])}")
     for row in ax:
         row[0].legend(loc="best")
-    _iteration_axis(ax[-1][0])
+    iteration_axis(ax[-1][0])
     return _png(fig)
 
 
 def _hist_panel(ax, values, passed, xlabel: str, line: Optional[float] = None) -> None:
-    v = np.array(_nan(values), dtype=float)
+    v = np.array(nan_for_none(values), dtype=float)
     ok, keep = np.asarray(passed, dtype=bool), np.isfinite(v)
     if not keep.any():
         ax.text(0.5, 0.5, "no finite value", transform=ax.transAxes, ha="center", va="center")
@@ -312,7 +101,7 @@ def _hist_panel(ax, values, passed, xlabel: str, line: Optional[float] = None) -
         ax.hist([g[0] for g in groups], bins=edges, stacked=True, color=[g[1] for g in groups],
                 label=[g[2] for g in groups])
     if line is not None:
-        ax.axvline(line, color="k", ls="--", lw=1.0, label=f"threshold {_f(line)}")
+        ax.axvline(line, color="k", ls="--", lw=1.0, label=f"threshold {fmt(line)}")
     if (~keep).any():
         ax.plot([], [], " ", label=f"no finite value: {int((~keep).sum())}")
     ax.set_xlabel(xlabel)
@@ -330,7 +119,7 @@ def _conv_panel(ax, conv, iterations: int) -> None:
     else:
         ax.text(0.5, 0.5, "no sample converged", transform=ax.transAxes, ha="center", va="center")
     ax.set_xlim(-0.5, iterations - 0.5)
-    _iteration_axis(ax)
+    iteration_axis(ax)
     ax.set_xlabel("convergence iteration (error stays <= threshold)")
     ax.set_ylabel("samples")
     ax.legend(handles=[Patch(color=_PASS, label=f"converged: {c.size}"),
@@ -346,7 +135,7 @@ def _histograms_png(spec, st) -> bytes:
                                             spec.get("threshold")))
         if spec.get("threshold") is not None:
             panels.append(lambda a: _conv_panel(a, [p["converged_at"] for p in per], int(spec["iterations"])))
-    fig, ax = _figure(1, len(panels), 1.2 + 4.2 * len(panels), f"{spec['name']}: final values of {len(per)} samples",
+    fig, ax = new_figure(1, len(panels), 1.2 + 4.2 * len(panels), f"{spec['name']}: final values of {len(per)} samples",
                       sharex=False)
     for a, draw in zip(ax[0], panels):
         draw(a)
@@ -363,20 +152,20 @@ def _sensitivity_png(spec, st, records) -> Optional[bytes]:
             panels.append((key, label, best))
     if not panels:
         return None
-    fig, ax = _figure(1, len(panels), 1.2 + 4.4 * len(panels), f"{spec['name']}: final values against the most "
+    fig, ax = new_figure(1, len(panels), 1.2 + 4.4 * len(panels), f"{spec['name']}: final values against the most "
                       "influential quantity", sharex=False)
     for a, (key, label, s) in zip(ax[0], panels):
         q = quantities[s["quantity"]]
         x = np.array([float(r["params"][q["name"]]) for r in records])
-        y = np.array(_nan(p[key] for p in per), dtype=float)
+        y = np.array(nan_for_none(p[key] for p in per), dtype=float)
         for mask, col, what in ((ok, _PASS, "passed"), (~ok, _FAIL, "failed")):
             if mask.any():
                 a.plot(x[mask], y[mask], "o", ms=3.5, alpha=0.7, color=col, label=f"{what} ({int(mask.sum())})")
         if q.get("nominal") is not None:
-            a.axvline(q["nominal"], color="0.4", ls=":", lw=1.0, label=f"nominal {_f(q['nominal'])}")
+            a.axvline(q["nominal"], color="0.4", ls=":", lw=1.0, label=f"nominal {fmt(q['nominal'])}")
         if _positive_decades(y):
             a.set_yscale("log")
-        a.set_xlabel(f"{unit_label(q['name'], q.get('unit'))}   (Spearman rho = {_f(s[key], '.3g')})")
+        a.set_xlabel(f"{unit_label(q['name'], q.get('unit'))}   (Spearman rho = {fmt(s[key], 3)})")
         a.set_ylabel(label)
         a.legend(loc="best")
     return _png(fig)
@@ -385,12 +174,12 @@ def _sensitivity_png(spec, st, records) -> Optional[bytes]:
 # ---------------------------------------------------------------------------------------------------- report.md
 
 def _pc(v: float) -> str:
-    return f"{_f(100 * v)} %"
+    return f"{fmt(100 * v)} %"
 
 
 def _row(name: str, s: Optional[dict]) -> List[str]:
     """A row of a summary: name, percentiles, samples."""
-    return [name] + (["n/a"] * len(PERCENTILES) if s is None else [_f0(s[f"p{p}"]) for p in PERCENTILES]) + \
+    return [name] + (["n/a"] * len(PERCENTILES) if s is None else [fmt_zero(s[f"p{p}"]) for p in PERCENTILES]) + \
         [str(s["samples"] if s else 0)]
 
 
@@ -409,16 +198,16 @@ def _header(spec, st, records) -> List[str]:
     if diff is not None:
         L += ["The true plant at its nominal parameters against the design model: largest relative difference of f "
               "and g at 32 states of the domain " + (f"below {ROUNDOFF_FLOOR:g} (the same model)." if diff == 0 else
-                                                     f"{_f(diff)} (not the design model: every sample is biased by it)."),
+                                                     f"{fmt(diff)} (not the design model: every sample is biased by it)."),
               ""]
     if not qs:
         return L + ["No quantity is varied: the samples differ only in what the scenario draws itself.", ""]
     rows = []
     for q in qs:
         x = [float(r["params"][q["name"]]) for r in records] or [math.nan]
-        rows.append([q["name"], q["distribution"], _f(q.get("nominal")), q.get("unit") or "", _f(min(x)), _f(max(x))])
+        rows.append([q["name"], q["distribution"], fmt(q.get("nominal")), q.get("unit") or "", fmt(min(x)), fmt(max(x))])
     return L + [f"Varied quantities ({len(qs)}):", ""] + \
-        _md_table(["quantity", "distribution", "nominal", "unit", "sampled min", "sampled max"], rows) + [""]
+        md_table(["quantity", "distribution", "nominal", "unit", "sampled min", "sampled max"], rows) + [""]
 
 
 def _pass_lines(spec, st) -> List[str]:
@@ -428,9 +217,9 @@ def _pass_lines(spec, st) -> List[str]:
     L = ["## Pass rate", "", f"**{p} of {n} samples pass** ({rate}; 95 % Wilson score interval {_pc(lo)} to "
          f"{_pc(hi)}). A sample passes when every criterion holds{crit}.", ""]
     rows = [["passed", str(p)]] + [[f"failed: {k}", str(st["failures"][k])] for k in FAILURE_KINDS]
-    L += _md_table(["outcome", "samples"], rows) + [""]
+    L += md_table(["outcome", "samples"], rows) + [""]
     if st["criteria"]:
-        L += _md_table(["criterion", "samples failing it", "samples where it was not evaluated"],
+        L += md_table(["criterion", "samples failing it", "samples where it was not evaluated"],
                        [[c["name"], str(c["failed"]), str(c["not_evaluated"])] for c in st["criteria"]]) + [""]
     return L
 
@@ -444,7 +233,7 @@ def _band_lines(spec, st) -> List[str]:
     series = [("J", b["J"])] + ([("|d^-d|", b["estimate_error"])] if b["estimate_error"] else [])
     head = ["iteration", "samples"] + [f"{name} {'median' if p == 50 else f'{p} %'}" for name, _ in series
                                        for p in PERCENTILES]
-    rows = [[str(k), str(b["J"]["samples"][k])] + [_f0(s[f"p{p}"][k]) for _, s in series for p in PERCENTILES]
+    rows = [[str(k), str(b["J"]["samples"][k])] + [fmt_zero(s[f"p{p}"][k]) for _, s in series for p in PERCENTILES]
             for k in sorted({k for k in TABLE_ITERATIONS if k <= last} | {last})]
     err = " and of the estimate error |d^-d| = |delta_hat - Delta|" if len(series) > 1 else ""
     L += [f"Percentiles {', '.join(str(p) for p in PERCENTILES)} of J{err} per iteration k, over the samples that "
@@ -456,7 +245,7 @@ def _band_lines(spec, st) -> List[str]:
     bad = sum(sum(s["nonfinite"]) for _, s in series)
     if bad:
         L += [f"{bad} non-finite value(s) left out.", ""]
-    return L + ["![bands.png](bands.png)", ""] + _md_table(head, rows) + [""]
+    return L + ["![bands.png](bands.png)", ""] + md_table(head, rows) + [""]
 
 
 def _final_lines(spec, st) -> List[str]:
@@ -465,17 +254,17 @@ def _final_lines(spec, st) -> List[str]:
         ([_row("final |d^-d|", fin["estimate_error"])] if spec.get("n_params") else []) + \
         ([_row("worst ISS margin", iss)] if iss else [])
     L = ["## Final values", "", "Over the samples with a finite value (a run without a final J has none):", ""]
-    L += _md_table(["quantity"] + [f"{p} %" if p != 50 else "median" for p in PERCENTILES] + ["samples"], rows)
+    L += md_table(["quantity"] + [f"{p} %" if p != 50 else "median" for p in PERCENTILES] + ["samples"], rows)
     L += [""]
     if c is not None:
         it = c["iteration"]
-        when = f", at iteration {_f(it['p50'])} (median; 5 to 95 %: {_f(it['p5'])} to {_f(it['p95'])})" if it else ""
-        L += [f"Convergence (|d^-d| stays <= {_f(c['threshold'])} from some iteration on): {c['converged']} of {n} "
+        when = f", at iteration {fmt(it['p50'])} (median; 5 to 95 %: {fmt(it['p5'])} to {fmt(it['p95'])})" if it else ""
+        L += [f"Convergence (|d^-d| stays <= {fmt(c['threshold'])} from some iteration on): {c['converged']} of {n} "
               f"samples{when}; {c['never']} never converged (not in the histogram, counted in its legend).", ""]
     elif spec.get("n_params"):
         L += ["No threshold is given, so no convergence iteration is counted.", ""]
     if iss:
-        L += [f"ISS certificate: worst margin {_f0(iss['min'])} over all samples; {iss['violated']} sample(s) below "
+        L += [f"ISS certificate: worst margin {fmt_zero(iss['min'])} over all samples; {iss['violated']} sample(s) below "
               f"-{ROUNDOFF_FLOOR:g}.", ""]
     return L + ["![histograms.png](histograms.png)", ""]
 
@@ -487,9 +276,9 @@ def _worst_lines(spec, st) -> List[str]:
          "before criterion failures; then by the largest final J / J_0 (a run without a final J first); then by "
          "index. Each is re-run alone by the command after it.", ""]
     rows = [[str(w["index"]), "pass" if w["passed"] else f"FAIL ({w['failure']})", f"{w['iterations']}",
-             ", ".join(f"{k} = {_f(w['params'][k])}" for k in names) or "-", _f0(w["J_0"]), _f0(w["final_J"]),
-             "inf" if w["J_ratio"] is None else _f(w["J_ratio"]), _f(w["final_error"])] for w in st["worst"]]
-    L += _md_table(["sample", "result", "iterations", "parameters", "J_0", "final J", "final J / J_0",
+             ", ".join(f"{k} = {fmt(w['params'][k])}" for k in names) or "-", fmt_zero(w["J_0"]), fmt_zero(w["final_J"]),
+             "inf" if w["J_ratio"] is None else fmt(w["J_ratio"]), fmt(w["final_error"])] for w in st["worst"]]
+    L += md_table(["sample", "result", "iterations", "parameters", "J_0", "final J", "final J / J_0",
                     "final |d^-d|"], rows) + [""]
     for w in st["worst"]:
         why = ([f"fault: {w['fault']}"] if w["fault"] else []) + \
@@ -503,11 +292,11 @@ def _sensitivity_lines(spec, st, figure: bool) -> List[str]:
         return []
     cols = [("final_J", "final J")] + ([("final_error", "final |d^-d|")] if spec.get("n_params") else []) + \
         [("passed", "pass (0/1)")]
-    rows = [[s["quantity"]] + [_f(s[k], ".3g") for k, _ in cols] for s in st["sensitivity"]]
+    rows = [[s["quantity"]] + [fmt(s[k], 3) for k, _ in cols] for s in st["sensitivity"]]
     L = ["## Sensitivity", "", "Spearman rank correlation (average ranks for ties) of each varied quantity with the "
          "final values, over the samples where both are finite, sorted by the largest absolute value; n/a: the "
          "quantity or the value is constant, or fewer than 3 samples have both.", ""]
-    L += _md_table(["quantity"] + [c for _, c in cols], rows) + [""]
+    L += md_table(["quantity"] + [c for _, c in cols], rows) + [""]
     return L + (["![sensitivity.png](sensitivity.png)", ""] if figure else [])
 
 
@@ -528,7 +317,7 @@ def campaign_files(spec: dict, records: Sequence[dict]) -> Dict[str, Union[str, 
     import matplotlib
 
     st = campaign_statistics(spec, records)
-    with matplotlib.rc_context(_RC):
+    with matplotlib.rc_context(RC):
         figs = {"histograms.png": _histograms_png(spec, st)}
         if st["bands"]["iteration"]:
             figs["bands.png"] = _bands_png(spec, st)
@@ -547,7 +336,7 @@ def campaign_files(spec: dict, records: Sequence[dict]) -> Dict[str, Union[str, 
 def sample_files(spec: dict, run, system) -> Dict[str, Union[str, bytes]]:
     """The files of one re-run sample (``--campaign NAME --sample K``): ``report.md``, ``sample.json``, ``sample.png``.
 
-    ``run`` is a :class:`~esiac_sym.verify.campaign_run.SampleRun` (its record and its first and last cycle);
+    ``run`` is a :class:`~esiac_sym.verify.campaigns.sample.SampleRun` (its record and its first and last cycle);
     ``sample.json`` holds the record at full precision (it is this machine's run, not rounded).
     """
     import matplotlib
@@ -557,21 +346,21 @@ def sample_files(spec: dict, run, system) -> Dict[str, Union[str, bytes]]:
     J = np.asarray(rec["J"], dtype=float)
     err = np.asarray(rec["estimate_error"], dtype=float)
     files: Dict[str, Union[str, bytes]] = {}
-    with matplotlib.rc_context(_RC):
+    with matplotlib.rc_context(RC):
         rows = 1 + (run.X_first is not None)
-        fig, axes = _figure(rows, 2, 10.0, f"campaign {spec['name']}, sample {idx}", sharex=False)
+        fig, axes = new_figure(rows, 2, 10.0, f"campaign {spec['name']}, sample {idx}", sharex=False)
         axes = np.atleast_2d(axes)
         k = np.arange(J.size)
         axes[0, 0].plot(k, J, ".-")
         axes[0, 0].set_ylabel("J")
-        _iteration_axis(axes[0, 0])
+        iteration_axis(axes[0, 0])
         if err.size:
             axes[0, 1].plot(k, err, ".-", color=_FAIL)
             if spec.get("threshold"):
                 axes[0, 1].axhline(spec["threshold"], color="0.4", ls=":", label="threshold")
                 axes[0, 1].legend(loc="best")
             axes[0, 1].set_ylabel("|delta_hat - Delta|")
-            _iteration_axis(axes[0, 1])
+            iteration_axis(axes[0, 1])
         else:
             axes[0, 1].set_axis_off()
         if run.X_first is not None:
@@ -589,15 +378,15 @@ def sample_files(spec: dict, run, system) -> Dict[str, Union[str, bytes]]:
     md = [f"# Campaign {spec['name']}: sample {idx}", "",
           f"Model `{spec['model']}`, scenario `{spec['scenario']}`, seed {spec['seed']}: sample {idx} re-run alone "
           f"by `{spec['command']} --sample {idx}`.", "", "## Parameters", ""]
-    md += _md_table(["quantity", "value"], [[q, _f(v)] for q, v in rec["params"].items()]) + [""]
+    md += md_table(["quantity", "value"], [[q, fmt(v)] for q, v in rec["params"].items()]) + [""]
     outcome = "passed" if rec["passed"] else f"FAILED ({rec['failure']})"
     md += ["## Outcome", "", f"{outcome}; {rec['iterations']} iterations" + (f"; {rec['fault']}" if rec["fault"] else "")
            + ".", ""]
     if checks:
-        md += _md_table(["criterion", "result", "measured", "expected"], checks) + [""]
+        md += md_table(["criterion", "result", "measured", "expected"], checks) + [""]
     if J.size:
-        md += [f"J: {_f(J[0])} at iteration 0, {_f(J[-1])} at the last" + (
-            f"; estimate error {_f(err[0])} to {_f(err[-1])}" if err.size else "") + ".", ""]
+        md += [f"J: {fmt(J[0])} at iteration 0, {fmt(J[-1])} at the last" + (
+            f"; estimate error {fmt(err[0])} to {fmt(err[-1])}" if err.size else "") + ".", ""]
     md += ["![sample.png](sample.png)", ""]
     files["report.md"] = "\n".join(md)
     files["sample.json"] = dumps_json({"campaign": spec["name"], "sample": idx, "spec": spec, "record": rec})

@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import List, Optional, Sequence
 
 from ..verify.simulate import RK4_STABILITY, STEP_FRACTION
-from .tables import _f
+from ..numbers import fmt
 
 __all__ = ["law_text", "switching_text", "has_switching", "exact_sign", "integration_lines", "integrator_short",
            "unit_label", "derivative_unit", "parameter_labels", "parameter_units"]
@@ -36,7 +36,7 @@ def _phi(controller) -> str:
     sw = controller.switching.to_dict()
     if sw.get("kind") == "sign":
         return "sign(w)"
-    return f"{sw['kind']}(w / {_f(sw['eps'])})"
+    return f"{sw['kind']}(w / {fmt(sw['eps'])})"
 
 
 def law_text(controller) -> str:
@@ -66,8 +66,8 @@ def switching_text(controller) -> str:
     sw = c.switching.to_dict()
     if sw.get("kind") == "sign":
         return "the exact sign(w) of the paper (0 at 0; chatters in sliding mode)"
-    return (f"boundary layer {sw['kind']}(w / eps), eps = {_f(sw['eps'])}, in place of the paper's sign(w) "
-            f"(smooth; the ISS bound gains kappa eps = {_f(sw['kappa'] * sw['eps'])})")
+    return (f"boundary layer {sw['kind']}(w / eps), eps = {fmt(sw['eps'])}, in place of the paper's sign(w) "
+            f"(smooth; the ISS bound gains kappa eps = {fmt(sw['kappa'] * sw['eps'])})")
 
 
 def _stiff_gain(controller) -> str:
@@ -82,9 +82,9 @@ def _stiff_gain(controller) -> str:
 def _options_text(info) -> str:
     o = dict(info.options)
     if info.step is not None:
-        return f"step {_f(info.step)}"
+        return f"step {fmt(info.step)}"
     if "reltol" in o:
-        return f"rtol {_f(o['reltol'])}, atol {_f(o.get('abstol'))}"
+        return f"rtol {fmt(o['reltol'])}, atol {fmt(o.get('abstol'))}"
     return ""
 
 
@@ -97,9 +97,9 @@ _NAMES = {"implicit_sign": "the set-valued implicit step of the sign, extrapolat
 def _implicit_sign_text(info, tu: str) -> str:
     o = dict(info.options)
     u = f" {tu}" if tu else ""
-    h0 = f", graded from {_f(o['h0'])}{u} at the cycle's start" if o.get("h0") else ""
+    h0 = f", graded from {fmt(o['h0'])}{u} at the cycle's start" if o.get("h0") else ""
     return (f"the set-valued implicit step of the sign (Acary and Brogliato 2010) with the stiff part linearly "
-            f"implicit, extrapolated to order {o.get('order')} (macro-step {_f(info.step)}{u}{h0}, "
+            f"implicit, extrapolated to order {o.get('order')} (macro-step {fmt(info.step)}{u}{h0}, "
             f"{o.get('steps_per_cycle')} macro-steps per cycle" + (", compiled to C" if info.jit else "") + ")")
 
 
@@ -153,20 +153,20 @@ def _integration_sentence(rep) -> str:
     if info.rho:
         limit = RK4_STABILITY / info.rho
         gain = _stiff_gain(c)
-        rho = (f"rho = {_f(info.rho)}{per_t} is the largest spectral radius of the closed-loop Jacobian over x0 "
+        rho = (f"rho = {fmt(info.rho)}{per_t} is the largest spectral radius of the closed-loop Jacobian over x0 "
                "and the sampled domain" + (f" (the robust gain {gain} enters it)" if gain else ""))
         if info.method == "rk4" and info.step:
             dt = float(rep.simulation.tau[1] - rep.simulation.tau[0])
             if auto and spec.step is None and abs(info.step - STEP_FRACTION * limit) <= 1e-9 * limit:
                 lim = (f"the step is {STEP_FRACTION:g} of the explicit stability limit 2.785 / rho = "
-                       f"{_f(limit)}{in_t}")
+                       f"{fmt(limit)}{in_t}")
             elif auto and spec.step is None and abs(info.step - dt) <= 1e-12 * dt and info.step <= limit:
                 lim = (f"the step is the sample interval, below {STEP_FRACTION:g} of the explicit stability limit "
-                       f"2.785 / rho = {_f(limit)}{in_t}")
+                       f"2.785 / rho = {fmt(limit)}{in_t}")
             elif info.step <= limit:
-                lim = f"the step is within the explicit stability limit 2.785 / rho = {_f(limit)}{in_t}"
+                lim = f"the step is within the explicit stability limit 2.785 / rho = {fmt(limit)}{in_t}"
             else:
-                lim = f"**the step exceeds the explicit stability limit 2.785 / rho = {_f(limit)}{in_t}**"
+                lim = f"**the step exceeds the explicit stability limit 2.785 / rho = {fmt(limit)}{in_t}**"
             parts.append(f"{lim}; {rho}")
         else:
             parts.append(rho)
@@ -210,7 +210,7 @@ def derivative_unit(unit: str, k: int, time_unit: str = "s") -> str:
     return f"{base}/{tk}"
 
 
-def _derivative_name(name: str, k: int) -> str:
+def derivative_name(name: str, k: int) -> str:
     return name + "'" * k if k <= 2 else f"{name}^({k})"
 
 

@@ -34,12 +34,12 @@ from typing import List, Tuple
 
 import numpy as np
 
-from .describe import _derivative_name, derivative_unit, parameter_labels, parameter_units, unit_label
+from .describe import derivative_name, derivative_unit, parameter_labels, parameter_units, unit_label
 
 __all__ = ["scenario_figures", "write_figures"]
 
 #: Font sizes and formatter settings, fixed so the figures do not depend on a user's matplotlibrc.
-_RC = {
+RC = {
     "font.size": 9.0, "axes.titlesize": 9.5, "axes.labelsize": 9.0, "xtick.labelsize": 8.0, "ytick.labelsize": 8.0,
     "legend.fontsize": 8.0, "figure.titlesize": 10.5, "axes.formatter.useoffset": True,
     "axes.formatter.limits": (-3, 4), "axes.formatter.use_mathtext": False, "lines.linewidth": 1.3,
@@ -50,7 +50,7 @@ _TITLE_CHARS_PER_INCH = 11  # characters of the figure title per inch of width (
 _FIRST, _LAST = "C0", "C1"
 
 
-def _figure(rows: int, cols: int, width: float, title: str, sharex: bool = True):
+def new_figure(rows: int, cols: int, width: float, title: str, sharex: bool = True):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -76,7 +76,7 @@ def _time_label(system) -> str:
     return unit_label("time in the cycle tau", system.time_unit)
 
 
-def _iteration_axis(ax) -> None:
+def iteration_axis(ax) -> None:
     from matplotlib.ticker import MaxNLocator
 
     ax.xaxis.set_major_locator(MaxNLocator(integer=True, steps=[1, 2, 5, 10]))
@@ -100,7 +100,7 @@ def _offsets(rd) -> List[int]:
 def _tracking(rep):
     m, s = rep.metrics, rep.design.system
     N, rd = rep.simulation.iterations, rep.design.linearization.relative_degree
-    fig, ax = _figure(s.m, 2, 9.0, f"{rep.name}: outputs against the reference and tracking errors")
+    fig, ax = new_figure(s.m, 2, 9.0, f"{rep.name}: outputs against the reference and tracking errors")
     for i, off in enumerate(_offsets(rd)):
         name, unit = s.output_names[i], s.output_units[i]
         a, b = ax[i][0], ax[i][1]
@@ -127,7 +127,7 @@ def _derivatives(rep):
     m, s = rep.metrics, rep.design.system
     N, rd = rep.simulation.iterations, rep.design.linearization.relative_degree
     cols = max(rd) - 1
-    fig, ax = _figure(s.m, cols, 4.5 + 3.0 * cols, f"{rep.name}: derivatives of the outputs against the reference",
+    fig, ax = new_figure(s.m, cols, 4.5 + 3.0 * cols, f"{rep.name}: derivatives of the outputs against the reference",
                       sharex=len(set(rd)) == 1)
     for i, off in enumerate(_offsets(rd)):
         name = s.output_names[i]
@@ -138,7 +138,7 @@ def _derivatives(rep):
                 continue
             a.plot(m.tau, m.xi_ref[0, off + k], "k--", lw=1.2, label="reference")
             _first_last(a, m.tau, m.xi[0, off + k], m.xi[N - 1, off + k], N)
-            a.set_ylabel(unit_label(_derivative_name(name, k), derivative_unit(s.output_units[i], k, s.time_unit)))
+            a.set_ylabel(unit_label(derivative_name(name, k), derivative_unit(s.output_units[i], k, s.time_unit)))
     for col in range(cols):
         shown = [ax[i][col] for i in range(s.m) if ax[i][col].get_visible()]
         if shown:
@@ -152,7 +152,7 @@ def _inputs(rep):
     m, s = rep.metrics, rep.design.system
     N = rep.simulation.iterations
     lim = s.input_limits
-    fig, ax = _figure(s.p, 1, 7.5, f"{rep.name}: control inputs" + (" and actuator limits" if lim else ""))
+    fig, ax = new_figure(s.p, 1, 7.5, f"{rep.name}: control inputs" + (" and actuator limits" if lim else ""))
     for j in range(s.p):
         a = ax[j][0]
         _first_last(a, m.tau, m.u[0, j], m.u[N - 1, j], N)
@@ -205,14 +205,14 @@ def _sampled(rep):
     first and the last recorded cycle (the runtime's, held between samples) with the runtime's saturation."""
     sm, m, s = rep.sampled, rep.metrics, rep.design.system
     N = min(sm.iterations, rep.simulation.iterations)
-    fig, ax = _figure(1 + s.p, 1, 7.5, f"{rep.name}: the compiled runtime sampled at T_s = {sm.T_s:g} against the "
+    fig, ax = new_figure(1 + s.p, 1, 7.5, f"{rep.name}: the compiled runtime sampled at T_s = {sm.T_s:g} against the "
                       "continuous-time run", sharex=False)
     k = np.arange(N)
     a = ax[0][0]
     a.plot(k, m.J[:N], "-", color="0.4", label="continuous-time run")
     a.plot(k, sm.J[:N], ".", color=_FIRST, label="sampled runtime")
     a.set_ylabel("J")
-    _iteration_axis(a)
+    iteration_axis(a)
     a.legend(loc="best")
     tau = np.arange(sm.samples_per_cycle) * sm.T_s
     lo = [float(v) for v in np.atleast_1d(_config_value(sm.config["u_min"]))]
@@ -237,19 +237,19 @@ def _mujoco(rep):
 
     Differences below the round-off floor are drawn at it (their digits differ between CPUs).
     """
-    from ..artifacts import ROUNDOFF_FLOOR
+    from ..numbers import ROUNDOFF_FLOOR
 
     mj, s = rep.mujoco, rep.design.system
     K = mj.iterations
     k = np.arange(K)
     floor = ROUNDOFF_FLOOR
-    fig, ax = _figure(4, 1, 7.5, f"{rep.name}: the MuJoCo plant ({mj.setup.path}) against the CasADi sampled run, "
+    fig, ax = new_figure(4, 1, 7.5, f"{rep.name}: the MuJoCo plant ({mj.setup.path}) against the CasADi sampled run, "
                       "the same compiled runtime", sharex=False)
     a = ax[0][0]
     a.plot(k, mj.J_casadi, "-", color="0.4", lw=2.2, label="CasADi sampled run (design model)")
     a.plot(k, mj.J_mujoco, ".", color=_FIRST, label="MuJoCo run")
     a.set_ylabel("J")
-    _iteration_axis(a)
+    iteration_axis(a)
     a.legend(loc="best")
     b = ax[1][0]
     rel = mj.J_relative_difference
@@ -258,7 +258,7 @@ def _mujoco(rep):
     b.set_ylim(floor / 3, max(30 * mj.rtol, 3 * float(np.max(rel))))
     b.set_title(f"relative J difference (below {floor:g}: drawn at {floor:g})")
     b.set_ylabel("relative difference")
-    _iteration_axis(b)
+    iteration_axis(b)
     b.legend(loc="best", fontsize=7.5)
     tau = np.arange(mj.samples_per_cycle) * mj.T_s
     name = s.output_names[0]
@@ -287,7 +287,7 @@ def _cost(rep):
     m, N = rep.metrics, rep.simulation.iterations
     k = np.arange(N)
     zoom = N >= 5
-    fig, ax = _figure(2 if zoom else 1, 1, 7.0, f"{rep.name}: cost J of each iteration", sharex=False)
+    fig, ax = new_figure(2 if zoom else 1, 1, 7.0, f"{rep.name}: cost J of each iteration", sharex=False)
     ax[0][0].plot(k, m.J, ".-")
     ax[0][0].set_title("all iterations")
     if zoom:
@@ -295,7 +295,7 @@ def _cost(rep):
         ax[1][0].plot(k[start:], m.J[start:], ".-")
         ax[1][0].set_title(f"zoom: iterations {start} to {N - 1}")
     for row in ax:
-        _iteration_axis(row[0])
+        iteration_axis(row[0])
         row[0].set_ylabel("J")
     return fig
 
@@ -305,14 +305,14 @@ def _estimates(rep):
     N, npar = rep.simulation.iterations, m.delta_hat.shape[1]
     k = np.arange(N)
     labels, units = parameter_labels(res.controller, res.system.output_names), parameter_units(res)
-    fig, ax = _figure(npar, 1, 7.0, f"{rep.name}: estimates delta_hat against the true parameters")
+    fig, ax = new_figure(npar, 1, 7.0, f"{rep.name}: estimates delta_hat against the true parameters")
     for i in range(npar):
         a = ax[i][0]
         a.plot(k, m.delta_hat[:, i], ".-", color=_FIRST, label="estimate delta_hat")
         a.plot(k, m.delta_true[:, i], "k--", lw=1.2, label="true (cycle mean)")
         a.set_ylabel(unit_label(labels[i], units[i]))
     ax[0][0].legend(loc="best")
-    _iteration_axis(ax[-1][0])
+    iteration_axis(ax[-1][0])
     return fig
 
 
@@ -321,7 +321,7 @@ def _convergence(rep):
     an, m = rep.analysis, rep.metrics
     N = rep.simulation.iterations
     k = np.arange(N)
-    fig, ax = _figure(1, 1, 7.0, f"{rep.name}: estimate error, predicted and simulated")
+    fig, ax = new_figure(1, 1, 7.0, f"{rep.name}: estimate error, predicted and simulated")
     a = ax[0][0]
     a.semilogy(k, np.maximum(m.estimate_error, 1e-12), ".-", color=_FIRST, label="simulated |delta_hat - Delta|")
     pred = np.asarray(an.prediction[:N], dtype=float)
@@ -330,7 +330,7 @@ def _convergence(rep):
                label=f"predicted |e_k|, to {to} ({an.averaged.variant} averaged map)")
     a.legend(loc="best")
     a.set_ylabel("estimate error (Euclidean)")
-    _iteration_axis(a)
+    iteration_axis(a)
     return fig
 
 
@@ -349,14 +349,14 @@ def _iss(rep):
     m, res = rep.metrics, rep.design
     N = rep.simulation.iterations
     k = np.arange(N)
-    fig, ax = _figure(2, 1, 7.5, f"{rep.name}: ISS certificate margin = bound - dV/dt\n"
+    fig, ax = new_figure(2, 1, 7.5, f"{rep.name}: ISS certificate margin = bound - dV/dt\n"
                       f"bound on dV/dt: {res.controller.bound_text}", sharex=False)
     a, b = ax[0][0], ax[1][0]
     a.plot(k, m.iss_worst_per_iteration, ".-")
     how = _margin_scale(a, m.iss_worst_per_iteration)
     a.set_title(f"worst over each cycle ({how}; > 0: the certificate holds)")
     a.set_ylabel("min over tau of margin")
-    _iteration_axis(a)
+    iteration_axis(a)
     worst = int(np.argmin(m.iss_worst_per_iteration))
     b.plot(m.tau, m.iss_margin[worst], color=_FIRST)
     how = _margin_scale(b, m.iss_margin[worst])
@@ -375,7 +375,7 @@ def scenario_figures(rep) -> List[Tuple[str, object]]:
         return []
     tag = rep.name
     out = []
-    with matplotlib.rc_context(_RC):
+    with matplotlib.rc_context(RC):
         out.append((f"{tag}_tracking.png", _tracking(rep)))
         if max(res.linearization.relative_degree) > 1:
             out.append((f"{tag}_derivatives.png", _derivatives(rep)))
@@ -423,7 +423,7 @@ def write_figures(rep, folder: str) -> List[str]:
 
     names = []
     figs = scenario_figures(rep)
-    with matplotlib.rc_context(_RC):
+    with matplotlib.rc_context(RC):
         for name, fig in figs:
             _frozen_limits(fig)
             fig.savefig(os.path.join(folder, name), format="png", metadata={"Software": None})

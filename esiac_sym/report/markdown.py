@@ -16,19 +16,18 @@ from typing import List
 
 import numpy as np
 
-from ..artifacts import ROUNDOFF_FLOOR
-from ..verify.mujoco_plant import CHECK_STATES
-from ..verify.plant import DIFFERENCE_STATES
+from ..numbers import ROUNDOFF_FLOOR, fmt, fmt_equals, fmt_percent, fmt_roundoff, fmt_vector, fmt_zero
+from ..verify.plants.mujoco import CHECK_STATES
+from ..verify.plants.model_plant import DIFFERENCE_STATES
 from .describe import (exact_sign, has_switching, integration_lines, integrator_short, law_text, parameter_labels,
-                       switching_text, unit_label)
+    switching_text, unit_label)
 from .record import ROUNDING
-from .tables import (COST_WINDOW, _claims_rows, _cost_change, _eq, _f, _f0, _limit_exceedance, _pct, _ro, _vec,
-                     _verdict, summary_table)
+from .tables import (COST_WINDOW, claims_rows, cost_change, limit_exceedance, summary_table, verdict)
 
 __all__ = ["report_markdown"]
 
 
-def _md_table(header, rows) -> List[str]:
+def md_table(header, rows) -> List[str]:
     def esc(s) -> str:
         return str(s).replace("|", "\\|").replace("\n", " ")
 
@@ -39,8 +38,8 @@ def _md_table(header, rows) -> List[str]:
 
 def _root(r: complex) -> str:
     if abs(r.imag) <= 1e-12 * max(1.0, abs(r)):
-        return _f(r.real)
-    return f"{_f(r.real)} {'+' if r.imag >= 0 else '-'} {_f(abs(r.imag))}j"
+        return fmt(r.real)
+    return f"{fmt(r.real)} {'+' if r.imag >= 0 else '-'} {fmt(abs(r.imag))}j"
 
 
 def _signals(s) -> List[str]:
@@ -51,7 +50,7 @@ def _signals(s) -> List[str]:
         if lim is not None and j is not None:
             lo, up = lim[0][j], lim[1][j]
             if math.isfinite(lo) or math.isfinite(up):
-                txt += f" limited to [{_f(lo)}, {_f(up)}]"
+                txt += f" limited to [{fmt(lo)}, {fmt(up)}]"
         return txt
 
     return [f"- states ({s.n}): " + ", ".join(one(n, u) for n, u in zip(s.state_names, s.state_units)),
@@ -75,10 +74,10 @@ def _controller_lines(res) -> List[str]:
 def _gains_table(res) -> List[str]:
     s, g = res.system, res.gains
     rd = res.linearization.relative_degree
-    rows = [[s.output_names[i], str(rd[i]), ", ".join(_f(k) for k in g.K[i]), ", ".join(_root(r) for r in g.roots[i])]
+    rows = [[s.output_names[i], str(rd[i]), ", ".join(fmt(k) for k in g.K[i]), ", ".join(_root(r) for r in g.roots[i])]
             for i in range(s.m)]
     return [f"Gains of eq. feedback (method: {g.method}) and the roots of each error polynomial "
-            "s^r + K_r s^(r-1) + ... + K_1 (eq. error):", ""] + _md_table(["output", "r", "K_1 .. K_r", "roots"], rows)
+            "s^r + K_r s^(r-1) + ... + K_1 (eq. error):", ""] + md_table(["output", "r", "K_1 .. K_r", "roots"], rows)
 
 
 def _mes_table(res) -> List[str]:
@@ -90,17 +89,17 @@ def _mes_table(res) -> List[str]:
     names = [k for k, v in mes.params if len(v) == mes.n_params and k != "Gamma0"]
     shared = [(k, v) for k, v in mes.params if k not in names]
     head = ["parameter"] + [f"{k} [rad/{tu}]" if k == "omega" and tu else k for k in names] + ["initial delta_hat"]
-    rows = [[labels[i]] + [_f(dict(mes.params)[k][i]) for k in names] + [_f(mes.initial_delta_hat[i])]
+    rows = [[labels[i]] + [fmt(dict(mes.params)[k][i]) for k in names] + [fmt(mes.initial_delta_hat[i])]
             for i in range(mes.n_params)]
     bounds = getattr(mes, "bounds", None)
     if bounds is not None:
         head += ["lo", "hi"]
         for i, r in enumerate(rows):
-            r += [_f(bounds[0][i]), _f(bounds[1][i])]
-    tf = "" if mes.t_f is None else f", one update per cycle of t_f = {_f(mes.t_f)}{' ' + tu if tu else ''}"
-    out = [f"MES: {mes.equation}; {mes.kind}, variant `{mes.variant}`{tf}:", ""] + _md_table(head, rows)
+            r += [fmt(bounds[0][i]), fmt(bounds[1][i])]
+    tf = "" if mes.t_f is None else f", one update per cycle of t_f = {fmt(mes.t_f)}{' ' + tu if tu else ''}"
+    out = [f"MES: {mes.equation}; {mes.kind}, variant `{mes.variant}`{tf}:", ""] + md_table(head, rows)
     if shared:
-        out += ["", "; ".join(f"{k} = {', '.join(_f(x) for x in v)}" for k, v in shared)]
+        out += ["", "; ".join(f"{k} = {', '.join(fmt(x) for x in v)}" for k, v in shared)]
     return out
 
 
@@ -112,11 +111,11 @@ def _design_lines(res) -> List[str]:
     L += _signals(res.system) + [""]
     L += _controller_lines(res) + [""]
     L += _gains_table(res) + [""]
-    L += _md_table(["Lyapunov certificate (eq. lyap)", "value"], [
-        ["P eigenvalues", ", ".join(_f(e) for e in cert.eigenvalues)],
-        ["residual max abs(At' P + P At + I)", _ro(cert.residual)]]) + [""]
+    L += md_table(["Lyapunov certificate (eq. lyap)", "value"], [
+        ["P eigenvalues", ", ".join(fmt(e) for e in cert.eigenvalues)],
+        ["residual max abs(At' P + P At + I)", fmt_roundoff(cert.residual)]]) + [""]
     L += _mes_table(res) + [""]
-    L += [f"Cost (eq. cost): J = int_0^t_f F(z) dt, F = {cost.description}, t_f = {_f(cost.t_f)}"
+    L += [f"Cost (eq. cost): J = int_0^t_f F(z) dt, F = {cost.description}, t_f = {fmt(cost.t_f)}"
           f"{' ' + tu if tu else ''}.", ""]
     for d in res.defaults_used:
         L.append(f"- default used: {d}")
@@ -136,67 +135,67 @@ def _variant_lines(rep, base) -> List[str]:
     if d.cost.description != base.cost.description:
         out.append(f"- cost: F = {d.cost.description}")
     if d.gains.K != base.gains.K:
-        gains = [f"{n}: {', '.join(_f(k) for k in K)}" for n, K in zip(d.system.output_names, d.gains.K)]
+        gains = [f"{n}: {', '.join(fmt(k) for k in K)}" for n, K in zip(d.system.output_names, d.gains.K)]
         out.append("- gains K: " + "; ".join(gains))
     if (d.mes is None) != (base.mes is None) or (d.mes is not None and d.mes.to_dict() != base.mes.to_dict()):
         out.append("- MES: " + ("none" if d.mes is None else
-                                f"{d.mes.equation}, " + ", ".join(f"{k} = {_vec(v)}" for k, v in d.mes.params)))
+                                f"{d.mes.equation}, " + ", ".join(f"{k} = {fmt_vector(v)}" for k, v in d.mes.params)))
     return out + [""]
 
 
 def _quantities(rep) -> List[str]:
     m, s = rep.metrics, rep.design.system
-    rows = [["J (quadrature)", _f0(m.J[0]), _f0(m.J[-1]), _f0(m.J.min()), _f0(m.J.max())],
-            ["J from samples (trapezoid)", _f0(m.J_sampled[0]), _f0(m.J_sampled[-1]), "", ""],
+    rows = [["J (quadrature)", fmt_zero(m.J[0]), fmt_zero(m.J[-1]), fmt_zero(m.J.min()), fmt_zero(m.J.max())],
+            ["J from samples (trapezoid)", fmt_zero(m.J_sampled[0]), fmt_zero(m.J_sampled[-1]), "", ""],
             [f"J change (mean of the last {min(COST_WINDOW, m.J.size)} vs J_0)", "",
-             _pct(_cost_change(m)), "", ""]]
+             fmt_percent(cost_change(m)), "", ""]]
     if m.delta_hat.shape[1]:
-        rows += [["delta_hat", _vec(m.delta_hat[0]), _vec(m.delta_hat[-1]), "", ""],
-                 ["true Delta (cycle mean)", _vec(m.delta_true[0]), _vec(m.delta_true[-1]), "", ""],
-                 ["|delta_hat - Delta|", _f(m.estimate_error[0]), _f(m.estimate_error[-1]),
-                  _f(m.estimate_error.min()), _f(m.estimate_error.max())],
-                 ["|delta_hat - Delta| change (last vs first)", "", _pct(m.estimate_error_change_percent()),
+        rows += [["delta_hat", fmt_vector(m.delta_hat[0]), fmt_vector(m.delta_hat[-1]), "", ""],
+                 ["true Delta (cycle mean)", fmt_vector(m.delta_true[0]), fmt_vector(m.delta_true[-1]), "", ""],
+                 ["|delta_hat - Delta|", fmt(m.estimate_error[0]), fmt(m.estimate_error[-1]),
+                  fmt(m.estimate_error.min()), fmt(m.estimate_error.max())],
+                 ["|delta_hat - Delta| change (last vs first)", "", fmt_percent(m.estimate_error_change_percent()),
                   "", ""]]
     if m.output_error is not None:
         e = np.max(np.abs(m.output_error), axis=2)  # N x m
-        rows += [[f"max |{n} - {n}_d|" + (f" [{u}]" if u else ""), _f(e[0, i]), _f(e[-1, i]), "",
-                  _f(e[:, i].max())] for i, (n, u) in enumerate(zip(s.output_names, s.output_units))]
+        rows += [[f"max |{n} - {n}_d|" + (f" [{u}]" if u else ""), fmt(e[0, i]), fmt(e[-1, i]), "",
+                  fmt(e[:, i].max())] for i, (n, u) in enumerate(zip(s.output_names, s.output_units))]
     else:
-        rows.append(["max abs output error", _f(m.max_output_error[0]), _f(m.max_output_error[-1]), "", ""])
-    rows.append(["RMS output error", _f(m.rms_output_error[0]), _f(m.rms_output_error[-1]), "", ""])
+        rows.append(["max abs output error", fmt(m.max_output_error[0]), fmt(m.max_output_error[-1]), "", ""])
+    rows.append(["RMS output error", fmt(m.rms_output_error[0]), fmt(m.rms_output_error[-1]), "", ""])
     if m.u is not None:
         um = np.max(np.abs(m.u), axis=2)  # N x p
-        rows += [[f"max |{n}|" + (f" [{u}]" if u else ""), _f(um[0, j]), _f(um[-1, j]), "", _f(um[:, j].max())]
+        rows += [[f"max |{n}|" + (f" [{u}]" if u else ""), fmt(um[0, j]), fmt(um[-1, j]), "", fmt(um[:, j].max())]
                  for j, (n, u) in enumerate(zip(s.input_names, s.input_units))]
-    rows += [["int |u|^2 (effort)", _f(m.effort[0]), _f(m.effort[-1]), "", ""],
-             ["TV(u) per s (chattering)", _f(m.u_total_variation[0]), _f(m.u_total_variation[-1]), "",
-              _f(m.u_total_variation.max())]]
+    rows += [["int |u|^2 (effort)", fmt(m.effort[0]), fmt(m.effort[-1]), "", ""],
+             ["TV(u) per s (chattering)", fmt(m.u_total_variation[0]), fmt(m.u_total_variation[-1]), "",
+              fmt(m.u_total_variation.max())]]
     if has_switching(rep.design.controller):
-        rows.append(["sign changes of w per s", _f(m.w_switch_rate[0]), _f(m.w_switch_rate[-1]), "",
-                     _f(m.w_switch_rate.max())])
-    rows.append(["worst ISS margin", _f0(m.iss_worst_per_iteration[0]), _f0(m.iss_worst_per_iteration[-1]),
-                 _f0(m.iss_worst_margin), ""])
-    return _md_table(["quantity", "first iteration", "last iteration", "min", "max"], rows)
+        rows.append(["sign changes of w per s", fmt(m.w_switch_rate[0]), fmt(m.w_switch_rate[-1]), "",
+                     fmt(m.w_switch_rate.max())])
+    rows.append(["worst ISS margin", fmt_zero(m.iss_worst_per_iteration[0]), fmt_zero(m.iss_worst_per_iteration[-1]),
+                 fmt_zero(m.iss_worst_margin), ""])
+    return md_table(["quantity", "first iteration", "last iteration", "min", "max"], rows)
 
 
 def _limits_line(rep) -> List[str]:
-    exceed = _limit_exceedance(rep)
+    exceed = limit_exceedance(rep)
     if exceed is None:
         return []
     unit = dict(zip(rep.design.system.input_names, rep.design.system.input_units))
     parts = []
     for name, lo, up, frac, beyond in exceed:
         u = f" {unit[name]}" if unit[name] else ""
-        rng = f"[{_f(lo)}, {_f(up)}]{u}"
+        rng = f"[{fmt(lo)}, {fmt(up)}]{u}"
         parts.append(f"{name} within {rng} at every sample" if frac == 0 else
-                     f"{name} outside {rng} at {_f(100 * frac)} % of the samples (up to {_f(beyond)}{u} beyond)")
+                     f"{name} outside {rng} at {fmt(100 * frac)} % of the samples (up to {fmt(beyond)}{u} beyond)")
     return ["Actuator limits (drawn on the input figure; the controller does not saturate): " + "; ".join(parts)
             + ".", ""]
 
 
 def _at_most(v) -> str:
     """``"at most 0.00023"`` or ``"less than 1e-12"``."""
-    t = _ro(v)
+    t = fmt_roundoff(v)
     return "less than " + t[2:] if t.startswith("<") else "at most " + t
 
 
@@ -212,32 +211,32 @@ def _sampled_text(sm, model: str) -> str:
     if r.get("cycles_compared"):
         ok = "within" if r["passed"] else "**outside**"
         head += (f" Against the design's CasADi functions on the recorded states ({r['cycles_compared']} cycles): "
-                 f"u {_ro(r['max_u_deviation'])}, J {_ro(r['max_J_deviation'])} (relative), delta_hat "
-                 f"{_ro(r['max_delta_hat_deviation'])}, {ok} the SIL tolerance.")
+                 f"u {fmt_roundoff(r['max_u_deviation'])}, J {fmt_roundoff(r['max_J_deviation'])} (relative), delta_hat "
+                 f"{fmt_roundoff(r['max_delta_hat_deviation'])}, {ok} the SIL tolerance.")
     v = sm.versus_continuous
     if v:
         head += (f" The effect of sampling, against the continuous-time run: J differs by at most "
-                 f"{_f(100 * v['J_relative_difference_max'])} % (median {_f(100 * v['J_relative_difference_median'])} "
-                 f"%; iteration 0: {_f0(v['J_continuous_first'])} continuous, {_f0(v['J_sampled_first'])} sampled), "
-                 f"delta_hat by at most {_ro(v['delta_hat_difference_max'])}.")
+                 f"{fmt(100 * v['J_relative_difference_max'])} % (median {fmt(100 * v['J_relative_difference_median'])} "
+                 f"%; iteration 0: {fmt_zero(v['J_continuous_first'])} continuous, {fmt_zero(v['J_sampled_first'])} sampled), "
+                 f"delta_hat by at most {fmt_roundoff(v['delta_hat_difference_max'])}.")
     sat, rl = sm.limits.get("saturation_fraction", []), sm.limits.get("rate_limit_fraction", [])
     if any(sat) or any(rl):
-        head += (f" Limits acted on {', '.join(_f(100 * f) + ' %' for f in sat)} of the samples (saturation, per "
-                 f"input) and {', '.join(_f(100 * f) + ' %' for f in rl)} (rate limit).")
+        head += (f" Limits acted on {', '.join(fmt(100 * f) + ' %' for f in sat)} of the samples (saturation, per "
+                 f"input) and {', '.join(fmt(100 * f) + ' %' for f in rl)} (rate limit).")
     codes = ", ".join(f"{k} {v}" for k, v in sorted(sm.status_counts.items()))
     return head + (f" Status codes: {codes}." if codes else "")
 
 
 def _joined(values, unit: str = "") -> str:
-    return ", ".join(_f(v) for v in values) + (f" {unit}" if unit else "")
+    return ", ".join(fmt(v) for v in values) + (f" {unit}" if unit else "")
 
 
 def _cause(c: dict) -> str:
     if c["kind"] == "model":
         return (f"the MuJoCo model's accelerations differ from the design model's by up to "
-                f"{_ro(c['acceleration_difference'])} relative at {CHECK_STATES} states of the domain (a different "
+                f"{fmt_roundoff(c['acceleration_difference'])} relative at {CHECK_STATES} states of the domain (a different "
                 "model, gravity or passive joint forces)")
-    return (f"{c['change']}: J differs by {_ro(c['J_difference_max'])} instead of {_ro(c['before'])} (iterations 0 to "
+    return (f"{c['change']}: J differs by {fmt_roundoff(c['J_difference_max'])} instead of {fmt_roundoff(c['before'])} (iterations 0 to "
             f"{c['iterations'] - 1})")
 
 
@@ -253,16 +252,16 @@ def _mujoco_lines(rep, model: str) -> List[str]:
     align = ("the sampled run's scheme and step: aligned" if aligned else
              f"the sampled run has RK4 with {rep.sampled.substeps} steps: **not aligned**")
     L = [f"MuJoCo run (plant `{st.path}`, {st.format}): the compiled runtime "
-         f"`{model}_esiac_step` of the sampled run every T_s = {_f(mj.T_s)}{' ' + tu if tu else ''} on MuJoCo's "
-         f"state, MuJoCo stepped by its {st.integrator} integrator at h = {_f(st.timestep)}{' ' + tu if tu else ''} "
+         f"`{model}_esiac_step` of the sampled run every T_s = {fmt(mj.T_s)}{' ' + tu if tu else ''} on MuJoCo's "
+         f"state, MuJoCo stepped by its {st.integrator} integrator at h = {fmt(st.timestep)}{' ' + tu if tu else ''} "
          f"({mj.substeps} steps per sample; {align}), u applied to the joints as generalized forces (qfrc_applied) "
          "and held between samples; every cycle restarts at x0 with MuJoCo's time at k t_f. The uncertainty "
          f"({mj.uncertainty}) enters as the generalized force M(q) Delta f_v, M MuJoCo's mass matrix (mj_mulM), {inj}.", ""]
-    lim = "; ".join("unlimited" if v is None else f"[{_f(v[0])}, {_f(v[1])}]" for v in st.limits)
+    lim = "; ".join("unlimited" if v is None else f"[{fmt(v[0])}, {fmt(v[1])}]" for v in st.limits)
     L += [f"- joints: {', '.join(st.joints)}, mapped {st.mapping}"
           + (f"; actuators of the file made forceless: {st.actuators}" if st.actuators else ""),
           f"- gravity: ({_joined(st.gravity)}) m/s^2, {st.gravity_source}"
-          + (f" (residual {_ro(st.gravity_residual)} relative)" if st.gravity_residual is not None else ""),
+          + (f" (residual {fmt_roundoff(st.gravity_residual)} relative)" if st.gravity_residual is not None else ""),
           f"- contact: {'on' if st.contact else 'off (mjDSBL_CONTACT)'}; geometry dropped (mesh files absent): "
           + (", ".join(st.dropped) if st.dropped else "none"),
           f"- read from the model, per joint: damping {_joined(st.damping)}, armature {_joined(st.armature)}, friction "
@@ -272,8 +271,8 @@ def _mujoco_lines(rep, model: str) -> List[str]:
           + f"; MuJoCo had active constraints at {mj.constraint_steps} of its steps"
           + (f" (at most {mj.max_constraints})" if mj.constraint_steps else ""),
           f"- the model against the design model at {CHECK_STATES} states of the domain with random "
-          f"torques: accelerations {_ro(st.acceleration_difference)} relative, mass matrix "
-          f"{_ro(st.mass_matrix_difference)}", ""]
+          f"torques: accelerations {fmt_roundoff(st.acceleration_difference)} relative, mass matrix "
+          f"{fmt_roundoff(st.mass_matrix_difference)}", ""]
     rel = mj.J_relative_difference
     if mj.fault:
         L += [f"**The MuJoCo run stopped**: {mj.fault}.", ""]
@@ -282,22 +281,22 @@ def _mujoco_lines(rep, model: str) -> List[str]:
         at = f" (largest at iteration {k})" if rel.max() >= ROUNDOFF_FLOOR else ""  # below it, which one is noise
         verdict = ("**holds**" if mj.agrees else "**does not hold**")
         dd = np.linalg.norm(mj.delta_hat_mujoco - mj.delta_hat_casadi, axis=1) if mj.delta_hat_casadi.size else None
-        states = ", ".join(f"{_ro(v)} ({n})" for v, n in zip(mj.state_difference.max(axis=0), s.state_names))
-        L += [f"Agreement: over {mj.iterations} iterations J of the MuJoCo run is within {_ro(rel.max())} relative of "
-              f"the CasADi sampled run's{at}: the {_f(mj.rtol)} relative agreement on J "
-              f"{verdict}. delta_hat differs by at most {_ro(dd.max()) if dd is not None else 'n/a'}; the states by "
+        states = ", ".join(f"{fmt_roundoff(v)} ({n})" for v, n in zip(mj.state_difference.max(axis=0), s.state_names))
+        L += [f"Agreement: over {mj.iterations} iterations J of the MuJoCo run is within {fmt_roundoff(rel.max())} relative of "
+              f"the CasADi sampled run's{at}: the {fmt(mj.rtol)} relative agreement on J "
+              f"{verdict}. delta_hat differs by at most {fmt_roundoff(dd.max()) if dd is not None else 'n/a'}; the states by "
               f"at most {states} over the cycles.", ""]
     o = mj.injection_other
     if o:
         L += [f"The uncertainty injected {'once per step' if o['injection'] == 'step' else 'at every stage'} "
               f"instead (measured, {o['iterations']} iterations): J differs from the CasADi run by up to "
-              f"{_ro(o['J_difference_max'])} and from this run by up to {_ro(o['J_difference_from_this_run_max'])} "
+              f"{fmt_roundoff(o['J_difference_max'])} and from this run by up to {fmt_roundoff(o['J_difference_from_this_run_max'])} "
               "relative.", ""]
     if mj.measurements:
         L += [f"Measured, one change at a time on iterations 0 to {mj.measurements[0]['iterations'] - 1} (the "
               "largest relative J difference from the CasADi run):", ""]
-        L += _md_table(["change", "J difference", "before", "explains it"],
-                       [[m["change"], _ro(m["J_difference_max"]), _ro(m["before"]), "yes" if m["explains"] else "no"]
+        L += md_table(["change", "J difference", "before", "explains it"],
+                       [[m["change"], fmt_roundoff(m["J_difference_max"]), fmt_roundoff(m["before"]), "yes" if m["explains"] else "no"]
                         for m in mj.measurements]) + [""]
     causes = [_cause(c) for c in mj.causes]
     if not mj.agrees:
@@ -310,11 +309,11 @@ def _mujoco_lines(rep, model: str) -> List[str]:
         idx = list(range(mj.iterations)) if mj.iterations <= 20 else list(range(10)) + list(
             range(mj.iterations - 10, mj.iterations))
         for i in idx:
-            rows.append([str(i), _f(mj.J_casadi[i]), _f(mj.J_mujoco[i]), _ro(rel[i]),
-                         _ro(np.linalg.norm(mj.delta_hat_mujoco[i] - mj.delta_hat_casadi[i])) if
+            rows.append([str(i), fmt(mj.J_casadi[i]), fmt(mj.J_mujoco[i]), fmt_roundoff(rel[i]),
+                         fmt_roundoff(np.linalg.norm(mj.delta_hat_mujoco[i] - mj.delta_hat_casadi[i])) if
                          mj.delta_hat_casadi.size else "n/a",
-                         _ro(np.max(mj.state_difference[i]))])
-        L += _md_table(["iteration", "J CasADi (sampled)", "J MuJoCo", "relative difference",
+                         fmt_roundoff(np.max(mj.state_difference[i]))])
+        L += md_table(["iteration", "J CasADi (sampled)", "J MuJoCo", "relative difference",
                         "|delta_hat difference|", "max |x difference|"], rows) + [""]
     return L
 
@@ -326,8 +325,8 @@ def _sil_text(sil) -> str:
     return (f"Software in the loop: the generated C (compiled by {sil.compiler} {' '.join(sil.flags)}, loaded "
             f"through casadi.external) against the design's CasADi functions, the same plant and integrator "
             f"({sil.integrator}) for both. Over {sil.iterations} iterations the largest deviation is "
-            f"{_ro(sil.max_state_deviation)} in the states, {_ro(sil.max_J_relative_deviation)} relative in J and "
-            f"{_ro(sil.max_delta_hat_deviation)} in delta_hat, {ok} the tolerance (rtol {sil.rtol:g}, atol "
+            f"{fmt_roundoff(sil.max_state_deviation)} in the states, {fmt_roundoff(sil.max_J_relative_deviation)} relative in J and "
+            f"{fmt_roundoff(sil.max_delta_hat_deviation)} in delta_hat, {ok} the tolerance (rtol {sil.rtol:g}, atol "
             f"{sil.atol:g}); the symbolic twin differs from the scenario's own run by "
             f"{_at_most(sil.max_deviation_from_run)} in the states.{extra}")
 
@@ -340,19 +339,19 @@ def _probe_lines(rep) -> List[str]:
               "of the accuracy probe (a difference means the value is set by the integration"
               + (", e.g. the numerical chattering of a fixed step in sliding mode" if exact_sign(c) else "")
               + "):", ""]
-        L += _md_table(["delta_hat", "value", "J", "J (refined integrator)"],
-                       [[lab, _vec(d), _f(J), _f(Jr)] for lab, d, J, Jr in rep.landscape])
+        L += md_table(["delta_hat", "value", "J", "J (refined integrator)"],
+                       [[lab, fmt_vector(d), fmt(J), fmt(Jr)] for lab, d, J, Jr in rep.landscape])
         L += [""]
     if rep.identifiable is not None:
         L += [f"Identifiability: u of {c.equation} depends on delta_hat only through ||Delta_hat||_F: "
-              f"{'yes' if rep.identifiable[0] else 'no'} (max |u(d1) - u(d2)| {_eq(rep.identifiable[1])} for "
+              f"{'yes' if rep.identifiable[0] else 'no'} (max |u(d1) - u(d2)| {fmt_equals(rep.identifiable[1])} for "
               "two estimates of equal norm).", ""]
     if rep.accuracy:
         a = rep.accuracy
         if "J_relative_difference" in a:
             L += [f"Integration accuracy: against a reference run ({a.get('reference')}) on iterations "
-                  f"{a.get('iterations')}: relative J difference {_ro(a.get('J_relative_difference'))}, "
-                  f"largest state difference {_ro(a.get('X_max_abs_difference'))}.", ""]
+                  f"{a.get('iterations')}: relative J difference {fmt_roundoff(a.get('J_relative_difference'))}, "
+                  f"largest state difference {fmt_roundoff(a.get('X_max_abs_difference'))}.", ""]
         else:
             L += [f"Integration accuracy: no reference run ({a.get('reference')}"
                   + (f"; {a['detail']}" if a.get("detail") else "") + ").", ""]
@@ -363,7 +362,7 @@ def _probe_lines(rep) -> List[str]:
                      if exact_sign(c) else "") + ", not by the continuous-time loop.", ""]
     if rep.stall:
         st = rep.stall
-        L += [f"Stall probe: one cycle by CVODES at the true parameters {_vec(st['delta_hat'])} (the loop "
+        L += [f"Stall probe: one cycle by CVODES at the true parameters {fmt_vector(st['delta_hat'])} (the loop "
               f"slides): {st['outcome']}" + (f" ({st.get('message')})" if st.get("message") else "")
               + f", bounded by max_num_steps = {st['max_num_steps_per_sample']} per sample interval.", ""]
     return L
@@ -376,7 +375,7 @@ def _analysis_lines(rep) -> List[str]:
         return []
     mes = rep.design.mes
     L = [f"Estimator analysis (cost of one cycle as a function of a constant delta_hat; MES {mes.equation}, "
-         + ", ".join(f"{k} = {_vec(v)}" for k, v in mes.params) + (f", t_f = {_f(mes.t_f)}" if mes.t_f else "")
+         + ", ".join(f"{k} = {fmt_vector(v)}" for k, v in mes.params) + (f", t_f = {fmt(mes.t_f)}" if mes.t_f else "")
          + "):", ""]
     L += [f"- {f}" for f in an.findings]
     if an.averaged is not None:
@@ -384,8 +383,8 @@ def _analysis_lines(rep) -> List[str]:
     if an.prediction is not None and rep.metrics.estimate_error.size:
         e = rep.metrics.estimate_error
         k = min(len(an.prediction), e.size) - 1
-        L += [f"- predicted against simulated at iteration {k}: |e| {_f(an.prediction[k])} (averaged map, to the "
-              f"minimizer of J) and |delta_hat - Delta| {_f(e[k])} (simulated; it includes the dither)"]
+        L += [f"- predicted against simulated at iteration {k}: |e| {fmt(an.prediction[k])} (averaged map, to the "
+              f"minimizer of J) and |delta_hat - Delta| {fmt(e[k])} (simulated; it includes the dither)"]
     return L + [""]
 
 
@@ -398,14 +397,14 @@ def _scenario_lines(vr, rep, figures) -> List[str]:
         L += [sc.description, ""]
     if sc.variant:
         L += _variant_lines(rep, vr.design)
-    L += [f"- x0 = {_vec(cl.x0)} ({cl.x0_source}); {sc.iterations} iterations of t_f = {_f(cl.t_f)}{tu}; "
+    L += [f"- x0 = {fmt_vector(cl.x0)} ({cl.x0_source}); {sc.iterations} iterations of t_f = {fmt(cl.t_f)}{tu}; "
           f"Delta(t) sees {'global time k t_f + tau' if sc.time == 'global' else 'per-cycle time tau'}",
           f"- uncertainty: {cl.injection}",
           f"- integrator: {integrator_short(rep)} (see Integration)",
-          f"- samples per cycle: {sim.tau.size} (every {_f(sim.tau[1] - sim.tau[0])}{tu})"]
+          f"- samples per cycle: {sim.tau.size} (every {fmt(sim.tau[1] - sim.tau[0])}{tu})"]
     pl = getattr(rep, "plant", None)
     if pl is not None:
-        by = (f"; f and g differ from the design model's by up to {_ro(pl.difference)} relative at "
+        by = (f"; f and g differ from the design model's by up to {fmt_roundoff(pl.difference)} relative at "
               f"{DIFFERENCE_STATES} states of the domain") if pl.difference and not pl.same_as_design else ""
         L += [f"- plant: {pl.description}{by}"]
     if sim.fault is not None:
@@ -414,12 +413,12 @@ def _scenario_lines(vr, rep, figures) -> List[str]:
     if sim.iterations:
         L += _quantities(rep)
         L += ["", f"dV/dt of eq. general vs the chain rule through the simulated plant: largest relative "
-                  f"difference {_ro(m.vdot_consistency)}. Samples outside the model's domain: "
-                  f"{_f(100 * m.domain_exit_fraction)} %.", ""]
+                  f"difference {fmt_roundoff(m.vdot_consistency)}. Samples outside the model's domain: "
+                  f"{fmt(100 * m.domain_exit_fraction)} %.", ""]
         L += _limits_line(rep)
     L += ["Criteria (pass/fail):", ""]
-    L += _md_table(["criterion", "measured", "expected", "result"],
-                   [[r.name, r.measured, r.expected, _verdict(r.passed)] for r in rep.criteria])
+    L += md_table(["criterion", "measured", "expected", "result"],
+                   [[r.name, r.measured, r.expected, verdict(r.passed)] for r in rep.criteria])
     L += [""]
     L += _probe_lines(rep)
     L += _analysis_lines(rep)
@@ -455,7 +454,7 @@ def report_markdown(vr, figures=None) -> str:
     L += ["## Integration", ""] + integration_lines(vr) + [""]
     for rep in vr.scenarios:
         L += _scenario_lines(vr, rep, figures)
-    rows = _claims_rows(vr)
+    rows = claims_rows(vr)
     if rows:
         L += ["## Paper claims vs. measured", "",
               "One row per claim of Sec. 5 and scenario; 'reproduced' applies the stated check literally. "
@@ -466,6 +465,6 @@ def report_markdown(vr, figures=None) -> str:
             head.append("tuned runs (same check)")
             L += ["The last column applies each claim's check to the scenarios that run a tuned estimator "
                   "(kind improvement, not the paper's numbers).", ""]
-        L += _md_table(head, rows)
+        L += md_table(head, rows)
         L += [""]
     return "\n".join(L) + "\n"

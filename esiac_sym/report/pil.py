@@ -23,7 +23,7 @@ def _ins(d) -> str:
 
 
 def pil_markdown(rep: dict) -> str:
-    """``report.md`` of :func:`esiac_sym.runner.run_pil`'s record."""
+    """``report.md`` of :func:`esiac_sym.workflow.stages.run_pil`'s record."""
     name = rep["model"]
     tc = rep["toolchain"]
     L: List[str] = [

@@ -1,17 +1,17 @@
 """The JSON records of a verification: ``report.json`` (deterministic) and ``timing.json`` (run times).
 
-Takes a :class:`~esiac_sym.verify.run.VerificationResult`; returns dicts ready
+Takes a :class:`~esiac_sym.verify.verification.VerificationResult`; returns dicts ready
 for :func:`esiac_sym.artifacts.dumps_json`. ``report.json`` holds every
 parameter, the initial state, the integrator and its tolerances and the
 per-iteration series, so anyone can re-simulate.
 
 Reproducible on any CPU: every float is rounded to
-:data:`~esiac_sym.artifacts.DIAGNOSTIC_DIGITS` significant digits
-(:func:`~esiac_sym.artifacts.round_sig`); quantities at round-off level (the
+:data:`~esiac_sym.numbers.DIAGNOSTIC_DIGITS` significant digits
+(:func:`~esiac_sym.numbers.round_sig`); quantities at round-off level (the
 SIL deviations, the ``dV/dt`` consistency, residuals, the probes' differences)
-go through :func:`~esiac_sym.artifacts.roundoff` (``"< 1e-12"`` below
-:data:`~esiac_sym.artifacts.ROUNDOFF_FLOOR`, the decade above them below
-:data:`~esiac_sym.artifacts.ROUNDOFF_CEILING`), and so do the ISS margins (to
+go through :func:`~esiac_sym.numbers.roundoff` (``"< 1e-12"`` below
+:data:`~esiac_sym.numbers.ROUNDOFF_FLOOR`, the decade above them below
+:data:`~esiac_sym.numbers.ROUNDOFF_CEILING`), and so do the ISS margins (to
 6 digits), whose sign is noise when the bound is tight. Run times are only in ``timing.json``.
 """
 
@@ -21,9 +21,10 @@ import math
 
 import numpy as np
 
-from ..artifacts import DIAGNOSTIC_DIGITS, ROUNDOFF_CEILING, ROUNDOFF_FLOOR, provenance, round_sig, roundoff
+from ..artifacts import provenance
+from ..numbers import DIAGNOSTIC_DIGITS, PCT_FLOOR, ROUNDOFF_CEILING, ROUNDOFF_FLOOR, round_sig, roundoff
 from .describe import has_switching
-from .tables import COST_WINDOW, PCT_FLOOR, _cost_change, _limit_exceedance
+from .tables import COST_WINDOW, cost_change, limit_exceedance
 
 __all__ = ["report_record", "timing_record", "ROUNDING", "ROUNDOFF_KEYS"]
 
@@ -83,7 +84,7 @@ def _design_record(res) -> dict:
 
 def _scenario_record(rep) -> dict:
     sim, m, cl = rep.simulation, rep.metrics, rep.simulation.closed_loop
-    exceed = _limit_exceedance(rep)
+    exceed = limit_exceedance(rep)
     out = {
         "scenario": rep.scenario.to_dict(),
         "design_variant": None if not rep.scenario.variant else _design_record(rep.design),
@@ -97,7 +98,7 @@ def _scenario_record(rep) -> dict:
         "claims": [{"claim": cl_.to_dict(), "result": r.to_dict()} for cl_, r in rep.claims],
         "iss": {"worst_margin": m.iss_worst_margin, "bound": rep.design.controller.bound_text,
                 "vdot_general_vs_chain_rule_max_rel_difference": m.vdot_consistency},
-        "cost_change_percent": _cost_change(m), "cost_change_window": COST_WINDOW,
+        "cost_change_percent": cost_change(m), "cost_change_window": COST_WINDOW,
         "estimate_error_change_percent": m.estimate_error_change_percent(),
         "input_limits_exceeded": None if exceed is None else
         [{"input": name, "fraction_of_samples": frac, "max_beyond": beyond} for name, _, _, frac, beyond in exceed],

@@ -1,9 +1,9 @@
 """Text tables of a verification: the summary (one line per scenario) and "paper claims vs. measured".
 
-Takes a :class:`~esiac_sym.verify.run.VerificationResult`; returns plain text.
+Takes a :class:`~esiac_sym.verify.verification.VerificationResult`; returns plain text.
 The number formats of the whole report stage live here: :data:`DIGITS`
-significant digits for diagnostics (:func:`_f`), ``"< 1e-12"`` for
-round-off-level quantities (:func:`_ro`), signed percentages (:func:`_pct`).
+significant digits for diagnostics (:func:`fmt`), ``"< 1e-12"`` for
+round-off-level quantities (:func:`fmt_roundoff`), signed percentages (:func:`fmt_percent`).
 The claims rows (with the reasons the measurements give for a claim that was
 not reproduced) are shared with :mod:`esiac_sym.report.markdown`.
 """
@@ -15,84 +15,44 @@ from typing import List, Optional
 
 import numpy as np
 
-from ..artifacts import ROUNDOFF_CEILING, ROUNDOFF_FLOOR, roundoff
+from ..numbers import ROUNDOFF_FLOOR, TEXT_DIGITS, fmt, fmt_equals, fmt_percent, fmt_roundoff, fmt_vector, fmt_zero
 from ..verify.scenario import CostBelow, EstimateError, InitialCost
 
-__all__ = ["summary_table", "claims_table", "DIGITS", "COST_WINDOW", "PCT_FLOOR"]
+__all__ = ["summary_table", "claims_table", "DIGITS", "COST_WINDOW", "cost_change", "verdict", "limit_exceedance",
+           "claims_rows", "tuned_scenarios"]
 
 #: Significant digits of the numbers in tables and text (``report.json`` keeps 6).
-DIGITS = 4
+DIGITS = TEXT_DIGITS
 #: Iterations averaged at the end of a run for the change of J (``ScenarioMetrics.cost_change_percent``).
 COST_WINDOW = 10
 
 
-def _f(v, fmt=f".{DIGITS}g") -> str:
-    """A number with :data:`DIGITS` significant digits ("n/a" for None)."""
-    if v is None:
-        return "n/a"
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        return str(v)
-    return format(x + 0.0 if x == 0 else x, fmt)  # no "-0"
 
 
-def _ro(v) -> str:
-    """A round-off-level quantity (a deviation, a residual), as the record writes it (:func:`roundoff`)."""
-    if v is None:
-        return "n/a"
-    r = roundoff(float(v), ROUNDOFF_FLOOR, 2, ROUNDOFF_CEILING)
-    return r if isinstance(r, str) else format(r, ".2g")
 
 
-def _eq(v) -> str:
-    """``"= 3e-06"`` or ``"< 1e-12"``: a round-off-level quantity after its name."""
-    t = _ro(v)
-    return t if t.startswith("<") else "= " + t
 
 
-def _f0(v) -> str:
-    """A value whose zero is round-off (an ISS margin, J on the reference): ``"< 1e-12"`` there, else 4 digits.
-
-    Below the floor the digits (and the sign) are noise that differs between CPUs.
-    """
-    if v is None:
-        return "n/a"
-    x = float(v)
-    if math.isfinite(x) and abs(x) < ROUNDOFF_FLOOR:
-        return f"< {ROUNDOFF_FLOOR:g}"
-    return _f(x)
 
 
-def _cost_change(m) -> Optional[float]:
+def cost_change(m) -> Optional[float]:
     """``m.cost_change_percent(COST_WINDOW)``, None when J_0 is at round-off level (a ratio of noise)."""
     if m.J.size == 0 or abs(float(m.J[0])) < ROUNDOFF_FLOOR:
         return None
     return m.cost_change_percent(COST_WINDOW)
 
 
-#: A relative change below this (in %) is round-off: ``ROUNDOFF_FLOOR`` relative.
-PCT_FLOOR = 100 * ROUNDOFF_FLOOR
 
 
-def _pct(v: Optional[float]) -> str:
-    """A signed percentage, ``"-27.23 %"``; ``"< 1e-10 %"`` at round-off level; "n/a" for None."""
-    if v is None or not math.isfinite(v):
-        return "n/a"
-    if abs(v) < PCT_FLOOR:
-        return f"< {PCT_FLOOR:g} %"
-    return format(float(v), f"+.{DIGITS}g") + " %"
 
 
-def _vec(v, fmt=f".{DIGITS}g") -> str:
-    return "(" + ", ".join(_f(x, fmt) for x in np.asarray(v, dtype=float).ravel()) + ")"
 
 
-def _verdict(p) -> str:
+def verdict(p) -> str:
     return "n/a" if p is None else ("pass" if p else "FAIL")
 
 
-def _limit_exceedance(rep):
+def limit_exceedance(rep):
     """Per input with a finite limit: ``(name, lower, upper, fraction of samples outside, max beyond)``.
 
     None when the model gives no finite input limit (or ``u`` was not recorded).
@@ -117,14 +77,14 @@ def _row_values(rep):
     J = m.J
     return {
         "scenario": rep.name, "kind": rep.scenario.kind, "iterations": f"{sim.iterations}/{rep.scenario.iterations}",
-        "J_first": _f0(J[0]) if J.size else "n/a", "J_last": _f0(J[-1]) if J.size else "n/a",
-        "J_change": _pct(_cost_change(m)),
-        "est_err": _f(m.estimate_error[-1]) if m.estimate_error.size and m.delta_hat.shape[-1] else "n/a",
-        "est_change": _pct(m.estimate_error_change_percent()),
-        "iss": _f0(m.iss_worst_margin),
-        "sil": "n/a" if rep.sil is None else _ro(rep.sil.max_deviation),
+        "J_first": fmt_zero(J[0]) if J.size else "n/a", "J_last": fmt_zero(J[-1]) if J.size else "n/a",
+        "J_change": fmt_percent(cost_change(m)),
+        "est_err": fmt(m.estimate_error[-1]) if m.estimate_error.size and m.delta_hat.shape[-1] else "n/a",
+        "est_change": fmt_percent(m.estimate_error_change_percent()),
+        "iss": fmt_zero(m.iss_worst_margin),
+        "sil": "n/a" if rep.sil is None else fmt_roundoff(rep.sil.max_deviation),
         "sampled": "n/a" if rep.sampled is None else ("fault" if rep.sampled.fault else
-                                                      _pct(100 * rep.sampled.versus_continuous[
+                                                      fmt_percent(100 * rep.sampled.versus_continuous[
                                                           "J_relative_difference_max"])
                                                       if rep.sampled.versus_continuous else "n/a"),
         "method": sim.integrator.method, "result": "pass" if rep.passed else "FAIL",
@@ -138,7 +98,7 @@ def _mujoco_cell(mj) -> str:
     if mj.fault:
         return "fault"
     rel = mj.J_relative_difference
-    return _pct(100 * float(rel.max())) if rel.size else "n/a"
+    return fmt_percent(100 * float(rel.max())) if rel.size else "n/a"
 
 
 #: (key, header) of the summary columns; the legend under the table in report.md explains them.
@@ -182,7 +142,7 @@ def summary_table(vr) -> str:
 
 def claims_table(vr) -> str:
     """The "paper claims vs. measured" table as plain text (claim, scenario, measured, reproduced)."""
-    rows = [[r[0], r[2], r[3], r[5]] for r in _claims_rows(vr)]
+    rows = [[r[0], r[2], r[3], r[5]] for r in claims_rows(vr)]
     if not rows:
         return ""
     head = ["claim (paper)", "scenario", "measured", "reproduced"]
@@ -198,31 +158,31 @@ def _auto_reasons(vr, rep, claim, result) -> List[str]:
     cl, m = rep.simulation.closed_loop, rep.metrics
     chk = claim.check
     if isinstance(chk, InitialCost) and not result.passed:
-        why.append(f"J_0 depends on x0, which the paper does not state; here x0 = {_vec(cl.x0)} ({cl.x0_source})")
+        why.append(f"J_0 depends on x0, which the paper does not state; here x0 = {fmt_vector(cl.x0)} ({cl.x0_source})")
     if isinstance(chk, CostBelow) and not result.passed and rep.landscape:
         at_true = [Jr if Jr is not None else J for lab, _, J, Jr in rep.landscape if lab.startswith("true")]
         if at_true and at_true[0] is not None and at_true[0] >= chk.value:
             src = "z(0) != 0 (x0 off the reference), which no estimate removes" \
                 if not cl.x0_source.startswith("reference") else "the loop, not from the estimate"
-            why.append(f"even at the true parameters one cycle costs J = {_f(at_true[0])} >= {chk.value:g}: the "
+            why.append(f"even at the true parameters one cycle costs J = {fmt(at_true[0])} >= {chk.value:g}: the "
                        f"floor comes from {src}")
     if isinstance(chk, CostBelow) and result.passed and m.J.size and m.J[0] < chk.value:
-        why.append(f"J_0 = {_f(m.J[0])} is already below {chk.value:g}: the claim holds literally, the decrease "
+        why.append(f"J_0 = {fmt(m.J[0])} is already below {chk.value:g}: the claim holds literally, the decrease "
                    "it describes does not happen")
     if isinstance(chk, (EstimateError, CostBelow)) and not result.passed:
         if rep.identifiable and rep.identifiable[0]:
             why.append(f"u of {rep.design.controller.equation} depends on delta_hat only through ||Delta_hat||_F "
-                       f"(two estimates of equal norm give the same u, max difference {_eq(rep.identifiable[1])}): J "
+                       f"(two estimates of equal norm give the same u, max difference {fmt_equals(rep.identifiable[1])}): J "
                        "cannot tell the parameters apart")
         if rep.landscape:
-            vals = ", ".join(f"{lab} {_vec(d, '.3g')}: J = {_f(J)}" + (f" ({_f(Jr)} refined)" if Jr is not None else "")
+            vals = ", ".join(f"{lab} {fmt_vector(d, 3)}: J = {fmt(J)}" + (f" ({fmt(Jr)} refined)" if Jr is not None else "")
                              for lab, d, J, Jr in rep.landscape)
             why.append(f"one cycle: {vals}")
         if isinstance(chk, EstimateError) and m.delta_hat.shape[0] > 1:
             moved = float(np.linalg.norm(m.delta_hat[-1] - m.delta_hat[0]))
             need = float(np.linalg.norm(m.delta_true[0] - m.delta_hat[0]))
-            why.append(f"delta_hat moved {_f(moved)} in {m.delta_hat.shape[0]} iterations of the {_f(need)} to "
-                       f"the true value: the MES update is proportional to J (J_0 = {_f(m.J[0])})")
+            why.append(f"delta_hat moved {fmt(moved)} in {m.delta_hat.shape[0]} iterations of the {fmt(need)} to "
+                       f"the true value: the MES update is proportional to J (J_0 = {fmt(m.J[0])})")
     others = []
     for o in vr.scenarios:
         if o is rep:
@@ -246,7 +206,7 @@ def tuned_scenarios(vr) -> list:
             and "mes" in rep.scenario.variant]
 
 
-def _claims_rows(vr):
+def claims_rows(vr):
     """One row per claim and scenario; with tuned runs, a last column: the same check on each of them."""
     rows = []
     tuned = tuned_scenarios(vr)

@@ -21,13 +21,9 @@ reference
     the reference ``yd(t)`` and its derivatives (symbolic or supplied at run time).
 robust
     the nominal and robust ISS controllers (Sec. 3, Sec. 4 cases 1, 2, 3).
-mes
+estimator/
     the multiparametric extremum-seeking estimators (eqs. ``mes``, ``esa_gen``, ``esa``; beyond the paper the
-    filtered and Newton ES, ``FilteredMES``, ``NewtonMES``) and box bounds on the estimate.
-mes_frequencies
-    the MES frequency conditions (continuous and sampled) and default frequencies.
-averaging
-    the averaged map of every MES variant: effective gains and their signs, convergence rate, stability bound.
+    filtered and Newton ES), their frequency conditions and their averaged map.
 cost
     the learning cost ``J`` (eq. ``cost``) and custom costs.
 pipeline

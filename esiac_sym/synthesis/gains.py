@@ -27,7 +27,7 @@ from typing import Any, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from ..artifacts import round_sig
+from ..numbers import round_sig
 from ..errors import DesignError
 from ..model.expressions import check_numbers
 

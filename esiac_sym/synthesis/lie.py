@@ -74,13 +74,12 @@ from typing import Any, Optional, Tuple
 import casadi as ca
 import numpy as np
 
-from ..artifacts import round_sig
+from ..numbers import round_sig
 from ..errors import DesignError, LinearizationError
 from ..model.system import System
-from .sampling import (LinearizationOptions, _DM, _dense_at, _eval_columns, _eval_nz, _first_near_min, _fmt, _lie,
-                       _not_finite, _refine_min, _rownorm, _sign_change_point, _stable_order, _value_and_gradient,
-                       sample_domain)
-from .smoothness import _check_model_finite, _check_smoothness
+from .sampling import (LinearizationOptions, DM_CACHE, dense_at, eval_columns, eval_nonzeros, first_near_min, fmt_point, lie_derivative,
+    not_finite_error, refine_min, row_norms, sign_change_point, stable_order, value_and_gradient, sample_domain)
+from .smoothness import check_model_finite, check_smoothness
 
 __all__ = ["Linearization", "MechanicalDecoupling", "LinearizationOptions", "AssumptionChecks", "linearize", "sample_domain",
            "SIMPLIFY_MAX_INSTRUCTIONS", "SIMPLIFY_BUDGET"]
@@ -241,8 +240,8 @@ def _cs_ratio(value: ca.SX, grad: ca.SX, x: ca.SX, X: np.ndarray, field_norm: np
     nv = ca.vec(value).nnz()
     ratio = 0.0
     for cols in (np.asarray(first, dtype=int), np.arange(X.shape[1])):
-        vals = _eval_nz(fn, X[:, cols])
-        top, grad_norm = _rownorm(vals[:, :nv]), _rownorm(vals[:, nv:])
+        vals = eval_nonzeros(fn, X[:, cols])
+        top, grad_norm = row_norms(vals[:, :nv]), row_norms(vals[:, nv:])
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = float(np.max(np.where(top > 0, top / grad_norm / field_norm[cols], 0.0), initial=0.0))
         if not ratio <= tol or cols.size == X.shape[1]:
@@ -274,15 +273,15 @@ def _output_degree(system: System, i: int, X: np.ndarray, opts: LinearizationOpt
         if not zero:
             fn = ca.Function("row", [x], [row])
             _log.info("output %s: %s (%d instructions) at %d samples", name, label, fn.n_instructions(), X.shape[1])
-            vals = _eval_columns(fn, X)
-            norms = _rownorm(vals)
+            vals = eval_columns(fn, X)
+            norms = row_norms(vals)
             if not np.all(np.isfinite(norms)):
                 j = int(np.flatnonzero(~np.isfinite(norms))[0])
                 raise LinearizationError(
-                    f"output {name}: {label} is not finite at x={_fmt(X[:, j])} (is f, g or h singular on the domain?)"
+                    f"output {name}: {label} is not finite at x={fmt_point(X[:, j])} (is f, g or h singular on the domain?)"
                 )
             scale = float(norms.max())
-            cosine = _cs_ratio(row, grad, x, X, g_norm, _stable_order(-norms)[:64], opts.zero_tol)
+            cosine = _cs_ratio(row, grad, x, X, g_norm, stable_order(-norms)[:64], opts.zero_tol)
             if cosine <= opts.zero_tol:
                 zero = True
                 decided.append(f"{name}: {label} == 0 (numerical: |{label}| <= {cosine:.1e} |grad {here}| |g| at "
@@ -304,21 +303,21 @@ def _output_degree(system: System, i: int, X: np.ndarray, opts: LinearizationOpt
         j = int(np.argmin(norms))
         vmin, where = float(norms[j]), X[:, j]
         if opts.refine and vmin > opts.zero_tol * scale and system.p == 1:
-            xz = _sign_change_point(vals[:, 0], X, lambda z: float(fn(z)))
+            xz = sign_change_point(vals[:, 0], X, lambda z: float(fn(z)))
             if xz is not None:
                 vmin, where = abs(float(fn(xz))), xz
                 if not np.isfinite(vmin):
-                    raise _not_finite(f"output {name}: {label}", vmin, xz)
+                    raise not_finite_error(f"output {name}: {label}", vmin, xz)
         if opts.refine and vmin > opts.zero_tol * scale:
             sq = ca.sumsqr(row)
             starts = [X[:, jj] for jj in np.argsort(norms)[:5]]
-            v, xv = _refine_min(_value_and_gradient(sq, x), starts, lo, up, polish_below=1e-6 * scale ** 2)
+            v, xv = refine_min(value_and_gradient(sq, x), starts, lo, up, polish_below=1e-6 * scale ** 2)
             if np.sqrt(max(v, 0.0)) < vmin:
                 vmin, where = float(np.sqrt(max(v, 0.0))), xv
         if vmin <= opts.zero_tol * scale:
             raise LinearizationError(
                 f"output {name}: relative degree not well defined on the domain: {label} vanishes at "
-                f"x={_fmt(where)} but not everywhere (max norm {scale:.3g})"
+                f"x={fmt_point(where)} but not everywhere (max norm {scale:.3g})"
             )
         decided.append(f"{name}: {label} != 0 on the domain (min norm {vmin:.3g} over samples and local search)")
         return k + 1, tuple(chain), tuple(decided)
@@ -340,7 +339,7 @@ def _sampled_svd(fn: ca.Function, X: np.ndarray, what: str, chunk: int = 512):
     m, p = sp.size1(), sp.size2()
     idx = np.array(sp.find(), dtype=int)
     svs, dets = [], []
-    allnz = _eval_nz(fn, X)
+    allnz = eval_nonzeros(fn, X)
     for s in range(0, X.shape[1], chunk):
         nz = allnz[s:s + chunk]
         flat = np.zeros((nz.shape[0], m * p))
@@ -349,7 +348,7 @@ def _sampled_svd(fn: ca.Function, X: np.ndarray, what: str, chunk: int = 512):
         good = np.all(np.isfinite(flat), axis=1)
         if not np.all(good):
             j = int(np.flatnonzero(~good)[0])
-            raise LinearizationError(f"{what} is not finite at x={_fmt(X[:, s + j])}")
+            raise LinearizationError(f"{what} is not finite at x={fmt_point(X[:, s + j])}")
         svs.append(np.linalg.svd(mats, compute_uv=False))
         if m == p:
             dets.append(np.linalg.det(mats))
@@ -361,7 +360,7 @@ def _sampled_conditioning(system: System, Abar: ca.SX, M: ca.SX, X: np.ndarray, 
     m, p = Abar.shape
     fn = ca.Function("AM", [system.x], [ca.densify(ca.horzcat(Abar.T, M))])
     svs = []
-    allnz = _eval_nz(fn, X)
+    allnz = eval_nonzeros(fn, X)
     for s in range(0, X.shape[1], chunk):
         vals = allnz[s:s + chunk]
         both = vals.reshape(-1, m + p, p).transpose(0, 2, 1)  # per sample: [Abar' M] stacked, p x (m + p)
@@ -370,7 +369,7 @@ def _sampled_conditioning(system: System, Abar: ca.SX, M: ca.SX, X: np.ndarray, 
         svs.append(np.linalg.svd(A, compute_uv=False))
     sv = np.vstack(svs)
     inv = sv[:, -1] / sv[:, 0]
-    j = _first_near_min(inv)
+    j = first_near_min(inv)
     return float(sv[:, -1].min()), float(1.0 / inv[j]), tuple(float(v) for v in X[:, j])
 
 
@@ -405,22 +404,22 @@ def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: Linearizati
     _log.info("%s (%d x %d) at %d samples", what, m, p, X.shape[1])
     sv, dets = _sampled_svd(fn, X, what)
     inv_cond = sv[:, -1] / np.maximum(sv[:, 0], np.finfo(float).tiny)
-    j = _first_near_min(inv_cond)
+    j = first_near_min(inv_cond)
     worst, where = float(inv_cond[j]), X[:, j]
-    dense = _dense_at(fn)
+    dense = dense_at(fn)
 
     def A_at(z):
         M = dense(z)
         if not np.all(np.isfinite(M)):
-            raise LinearizationError(f"{what} is not finite at x={_fmt(z)}")
+            raise LinearizationError(f"{what} is not finite at x={fmt_point(z)}")
         return M
     if opts.refine and worst > opts.rank_tol and m == p:
-        xz = _sign_change_point(dets, X, lambda z: float(np.linalg.det(A_at(z))))
+        xz = sign_change_point(dets, X, lambda z: float(np.linalg.det(A_at(z))))
         if xz is not None:
             worst, where = _inv_cond(A_at(xz)), xz
     if opts.refine and worst > opts.rank_tol and m > 1:
-        starts = [X[:, jj] for jj in _stable_order(inv_cond)[:3]]
-        _, xv = _refine_min(_hadamard(A, x), starts, lo, up, iters=100, polish_below=1e-6)
+        starts = [X[:, jj] for jj in stable_order(inv_cond)[:3]]
+        _, xv = refine_min(_hadamard(A, x), starts, lo, up, iters=100, polish_below=1e-6)
         v = _inv_cond(A_at(xv))
         if v < worst:
             worst, where = v, xv
@@ -433,7 +432,7 @@ def _check_decoupling(system: System, A: ca.SX, X: np.ndarray, opts: Linearizati
         raise LinearizationError(
             f"{what} has rank < {'p' if rows[0].startswith('inputs') else 'm'} = {m} on the domain: "
             f"sigma_min/sigma_max = {worst:.3g} "
-            f"<= rank_tol {opts.rank_tol:g} at x={_fmt(where)}, rows of {rows[0].split(' ', 1)[0]} "
+            f"<= rank_tol {opts.rank_tol:g} at x={fmt_point(where)}, rows of {rows[0].split(' ', 1)[0]} "
             f"{', '.join(names)} dependent (worst condition number {cond:.3g})"
         )
     return float(sv[:, -1].min()), cond, tuple(float(v) for v in where)
@@ -448,11 +447,11 @@ def _check_chain_finite(system: System, chains, b: ca.SX, X: np.ndarray) -> None
             exprs.append(e)
         labels.append(f"output {nm}: b = L_f^{len(chains[i])} h")
         exprs.append(b[i])
-    vals = _eval_columns(ca.Function("xib", [system.x], [ca.vertcat(*exprs)]), X)
+    vals = eval_columns(ca.Function("xib", [system.x], [ca.vertcat(*exprs)]), X)
     bad = ~np.isfinite(vals)
     if np.any(bad):
         j, k = (int(v[0]) for v in np.nonzero(bad))
-        raise _not_finite(labels[k], vals[j, k], X[:, j])
+        raise not_finite_error(labels[k], vals[j, k], X[:, j])
 
 
 # ------------------------------------------------------------------------------------------------ linearize
@@ -506,15 +505,15 @@ def linearize(system: System, allow_internal_dynamics: bool = False,
     try:
         return _linearize(system, allow_internal_dynamics, opts)
     finally:
-        _DM.entries = []  # the samples' DM copies
+        DM_CACHE.entries = []  # the samples' DM copies
 
 
 def _linearize(system: System, allow_internal_dynamics: bool, opts: LinearizationOptions) -> Linearization:
     X = sample_domain(system.domain[0], system.domain[1], opts)
     _log.info("linearize %s: n = %d, m = %d, p = %d; %d samples of the domain", system.name, system.n, system.m,
               system.p, X.shape[1])
-    norms = _check_model_finite(system, X)
-    smooth = _check_smoothness(system, X, opts)
+    norms = check_model_finite(system, X)
+    smooth = check_smoothness(system, X, opts)
     simp = _Simplifier(system.x)
     norms_fg = (norms["f"], norms["g"]) if system.form is None else (norms["form.f0"], norms["form.gB"])
     degrees, chains, tests = [], [], []
@@ -538,13 +537,13 @@ def _linearize(system: System, allow_internal_dynamics: bool, opts: Linearizatio
     last = [chains[i][-1] for i in range(system.m)]  # L_f^{r_i - 1} h_i
     mech = None
     if form is None:
-        A = ca.vertcat(*[simp(_lie(phi, x, system.g)) for phi in last])
-        b = ca.vertcat(*[simp(_lie(phi, x, system.f)) for phi in last])
+        A = ca.vertcat(*[simp(lie_derivative(phi, x, system.g)) for phi in last])
+        b = ca.vertcat(*[simp(lie_derivative(phi, x, system.f)) for phi in last])
         min_sigma, cond, where = _check_decoupling(system, A, X, opts)
     else:
         # A = Abar M^{-1}, b = c + Abar M^{-1} fM with Abar = d(last)/dx gB, c = d(last)/dx f0
-        Abar = ca.vertcat(*[simp(_lie(phi, x, form.gB)) for phi in last])
-        c = ca.vertcat(*[simp(_lie(phi, x, form.f0)) for phi in last])
+        Abar = ca.vertcat(*[simp(lie_derivative(phi, x, form.gB)) for phi in last])
+        c = ca.vertcat(*[simp(lie_derivative(phi, x, form.f0)) for phi in last])
         _, m_cond, _ = _check_decoupling(system, form.M, X, opts, what="matrix M of the mechanical form",
                                          rows=tuple(f"inputs {nm}" for nm in system.input_names))
         _check_decoupling(system, Abar, X, opts, what="decoupling matrix A = Abar M^-1 (Abar)")

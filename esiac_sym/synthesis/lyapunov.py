@@ -41,7 +41,7 @@ import types
 
 import numpy as np
 
-from ..artifacts import round_sig
+from ..numbers import round_sig
 from ..errors import DesignError
 from .gains import Gains
 

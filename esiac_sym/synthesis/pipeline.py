@@ -29,7 +29,7 @@ from typing import Any, Iterable, Mapping, Optional, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
-from ..artifacts import DIAGNOSTIC_DIGITS, round_sig
+from ..numbers import DIAGNOSTIC_DIGITS, round_sig
 from ..errors import DesignError
 from ..model.expressions import check_number
 from ..model.system import System
@@ -38,8 +38,8 @@ from .cost import CostModel, CustomCost, QuadraticCost, build_cost
 from .gains import ExplicitGains, Gains, LQRGains, PoleGains, design_gains
 from .lie import Linearization, LinearizationOptions, linearize
 from .lyapunov import Certificate, lyapunov_certificate
-from .mes import (ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES, MESModel, NewtonMES, build_mes,
-                  default_frequencies)
+from .estimator.mes import (ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES, MESModel,
+    NewtonMES, build_mes, default_frequencies)
 from .reference import Reference, ReferenceModel, build_reference
 from .robust import BoundaryLayer, Case1, Case3, Controller, Sign, StateDependent, build_controller
 
@@ -211,14 +211,14 @@ class DesignResult:
         }
 
     def mes_averaged(self):
-        """The averaged map of the MES (:func:`~esiac_sym.synthesis.averaging.averaged_map`), None without MES."""
-        from .averaging import averaged_map
+        """The averaged map of the MES (:func:`~esiac_sym.synthesis.estimator.averaging.averaged_map`), None without MES."""
+        from .estimator.averaging import averaged_map
 
         return None if self.mes is None else averaged_map(self.mes, self.cost.t_f)
 
     def warnings(self) -> Tuple[str, ...]:
         """The design's warnings: each MES parameter whose averaged update climbs the cost."""
-        from .averaging import gain_warnings
+        from .estimator.averaging import gain_warnings
 
         return () if self.mes is None else gain_warnings(self.mes_averaged())
 

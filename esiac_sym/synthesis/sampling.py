@@ -20,8 +20,11 @@ import casadi as ca
 import numpy as np
 
 from ..errors import DesignError, LinearizationError
+from ..numbers import fmt_vector
 
-__all__ = ["LinearizationOptions", "sample_domain"]
+__all__ = ["LinearizationOptions", "sample_domain", "row_norms", "fmt_point", "lie_derivative", "DM_CACHE",
+           "eval_nonzeros", "eval_columns", "dense_at", "not_finite_error", "refine_min", "value_and_gradient",
+           "first_near_min", "stable_order", "sign_change_point"]
 
 #: Domain narrower than this many units in the last place of its magnitude: refused.
 _MIN_ULPS = 16
@@ -126,7 +129,7 @@ def sample_domain(lower, upper, options: LinearizationOptions = LinearizationOpt
     return X.T
 
 
-def _rownorm(a: np.ndarray) -> np.ndarray:
+def row_norms(a: np.ndarray) -> np.ndarray:
     """Euclidean norm of each row, without overflow for entries near the largest floats (NaN stays NaN)."""
     a = np.abs(np.asarray(a, dtype=float).reshape(len(a), -1))
     top = a.max(axis=1, initial=0.0)
@@ -138,25 +141,26 @@ def _mid(xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
     return 0.5 * xa + 0.5 * xb  # no overflow near the largest floats
 
 
-def _fmt(point) -> str:
-    return "[" + ", ".join(f"{v:.6g}" for v in point) + "]"
+def fmt_point(point) -> str:
+    """A point of the domain in messages: ``[0.5, -1, 2]`` (6 significant digits)."""
+    return fmt_vector(point, 6, "[]")
 
 
 # --------------------------------------------------------------------------------------------- evaluation
-def _lie(expr: ca.SX, x: ca.SX, field_: ca.SX) -> ca.SX:
+def lie_derivative(expr: ca.SX, x: ca.SX, field_: ca.SX) -> ca.SX:
     """Lie derivative ``L_field expr = (d expr / dx) field`` (a row per expr entry)."""
     return ca.mtimes(ca.jacobian(expr, x), field_)
 
 
-_DM = threading.local()
+DM_CACHE = threading.local()
 _CHUNK = 256  # samples per evaluation of a mapped function
 
 
 def _samples_dm(X: np.ndarray, s: int, e: int) -> ca.DM:
     """Columns ``s:e`` of X as a DM, kept for the two sample sets used last (converting costs more than evaluating)."""
-    cache = getattr(_DM, "entries", None)
+    cache = getattr(DM_CACHE, "entries", None)
     if cache is None:
-        cache = _DM.entries = []
+        cache = DM_CACHE.entries = []
     hit = [k for k, (held, _) in enumerate(cache) if held is X]
     entry = cache.pop(hit[0]) if hit else (X, {})
     cache.insert(0, entry)
@@ -169,7 +173,7 @@ def _samples_dm(X: np.ndarray, s: int, e: int) -> ca.DM:
     return chunks[(s, e)]
 
 
-def _eval_nz(fn: ca.Function, X: np.ndarray) -> np.ndarray:
+def eval_nonzeros(fn: ca.Function, X: np.ndarray) -> np.ndarray:
     """The structural nonzeros of ``fn``'s output at each column of X: N x nnz (column-major order)."""
     nnz, N = fn.sparsity_out(0).nnz(), X.shape[1]
     out = np.empty((N, nnz))
@@ -184,15 +188,15 @@ def _eval_nz(fn: ca.Function, X: np.ndarray) -> np.ndarray:
     return out
 
 
-def _eval_columns(fn: ca.Function, X: np.ndarray) -> np.ndarray:
+def eval_columns(fn: ca.Function, X: np.ndarray) -> np.ndarray:
     """Evaluate an x -> matrix function at each column of X; returns N x numel (column-major per sample)."""
     sp = fn.sparsity_out(0)
     out = np.zeros((X.shape[1], sp.numel()))
-    out[:, np.array(sp.find(), dtype=int)] = _eval_nz(fn, X)
+    out[:, np.array(sp.find(), dtype=int)] = eval_nonzeros(fn, X)
     return out
 
 
-def _dense_at(fn: ca.Function) -> Callable[[np.ndarray], np.ndarray]:
+def dense_at(fn: ca.Function) -> Callable[[np.ndarray], np.ndarray]:
     """``z -> fn(z)`` as a dense numpy array."""
     sp = fn.sparsity_out(0)
     idx = np.array(sp.find(), dtype=int)
@@ -204,8 +208,8 @@ def _dense_at(fn: ca.Function) -> Callable[[np.ndarray], np.ndarray]:
     return at
 
 
-def _not_finite(what: str, value, point) -> LinearizationError:
-    return LinearizationError(f"{what} is not finite ({float(value)!r}) at x={_fmt(point)}: it must be defined on all "
+def not_finite_error(what: str, value, point) -> LinearizationError:
+    return LinearizationError(f"{what} is not finite ({float(value)!r}) at x={fmt_point(point)}: it must be defined on all "
                               "of the domain (Assumption 1; restrict the domain or fix the expression)")
 
 
@@ -266,7 +270,7 @@ def _spg(objective, x0: np.ndarray, lo: np.ndarray, up: np.ndarray, maxiter: int
     return best_f, best_x
 
 
-def _refine_min(objective, starts: List[np.ndarray], lo, up, iters: int = 200,
+def refine_min(objective, starts: List[np.ndarray], lo, up, iters: int = 200,
                 polish_below: float = 1e-6) -> Tuple[float, np.ndarray]:
     """Bounded local minimization of ``objective`` (``z -> (value, gradient)``) from each start; best value and point.
 
@@ -299,8 +303,8 @@ def _refine_min(objective, starts: List[np.ndarray], lo, up, iters: int = 200,
     return best_v, best_x
 
 
-def _value_and_gradient(expr: ca.SX, x: ca.SX, sign: float = 1.0):
-    """``z -> (sign * expr(z), sign * grad expr(z))`` for a scalar expression, as :func:`_refine_min` takes it."""
+def value_and_gradient(expr: ca.SX, x: ca.SX, sign: float = 1.0):
+    """``z -> (sign * expr(z), sign * grad expr(z))`` for a scalar expression, as :func:`refine_min` takes it."""
     fn = ca.Function("vg", [x], [expr, ca.gradient(expr, x)])
 
     def vg(z):
@@ -309,7 +313,7 @@ def _value_and_gradient(expr: ca.SX, x: ca.SX, sign: float = 1.0):
     return vg
 
 
-def _first_near_min(values: np.ndarray, rtol: float = 1e-9) -> int:
+def first_near_min(values: np.ndarray, rtol: float = 1e-9) -> int:
     """Index of the first value within ``rtol`` of the smallest: the sample reported is the same on every machine.
 
     Samples that tie mathematically (the manipulator's condition number does not
@@ -321,7 +325,7 @@ def _first_near_min(values: np.ndarray, rtol: float = 1e-9) -> int:
     return int(np.flatnonzero(v <= vmin + rtol * abs(vmin))[0])
 
 
-def _stable_order(values: np.ndarray, digits: int = 9) -> np.ndarray:
+def stable_order(values: np.ndarray, digits: int = 9) -> np.ndarray:
     """``argsort`` of ``values`` rounded to ``digits`` significant digits, ties kept in sample order."""
     v = np.asarray(values, dtype=float)
     with np.errstate(all="ignore"):
@@ -345,7 +349,7 @@ def _bisect_sign_change(fn_scalar, xa: np.ndarray, xb: np.ndarray, iters: int = 
     return _mid(xa, xb)
 
 
-def _sign_change_point(values: np.ndarray, X: np.ndarray, fn_scalar):
+def sign_change_point(values: np.ndarray, X: np.ndarray, fn_scalar):
     """If the sampled scalar ``values`` take both signs, a zero on a segment between samples (else None).
 
     The box is connected, so a continuous function that is positive at one

@@ -18,10 +18,10 @@ import numpy as np
 
 from ..errors import LinearizationError
 from ..model.system import System
-from .sampling import (LinearizationOptions, _eval_nz, _fmt, _not_finite, _refine_min, _rownorm,
-                       _sign_change_point, _stable_order, _value_and_gradient)
+from .sampling import (LinearizationOptions, eval_nonzeros, fmt_point, not_finite_error, refine_min, row_norms, sign_change_point,
+    stable_order, value_and_gradient)
 
-__all__ = []
+__all__ = ["check_smoothness", "check_model_finite"]
 
 _log = logging.getLogger(__name__)
 
@@ -206,7 +206,7 @@ def _where(node, part, x: ca.SX) -> str:
     return name
 
 
-def _check_smoothness(system: System, X: np.ndarray, opts: LinearizationOptions) -> Tuple[str, ...]:
+def check_smoothness(system: System, X: np.ndarray, opts: LinearizationOptions) -> Tuple[str, ...]:
     """Refuse a kink, jump or singularity of f, g, h reached on X; the statements for those that are not."""
     x, lo, up = system.x, np.array(system.domain[0]), np.array(system.domain[1])
     ops = set(_NAMES) | set(_SINGULAR)
@@ -219,7 +219,7 @@ def _check_smoothness(system: System, X: np.ndarray, opts: LinearizationOptions)
     if not kinks:
         return ()
     _log.info("smoothness: %d operation(s) of f, g, h to check on the domain", len(kinks))
-    S = _eval_nz(ca.Function("kinks", [x], [ca.vertcat(*[kk.s for kk, _ in kinks])]), X)
+    S = eval_nonzeros(ca.Function("kinks", [x], [ca.vertcat(*[kk.s for kk, _ in kinks])]), X)
     ranges = []
     for j, (kk, _) in enumerate(kinks):
         ok = np.isfinite(S[:, j])
@@ -240,8 +240,8 @@ def _check_smoothness(system: System, X: np.ndarray, opts: LinearizationOptions)
         extra = []  # (value, point) found by the local searches
         if j in search:
             for sign in ((1.0,) if kk.rule == _POS else (1.0, -1.0)):
-                starts = [X[:, c] for c in _stable_order(sign * np.where(ok, vals, np.inf))[:3]]
-                v, xv = _refine_min(_value_and_gradient(kk.s, x, sign), starts, lo, up, polish_below=-np.inf)
+                starts = [X[:, c] for c in stable_order(sign * np.where(ok, vals, np.inf))[:3]]
+                v, xv = refine_min(value_and_gradient(kk.s, x, sign), starts, lo, up, polish_below=-np.inf)
                 if np.isfinite(v):
                     extra.append((sign * v, xv))
                     s_lo, s_hi = min(s_lo, sign * v), max(s_hi, sign * v)
@@ -253,7 +253,7 @@ def _check_smoothness(system: System, X: np.ndarray, opts: LinearizationOptions)
             continue
         fn = ca.Function("s", [x], [kk.s])
         exact = np.flatnonzero(ok & (np.abs(vals - c) <= t))
-        at = X[:, exact[0]] if exact.size else _sign_change_point(np.where(ok, vals - c, 0.0), X,
+        at = X[:, exact[0]] if exact.size else sign_change_point(np.where(ok, vals - c, 0.0), X,
                                                                   lambda z: float(fn(z)) - c)
         if at is None:
             cand = [(abs(vals[i] - c), X[:, i]) for i in np.flatnonzero(ok)] + [(abs(v - c), p) for v, p in extra]
@@ -263,11 +263,11 @@ def _check_smoothness(system: System, X: np.ndarray, opts: LinearizationOptions)
         what = "is singular on the domain" if kk.singular else "is not smooth on the domain"
         raise LinearizationError(
             f"{_where(kk.node, part, x)}: {_describe(kk.node, x, states)} {what} (Assumption 1: f, g, h smooth on X): "
-            f"{bad} at x={_fmt(at)}")
+            f"{bad} at x={fmt_point(at)}")
     return tuple(out)
 
 
-def _check_model_finite(system: System, X: np.ndarray) -> dict:
+def check_model_finite(system: System, X: np.ndarray) -> dict:
     """f, g, h (or the mechanical factors and h) finite at every sample; their norms per sample, by name."""
     norms = {}
     for name, expr, rows, cols in _parts(system):
@@ -275,10 +275,10 @@ def _check_model_finite(system: System, X: np.ndarray) -> dict:
         if expr.nnz() == 0:
             norms[name] = np.zeros(X.shape[1])
             continue
-        vals = _eval_nz(ca.Function("q", [system.x], [expr]), X)
+        vals = eval_nonzeros(ca.Function("q", [system.x], [expr]), X)
         bad = ~np.isfinite(vals)
         if np.any(bad):
             j, k = (int(v[0]) for v in np.nonzero(bad))
-            raise _not_finite(_entry(name, expr, rows, cols, k), vals[j, k], X[:, j])
-        norms[name] = _rownorm(vals)
+            raise not_finite_error(_entry(name, expr, rows, cols, k), vals[j, k], X[:, j])
+        norms[name] = row_norms(vals)
     return norms

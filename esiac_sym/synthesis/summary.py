@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from ..numbers import fmt_vector
+
 __all__ = ["format_summary"]
 
 #: Smoothness statements printed (the design record holds every one).
@@ -9,7 +11,7 @@ _MAX_LISTED = 8
 
 
 def _fmt_vec(values, digits: int = 6) -> str:
-    return "[" + ", ".join(f"{v:.{digits}g}" for v in values) + "]"
+    return fmt_vector(values, digits, "[]")
 
 
 def _fmt_root(r: complex) -> str:

@@ -22,7 +22,7 @@ middle and the last cycle of the run, so along its range):
   ``|Delta|`` (``MINIMUM_TOLERANCE``) says the minimum is **not** at
   ``Delta``; a minimizer on the edge of the box says ``J`` keeps falling
   that way;
-* the averaged map of the design's MES (:mod:`esiac_sym.synthesis.averaging`)
+* the averaged map of the design's MES (:mod:`esiac_sym.synthesis.estimator.averaging`)
   on that Hessian: the predicted error per iteration, its rate, the
   stability measure and the dither's cost penalty, from the initial
   estimate.
@@ -34,7 +34,7 @@ sequence of the integrator moves what this analysis computes by far more than
 the last bit: the cost ``J`` of a cycle by up to its integration accuracy, and
 what is derived from the cost by as much again divided by the scales involved.
 Each number is therefore written to an absolute accuracy (``accuracy`` in the
-record) and no further (:func:`esiac_sym.artifacts.round_to`): ``J`` to
+record) and no further (:func:`esiac_sym.numbers.round_to`): ``J`` to
 :data:`ANALYSIS_RTOL` ``J_0`` (``J_0`` the cost at the initial estimate, the
 cost scale), its gradient to that over ``s = max(|Delta|, 1e-3)``, its Hessian
 and the Hessian's eigenvalues to that over ``s^2`` (central differences: the
@@ -59,7 +59,7 @@ from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..artifacts import decade, round_sig, round_to
+from ..numbers import fmt, fmt_vector, decade, round_sig, round_to
 from ..errors import EsiacError
 from ..verify.scenario import Scenario
 from .landscape import CostDerivatives, CycleCost
@@ -96,12 +96,12 @@ FLAT_RTOL = 1e-6
 SEARCH_RADIUS = 2.0
 
 
-def _fmt(v, d: int = 3) -> str:
-    return f"{float(v):.{d}g}"
+def _fmt(v, d: int = 3) -> str:  # the findings' numbers: 3 digits
+    return fmt(v, d)
 
 
 def _vec(v, d: int = 3) -> str:
-    return "(" + ", ".join(_fmt(x, d) for x in np.ravel(v)) + ")"
+    return fmt_vector(v, d)
 
 
 def _oriented(vecs: np.ndarray) -> np.ndarray:
@@ -342,7 +342,7 @@ def _averaged(result):
     mes = result.mes
     if mes is None:
         return None
-    from ..synthesis.averaging import averaged_map
+    from ..synthesis.estimator.averaging import averaged_map
 
     return averaged_map(mes)
 

@@ -33,7 +33,7 @@ from typing import Optional, Tuple
 import casadi as ca
 import numpy as np
 
-from ..artifacts import round_sig
+from ..numbers import round_sig
 from ..errors import SimulationError
 from ..verify.scenario import Scenario
 from ..verify.simulate import Simulator

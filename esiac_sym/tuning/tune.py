@@ -3,7 +3,7 @@
 :func:`tune_mes` chooses, for one scenario and one MES form, the sampled
 frequencies, the dither amplitudes and the gains, from the Hessian ``H`` of
 the cycle cost at its minimizer (:mod:`esiac_sym.tuning.identifiability`)
-and the averaged map of the form (:mod:`esiac_sym.synthesis.averaging`):
+and the averaged map of the form (:mod:`esiac_sym.synthesis.estimator.averaging`):
 
 1. **frequencies**: sampled frequencies ``theta_i = omega_i t_f mod 2 pi``
    evenly spaced in a band where the form's averaged gain has the descent
@@ -55,12 +55,12 @@ from typing import Any, Optional, Tuple
 
 import numpy as np
 
-from ..artifacts import DIAGNOSTIC_DIGITS, round_sig
+from ..numbers import fmt, DIAGNOSTIC_DIGITS, round_sig
 from ..errors import DesignError
-from ..synthesis import mes as mes_mod
+from ..synthesis.estimator import mes as mes_mod
 from ..synthesis.pipeline import design as run_design
 from ..verify.scenario import Scenario
-from ..verify.run import scenario_design
+from ..verify.verification import scenario_design
 from ..verify.simulate import simulate
 from .identifiability import EstimatorAnalysis, analyse_estimator
 from .landscape import CycleCost, cycle_mean_delta
@@ -85,7 +85,7 @@ MU_MAX = 0.3
 def tuned_frequencies(n: int, t_f: float, band: Tuple[float, float], near: float = 9.8) -> Tuple[float, ...]:
     """``n`` frequencies whose sampled values ``omega t_f mod 2 pi`` are evenly spaced in ``band`` (rad).
 
-    The construction of :func:`esiac_sym.synthesis.mes.default_frequencies`
+    The construction of :func:`esiac_sym.synthesis.estimator.mes.default_frequencies`
     on another band; ``2 band[0] > band[1]`` keeps every sum of two sampled
     frequencies off every third.
     """
@@ -185,7 +185,7 @@ class MESTuning:
 
     def _rate(self) -> Optional[float]:
         """The averaged map's contraction per iteration for the proposal, on the analysis's Hessian."""
-        from ..synthesis.averaging import averaged_map
+        from ..synthesis.estimator.averaging import averaged_map
 
         try:
             avg = averaged_map(mes_mod.build_mes(self.spec, self.analysis.n_params))
@@ -210,8 +210,8 @@ class MESTuning:
         }
 
 
-def _f(v) -> str:
-    return "n/a" if v is None else f"{float(v):.3g}"
+def _f(v) -> str:  # the tuning's text: 3 digits
+    return fmt(v, 3)
 
 
 def _plain(v):
@@ -387,7 +387,7 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
     scale = float(np.linalg.norm(delta))
     level = target * scale
     Hd = np.diag(H)
-    from ..synthesis.averaging import averaged_map
+    from ..synthesis.estimator.averaging import averaged_map
 
     cands = []
     s_grid = [None] if form == "esa" else list(np.geomspace(0.004, 0.3, 12))

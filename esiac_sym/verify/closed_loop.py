@@ -5,11 +5,11 @@ of eq. ``model_un``; ``[0; Delta b]`` for the manipulator) or the scenario's
 ``Delta f``, driven by ``u = u_n + u_r`` (eq. ``full``), as CasADi functions
 of the state, the time in the cycle ``tau``, the estimate and the cycle's
 start ``t0 = k t_f``. The plant is the design model, the scenario's true plant
-(``Scenario(plant=System)``, :func:`esiac_sym.verify.plant.true_plant`) or a
+(``Scenario(plant=System)``, :func:`esiac_sym.verify.plants.model_plant.true_plant`) or a
 campaign sample's (:class:`SampleInputs`); its matched uncertainty uses its own
 decoupling matrix. Used by :mod:`esiac_sym.verify.simulate` (integration),
-:mod:`esiac_sym.verify.run` (the ISS check at the samples) and
-:mod:`esiac_sym.verify.sil` (the plant around the compiled controller).
+:mod:`esiac_sym.verify.verification` (the ISS check at the samples) and
+:mod:`esiac_sym.verify.targets.sil` (the plant around the compiled controller).
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ from typing import Optional, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
-from ..artifacts import round_sig
+from ..numbers import round_sig
 from ..errors import DesignError, SimulationError
 from ..synthesis.lie import LinearizationOptions, sample_domain
-from .plant import true_plant
+from .plants.model_plant import true_plant
 from .scenario import Scenario
 
 __all__ = ["ClosedLoop", "SampleInputs", "build_closed_loop", "spectral_radius"]
@@ -81,7 +81,7 @@ class SampleInputs:
     controller and the cost see (the plant integrates the true state).
 
     ``system`` is the true plant (its ``f`` and ``g`` in its own ``x`` and ``theta``; None: the
-    scenario's, :func:`esiac_sym.verify.plant.true_plant`); its matched uncertainty is
+    scenario's, :func:`esiac_sym.verify.plants.model_plant.true_plant`); its matched uncertainty is
     ``g A^+ Delta b`` with its own decoupling matrix.
     ``delta`` (``t -> SX`` in ``t`` and ``theta``; None: the scenario's) replaces the scenario's
     true ``Delta``.

@@ -1,7 +1,7 @@
 """Verification scenarios: the true plant, the learning run and its pass/fail criteria.
 
 A model file lists scenarios in ``es.Design(scenarios=[...])``; ``--verify``
-simulates each (:mod:`esiac_sym.verify.simulate`), checks it (:mod:`esiac_sym.verify.run`)
+simulates each (:mod:`esiac_sym.verify.simulate`), checks it (:mod:`esiac_sym.verify.verification`)
 and reports it (:mod:`esiac_sym.report`).
 
 The plant of a scenario is eq. ``model`` with its *true* uncertainty:
@@ -34,10 +34,10 @@ choice and say why in ``description``.
 
 The plant (``plant``): None, the design model; an :class:`~esiac_sym.System`
 of the same robot with other parameters (model mismatch), which every run of
-the scenario integrates (:mod:`esiac_sym.verify.plant`); or a
-:class:`~esiac_sym.verify.mujoco_plant.MuJoCoPlant`, a MuJoCo model stepped
+the scenario integrates (:mod:`esiac_sym.verify.plants.model_plant`); or a
+:class:`~esiac_sym.verify.plants.mujoco.MuJoCoPlant`, a MuJoCo model stepped
 with the compiled runtime and compared with the CasADi sampled run
-(:mod:`esiac_sym.verify.mujoco_run`).
+(:mod:`esiac_sym.verify.targets.mujoco`).
 
 Criteria decide pass/fail (``--verify`` exits non-zero on a failure); claims
 are statements of the paper, evaluated the same way and reported beside the
@@ -56,7 +56,7 @@ import numpy as np
 from ..errors import DesignError
 from ..model.expressions import check_count, check_number
 from ..model.system import System, json_float
-from .mujoco_plant import MuJoCoPlant
+from .plants.mujoco import MuJoCoPlant
 
 __all__ = [
     "Scenario", "IntegratorSpec", "METHODS",
@@ -113,7 +113,7 @@ class IntegratorSpec:
         declared stalled (CVODES "too much work").
     jit : bool, optional
         Compile the closed loop to C for the run (needs a C compiler; once per
-        generated source, :mod:`esiac_sym.verify.jit`); default: for
+        generated source, :mod:`esiac_sym.codegen.compile_cache`); default: for
         ``implicit_sign``, ``rk4`` and ``rk45`` when ``gcc``/``cc`` is found.
     max_wall_time : float
         Seconds a scenario may run; checked between cycles.
@@ -177,7 +177,7 @@ class CheckResult:
 class Criterion:
     """Base of the pass/fail criteria; ``evaluate(metrics)`` returns a :class:`CheckResult`.
 
-    ``metrics`` is a :class:`esiac_sym.verify.run.ScenarioMetrics` (arrays per
+    ``metrics`` is a :class:`esiac_sym.verify.verification.ScenarioMetrics` (arrays per
     iteration ``J``, ``estimate_error``, ...). A run that ended with a fault
     is evaluated on the iterations it completed.
     """
@@ -436,7 +436,7 @@ class Scenario:
         first scenario of the design, off for the others. ``--no-sil`` turns it
         off everywhere.
     sample_period : float, False or None
-        The sampled run (:mod:`esiac_sym.verify.sampled`): the plant in
+        The sampled run (:mod:`esiac_sym.verify.targets.sampled`): the plant in
         continuous time, the compiled runtime (``<name>_esiac_step``) with a
         zero-order hold at this period, computing ``J`` and updating the
         estimate itself; compared with the continuous-time run. None
@@ -455,7 +455,7 @@ class Scenario:
         decoupling matrix; it must have the design model's ``n``, ``m``, ``p``
         and state, input and output names (checked with the design, a
         DesignError naming the scenario). A
-        :class:`~esiac_sym.verify.mujoco_plant.MuJoCoPlant`: the CasADi runs
+        :class:`~esiac_sym.verify.plants.mujoco.MuJoCoPlant`: the CasADi runs
         integrate the design model, and a MuJoCo run of the same robot, with
         the compiled runtime computing the torques, is compared per iteration
         with the sampled run (which it needs: ``sample_period`` may not be False).

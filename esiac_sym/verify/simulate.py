@@ -11,7 +11,7 @@ One cycle function (a ``casadi.integrator``, or the set-valued step of
 :mod:`esiac_sym.verify.stiff`) is built per scenario and reused for every
 cycle: the cycle's ``delta_hat``, its start time ``k t_f`` and a time offset
 are parameters. Fixed-step loops are code-generated and compiled once
-(:mod:`esiac_sym.verify.jit`, a cache keyed by the generated source). The
+(:mod:`esiac_sym.codegen.compile_cache`, a cache keyed by the generated source). The
 methods (:class:`~esiac_sym.verify.scenario.IntegratorSpec`):
 
 * the exact ``sign`` of eq. ``case2`` has no derivative a Newton iteration
@@ -39,7 +39,6 @@ scenario: :class:`SimulationResult` keeps the completed iterations and a
 from __future__ import annotations
 
 import logging
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -48,13 +47,15 @@ from typing import Optional, Tuple
 import casadi as ca
 import numpy as np
 
+from ..codegen import compile_cache
+from ..codegen.build import host_compiler
 from ..errors import DesignError, SimulationError
-from . import jit as jit_mod, stiff
+from . import stiff
 from .closed_loop import ClosedLoop, build_closed_loop, spectral_radius
 from .scenario import Scenario
 
 __all__ = ["ClosedLoop", "IntegratorInfo", "Fault", "SimulationResult", "Simulator", "build_closed_loop",
-           "simulate", "RK4_STABILITY", "STEP_FRACTION"]
+           "simulate", "RK4_STABILITY", "STEP_FRACTION", "InPlaceFunction", "DIVERGENCE"]
 
 _log = logging.getLogger(__name__)
 
@@ -136,7 +137,7 @@ class SimulationResult:
         return np.arange(self.iterations) * self.closed_loop.t_f
 
 
-class _Buffered:
+class InPlaceFunction:
     """A CasADi function evaluated in place on NumPy arrays ``ins`` and ``outs`` (no DM conversions per call).
 
     Calling it fills ``outs`` with NaN (a failed evaluation never leaves old results), evaluates, and
@@ -159,12 +160,6 @@ class _Buffered:
         self.eval()
         return self.buf.ret()
 
-
-def _compiler() -> Optional[str]:
-    for cc in ("gcc", "cc", "clang"):
-        if shutil.which(cc):
-            return cc
-    return None
 
 
 class Simulator:
@@ -234,7 +229,7 @@ class Simulator:
                               f"{self.result.controller.equation} does not")
         h = step if step is not None else spec.step
         if method in ("rk4", "rosenbrock", "collocation", stiff.METHOD) or h is not None:
-            rho = spectral_radius(self.result, cl, self._ext(self._initial_delta_hat()))
+            rho = spectral_radius(self.result, cl, self._ext(self.initial_delta_hat()))
         if method == "rk4" and h is None:
             h = dt if rho == 0 else min(dt, STEP_FRACTION * RK4_STABILITY / rho)
             reason += f"; step {STEP_FRACTION:g} * 2.785 / rho = {h:.3g} s (rho = {rho:.4g} 1/s)" if h < dt else \
@@ -249,7 +244,7 @@ class Simulator:
             jit = spec.jit if spec.jit is not None else method in ("rk4", "rk45", stiff.METHOD)
         if not isinstance(self._dae(), dict):
             jit = False  # already compiled
-        cc = _compiler() if jit else None
+        cc = host_compiler() if jit else None
         jit = bool(jit and cc)
         opts, plugin = self._options(method, h, dt, rho)
         if method == stiff.METHOD:
@@ -259,9 +254,9 @@ class Simulator:
         else:
             I = ca.integrator("cycle", plugin, self._dae(), 0.0, self.tau, opts)
         self.library, self.cache_hit = None, False
-        if jit:  # compiled once per generated source (esiac_sym.verify.jit), then loaded from the cache
+        if jit:  # compiled once per generated source (esiac_sym.codegen.compile_cache), then loaded from the cache
             try:
-                fn, hit, where = jit_mod.compile_function(I, cc)
+                fn, hit, where = compile_cache.compile_function(I, cc)
             except RuntimeError as exc:  # e.g. a plugin CasADi cannot code-generate
                 fn, hit, where = None, False, " ".join(str(exc).split())[-200:]
             if fn is None:
@@ -274,7 +269,7 @@ class Simulator:
         return info, I
 
     def _dae(self):
-        """The DAE the integrator integrates (the symbolic closed loop; :mod:`esiac_sym.verify.sil` swaps it)."""
+        """The DAE the integrator integrates (the symbolic closed loop; :mod:`esiac_sym.verify.targets.sil` swaps it)."""
         return self.cl.dae
 
     def _options(self, method, h, dt, rho=None):
@@ -426,7 +421,7 @@ class Simulator:
         return growing + " (the step is within the integrator's stability limit)" if info.step else growing
 
     # -- learning iterations ----------------------------------------------------------------------------------
-    def _initial_delta_hat(self):
+    def initial_delta_hat(self):
         mes = self.result.mes
         if mes is None:
             return np.zeros(self.cl.n_params)
@@ -442,14 +437,14 @@ class Simulator:
         nxt = np.array(self._mes_int(x0=state, p=[J, k * self.cl.t_f])["xf"]).ravel()
         return nxt, np.array(mes.output((k + 1) * self.cl.t_f, nxt)).ravel()
 
-    def _mes_next(self, k, J, state, dh):
+    def mes_next(self, k, J, state, dh):
         """MES update after cycle k: ``(state, delta_hat for cycle k + 1)``."""
         mes = self.result.mes
         if mes is None:
             return state, dh
         if mes.kind == "discrete":
             if self._mes_buf is None:  # evaluated in place, as the cycle (no DM conversions)
-                self._mes_buf = _Buffered(mes.step)
+                self._mes_buf = InPlaceFunction(mes.step)
             f = self._mes_buf
             f.ins[0][:] = k
             f.ins[1][:] = J
@@ -466,7 +461,7 @@ class Simulator:
         """
         N = self.scenario.iterations if iterations is None else int(iterations)
         mes = self.result.mes
-        dh = self._initial_delta_hat()
+        dh = self.initial_delta_hat()
         state = np.asarray(mes.initial_state, dtype=float) if mes is not None else np.zeros(0)
         if mes is not None and mes.kind == "continuous":
             dh = np.array(mes.output(0.0, state)).ravel()
@@ -497,7 +492,7 @@ class Simulator:
                     _log.warning("scenario %s: %s", self.scenario.name, fault)
                     break
                 try:
-                    state_next, nxt = self._mes_next(k, J, state, dh)
+                    state_next, nxt = self.mes_next(k, J, state, dh)
                     if not (np.all(np.isfinite(state_next)) and np.all(np.isfinite(nxt))):
                         raise SimulationError("non-finite estimator state or estimate")
                 except (RuntimeError, SimulationError) as exc:  # e.g. the continuous MES's CVODES

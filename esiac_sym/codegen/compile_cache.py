@@ -109,7 +109,7 @@ def cached(name: str, parts, build) -> Tuple[str, bool]:
 def casadi_source(fn: ca.Function, filename: str) -> str:
     """``fn`` as C by CasADi's code generator (double, ``long long int``, static helpers, no header), its unused
     parameters silenced as in the generated code: one file to compile with the strict flags."""
-    from ..codegen import post
+    from . import c_rewrite as post
 
     with tempfile.TemporaryDirectory(prefix="esiac_cg_") as tmp:
         cg = ca.CodeGenerator(filename, {"with_header": False, "casadi_real": "double", "casadi_int": "long long int",
@@ -124,7 +124,7 @@ def shared_library(name: str, sources: Dict[str, str], cc: str, flags: Sequence[
                    include_dirs: Sequence[str] = (), libs: Sequence[str] = ("-lm",)) -> Tuple[str, bool]:
     """The C files of ``sources`` (file name -> text; headers beside them) compiled into one shared library of the
     cache, keyed by the compiler, the flags, the link arguments and every file: ``(path, hit)``."""
-    from ..codegen.build import compile_sources
+    from .build import compile_sources
 
     parts = [compiler_id(cc).encode(), " ".join(list(flags) + ["-shared"] + list(libs)).encode()]
     parts += [k.encode() + b"\0" + v.encode() for k, v in sorted(sources.items())]

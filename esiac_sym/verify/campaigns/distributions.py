@@ -20,7 +20,7 @@ from typing import Sequence, Tuple
 
 import numpy as np
 
-from ..errors import DesignError
+from ...errors import DesignError
 
 __all__ = ["Distribution", "Uniform", "Normal", "TruncatedNormal", "Choice", "Grid", "Fixed", "as_distribution"]
 

@@ -13,7 +13,7 @@ To first order ``J(k) = Jbar + sum_l g_l Re(P_l e^{j theta_l k})``, and the mean
 ``Re(Q e^{j theta k}) Re(P e^{j theta k})`` over ``k`` is ``Re(Q conj(P)) / 2``;
 the products of different frequencies average to zero when the sampled
 frequencies are distinct and their sums miss every ``+-theta_k`` (the
-conditions :func:`~esiac_sym.synthesis.mes.check_frequencies` checks). So
+conditions :func:`~esiac_sym.synthesis.estimator.mes.check_frequencies` checks). So
 ``c_i = -Re(Q_i conj(P_i)) / 2``. ``P_i = P0_i + P1_i Jbar`` holds two parts: the
 dither and, in the paper's forms whose update is proportional to ``J`` itself
 (not its variation), the *J-excursion*: the running sum of ``q(m) J(m)`` adds an
@@ -98,7 +98,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..errors import DesignError
+from ...errors import DesignError
 
 __all__ = ["AveragedMap", "averaged_map", "gain_warnings"]
 
@@ -123,7 +123,7 @@ class AveragedMap:
     Attributes
     ----------
     variant, equation : str
-        As :class:`~esiac_sym.synthesis.mes.MESModel`.
+        As :class:`~esiac_sym.synthesis.estimator.mes.MESModel`.
     gain : tuple of float
         ``c_i`` at ``Jbar = 0`` (Newton: ``gamma Re G_h(theta_i) / Re G_h(2 theta_i)``, exact for a diagonal ``H``).
     sign_factor : tuple of (str, float)

@@ -1,13 +1,13 @@
 """Verification stage: the MuJoCo run of a scenario, and its comparison with the CasADi sampled run.
 
-A scenario whose plant is a :class:`~esiac_sym.verify.mujoco_plant.MuJoCoPlant`
+A scenario whose plant is a :class:`~esiac_sym.verify.plants.mujoco.MuJoCoPlant`
 runs the same loop twice, with the same compiled runtime computing the
 torques:
 
-* the CasADi sampled run (:mod:`esiac_sym.verify.sampled`): the design
+* the CasADi sampled run (:mod:`esiac_sym.verify.targets.sampled`): the design
   model, RK4 with ``u`` held over each sample period ``T_s`` (``substeps``
   steps of ``h = T_s / substeps``);
-* the MuJoCo run: the model of :func:`esiac_sym.verify.mujoco_plant.load`,
+* the MuJoCo run: the model of :func:`esiac_sym.verify.plants.mujoco.load`,
   stepped by MuJoCo (``mj_step``, its RK4 at the same ``h`` by default)
   ``substeps`` times per sample with ``qfrc_applied = u`` held; the runtime
   ``<name>_esiac_step`` of the sampled run's library (the same machine code,
@@ -22,7 +22,7 @@ torques:
   as the CasADi plant evaluates it, or (``injection="step"``) once per step.
 
 The loop is C (``esiac_mujoco_loop.c``, compiled once into the compile cache
-against the mujoco package's headers and library, :mod:`esiac_sym.verify.jit`);
+against the mujoco package's headers and library, :mod:`esiac_sym.codegen.compile_cache`);
 one call runs all iterations.
 
 :class:`MuJoCoComparison` holds, per iteration, ``J`` of both runs and their
@@ -48,12 +48,13 @@ from typing import Optional, Tuple
 import casadi as ca
 import numpy as np
 
-from ..codegen import runtime as cruntime
-from ..errors import CodegenError, DesignError
-from . import jit
-from .closed_loop import build_closed_loop
-from .mujoco_plant import MuJoCoSetup, import_mujoco, load
-from .sampled import _runtime_config, config_array
+from ...codegen import runtime as cruntime
+from ...errors import CodegenError, DesignError
+from ...codegen import compile_cache
+from ...codegen.build import compiler_flags, host_compiler
+from ..closed_loop import build_closed_loop
+from ..plants.mujoco import MuJoCoSetup, import_mujoco, load
+from .sampled import config_array, runtime_config
 
 __all__ = ["MuJoCoComparison", "run_mujoco", "DIAGNOSTIC_ITERATIONS", "MODEL_TOLERANCE"]
 
@@ -284,10 +285,10 @@ def _library(delta_f: ca.Function, nq: int, cc: str) -> str:
     """The loop and the uncertainty (CasADi code) in one shared library of the compile cache, linked to libmujoco."""
     inc, lib = _mujoco_library()
     fn = ca.Function("esiac_mujoco_delta_f", delta_f.sx_in(), delta_f.call(delta_f.sx_in()))
-    sources = {"esiac_mujoco_delta_f.c": jit.casadi_source(fn, "esiac_mujoco_delta_f.c"),
+    sources = {"esiac_mujoco_delta_f.c": compile_cache.casadi_source(fn, "esiac_mujoco_delta_f.c"),
                "esiac_mujoco_loop.c": _driver(nq, fn)}
-    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror"]
-    return jit.shared_library("esiac_mujoco", sources, cc, flags, [inc],
+    flags = compiler_flags("double", "-O2", pedantic=False)  # mujoco.h is not -Wpedantic clean
+    return compile_cache.shared_library("esiac_mujoco", sources, cc, flags, [inc],
                               ["-lm", lib, f"-Wl,-rpath,{os.path.dirname(lib)}"])[0]
 
 
@@ -301,7 +302,7 @@ class _Loop:
         self.fns = [ctypes.cast(getattr(rt, f"{name}_esiac_{f}"), ctypes.c_void_p).value
                     for f in ("init", "step", "delta_hat", "last_cost")]
         self.rt = rt
-        self.cfg = config_array(lay, _runtime_config(lay, scenario, sampled.T_s))
+        self.cfg = config_array(lay, runtime_config(lay, scenario, sampled.T_s))
         nq = result.system.p
         self.loop = ctypes.CDLL(_library(cl.uncertainty, nq, cc))
         run = self.loop.esiac_mujoco_run
@@ -415,7 +416,6 @@ def run_mujoco(result, scenario, sampled, iterations: Optional[int] = None,
     CodegenError
         No C compiler, or the loop does not compile.
     """
-    from .sil import _compiler
 
     if sampled is None or sampled.X is None:
         return None
@@ -434,7 +434,7 @@ def run_mujoco(result, scenario, sampled, iterations: Optional[int] = None,
     K = min(int(iterations if iterations is not None else sampled.iterations), sampled.iterations)
     substeps = _substeps(plant, T_s, sampled.substeps)
     setup = load(plant, result, timestep=T_s / substeps)
-    loop = _Loop(result, scenario, sampled, cl, _compiler(cc))
+    loop = _Loop(result, scenario, sampled, cl, host_compiler(cc, "the MuJoCo run"))
     t_built = time.perf_counter()
     x0 = np.asarray(cl.x0, dtype=float)
     t_f = float(result.cost.t_f)

@@ -2,7 +2,7 @@
 
 :class:`MuJoCoPlant` says which model (a URDF or an MJCF file) and how to run
 it; :func:`load` builds the ``mujoco.MjModel`` the run steps
-(:mod:`esiac_sym.verify.mujoco_run`) and a :class:`MuJoCoSetup` of what it read
+(:mod:`esiac_sym.verify.targets.mujoco`) and a :class:`MuJoCoSetup` of what it read
 and set, for the report:
 
 * a URDF is read as text first: ``<visual>``/``<collision>`` elements whose
@@ -46,10 +46,10 @@ from typing import Any, Optional, Sequence, Tuple, Union
 import casadi as ca
 import numpy as np
 
-from ..artifacts import round_sig
-from ..errors import DesignError
-from ..model.expressions import resolve_path
-from ..synthesis.lie import LinearizationOptions, sample_domain
+from ...numbers import round_sig
+from ...errors import DesignError
+from ...model.expressions import resolve_path
+from ...synthesis.lie import LinearizationOptions, sample_domain
 
 __all__ = ["MuJoCoPlant", "MuJoCoSetup", "INTEGRATORS", "INJECTIONS", "import_mujoco", "load", "CHECK_STATES"]
 
@@ -77,7 +77,7 @@ class MuJoCoPlant:
     """A MuJoCo model of the robot as the scenario's plant (see the module docstring).
 
     The scenario then runs its CasADi sampled run (the compiled runtime with a
-    zero-order hold, :mod:`esiac_sym.verify.sampled`) and the MuJoCo run: the
+    zero-order hold, :mod:`esiac_sym.verify.targets.sampled`) and the MuJoCo run: the
     same compiled runtime computes the torques every ``T_s`` from MuJoCo's
     state, MuJoCo steps between samples, every cycle restarts at the
     scenario's ``x0`` with MuJoCo's time at ``k t_f``, and the scenario's true

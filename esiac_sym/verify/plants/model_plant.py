@@ -14,7 +14,7 @@
   (the same construction, another name) is the design model: the run is the
   default run, bit for bit.
 * ``plant=MuJoCoPlant``: the CasADi runs integrate the design model; the MuJoCo
-  run (:mod:`esiac_sym.verify.mujoco_run`) steps the physics engine.
+  run (:mod:`esiac_sym.verify.targets.mujoco`) steps the physics engine.
 
 :func:`plant_info` describes the plant for the report (:class:`PlantInfo`),
 with the largest relative difference of ``f`` and ``g`` from the design model
@@ -29,9 +29,9 @@ from typing import Optional
 import casadi as ca
 import numpy as np
 
-from ..errors import DesignError
-from ..model.system import System
-from ..synthesis.lie import LinearizationOptions, sample_domain
+from ...errors import DesignError
+from ...model.system import System
+from ...synthesis.lie import LinearizationOptions, sample_domain
 
 __all__ = ["PlantInfo", "true_plant", "plant_info", "same_expressions", "model_difference", "DIFFERENCE_STATES"]
 

@@ -4,7 +4,7 @@
 ``w_i + w_j != w_k`` (``i = j`` included), and for the discrete variants the
 same conditions on the sampled frequencies ``w_i t_f mod 2 pi``;
 :func:`default_frequencies` gives frequencies that meet them for any number of
-parameters and any ``t_f``. :mod:`esiac_sym.synthesis.mes` re-exports both.
+parameters and any ``t_f``. :mod:`esiac_sym.synthesis.estimator.mes` re-exports both.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..errors import DesignError
+from ...errors import DesignError
 
 __all__ = ["check_frequencies", "default_frequencies"]
 

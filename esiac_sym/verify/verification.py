@@ -22,11 +22,11 @@ Two probes explain what the run shows: the cost of one cycle at the initial
 estimate, at the true parameters and at a different vector with the same
 ``||Delta||_F`` (eq. ``case2`` sees ``delta_hat`` only through that norm), and
 an integration-accuracy probe (half step, or tolerances / 100). With ``sil``,
-the same loop runs with the compiled C controller and MES (:mod:`esiac_sym.verify.sil`).
+the same loop runs with the compiled C controller and MES (:mod:`esiac_sym.verify.targets.sil`).
 
-The plant is the scenario's (:mod:`esiac_sym.verify.plant`): the design model, a
+The plant is the scenario's (:mod:`esiac_sym.verify.plants.model_plant`): the design model, a
 System of the same robot (every run integrates it), or a MuJoCo model, whose
-run (:mod:`esiac_sym.verify.mujoco_run`) is compared with the scenario's
+run (:mod:`esiac_sym.verify.targets.mujoco`) is compared with the scenario's
 sampled run.
 """
 
@@ -41,13 +41,13 @@ from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 
-from ..artifacts import ROUNDOFF_FLOOR, round_sig
+from ..numbers import ROUNDOFF_FLOOR, round_sig
 from ..errors import DesignError, EsiacError
 from ..synthesis.lie import LinearizationOptions, sample_domain
 from ..synthesis.pipeline import design as run_design
 from .closed_loop import build_closed_loop
-from .mujoco_plant import MuJoCoPlant
-from .plant import plant_info
+from .plants.mujoco import MuJoCoPlant
+from .plants.model_plant import plant_info
 from .scenario import CheckResult, Scenario
 from .simulate import SimulationResult, Simulator
 
@@ -235,13 +235,13 @@ class ScenarioReport:
     accuracy: Optional[dict] = None
     sil: Any = None
     stall: Optional[dict] = None
-    #: the sampled run (:mod:`esiac_sym.verify.sampled`), None when off or without a runtime
+    #: the sampled run (:mod:`esiac_sym.verify.targets.sampled`), None when off or without a runtime
     sampled: Any = None
     #: the estimator analysis of the scenario (:mod:`esiac_sym.tuning`), added by the runner
     analysis: Any = None
-    #: the scenario's plant when it is not the design model (:class:`esiac_sym.verify.plant.PlantInfo`)
+    #: the scenario's plant when it is not the design model (:class:`esiac_sym.verify.plants.model_plant.PlantInfo`)
     plant: Any = None
-    #: the MuJoCo run against the sampled run (:class:`esiac_sym.verify.mujoco_run.MuJoCoComparison`)
+    #: the MuJoCo run against the sampled run (:class:`esiac_sym.verify.targets.mujoco.MuJoCoComparison`)
     mujoco: Any = None
 
     @property
@@ -290,7 +290,7 @@ def _landscape(sim: Simulator, ref: Optional[Simulator], result):
     cl = sim.cl
     if cl.n_params == 0:
         return ()
-    d0 = np.asarray(sim._initial_delta_hat(), dtype=float)
+    d0 = np.asarray(sim.initial_delta_hat(), dtype=float)
     dt = np.array(cl.delta_true(0.0)).ravel()
     alt = dt[::-1].copy()
     if np.allclose(alt, dt):
@@ -385,7 +385,7 @@ def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None) -> T
     ``x0`` and ``delta``, ``delta`` a function of ``t`` only, ``delta_b``,
     ``delta_f`` and ``eta`` of the right size and arguments, a symbolic
     reference, ``x0="reference"`` reachable). Cheap next to one simulated
-    cycle: :func:`esiac_sym.runner.run_model_file` runs it before writing
+    cycle: :func:`esiac_sym.workflow.stages.run_model_file` runs it before writing
     anything, :func:`verify_scenarios` before simulating the first.
 
     Raises
@@ -416,9 +416,9 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
     (None: never) is how to build the compiled C when the scenario asks for
     software in the loop (``Scenario.sil``, default: ``first``, the design's
     first scenario). ``sampled``: also the sampled run of the compiled runtime
-    (:mod:`esiac_sym.verify.sampled`) unless ``Scenario.sample_period`` is False.
+    (:mod:`esiac_sym.verify.targets.sampled`) unless ``Scenario.sample_period`` is False.
     ``mujoco``: a scenario whose plant is a MuJoCo model runs its sampled run and
-    its MuJoCo run (:func:`esiac_sym.verify.mujoco_run.run_mujoco`) whatever ``sampled``.
+    its MuJoCo run (:func:`esiac_sym.verify.targets.mujoco.run_mujoco`) whatever ``sampled``.
     """
     design = scenario_design(result, scenario)
     sim = Simulator(design, scenario)
@@ -436,7 +436,7 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
     ident = identifiability(design) if design.controller.n_params > 1 else None
     sil_res = None
     if sil is not None and (first if scenario.sil is None else scenario.sil):
-        from .sil import run_sil
+        from .targets.sil import run_sil
 
         # a variant is another design: its C is generated afresh, not read from the design's folder
         how = sil
@@ -446,11 +446,11 @@ def verify_scenario(result, scenario: Scenario, progress: Optional[bool] = None,
     sampled_res = mj = None
     on_mujoco = mujoco and isinstance(scenario.plant, MuJoCoPlant)
     if (sampled or on_mujoco) and scenario.sample_period is not False:
-        from .sampled import run_sampled
+        from .targets.sampled import run_sampled
 
         sampled_res = run_sampled(design, scenario, simres, iterations=iterations, keep_samples=on_mujoco)
     if on_mujoco and sampled_res is not None:
-        from .mujoco_run import run_mujoco
+        from .targets.mujoco import run_mujoco
 
         mj = run_mujoco(design, scenario, sampled_res, iterations=iterations)
         sampled_res = dataclasses.replace(sampled_res, X=None, U=None)  # the states served the comparison
@@ -478,7 +478,7 @@ def verify_scenarios(result, sil=None, scenarios: Optional[Sequence[Scenario]] =
     if sampled is None:  # with the compiled C in the loop (SIL on), the runtime runs sampled too
         sampled = sil is not None
     if mujoco:
-        from .mujoco_plant import load
+        from .plants.mujoco import load
 
         for s in scen:
             if isinstance(s.plant, MuJoCoPlant):

@@ -2,7 +2,7 @@
 
 A campaign (:class:`Campaign`, declared in ``Design(campaigns=[...])``) names a
 scenario and what varies per sample (``vary``, each entry a distribution of
-:mod:`esiac_sym.verify.distributions` or a number):
+:mod:`esiac_sym.verify.campaigns.distributions` or a number):
 
 * ``"plant.<arg>"``: an argument of ``plant``, a function of keyword arguments
   (their defaults are the design model's values) returning the true plant's
@@ -20,9 +20,9 @@ scenario and what varies per sample (``vary``, each entry a distribution of
 Sample ``i`` draws its values from ``numpy.random.default_rng([seed, i])`` and
 its noise from ``default_rng([seed, i, 1])``, and its run does not depend on
 other samples: the results are the same whatever the engine, the workers and
-the chunks (:mod:`esiac_sym.verify.engines`).
+the chunks (:mod:`esiac_sym.verify.campaigns.engines`).
 
-The runs themselves: :mod:`esiac_sym.verify.campaign_run`.
+The runs themselves: :mod:`esiac_sym.verify.campaigns.sample`.
 """
 
 from __future__ import annotations
@@ -35,9 +35,9 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
-from ..errors import DesignError
+from ...errors import DesignError
 from .distributions import Distribution, Grid, as_distribution, grid_size
-from .scenario import Scenario
+from ..scenario import Scenario
 
 __all__ = ["Campaign", "Quantity", "sample_values", "campaign_quantities", "defaults"]
 
@@ -55,7 +55,7 @@ class Campaign:
         Name of a scenario of the design (its criteria decide pass or fail).
     samples : int, optional
         Number of samples (``--samples`` overrides it). Default: the size of the grid when ``vary`` has
-        :class:`~esiac_sym.verify.distributions.Grid` entries, else 100.
+        :class:`~esiac_sym.verify.campaigns.distributions.Grid` entries, else 100.
     seed : int
     vary : dict
         Quantity -> distribution or number (see the module docstring for the keys).

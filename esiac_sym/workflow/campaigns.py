@@ -1,8 +1,8 @@
 """A model file's robustness campaigns, run and reported: the command line's ``--campaign``.
 
 :func:`run_campaigns` loads the model file, designs it, and for each campaign
-(:class:`esiac_sym.verify.campaign.Campaign`) runs its samples on the chosen
-engine (:mod:`esiac_sym.verify.engines`), then writes the campaign's folder,
+(:class:`esiac_sym.verify.campaigns.spec.Campaign`) runs its samples on the chosen
+engine (:mod:`esiac_sym.verify.campaigns.engines`), then writes the campaign's folder,
 ``reports/<model>/campaign_<campaign>/`` (or ``out``), atomically:
 ``report.md``, ``report.json`` and the figures
 (:mod:`esiac_sym.report.campaign`), ``results.jsonl`` (one sample's record
@@ -26,14 +26,15 @@ import time
 from dataclasses import dataclass
 from typing import List, Optional
 
-from .artifacts import ROUNDOFF_FLOOR, check_folder, dumps_json, round_sig, write_folder
-from .errors import DesignError
-from .modelfile import load_model_file
-from .report.campaign import campaign_files
+from ..artifacts import check_folder, dumps_json, write_folder
+from ..numbers import ROUNDOFF_FLOOR, round_sig
+from ..errors import DesignError
+from ..modelfile import load_model_file
+from ..report.campaign import campaign_files
 
-from .synthesis.pipeline import design
-from .verify import engines
-from .verify.campaign_run import CampaignRunner
+from ..synthesis.pipeline import design
+from ..verify.campaigns import engines
+from ..verify.campaigns.sample import CampaignRunner
 
 __all__ = ["CampaignOutcome", "run_campaigns", "campaign_folder"]
 
@@ -100,7 +101,7 @@ def campaign_folder(reports_dir: str, name: str) -> str:
 def _fingerprint(path: str, campaign, samples: int, chunk: int) -> str:
     import casadi
 
-    from .version import __version__
+    from ..version import __version__
 
     with open(path, "rb") as fh:
         model = hashlib.sha256(fh.read()).hexdigest()
@@ -142,7 +143,7 @@ def run_campaigns(path: str, name: Optional[str] = None, samples: Optional[int] 
     ------
     DesignError
         No such campaign, a campaign that does not fit the design, a work folder in the way (or none to resume).
-    esiac_sym.verify.engines.CampaignInterrupted
+    esiac_sym.verify.campaigns.engines.CampaignInterrupted
         SIGINT: the finished chunks are kept for ``resume``.
     """
     mf = load_model_file(path)
@@ -172,7 +173,7 @@ def _one_sample(path, result, camp, index: int, folder: str) -> CampaignOutcome:
     run = runner.run(index, keep=True)
     target = f"{folder}_sample_{index}"
     spec = _spec(path, result, camp, runner, camp.sample_count(None), None)
-    from .report.campaign import sample_files
+    from ..report.campaign import sample_files
 
     files = sample_files(spec, run, result.system)
     record = json.loads(files.get("sample.json", "{}")) if "sample.json" in files else {}

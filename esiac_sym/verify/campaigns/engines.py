@@ -2,7 +2,7 @@
 
 Samples go in chunks of ``chunk_size`` (chunk ``c`` holds samples
 ``c * chunk_size`` to ``(c + 1) * chunk_size - 1``). A worker builds the
-campaign's :class:`~esiac_sym.verify.campaign_run.CampaignRunner` once (the
+campaign's :class:`~esiac_sym.verify.campaigns.sample.CampaignRunner` once (the
 ``factory``, a picklable callable, is called once per process) and runs its
 chunks. Each finished chunk is appended by the driver, as one line of JSON, to
 ``results.jsonl`` in the work folder and flushed to disk, so nothing finished is
@@ -36,7 +36,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
-from ..errors import DesignError, SimulationError
+from ...errors import DesignError, SimulationError
 
 __all__ = ["Chunking", "CampaignStore", "CampaignInterrupted", "run_chunks", "parse_engine", "RESULTS", "SPEC",
            "RETRIES", "run_chunk", "runner_for"]
@@ -75,7 +75,7 @@ def parse_engine(engine: Optional[str], workers: Optional[int]) -> Tuple[str, Op
     DesignError
         A malformed ``local:W``.
     """
-    from ..artifacts import available_cores
+    from ...artifacts import available_cores
 
     if engine is None:
         return "local", None, workers or available_cores()

@@ -22,14 +22,15 @@ from typing import Dict, Mapping, Optional, Tuple
 import casadi as ca
 import numpy as np
 
-from ..errors import DesignError, SimulationError
-from ..model.expressions import model_parameters
-from . import jit as jit_mod
-from .campaign import Campaign, campaign_quantities, defaults, sample_values
-from .closed_loop import SampleInputs
-from .run import ScenarioMetrics, scenario_design
-from .scenario import EstimateError, Scenario
-from .simulate import DIVERGENCE, Simulator, _Buffered, _compiler
+from ...errors import DesignError, SimulationError
+from ...model.expressions import model_parameters
+from ...codegen.build import host_compiler
+from ...codegen import compile_cache as jit_mod
+from .spec import Campaign, campaign_quantities, defaults, sample_values
+from ..closed_loop import SampleInputs
+from ..verification import ScenarioMetrics, scenario_design
+from ..scenario import EstimateError, Scenario
+from ..simulate import DIVERGENCE, InPlaceFunction, Simulator
 
 __all__ = ["CampaignRunner", "SampleRun", "MAX_SUBSTEPS"]
 
@@ -198,9 +199,9 @@ class CampaignRunner:
             S = self.sim.tau.size
             fn = ca.Function("campaign_probe", [x, tt, ext, t0], [pr]).map(S)
             self.how = f"{self.sim.info.method} cycle (the scenario's Simulator) and the ISS probe, compiled"
-        cc = _compiler()
+        cc = host_compiler()
         compiled = jit_mod.compile_function(fn, cc)[0] if cc else None
-        self.fn = _Buffered(compiled if compiled is not None else fn)
+        self.fn = InPlaceFunction(compiled if compiled is not None else fn)
         self.plant_difference = self._nominal_difference()
         self._weights = None
 
@@ -247,7 +248,7 @@ class CampaignRunner:
         ps = self.plant_system
         if ps is None or not np.all(np.isfinite(self.theta_nominal)):
             return None
-        from ..synthesis.lie import LinearizationOptions, sample_domain
+        from ...synthesis.lie import LinearizationOptions, sample_domain
 
         d = self.result.system
         X = sample_domain(*d.domain, LinearizationOptions(random_points=32, grid_points=1, max_corners=1, seed=3))[:, -32:]
@@ -326,7 +327,7 @@ class CampaignRunner:
                 X_last = X.copy()
             Jm = J + sJ * float(noise.standard_normal()) if sJ else J
             try:
-                state, nxt = sim._mes_next(k, Jm, state, dh)
+                state, nxt = sim.mes_next(k, Jm, state, dh)
                 if not (np.all(np.isfinite(state)) and np.all(np.isfinite(nxt))):
                     raise SimulationError("non-finite estimator state or estimate")
             except (RuntimeError, SimulationError) as exc:

@@ -102,9 +102,9 @@ from typing import List, Optional, Sequence, Tuple, Union
 import casadi as ca
 import numpy as np
 
-from ..errors import DesignError
-from ..model.expressions import check_numbers
-from .mes_frequencies import check_frequencies, default_frequencies
+from ...errors import DesignError
+from ...model.expressions import check_numbers
+from .frequencies import check_frequencies, default_frequencies
 
 __all__ = ["ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "FilteredMES", "NewtonMES",
            "MESSpec", "MESModel", "ParametricStep", "PARAMETRIC_LAYOUT", "build_mes", "parametric_step",

@@ -30,7 +30,8 @@ import subprocess
 import tempfile
 import threading
 
-from ..errors import CodegenError
+from ....codegen.build import compile_sources, compiler_flags
+from ....errors import CodegenError
 
 __all__ = ["PILError", "MACHINE", "CPU_FLAGS", "find_toolchain", "build", "run", "sizes", "stack_usage",
            "count_instructions", "parse_stack_report"]
@@ -40,8 +41,10 @@ STARTUP = os.path.join(HERE, "startup.c")
 LINKER_SCRIPT = os.path.join(HERE, "link.ld")
 MACHINE = "mps2-an386"
 CPU_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard")
-C_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-fstack-usage",
-           "-fcallgraph-info=su", "-ffunction-sections", "-fdata-sections", "-g")
+#: The one flag set (:func:`esiac_sym.codegen.build.compiler_flags`, without ``-Wpedantic``: the start-up code)
+#: and what the measurements need: per-function stack use and call graph, sections for garbage collection.
+C_FLAGS = tuple(compiler_flags("double", "", pedantic=False)) + ("-fstack-usage", "-fcallgraph-info=su",
+                                                                 "-ffunction-sections", "-fdata-sections", "-g")
 LINK_FLAGS = ("--specs=nano.specs", "--specs=rdimon.specs", "-nostartfiles",
               "-Wl,--gc-sections")
 QEMU_BASE = ("-M", MACHINE, "-nographic", "-monitor", "none",
@@ -96,16 +99,14 @@ def build(sources, include_dirs, out_elf, defines=(), opt="-O2", extra_flags=(),
     for i, src in enumerate([STARTUP] + [os.path.abspath(s) for s in sources]):
         stem = os.path.splitext(os.path.basename(src))[0]
         obj = os.path.join(bdir, "%02d_%s.o" % (i, stem))
-        argv = [gcc] + common + ["-c", src, "-o", obj]
-        cmds.append(argv)
-        _check(argv)
+        cmds.append([gcc] + common + ["-c", src, "-o", obj])
+        compile_sources([src], obj, gcc, common, compile_only=True)
         objs.append(obj)
-    argv = ([gcc] + list(CPU_FLAGS) + [opt] + list(extra_flags) + list(LINK_FLAGS)
+    link = (list(CPU_FLAGS) + [opt] + list(extra_flags) + list(LINK_FLAGS)
             + ["-T", LINKER_SCRIPT, "-Wl,-Map=" + os.path.join(bdir, "link.map")]
-            + (["-Wl,-u,_printf_float"] if printf_float else [])
-            + ["-o", out_elf] + objs + ["-lm"])
-    cmds.append(argv)
-    _check(argv)
+            + (["-Wl,-u,_printf_float"] if printf_float else []))
+    cmds.append([gcc] + link + objs + ["-o", out_elf, "-lm"])
+    compile_sources(objs, out_elf, gcc, link)
     with open(os.path.join(bdir, "pil_build.json"), "w") as f:
         json.dump({"elf": out_elf, "commands": cmds}, f, indent=1)
     return {"elf": out_elf, "build_dir": bdir, "objects": objs, "commands": cmds}
@@ -310,15 +311,15 @@ def stack_usage(build_dir, root_function, elf=None, bounds=None):
 
 def _plugin_path():
     """The counting plugin (``cortex_m/count_plugin.c``), built once by the host gcc into the compile cache."""
-    from . import jit
+    from ....codegen import compile_cache
 
     src = os.path.join(HERE, "count_plugin.c")
     with open(src, "rb") as f:
         text = f.read()
 
     def build(out):
-        _check(["gcc", "-O2", "-shared", "-fPIC", "-Wall", "-o", out, src])
-    return jit.cached("pil_count_plugin", [text, jit.compiler_id("gcc").encode()], build)[0]
+        compile_sources([src], out, "gcc", ["-O2", "-Wall"], shared=True, libs=())
+    return compile_cache.cached("pil_count_plugin", [text, compile_cache.compiler_id("gcc").encode()], build)[0]
 
 
 def call_sites(elf, function_name):

@@ -51,7 +51,7 @@ import numpy as np
 from ..errors import DesignError, ModelError
 from ..synthesis.gains import chain_matrices
 from ..synthesis.pipeline import DesignResult
-from .simulate import _Buffered
+from ..verify.simulate import InPlaceFunction
 
 __all__ = ["WHICH", "REFERENCE_MODES", "ErrorDynamics", "SignalNames", "to_control", "control_initial_state",
            "signal_names"]
@@ -91,7 +91,7 @@ class ErrorDynamics:
                 "A0": np.asarray(ol.A).tolist(), "Bt": np.asarray(ol.B).tolist(), "At": np.asarray(cl.A).tolist()}
 
 
-class _Eval(_Buffered):
+class _Eval(InPlaceFunction):
     """The simulator's in-place evaluator, called with the arguments and returning copies of the results."""
 
     def __call__(self, *args) -> Tuple[np.ndarray, ...]:
@@ -211,8 +211,8 @@ def _scenario(result: DesignResult, scenario, which: str):
 
 def _closed_loop(result: DesignResult, scenario):
     """The simulator's closed loop of ``scenario`` (its true plant and ``x0``); a MuJoCo plant is refused."""
-    from .closed_loop import build_closed_loop
-    from .mujoco_plant import MuJoCoPlant
+    from ..verify.closed_loop import build_closed_loop
+    from ..verify.plants.mujoco import MuJoCoPlant
 
     if isinstance(getattr(scenario, "plant", None), MuJoCoPlant):
         raise DesignError(f"scenario {scenario.name}: its plant is a MuJoCo model, which python-control cannot step; "
@@ -330,7 +330,7 @@ def _estimate(mes) -> ca.Function:
 
     Eq. ``esa``: ``P(x + a sin(w t_f (k - 1) - pi/2))``; the discrete eq. ``esa_gen``: the state; the
     filtered and Newton ES: ``P(theta + a sin(w t_f k))`` (the module docstring of
-    :mod:`esiac_sym.synthesis.mes`), written as :func:`~esiac_sym.synthesis.mes.build_mes` writes them.
+    :mod:`esiac_sym.synthesis.estimator.mes`), written as :func:`~esiac_sym.synthesis.estimator.mes.build_mes` writes them.
     """
     k, s, v = ca.SX.sym("k"), ca.SX.sym("state", len(mes.initial_state)), mes.variant
     if v == "esa_gen_discrete":

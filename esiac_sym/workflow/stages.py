@@ -18,11 +18,12 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .artifacts import check_folder, compare_files, dumps_json, read_folder, round_sig, write_folder
-from .modelfile import load_model_file
-from .report.write import NESTED, check_report_folder, write_report
-from .synthesis.pipeline import Design, DesignResult, design
-from .verify.run import VerificationResult, check_scenarios, verify_scenarios
+from ..artifacts import check_folder, compare_files, dumps_json, read_folder, write_folder
+from ..numbers import round_sig
+from ..modelfile import load_model_file
+from ..report.write import NESTED, check_report_folder, write_report
+from ..synthesis.pipeline import Design, DesignResult, design
+from ..verify.verification import VerificationResult, check_scenarios, verify_scenarios
 
 __all__ = ["RunResult", "run_model_file", "verify_design", "output_files", "write_output", "default_output_dir"]
 
@@ -35,7 +36,7 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
                   analysis: bool = True, mujoco: bool = True) -> VerificationResult:
     """Verify ``result`` on its scenarios and write the report.
 
-    The verification stage (:func:`esiac_sym.verify.run.verify_scenarios`)
+    The verification stage (:func:`esiac_sym.verify.verification.verify_scenarios`)
     returns data; the report stage (:func:`esiac_sym.report.write.write_report`)
     renders and writes it.
 
@@ -72,7 +73,7 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
         and ``improvement``.
     mujoco : bool
         Run the MuJoCo runs of the scenarios whose plant is an
-        :class:`~esiac_sym.verify.mujoco_plant.MuJoCoPlant` (with their sampled
+        :class:`~esiac_sym.verify.plants.mujoco.MuJoCoPlant` (with their sampled
         runs; a C compiler and the mujoco package needed), compared per
         iteration with the sampled run; False: those scenarios run as the
         others (the command line's ``--no-sil``).
@@ -83,9 +84,9 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
         ``.passed`` is False when a scenario failed a criterion, faulted, or
         its SIL deviated (or its MuJoCo run stopped); ``.out_dir`` is the report
         folder when written. A scenario with a plant of its own has
-        ``.scenarios[i].plant`` (:class:`~esiac_sym.verify.plant.PlantInfo`) and,
+        ``.scenarios[i].plant`` (:class:`~esiac_sym.verify.plants.model_plant.PlantInfo`) and,
         for a MuJoCo plant, ``.scenarios[i].mujoco``
-        (:class:`~esiac_sym.verify.mujoco_run.MuJoCoComparison`: ``J_casadi``,
+        (:class:`~esiac_sym.verify.targets.mujoco.MuJoCoComparison`: ``J_casadi``,
         ``J_mujoco``, ``J_relative_difference``, ``agrees``, ``causes``, ...).
 
     Raises
@@ -111,8 +112,8 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
 
 def _with_analyses(vr: VerificationResult) -> VerificationResult:
     """Each scenario report with its estimator analysis (:mod:`esiac_sym.tuning`), when it has an MES."""
-    from .errors import EsiacError
-    from .tuning.identifiability import analyse_estimator
+    from ..errors import EsiacError
+    from ..tuning.identifiability import analyse_estimator
 
     reps = []
     for rep in vr.scenarios:
@@ -165,7 +166,7 @@ def output_files(result: DesignResult, model_file: str, real: str = "double", co
     """
     files = {}
     if codegen:
-        from .codegen.generate import generate
+        from ..codegen.generate import generate
 
         files = generate(result, real)
         _log.info("generated %d files of C code and build support (%s)", len(files), real)
@@ -226,7 +227,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     (:func:`write_output`).
 
     Everything is checked before anything is written: with ``verify``, every
-    scenario against the design (:func:`esiac_sym.verify.run.check_scenarios`)
+    scenario against the design (:func:`esiac_sym.verify.verification.check_scenarios`)
     and the report folder, then the output folder.
 
     With ``verify``, the design's scenarios are simulated and reported into
@@ -253,8 +254,8 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     its report.
     """
     if pil:  # checked before anything is written
-        from .errors import CodegenError
-        from .verify.target import pil_available
+        from ..errors import CodegenError
+        from ..verify.targets.pil.measure import pil_available
 
         if not pil_available():
             raise CodegenError("--pil needs arm-none-eabi-gcc, arm-none-eabi binutils and qemu-system-arm on PATH "
@@ -290,7 +291,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
                                      progress=progress, force=force, scenarios=extra, mujoco=sil)
     fmu_path = pil_dir = None
     if fmu:
-        from .codegen.fmu import design_fmu
+        from ..codegen.fmu import design_fmu
 
         where = target or default_output_dir(mf.system.name)
         fmu_path = str(design_fmu(result, os.path.normpath(where) + ".fmu", real))
@@ -308,15 +309,16 @@ def run_pil(result: DesignResult, folder: str, force: bool = False) -> str:
     The inputs are the states of a host sampled run of the design's first scenario that has one (a cycle and
     40 samples of the next, so one MES update runs); float and double builds.
     """
-    from .errors import DesignError
-    from .report.pil import pil_markdown
-    from .verify import target as vtarget
+    from ..errors import DesignError
+    from ..report.pil import pil_markdown
+    from ..verify.targets.pil.measure import pil_report
+    from ..verify.targets.replay import recorded_ops
 
     scen = [s for s in result.spec.scenarios if s.sample_period is not False and not s.variant]
     if not scen:
         raise DesignError("--pil: no scenario of the design's own law runs sampled (sample_period False everywhere)")
-    des, ops, T_s = vtarget.recorded_ops(result, scen[0])
-    rep = vtarget.pil_report(des, ops)
+    des, ops, T_s = recorded_ops(result, scen[0])
+    rep = pil_report(des, ops)
     rep = dict(round_sig(rep, 6), model=result.system.name, scenario=scen[0].name, T_s=T_s,
                files=["report.json", "report.md"])
     files = {"report.json": dumps_json(rep), "report.md": pil_markdown(rep)}
@@ -325,8 +327,8 @@ def run_pil(result: DesignResult, folder: str, force: bool = False) -> str:
 
 def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Optional[str], target: float = 0.1,
           runs: Optional[int] = None):
-    from .errors import DesignError
-    from .tuning.tune import tune_mes
+    from ..errors import DesignError
+    from ..tuning.tune import tune_mes
 
     scen = list(result.spec.scenarios)
     if name is not None:
