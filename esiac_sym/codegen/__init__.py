@@ -11,6 +11,11 @@ generate
     :func:`~esiac_sym.codegen.generate.generate`: CasADi code generation, renamed and prefixed symbols, float builds.
 trig
     trigonometric rewriting before generation (shared sin/cos of angle sums).
+c_literals
+    the one C literal of a number (one rule for infinity and NaN).
+render
+    the one renderer of the template files in ``templates/`` (C, headers, Make, CMake, XML, the README) and
+    the table of which template makes which file.
 c_rewrite
     rewrites of CasADi's C text (helpers made static, unused parameters, float literals, sin/cos pairs).
 folder_files
@@ -26,6 +31,6 @@ runtime
 fmu
     the runtime as an FMI 2.0 co-simulation FMU (``--fmu``).
 
-May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`,
-the model and design (``synthesis``) stages; never verify or report.
+May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.numbers`,
+:mod:`esiac_sym.artifacts`, the model and design (``synthesis``) stages; never verify or report.
 """

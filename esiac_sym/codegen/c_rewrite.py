@@ -33,6 +33,7 @@ from typing import Iterable, List, Tuple
 import numpy as np
 
 from ..errors import CodegenError
+from .render import render
 
 __all__ = ["C99_MATH", "split_code", "to_single", "silence_unused_parameters", "check_calls", "make_static",
            "pair_sincos", "fuse_sincosf", "SINCOSF_LIMIT"]
@@ -243,35 +244,6 @@ def pair_sincos(src: str) -> str:
 #: Below this |x| the fused float sine and cosine reduce the argument themselves; above it (and for NaN, Inf)
 #: they call ``sinf`` and ``cosf``.
 SINCOSF_LIMIT = 8192.0
-_SINCOSF = """
-/* sin and cos of one angle with one argument reduction (esiac_sym), for single precision: x - q pi/2 with
- * pi/2 in three parts (Cody and Waite; exact products for |x| <= 8192), then the minimax polynomials of
- * Cephes' sinf and cosf on [-pi/4, pi/4]. Absolute error below 8e-8 (measured against double sin and cos
- * over |x| <= 8192); NaN, Inf and |x| > 8192 go to sinf and cosf. newlib's sinf and cosf reduce the argument
- * each, and gcc fuses them into sincosf only for glibc: this is one reduction per angle everywhere. */
-static void {fn}(float x, float* s, float* c) {
-  float j, y, z, sn, cs;
-  long q;
-  if (!(fabsf(x) <= 8192.0f)) {
-    *s = sinf(x);
-    *c = cosf(x);
-    return;
-  }
-  j = x * 0.636619772367581343f;
-  q = (long)(j >= 0.0f ? j + 0.5f : j - 0.5f);
-  j = (float)q;
-  y = ((x - j * 1.5703125f) - j * 4.837512969970703125e-4f) - j * 7.54978995489188216e-8f;
-  z = y * y;
-  sn = ((-1.9515295891e-4f * z + 8.3321608736e-3f) * z - 1.6666654611e-1f) * z * y + y;
-  cs = ((2.443315711809948e-5f * z - 1.388731625493765e-3f) * z + 4.166664568298827e-2f) * z * z - 0.5f * z + 1.0f;
-  switch (q & 3) {
-    case 0: *s = sn; *c = cs; break;
-    case 1: *s = cs; *c = -sn; break;
-    case 2: *s = -sn; *c = -cs; break;
-    default: *s = -cs; *c = sn; break;
-  }
-}
-"""
 _PAIR_CS = re.compile(r"^  (a\d+)=cosf\((a\d+)\);\n  (a\d+)=sinf\(\2\);$", re.M)
 _PAIR_SC = re.compile(r"^  (a\d+)=sinf\((a\d+)\);\n  (a\d+)=cosf\(\2\);$", re.M)
 
@@ -295,7 +267,7 @@ def fuse_sincosf(src: str, fn: str, anchor: str) -> str:
         return src
     if new.count(anchor) != 1:
         raise CodegenError("internal: no unique place for the fused sincosf helper")
-    return new.replace(anchor, anchor + _SINCOSF.replace("{fn}", fn), 1)
+    return new.replace(anchor, anchor + render("sincosf.c", fn=fn), 1)
 
 
 _READ = re.compile(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")

@@ -43,6 +43,7 @@ import casadi as ca
 import numpy as np
 
 from ...codegen import runtime as cruntime
+from ...codegen.render import render
 from ...codegen.build import compiler_flags, host_compiler
 from ...codegen.generate import generate
 from ...errors import CodegenError, DesignError
@@ -132,58 +133,8 @@ def _plant_step(cl, T_s: float, substeps: int) -> ca.Function:
 def _driver(name: str, lay: cruntime.RuntimeLayout, plant: ca.Function, t_f: float) -> str:
     p = f"{name}_esiac_"
     N = name.upper() + "_ESIAC_"
-    return f"""/* The sampled loop of esiac_sym's verification (generated; do not edit). */
-#include <math.h>
-#include <string.h>
-#include "{name}_esiac.h"
-
-int esiac_sampled_plant(const double** arg, double** res, long long int* iw, double* w, int mem);
-
-int esiac_sampled_run(const {p}config* cfg, int iterations, int samples, const double* x0, double* J,
-                      double* dh, double* X, double* U, signed char* status, const int* slot) {{
-  {p}ctx ctx;
-  double x[{N}NX], xn[{N}NX], u[{N}NU], tau, t0, T_s = cfg->T_s;
-  const double* arg[4];
-  double* res[1];
-  long long int iw[{max(int(plant.sz_iw()), 1)}];
-  double w[{max(int(plant.sz_w()), 1)}];
-  int k, j, i, st;
-  if ({p}init(&ctx, cfg) != {N}OK) return -1;
-  for (k = 0; k < iterations; ++k) {{
-    const double* d = {p}delta_hat(&ctx);
-    t0 = (double)k * {t_f!r};
-    for (i = 0; i < {N}NDELTA; ++i) dh[k * {N}NDELTA + i] = d[i];
-    memcpy(x, x0, sizeof x);
-    for (j = 0; j < samples; ++j) {{
-      long s = (long)k * samples + j;
-      tau = (double)j * T_s;
-      st = {p}step(&ctx, tau, x, NULL, u);
-      status[s] = (signed char)st;
-      if (slot[k] >= 0) {{  /* a recorded cycle */
-        long r = (long)slot[k] * samples + j;
-        memcpy(X + r * {N}NX, x, sizeof x);
-        memcpy(U + r * {N}NU, u, sizeof u);
-      }}
-      arg[0] = x; arg[1] = u; arg[2] = &tau; arg[3] = &t0;
-      res[0] = xn;
-      esiac_sampled_plant(arg, res, iw, w, 0);
-      for (i = 0; i < {N}NX; ++i) {{
-        if (!isfinite(xn[i]) || fabs(xn[i]) > 1e6) {{
-          J[k] = {p}last_cost(&ctx);
-          return k;
-        }}
-      }}
-      memcpy(x, xn, sizeof x);
-    }}
-    J[k] = {p}last_cost(&ctx);
-  }}
-  {{
-    const double* d = {p}delta_hat(&ctx);
-    for (i = 0; i < {N}NDELTA; ++i) dh[iterations * {N}NDELTA + i] = d[i];
-  }}
-  return iterations;
-}}
-"""
+    return render("sampled_loop.c", name=name, p=p, N=N, sz_iw=max(int(plant.sz_iw()), 1),
+                  sz_w=max(int(plant.sz_w()), 1), t_f_repr=repr(t_f))
 
 
 def _library(result, lay, plant: ca.Function, cc: str) -> Tuple[str, bool]:

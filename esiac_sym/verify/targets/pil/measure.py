@@ -19,6 +19,7 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from ....codegen import runtime as cruntime
+from ....codegen.render import render
 from ....errors import CodegenError
 from ..replay import OP_STEP, OP_STEP_YD, Replay, decode_outputs, encode_inputs, run_host, runtime_sources
 
@@ -159,32 +160,7 @@ def _controller_count(pil, folder: str, name: str, lay, real: str, opt: str, ops
     rt = f"{name}_real"
     N = name.upper() + "_ESIAC_"
     ref = (f"{name}_reference_eval(t, yd);" if lay.symbolic_reference else "(void)t;")
-    src = f"""#include <stdio.h>
-#include "{name}_esiac.h"
-/* the bare controller at the replay's states, the estimate zero */
-__attribute__((noinline)) int esiac_bare(const {rt}* t, const {rt}* x, {rt}* yd, const {rt}* d, {rt}* u) {{
-  volatile int st;  /* not a tail call: the controller's own calls are counted too */
-  {ref}
-  st = {name}_controller_eval(x, yd, d, u);
-  return st;
-}}
-
-int main(void) {{
-  FILE* in = fopen("in.bin", "rb");
-  char head[12];
-  static {name}_esiac_config cfg;
-  {rt} t[1], x[{N}NX], yd[{N}NYD], d[{N}NDELTA] = {{0}}, u[{N}NU];
-  int32_t op, count, i, st = 0;
-  if (!in || fread(head, 1, 12, in) != 12 || fread(&cfg, sizeof cfg, 1, in) != 1) return 3;
-  count = *(int32_t*)(void*)(head + 4);
-  for (i = 0; i < count; ++i) {{
-    if (fread(&op, 4, 1, in) != 1 || fread(t, sizeof t, 1, in) != 1 || fread(x, sizeof x, 1, in) != 1 ||
-        fread(yd, sizeof yd, 1, in) != 1) return 4;
-    st |= esiac_bare(t, x, yd, d, u);
-  }}
-  return st ? 1 : 0;
-}}
-"""
+    src = render("pil_controller_only.c", name=name, rt=rt, ref=ref, N=N)
     path = os.path.join(folder, "controller_only.c")
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(src)
