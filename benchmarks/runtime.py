@@ -112,7 +112,7 @@ def _host(res, ops, work: str) -> dict:
 
 
 def _periods(res) -> list:
-    from esiac_sym.verify.verification import scenario_design
+    from esiac_sym.verify.closed_loop import scenario_design
     from esiac_sym.verify.targets.sampled import run_sampled
     from esiac_sym.verify.simulate import Simulator
 

@@ -42,7 +42,19 @@ _log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class ModelFile:
-    """What a model file defines: its ``system`` and its ``design`` (or None)."""
+    """What a model file defines: its ``system`` and its ``design`` (or None).
+
+    Returned by :func:`load_model_file`.
+
+    Parameters
+    ----------
+    path : str
+        The model file's path, as given.
+    system : System
+        Its module-level ``system``.
+    design : Design, optional
+        Its module-level ``design``; None when it defines none.
+    """
 
     path: str
     system: System
@@ -208,11 +220,43 @@ def load_model_file(path: str) -> ModelFile:
         Path of a Python file defining a module-level ``system`` (an
         :class:`System`) and optionally ``design`` (an :class:`esiac_sym.Design`).
 
+    Returns
+    -------
+    ModelFile
+        ``path``, ``system`` and ``design`` (None when the file defines none).
+
     Raises
     ------
     ModelError
         If the file is missing, unreadable, not Python, raises while running,
         defines no ``system`` or one of the wrong type, or a wrong ``design``.
+
+    Examples
+    --------
+    A model file in a temporary folder (README, "A model file in five minutes"):
+
+    >>> import os, shutil, tempfile
+    >>> import esiac_sym as es
+    >>> path = os.path.join(tempfile.mkdtemp(), "pendulum.py")
+    >>> with open(path, "w") as f:
+    ...     _ = f.write('''
+    ... import casadi as ca
+    ... import esiac_sym as es
+    ... x = ca.SX.sym("x", 2)
+    ... system = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                    g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    ... t = ca.SX.sym("t")
+    ... design = es.Design(reference=es.Reference.symbolic(t, ca.sin(t)),
+    ...                    scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)])
+    ... ''')
+    >>> mf = es.load_model_file(path)
+    >>> mf.system.name, mf.system.n, [s.name for s in mf.design.scenarios]
+    ('pendulum', 2, ['unknown_load'])
+    >>> es.load_model_file(os.path.join(os.path.dirname(path), "missing.py"))
+    Traceback (most recent call last):
+    ...
+    esiac_sym.errors.ModelError: ...missing.py: model file does not exist
+    >>> shutil.rmtree(os.path.dirname(path))
     """
     path = os.fspath(path)
     ns, text = _exec_model_file(path)
@@ -235,5 +279,21 @@ def load_model_file(path: str) -> ModelFile:
 
 
 def load_model(path: str) -> System:
-    """Load a model file and return its :class:`System` (see :func:`load_model_file`)."""
+    """Load a model file and return its :class:`System` (see :func:`load_model_file`).
+
+    Parameters
+    ----------
+    path : str
+        Path of a Python model file defining a module-level ``system``.
+
+    Returns
+    -------
+    System
+        The file's ``system`` (its ``design``, if any, is not returned).
+
+    Raises
+    ------
+    ModelError
+        As for :func:`load_model_file`.
+    """
     return load_model_file(path).system

@@ -18,7 +18,7 @@ fmpy = pytest.importorskip("fmpy", reason="the FMU tests need fmpy: pip install 
 
 from esiac_sym.codegen import runtime as cr  # noqa: E402
 from esiac_sym.codegen.fmu import design_fmu  # noqa: E402
-from esiac_sym.verify.verification import scenario_design  # noqa: E402
+from esiac_sym.verify.closed_loop import scenario_design# noqa: E402
 from esiac_sym.verify.targets.sampled import _plant_step, run_sampled  # noqa: E402
 from esiac_sym.verify.simulate import Simulator  # noqa: E402
 

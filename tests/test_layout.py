@@ -10,7 +10,12 @@ included, relative imports resolved) holds the rules that the stage folders'
   report (verification returns data, the report stage alone renders it);
 * only the ``workflow`` knows every stage; nothing imports the CLI or
   the package root;
-* private names (a leading underscore) are not imported across stages.
+* inside verification, a folder per concern: ``plants/`` imports nothing else of
+  verification; ``targets/`` the simulation core and the plants, not the verification of
+  a scenario or the campaigns; ``campaigns/`` the core, the plants and the targets;
+* a private name (a leading underscore) is not used outside its module: neither
+  imported (``from .x import _y``) nor read from an imported module (``x._y``);
+* no folder holds more than a fifth of the package's lines in its own modules.
 
 The checker itself is tested on planted violations, so it cannot pass vacuously.
 """
@@ -92,14 +97,68 @@ def imports(source: str, module: str, is_package: bool, exists=None):
     return out
 
 
+#: The folders inside verification and what each may import of verification (besides itself); "core" is the
+#: simulation core, the modules directly in verify/.
+VERIFY_ALLOWED = {
+    "plants": set(),
+    "core": {"plants", "targets"},
+    "targets": {"core", "plants"},
+    "campaigns": {"core", "plants", "targets"},
+}
+#: The core modules a target may not import: the verification of a scenario runs the targets, not the reverse.
+VERIFY_TOP = {"esiac_sym.verify.verification"}
+
+
+def verify_part(module: str) -> str:
+    """``plants``, ``targets``, ``campaigns`` or ``core`` for a module of esiac_sym.verify."""
+    parts = module.split(".")
+    return parts[2] if len(parts) > 3 and parts[2] in VERIFY_ALLOWED else "core"
+
+
+def _private_reads(source: str, module: str, is_package: bool, exists) -> list:
+    """``(line, "mod._name")`` for every private attribute read from a package module the source imported."""
+    tree = ast.parse(source)
+    package = module if is_package else module.rpartition(".")[0]
+    bound = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith("esiac_sym")):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module
+            for a in node.names:
+                if exists(f"{target}.{a.name}"):
+                    bound[a.asname or a.name] = f"{target}.{a.name}"
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("esiac_sym") and a.asname:
+                    bound[a.asname] = a.name
+    return [(n.lineno, f"{bound[n.value.id]}.{n.attr}") for n in ast.walk(tree)
+            if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id in bound
+            and n.attr.startswith("_") and not n.attr.startswith("__")]
+
+
 def violations(source: str, module: str, is_package: bool = False, exists=None) -> list:
     """Every import of ``module`` that breaks a layout rule, as readable lines."""
     me = part_of(module)
-    found = []
+    found = [f"{module}:{line}: reads {name}: a private name used outside its module"
+             for line, name in _private_reads(source, module, is_package, exists or (lambda m: False))]
     for line, target, names in imports(source, module, is_package, exists):
         them = part_of(target)
         where = f"{module}:{line}: imports {target}"
-        if them == "external" or them == me:
+        private = [n for n in names if n.startswith("_") and n != "__version__"]
+        if them == "external":
+            continue
+        if private and target != module:
+            found.append(f"{where} {', '.join(private)}: a private name used outside its module")
+        if me == them == "verify":
+            a, b = verify_part(module), verify_part(target)
+            if a != b and (b not in VERIFY_ALLOWED[a] or (a == "targets" and target in VERIFY_TOP)):
+                found.append(f"{where}: verify/{a if a != 'core' else ''} may import only "
+                             f"{sorted(VERIFY_ALLOWED[a])} of verification")
+        if them == me:
             continue
         if them == "cli":
             found.append(f"{where}: nothing in esiac_sym imports the command line")
@@ -108,10 +167,8 @@ def violations(source: str, module: str, is_package: bool = False, exists=None) 
                 found.append(f"{where}: a stage imports the package root (that is every stage)")
         elif me != "root" and them not in ALLOWED.get(me, set()):
             found.append(f"{where}: {me} may import only {sorted(ALLOWED.get(me, set()))}")
-        if me != "root":
-            private = [n for n in names if n.startswith("_") and n != "__version__"]
-            if any(p.startswith("_") for p in target.split(".")[1:]) or private:
-                found.append(f"{where} {', '.join(private)}: a private helper used across stages")
+        if me != "root" and any(p.startswith("_") for p in target.split(".")[1:]):
+            found.append(f"{where}: a private module used across stages")
     return found
 
 
@@ -145,9 +202,17 @@ def test_imports_follow_the_pipeline():
     ("esiac_sym.codegen.generate", "from ..verify import run\n", 1),
     ("esiac_sym.verify.verification", "from ..report.tables import summary_table\n", 1),
     ("esiac_sym.verify.verification", "from ..synthesis.lie import _private, sample_domain\n", 1),
-    ("esiac_sym.verify.verification", "from .simulate import _private\n", 0),
+    ("esiac_sym.verify.verification", "from .simulate import _private\n", 1),
+    ("esiac_sym.verify.verification", "from . import simulate\nx = simulate._Buffered\n", 1),
+    ("esiac_sym.verify.verification", "from . import simulate\nx = simulate.InPlaceFunction\n", 0),
+    ("esiac_sym.verify.plants.mujoco", "from ..simulate import Simulator\n", 1),
+    ("esiac_sym.verify.targets.sampled", "from ..verification import verify_scenario\n", 1),
+    ("esiac_sym.verify.targets.sampled", "from ..closed_loop import build_closed_loop\n", 0),
+    ("esiac_sym.verify.targets.sampled", "from ..campaigns.spec import Campaign\n", 1),
+    ("esiac_sym.verify.campaigns.sample", "from ..targets.sampled import run_sampled\n", 0),
     ("esiac_sym.report.tables", "from ..verify.scenario import CostBelow\n", 0),
     ("esiac_sym.report.tables", "from ..codegen import _secret\n", 2),
+    ("esiac_sym.report.markdown", "from .tables import _f\n", 1),
     ("esiac_sym.synthesis.pipeline", "from .. import __version__\n", 1),
     ("esiac_sym.workflow.stages", "from esiac_cli import main\n", 1),
     ("esiac_sym.workflow.stages", "from .report.write import write_report\nfrom .codegen.generate import generate\n", 0),
@@ -171,6 +236,20 @@ def test_one_folder_per_stage():
             for mod in sorted(f[:-3] for f in os.listdir(os.path.join(PKG, stage)) if f.endswith(".py")
                               and f != "__init__.py"):
                 assert re.search(rf"^{mod}\b", doc, re.M), f"{stage}/__init__.py does not describe module {mod}"
+
+
+def test_no_folder_holds_more_than_a_fifth_of_the_package():
+    lines = {}
+    for path in _sources():
+        with open(path, encoding="utf-8") as fh:
+            lines[path] = sum(1 for _ in fh)
+    total = sum(lines.values())
+    per = {}
+    for path, n in lines.items():
+        per[os.path.dirname(path)] = per.get(os.path.dirname(path), 0) + n
+    big = {os.path.relpath(d, ROOT): n for d, n in per.items() if n > total / 5}
+    assert not big, f"more than a fifth of the package's {total} lines: {big}"
+    assert max(per.values()) > total / 20  # the rule measures something
 
 
 def test_every_module_declares_all():

@@ -8,7 +8,6 @@ and a template that is C without the model's headers compiles as C.
 
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 from importlib import resources

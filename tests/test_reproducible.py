@@ -233,7 +233,7 @@ def test_eigenvectors_are_written_to_the_accuracy_their_gap_allows():
 def test_estimator_analysis_writes_the_same_record_when_its_inputs_move_by_one_ulp(monkeypatch):
     """The Case 1 arm's cost Hessian has two equal eigenvalues: its eigenvectors are pure rounding."""
     from esiac_sym.tuning.identifiability import analyse_estimator
-    from esiac_sym.verify.verification import scenario_design
+    from esiac_sym.verify.closed_loop import scenario_design
 
     mf = es.load_model_file(os.path.join(ROOT, "examples", "manipulator_time_varying.py"))
     res = es.design(mf.system, mf.design)

@@ -16,7 +16,7 @@ import pytest
 
 import esiac_sym as es
 from esiac_sym.errors import DesignError
-from esiac_sym.verify.verification import scenario_design
+from esiac_sym.verify.closed_loop import scenario_design
 from esiac_sym.verify.targets.sampled import run_sampled
 from esiac_sym.verify.simulate import Simulator
 

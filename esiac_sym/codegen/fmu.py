@@ -45,9 +45,8 @@ from xml.sax.saxutils import escape as _xml_escape
 
 from ..errors import CodegenError, DesignError
 from .build import compile_sources, compiler_flags
-from .c_literals import c_number
 from .render import render
-from .runtime import CONFIG_REALS
+from .runtime import CONFIG_REALS, config_assignments
 
 __all__ = ["fmu_sources", "build_fmu", "design_fmu", "fmi2_headers_dir", "CONFIG_FIELDS",
            "FMI2_HEADERS"]
@@ -277,15 +276,8 @@ def _documentation(name, real, guid, description, ts, variables, has_yd) -> str:
 
 def _glue_c(name, real, guid, has_yd, off, cfg, fault_zero, sizes) -> str:
     N = name
-    defaults = []
-    for field, size in CONFIG_FIELDS:
-        if field == "fault_output_zero":
-            continue
-        if size is None:
-            defaults.append("    c->p.%s = %s;" % (field, c_number(cfg[field][0], "double", "fmi2Real")))
-        else:
-            for i, v in enumerate(cfg[field]):
-                defaults.append("    c->p.%s[%d] = %s;" % (field, i, c_number(v, "double", "fmi2Real")))
+    defaults = config_assignments(cfg, "    c->p.", "double", "fmi2Real", [f for f in CONFIG_FIELDS
+                                                                       if f[0] != "fault_output_zero"])
     defaults.append("    c->fault_output_zero = %s;" % ("fmi2True" if fault_zero else "fmi2False"))
     vr_defs = "\n".join("#define FMU_VR_%s %du" % (k, v) for k, v in off.items())
     return render("fmu_glue.c", guid=guid.replace("\\", "\\\\").replace('"', '\\"'), vr_defs=vr_defs,

@@ -56,7 +56,7 @@ from .c_literals import c_number
 from .folder_files import Context
 from .render import render
 
-__all__ = ["STATUS", "CODES", "CONFIG_REALS", "cycle_cost", "RuntimeLayout", "PyRuntime", "default_config", "runtime_layout",
+__all__ = ["STATUS", "CODES", "CONFIG_REALS", "config_assignments", "cycle_cost", "RuntimeLayout", "PyRuntime", "default_config", "runtime_layout",
            "runtime_files", "runtime_manifest"]
 
 #: Status codes of ``<name>_esiac_step`` / ``_init``: (name, value, meaning).
@@ -244,13 +244,7 @@ def _source(ctx: Context, lay: RuntimeLayout) -> str:
     E = f"{N}_ESIAC_"
     zero, half = c_number(0.0, real), c_number(0.5, real)
 
-    def arr(field: str, values) -> List[str]:
-        return [f"  cfg->{field}[{i}] = {c_number(v, real, rt)};" for i, v in enumerate(values)]
-
-    defaults = [f"  cfg->T_s = {c_number(lay.T_s, real, rt)};"]
-    defaults += arr("mes", lay.mes_values) + arr("mes_state0", lay.mes_state0) + arr("delta0", lay.delta0)
-    defaults += arr("delta_lo", lay.lo) + arr("delta_hi", lay.hi)
-    defaults += arr("u_min", lay.u_min) + arr("u_max", lay.u_max) + arr("du_max", [math.inf] * lay.nu)
+    defaults = config_assignments(default_config(lay), "  cfg->", real, rt)
     defaults += ["  cfg->fault_output_zero = 0;", "  cfg->reserved = 0;"]
     ranges = _ranges(lay, E)
     # the reference, the controller and the cost in one generated call, or the reference given at run time
@@ -278,6 +272,24 @@ def _ranges(lay: RuntimeLayout, E: str) -> str:
             out.append(f"  if (!({cond})) return {E}E_CONFIG; /* {name}{'_' + str(i + 1) if size > 1 else ''} */")
         off += size
     return "\n".join(out)
+
+
+def config_assignments(cfg: Dict[str, object], prefix: str, real: str, ctype: str,
+                       fields=CONFIG_REALS) -> List[str]:
+    """The C statements that set a runtime configuration's real entries: ``<prefix><field>[i] = <literal>;``.
+
+    In struct order (``fields``, :data:`CONFIG_REALS`); a scalar field (size None) is ``<prefix><field> =``. The
+    one writer of the configuration's values: the runtime's ``config_default`` and the FMU's defaults.
+    """
+    out = []
+    for field, size in fields:
+        values = cfg[field]
+        if size is None:
+            v = values[0] if isinstance(values, (list, tuple)) else values
+            out.append(f"{prefix}{field} = {c_number(v, real, ctype)};")
+        else:
+            out += [f"{prefix}{field}[{i}] = {c_number(v, real, ctype)};" for i, v in enumerate(values)]
+    return out
 
 
 def default_config(lay: RuntimeLayout) -> Dict[str, object]:

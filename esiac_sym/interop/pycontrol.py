@@ -77,6 +77,40 @@ class ErrorDynamics:
     (eq. ``feedback`` without the reference), so ``control.feedback(open_loop, gains)`` is
     ``closed_loop``. ``closed_loop``: ``(A0 - Bt K, Bt, I, 0) = (At, Bt, I, 0)`` of eqs. ``tildA``
     and ``dyn_z``, driven by ``delta`` (eq. ``delta``).
+
+    Returned by :func:`to_control` with ``which="error"``.
+
+    Parameters
+    ----------
+    open_loop : control.StateSpace
+        The stacked integrator chains ``(A0, Bt, I, 0)``, inputs ``v_<y>``.
+    gains : control.StateSpace
+        The static gains, ``D = K``.
+    closed_loop : control.StateSpace
+        ``(At, Bt, I, 0)``, inputs ``delta_<y>``, states and outputs ``e_<y>, e_<y>_1, ..``.
+    relative_degree : tuple of int
+        ``(r_1, ..., r_m)``.
+    K : tuple of tuple of float
+        The gains of eq. ``feedback``, ``K[i] = (K^i_1, ..., K^i_{r_i})``.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> t = ca.SX.sym("t")
+    >>> res = es.design(pendulum, es.Design(
+    ...     reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]),
+    ...     mes=es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0),
+    ...     scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)]))
+    >>> import control
+    >>> err = es.to_control(res, "error")
+    >>> err.K, err.closed_loop.A.tolist()
+    (((4.0, 4.0),), [[0.0, 1.0], [-4.0, -4.0]])
+    >>> control.poles(err.closed_loop).real.tolist()
+    [-2.0, -2.0]
     """
 
     open_loop: Any = field(repr=False)
@@ -227,6 +261,7 @@ def control_initial_state(result: DesignResult, which: str = "mes", scenario=Non
     Parameters
     ----------
     result : DesignResult
+        ``es.design(system, design)``, as given to :func:`to_control`.
     which : {"mes", "plant", "closed_loop"}
         ``"mes"``: ``result.mes.initial_state``. ``"plant"``/``"closed_loop"``: the scenario's ``x0``;
         for ``x0="reference"`` the state with ``xi(x0) = [y_d(0), .., y_d^(r-1)(0)]``, found as the
@@ -234,10 +269,33 @@ def control_initial_state(result: DesignResult, which: str = "mes", scenario=Non
     scenario : Scenario or str
         Required for the plant and the closed loop.
 
+    Returns
+    -------
+    numpy.ndarray
+        The initial state, in the order of the object's ``state_labels``.
+
     Raises
     ------
     DesignError
-        No MES, no scenario for the plant, or no state on the reference.
+        No MES, no scenario for the plant, or no state on the reference, or an
+        unknown ``which``.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> t = ca.SX.sym("t")
+    >>> res = es.design(pendulum, es.Design(
+    ...     reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]),
+    ...     mes=es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0),
+    ...     scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)]))
+    >>> es.control_initial_state(res, "closed_loop", scenario="unknown_load").tolist()  # on y_d = sin t
+    [0.0, 1.0]
+    >>> es.control_initial_state(res).tolist()  # the MES
+    [0.0]
     """
     if which == "mes":
         return np.array(_mes_states(result)[0].initial_state, dtype=float)
@@ -434,6 +492,7 @@ def to_control(result: DesignResult, which: str, scenario=None, *, reference: Op
     Returns
     -------
     control.NonlinearIOSystem, control.InterconnectedSystem or ErrorDynamics
+        The object ``which`` names, its signals named as the module docstring says.
 
     Raises
     ------
@@ -453,11 +512,33 @@ def to_control(result: DesignResult, which: str, scenario=None, *, reference: Op
 
     Examples
     --------
-    >>> mf = es.load_model_file("examples/manipulator_time_varying.py")   # doctest: +SKIP
-    >>> res = es.design(mf.system, mf.design)                             # doctest: +SKIP
-    >>> cl = es.to_control(res, "closed_loop", scenario="paper")          # doctest: +SKIP
-    >>> cl.input_labels, cl.output_labels                                 # doctest: +SKIP
-    (['delta_hat1', 'delta_hat2'], ['q1', 'q2', 'tau1', 'tau2'])
+    For the manipulator of ``examples/manipulator_time_varying.py`` (loaded with
+    :func:`esiac_sym.load_model_file` and designed), ``es.to_control(res, "closed_loop",
+    scenario="paper")`` has inputs ``['delta_hat1', 'delta_hat2']`` and outputs
+    ``['q1', 'q2', 'tau1', 'tau2']``. README's pendulum, its signals named by default:
+
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> t = ca.SX.sym("t")
+    >>> res = es.design(pendulum, es.Design(
+    ...     reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]),
+    ...     mes=es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0),
+    ...     scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)]))
+    >>> import control, numpy as np
+    >>> cl = es.to_control(res, "closed_loop", scenario="unknown_load")
+    >>> cl.input_labels, cl.output_labels, cl.state_labels
+    (['delta_hat1'], ['y1', 'u1'], ['x1', 'x2'])
+
+    With the estimate at the true ``Delta = 2`` the loop tracks ``y_d = sin t`` from the reference:
+
+    >>> T = np.linspace(0.0, 4.0, 81)
+    >>> resp = control.input_output_response(cl, T, U=np.full((1, T.size), 2.0),
+    ...                                      X0=es.control_initial_state(res, "closed_loop", "unknown_load"))
+    >>> bool(np.max(np.abs(resp.outputs[0] - np.sin(T))) < 1e-3)
+    True
     """
     if not isinstance(result, DesignResult):
         raise TypeError(f"to_control needs an esiac_sym DesignResult (es.design(system, design)), got "

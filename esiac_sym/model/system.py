@@ -30,6 +30,30 @@ class MechanicalForm:
     differentiates through ``M^{-1}`` and the controller applies
     ``A^{-1} = M Abar^{-1}`` without inverting ``M`` (see
     :meth:`System.mechanical`).
+
+    Parameters
+    ----------
+    f0 : casadi.SX
+        n x 1 drift part outside the inverse, a function of ``x`` (``[q'; 0]``).
+    gB : casadi.SX
+        n x p matrix in front of ``M^{-1}`` (``[0; I]``).
+    M : casadi.SX
+        p x p matrix, nonsingular on the domain (the inertia matrix ``H(q)``).
+    fM : casadi.SX
+        p x 1 (``-(C q' + G)``).
+    inverse_dynamics : callable, optional
+        ``w -> M w - fM`` as an SX expression (e.g. recursive Newton-Euler);
+        None: the product ``M w - fM``.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> s = es.System.mechanical(name="mass", x=x, f0=ca.vertcat(x[1], 0), gB=ca.vertcat(0, 1),
+    ...                          M=ca.SX(2.0), fM=-x[1], h=x[0], domain=([-1, -1], [1, 1]))
+    >>> s.form.M.shape, str(s.g[1])
+    ((1, 1), '0.5')
     """
 
     f0: ca.SX
@@ -72,6 +96,10 @@ class System:
         decoupling matrix are checked.
     state_names, input_names, output_names : sequence of str, optional
         Names used in messages, reports and C comments.
+    form : MechanicalForm, optional
+        The factors ``f0, gB, M, fM`` when the input enters through an inverse
+        matrix; usually set by :meth:`System.mechanical`, and checked against
+        ``f`` and ``g`` at a few points of the domain.
     state_units, input_units, output_units : sequence of str, optional
         Units of each state, input and output (e.g. ``"rad"``, ``"N m"``; ``""``
         for none): printed on the report's axes and in the C header's comments.
@@ -88,6 +116,27 @@ class System:
     ------
     ModelError
         On any malformed field, with a message naming the quantity.
+
+    Examples
+    --------
+    The pendulum of README's "A model file in five minutes":
+
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(
+    ...     name="pendulum", x=x,
+    ...     f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])), g=ca.vertcat(0, 1), h=x[0],
+    ...     domain=([-1.5, -5], [1.5, 5]),
+    ...     state_names=["theta", "omega"], input_names=["torque"], output_names=["theta"],
+    ...     state_units=["rad", "rad/s"], input_units=["N m"], output_units=["rad"])
+    >>> pendulum.n, pendulum.p, pendulum.m, pendulum.domain
+    (2, 1, 1, ((-1.5, -5.0), (1.5, 5.0)))
+    >>> es.System(name="bad", x=x, f=x, g=ca.vertcat(0, 1), h=ca.vertcat(x[0], x[1]),
+    ...           domain=([-1, -1], [1, 1]))
+    Traceback (most recent call last):
+    ...
+    esiac_sym.errors.ModelError: g has p = 1 columns but h has m = 2 rows; the method needs p >= m
     """
 
     name: str

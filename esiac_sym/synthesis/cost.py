@@ -25,7 +25,29 @@ __all__ = ["QuadraticCost", "CustomCost", "CostSpec", "CostModel", "build_cost"]
 
 @dataclass(frozen=True)
 class QuadraticCost:
-    """``F(z) = sum_i sum_k weights[k] (e_i^(k))^2``; default weight 1 on every derivative."""
+    """``F(z) = sum_i sum_k weights[k] (e_i^(k))^2``; default weight 1 on every derivative.
+
+    Parameters
+    ----------
+    weights : sequence of float
+        One finite, non-negative weight per derivative order ``k = 0 .. r - 1``
+        (``(Q1, Q2)`` of eq. ``cost`` for the manipulator); empty (the
+        default): weight 1 on every derivative. Orders beyond the weights
+        given get none, which :func:`build_cost` refuses (``F`` must be
+        positive away from zero).
+
+    Raises
+    ------
+    DesignError
+        A weight that is not a finite, non-negative number.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> cost = es.build_cost(es.QuadraticCost(weights=(1.0, 0.5)), [2], t_f=4.0)
+    >>> cost.description, float(cost.F([1.0, 2.0]))
+    ('1 |e^(0)|^2 + 0.5 |e^(1)|^2', 3.0)
+    """
 
     weights: Sequence[float] = ()
 
@@ -39,7 +61,32 @@ class QuadraticCost:
 
 @dataclass(frozen=True)
 class CustomCost:
-    """``F(z)``: a callable taking the SX tracking-error vector ``z`` and returning a scalar SX."""
+    """``F(z)``: a callable taking the SX tracking-error vector ``z`` and returning a scalar SX.
+
+    Parameters
+    ----------
+    F : callable
+        ``z -> F(z)``, a scalar SX expression of the error vector ``z`` only
+        (``z = [z^1, ..., z^m]``, ``sum(r_i)`` entries), zero at zero and
+        positive elsewhere (checked by :func:`build_cost`).
+    description : str
+        A one-line text for the summary, the record and the C comments
+        (default ``"custom F(z)"``).
+
+    Raises
+    ------
+    DesignError
+        ``F`` not callable, or a ``description`` that is empty, spans lines
+        or holds a C comment delimiter.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> cost = es.build_cost(es.CustomCost(lambda z: ca.sumsqr(z) ** 2, "quartic"), [2], t_f=4.0)
+    >>> cost.description, float(cost.F([1.0, 1.0]))
+    ('quartic', 4.0)
+    """
 
     F: Callable[[ca.SX], ca.SX]
     description: str = "custom F(z)"
@@ -58,7 +105,21 @@ CostSpec = (QuadraticCost, CustomCost)
 
 @dataclass(frozen=True)
 class CostModel:
-    """``F`` as a function of ``z`` (``F(z) -> F``) and the cycle length ``t_f``."""
+    """``F`` as a function of ``z`` (``F(z) -> F``) and the cycle length ``t_f``.
+
+    Made by :func:`build_cost`.
+
+    Parameters
+    ----------
+    F : casadi.Function
+        ``z -> F``, the integrand of eq. ``cost``.
+    description : str
+        ``F`` as text (e.g. ``"1 |e^(0)|^2 + 1 |e^(1)|^2"``).
+    weights : tuple of float
+        The weights per derivative order of a quadratic cost (empty for a custom one).
+    t_f : float
+        The cycle length: ``J = int_0^{t_f} F(z(t)) dt``.
+    """
 
     F: ca.Function = field(repr=False)
     description: str
@@ -72,11 +133,35 @@ class CostModel:
 def build_cost(spec, relative_degree: Sequence[int], t_f: float) -> CostModel:
     """Build ``F(z)`` for the error vector ``z = [z^1, ..., z^m]`` and check it.
 
+    Parameters
+    ----------
+    spec : QuadraticCost, CustomCost or None
+        The cost; None: ``QuadraticCost()`` (weight 1 on every derivative).
+    relative_degree : sequence of int
+        ``(r_1, ..., r_m)``: ``z`` has ``sum(r_i)`` entries.
+    t_f : float
+        The cycle length.
+
+    Returns
+    -------
+    CostModel
+        ``F`` as a CasADi function of ``z``, its description, weights and ``t_f``.
+
     Raises
     ------
     DesignError
         Negative or non-finite weights, an ``F`` that is not a scalar of ``z``,
         not zero at zero, or not positive away from zero.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.build_cost(None, [2], t_f=4.0)
+    CostModel(description='1 |e^(0)|^2 + 1 |e^(1)|^2', weights=(1.0, 1.0), t_f=4.0)
+    >>> es.build_cost(es.QuadraticCost(weights=(1.0, 0.0)), [2], t_f=4.0)
+    Traceback (most recent call last):
+    ...
+    esiac_sym.errors.DesignError: cost F(z) is not positive at z = [0.0, 1.0] (F = 0); ...
     """
     rd = tuple(relative_degree)
     n = sum(rd)

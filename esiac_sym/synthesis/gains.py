@@ -41,6 +41,25 @@ class ExplicitGains:
 
     ``K^i_1`` multiplies the tracking error ``e_i``, ``K^i_{r_i}`` its
     ``(r_i - 1)``-th derivative (eq. ``feedback``).
+
+    Parameters
+    ----------
+    K : sequence of sequence of float
+        One list of ``r_i`` finite gains per output (e.g. ``[[1, 1]]``),
+        stored as a tuple of tuples of float.
+
+    Raises
+    ------
+    DesignError
+        ``K`` is not one list of numbers per output, or holds a value that is
+        not a finite number. Its sizes and the Hurwitz check wait for the
+        relative degree (:func:`design_gains`).
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.ExplicitGains([[1, 1]]).K
+    ((1.0, 1.0),)
     """
 
     K: Sequence[Sequence[float]]
@@ -57,6 +76,27 @@ class PoleGains:
 
     ``method`` is ``"acker"`` (default, any multiplicity) or ``"place"``.
     Complex poles must come in conjugate pairs and lie in the open left half plane.
+
+    Parameters
+    ----------
+    poles : sequence of sequence of complex
+        One list of ``r_i`` desired roots per output (e.g. ``[[-2, -2]]``).
+    method : {"acker", "place"}
+        ``control.acker`` (default, handles repeated poles) or
+        ``control.place`` (refuses a pole repeated more often than rank B = 1).
+
+    Raises
+    ------
+    DesignError
+        An unknown ``method``, or ``poles`` not one list of finite numbers per
+        output. The count per output, the half plane and the conjugate pairs
+        are checked by :func:`design_gains`.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.design_gains([2], es.PoleGains([[-2, -2]])).K
+    ((4.0, 4.0),)
     """
 
     poles: Sequence[Sequence[complex]]
@@ -75,6 +115,28 @@ class LQRGains:
 
     ``Q`` is a weight per output (an r_i x r_i matrix or r_i diagonal entries),
     default identity; ``R`` a positive scalar per output or for all, default 1.
+
+    Parameters
+    ----------
+    Q : sequence, optional
+        One state weight per output: an ``r_i x r_i`` symmetric positive
+        semidefinite matrix, ``r_i`` nonnegative diagonal entries, or None
+        for the identity. Default: the identity for every output.
+    R : float or sequence of float
+        The input weight: one positive number for every output, or one per
+        output (default 1).
+
+    Raises
+    ------
+    DesignError
+        ``Q`` not one weight per output, a weight that is not symmetric
+        positive semidefinite, or an ``R`` that is not positive.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.design_gains([1], es.LQRGains(R=1.0)).K
+    ((1.0,),)
     """
 
     Q: Optional[Sequence] = None
@@ -156,7 +218,21 @@ GainSpec = Union[ExplicitGains, PoleGains, LQRGains]
 
 @dataclass(frozen=True)
 class Gains:
-    """Chosen gains with the roots of each error polynomial."""
+    """Chosen gains with the roots of each error polynomial.
+
+    Made by :func:`design_gains`.
+
+    Parameters
+    ----------
+    K : tuple of tuple of float
+        ``K[i] = (K^i_1, ..., K^i_{r_i})`` for output i (eq. ``feedback``).
+    roots : tuple of tuple of complex
+        The roots of each eq. ``error`` polynomial
+        ``s^r + K_r s^(r-1) + ... + K_1``, sorted; all in the open left half plane.
+    method : str
+        Where the gains came from: ``"explicit"``, ``"poles (acker)"``,
+        ``"poles (place)"`` or ``"lqr"``.
+    """
 
     K: Tuple[Tuple[float, ...], ...]
     roots: Tuple[Tuple[complex, ...], ...]
@@ -298,11 +374,24 @@ def design_gains(relative_degree: Sequence[int], spec: Optional[GainSpec] = None
     output_names : sequence of str, optional
         For messages.
 
+    Returns
+    -------
+    Gains
+        The gains (computed ones rounded to :data:`GAIN_DIGITS` significant
+        digits) and the roots of each error polynomial.
+
     Raises
     ------
     DesignError
         Wrong sizes, non-finite values, poles not in the open left half plane,
         repeated poles with ``place``, or a non-Hurwitz polynomial.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> g = es.design_gains([2], es.ExplicitGains([[1, 1]]))
+    >>> g.K, g.method
+    (((1.0, 1.0),), 'explicit')
     """
     rd = tuple(int(r) for r in relative_degree)
     names = tuple(output_names) if output_names else tuple(f"y{i + 1}" for i in range(len(rd)))

@@ -100,6 +100,31 @@ class AssumptionChecks:
     why it is smooth on X; ``notes`` says what was bounded (simplification
     skipped for large expressions). Both enter :meth:`to_dict` only when not
     empty, so the record of a smooth, small model is as it was.
+
+    Made by :func:`linearize` (``Linearization.checks``).
+
+    Parameters
+    ----------
+    n_samples : int
+        Number of sample points of the domain.
+    zero_tests : tuple of tuple of str
+        Per output, how each test of the relative degree was decided, e.g.
+        ``"y1: L_g h == 0 (symbolic)"``.
+    min_sigma : float
+        Smallest singular value of the decoupling matrix ``A`` over the samples.
+    worst_condition : float
+        Its largest condition number ``sigma_max / sigma_min`` over the samples
+        and, without a mechanical form, the bisection and local searches.
+    worst_condition_point : tuple of float
+        The point of the domain where it was found.
+    options : LinearizationOptions
+        The tolerances and sampling used.
+    extra : tuple of (str, float)
+        Further numbers for the record (mechanical form: ``M_worst_condition_number``).
+    smoothness : tuple of str
+        Each non-smooth operation of ``f``, ``g``, ``h`` and why it is smooth on X.
+    notes : tuple of str
+        What was bounded (simplification skipped for large expressions).
     """
 
     n_samples: int
@@ -144,8 +169,10 @@ class MechanicalDecoupling:
 class Linearization:
     """Result of :func:`linearize`.
 
-    Attributes
+    Parameters
     ----------
+    system : System
+        The model linearized.
     relative_degree : tuple of int
         The vector relative degree ``(r_1, ..., r_m)``.
     A : casadi.Function
@@ -166,6 +193,26 @@ class Linearization:
     mechanical : MechanicalDecoupling or None
         The factors of ``A`` and ``b`` when the system has a mechanical form:
         the controller then applies ``A^{-1} = M Abar^{-1}`` without inverting ``M``.
+
+    Attributes
+    ----------
+    internal_dynamics : int
+        Alias of ``internal_dynamics_dim``.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> lin = es.linearize(pendulum)
+    >>> lin.relative_degree, lin.internal_dynamics_dim
+    ((2,), 0)
+    >>> float(lin.A([0.1, 0.0])), round(float(lin.b([0.1, 0.0])), 6), lin.xi([0.1, 0.2]).full().ravel().tolist()
+    (1.0, -0.978367, [0.1, 0.2])
+    >>> lin.checks.zero_tests[0][0]
+    'y1: L_g h == 0 (symbolic)'
     """
 
     system: System
@@ -476,6 +523,8 @@ def linearize(system: System, allow_internal_dynamics: bool = False,
     Returns
     -------
     Linearization
+        Relative degree, ``A``, ``b``, ``xi`` (CasADi functions of ``x``), the
+        Lie derivatives and how each assumption was decided (``checks``).
 
     Raises
     ------

@@ -60,7 +60,29 @@ METHOD_LAPACK = ("exact rational solution of each block up to 12 rows, control.l
 
 @dataclass(frozen=True)
 class Certificate:
-    """``V(z) = z' P z`` with ``At' P + P At = -I`` (eq. ``lyap``)."""
+    """``V(z) = z' P z`` with ``At' P + P At = -I`` (eq. ``lyap``).
+
+    Made by :func:`lyapunov_certificate`.
+
+    Parameters
+    ----------
+    At : numpy.ndarray
+        ``n x n`` error-dynamics matrix of eq. ``tildA`` (block diagonal
+        companion matrices, ``n = sum(r_i)``).
+    Bt : numpy.ndarray
+        ``n x m`` input matrix of eq. ``tildB``.
+    P : numpy.ndarray
+        ``n x n`` symmetric positive definite solution of eq. ``lyap``.
+    eigenvalues : tuple of float
+        The eigenvalues of ``P``, ascending.
+    residual : float
+        ``max |At' P + P At + I|``, computed exactly on the floats of ``P``
+        (at most :data:`RESIDUAL_TOL`).
+    method : str
+        How ``P`` was found (the design record's ``lyapunov.method``):
+        :data:`METHOD_EXACT` or :data:`METHOD_LAPACK` as made by
+        :func:`lyapunov_certificate` (default ``"exact"``).
+    """
 
     At: np.ndarray = field(repr=False)
     Bt: np.ndarray = field(repr=False)
@@ -122,7 +144,31 @@ def _block_diag(blocks) -> np.ndarray:
 
 
 def error_matrices(relative_degree: Sequence[int], K: Sequence[Sequence[float]]) -> Tuple[np.ndarray, np.ndarray]:
-    """``At`` (eq. ``tildA``) and ``Bt`` (eq. ``tildB``) for the given gains."""
+    """``At`` (eq. ``tildA``) and ``Bt`` (eq. ``tildB``) for the given gains.
+
+    Parameters
+    ----------
+    relative_degree : sequence of int
+        ``(r_1, ..., r_m)``.
+    K : sequence of sequence of float
+        ``K[i] = (K^i_1, ..., K^i_{r_i})`` for output i (eq. ``feedback``),
+        e.g. :attr:`Gains.K`.
+
+    Returns
+    -------
+    At : numpy.ndarray
+        ``n x n`` block diagonal matrix of companion blocks, ``n = sum(r_i)``:
+        block i is the shift of length ``r_i`` with last row ``-K[i]``.
+    Bt : numpy.ndarray
+        ``n x m``, a one in the last row of each block.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> At, Bt = es.error_matrices([2], [[1, 1]])
+    >>> At.tolist(), Bt.tolist()
+    ([[0.0, 1.0], [-1.0, -1.0]], [[0.0], [1.0]])
+    """
     rd = [int(r) for r in relative_degree]
     m, n = len(rd), sum(rd)
     blocks = []
@@ -202,12 +248,31 @@ def _exact_residual(At: np.ndarray, P: np.ndarray) -> float:
 def lyapunov_certificate(relative_degree: Sequence[int], gains: Gains) -> Certificate:
     """Solve eq. ``lyap`` for ``P`` and certify it.
 
+    Parameters
+    ----------
+    relative_degree : sequence of int
+        ``(r_1, ..., r_m)``.
+    gains : Gains
+        The gains of eq. ``feedback`` (:func:`design_gains`).
+
+    Returns
+    -------
+    Certificate
+        ``At``, ``Bt``, ``P``, the eigenvalues of ``P`` and the exact residual.
+
     Raises
     ------
     DesignError
         If ``P`` is not symmetric positive definite or the residual exceeds
         :data:`RESIDUAL_TOL` (which would mean ``At`` is not Hurwitz or is
         badly conditioned).
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> cert = es.lyapunov_certificate([2], es.design_gains([2], es.ExplicitGains([[1, 1]])))
+    >>> cert.P.tolist(), cert.residual
+    ([[1.5, 0.5], [0.5, 1.0]], 0.0)
     """
     At, Bt = error_matrices(relative_degree, gains.K)
     n = At.shape[0]

@@ -72,15 +72,19 @@ class Design:
     Parameters
     ----------
     reference : Reference
-        ``Reference.symbolic(t, yd)`` or ``Reference.runtime()``.
+        ``Reference.symbolic(t, yd)`` or ``Reference.runtime()`` (the default).
     gains : ExplicitGains, PoleGains or LQRGains
+        The feedback gains of eq. ``feedback``; None (the default): ``LQRGains()``.
     uncertainty : StateDependent, Case1, Case2, Case3 or None
         None designs the nominal controller only (no ``u_r``, no MES).
+        Default: :class:`~esiac_sym.Case1`.
     switching : Sign or BoundaryLayer
         The paper's exact ``sign`` (default) or a boundary layer.
-    mes : DiscreteMES, DiscreteMESGen, ContinuousMES, ContinuousMESGen or None
+    mes : DiscreteMES, DiscreteMESGen, ContinuousMES, ContinuousMESGen, FilteredMES, NewtonMES or None
         None: no estimator. The default is :func:`default_mes`.
     cost : QuadraticCost or CustomCost
+        The cost ``J`` of a cycle (eq. ``cost``); None (the default): weight 1
+        on every tracking-error derivative.
     t_f : float, optional
         Cycle time, when the MES does not fix it.
     scenarios : sequence
@@ -90,12 +94,44 @@ class Design:
     allow_internal_dynamics : bool
         Accept ``sum r_i < n``; the outputs are still tracked but the zero dynamics are not checked.
     linearization : LinearizationOptions, optional
+        Tolerances and sampling of the assumption checks of :func:`esiac_sym.linearize`;
+        default ``LinearizationOptions()``.
     sample_period : float, optional
         ``T_s`` of the embedded runtime (``generated/<name>/<name>_esiac.c``)
         and of the sampled verification: it must divide the cycle time ``t_f``
         (``t_f / T_s`` an integer within 1e-9). Default: the largest period
         not above 1 ms (in the model's time unit) that divides ``t_f``
         (``t_f / ceil(1000 t_f)``; 1 ms for ``t_f = 4``).
+
+    Raises
+    ------
+    DesignError
+        A field of the wrong type, a ``t_f`` or ``sample_period`` that is not
+        a positive number, an MES without uncertainty, a ``t_f`` that differs
+        from the MES's own, ``scenarios`` or ``campaigns`` that are not lists
+        of :class:`~esiac_sym.Scenario` / :class:`~esiac_sym.Campaign`, or two
+        campaigns of one name; the message names the field.
+
+    Examples
+    --------
+    The design of README's pendulum (the fields not given keep their defaults):
+
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> t = ca.SX.sym("t")
+    >>> spec = es.Design(
+    ...     reference=es.Reference.symbolic(t, ca.sin(t)),
+    ...     gains=es.PoleGains([[-2, -2]]),
+    ...     uncertainty=es.Case1(),
+    ...     mes=es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0),
+    ...     cost=es.QuadraticCost(weights=(1.0, 1.0)),
+    ...     scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)])
+    >>> spec.scenarios[0].name, spec.t_f
+    ('unknown_load', None)
+    >>> es.Design(t_f=2.0, mes=es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0))
+    Traceback (most recent call last):
+    ...
+    esiac_sym.errors.DesignError: Design.t_f = 2 differs from the MES cycle time t_f = 4
     """
 
     reference: Reference = field(default_factory=Reference.runtime)
@@ -162,7 +198,35 @@ def _of_type(value: Any, name: str, types: tuple, expected: str) -> None:
 
 @dataclass(frozen=True)
 class DesignResult:
-    """Everything the design produced; later steps read it, never re-derive it."""
+    """Everything the design produced; later steps read it, never re-derive it.
+
+    Made by :func:`design`.
+
+    Parameters
+    ----------
+    system : System
+        The model designed for.
+    spec : Design
+        The design choices (with their defaults, as given).
+    linearization : Linearization
+        Step 1: relative degree, ``A``, ``b``, ``xi`` and the assumption checks.
+    gains : Gains
+        The gains of eq. ``feedback``.
+    certificate : Certificate
+        ``P`` of eq. ``lyap``.
+    reference : ReferenceModel
+        The reference as the controller consumes it.
+    controller : Controller
+        ``u = u_n + u_r`` and its companions.
+    mes : MESModel or None
+        The estimator; None without uncertainty or with ``Design(mes=None)``.
+    cost : CostModel
+        The cost of a cycle (eq. ``cost``) and ``t_f``.
+    cost_integrand : casadi.Function
+        ``(x, yd) -> F(z)``, the integrand of eq. ``cost`` in the state.
+    defaults_used : tuple of str
+        Each default the design used, as the summary lists it.
+    """
 
     system: System
     spec: Design = field(repr=False)
@@ -235,6 +299,7 @@ def design(system: System, spec: Optional[Design] = None, *, reuse: Optional["De
     Parameters
     ----------
     system : System
+        The model (``xdot = f(x) + g(x) u, y = h(x)`` on its domain).
     spec : Design, optional
         Default ``Design()``.
     reuse : DesignResult, optional
@@ -244,6 +309,7 @@ def design(system: System, spec: Optional[Design] = None, *, reuse: Optional["De
     Returns
     -------
     DesignResult
+        Linearization, gains, certificate, reference, controller, MES and cost.
 
     Raises
     ------
@@ -251,6 +317,27 @@ def design(system: System, spec: Optional[Design] = None, *, reuse: Optional["De
         An assumption of Sec. 3 fails on the domain.
     DesignError
         An invalid design choice (gains, uncertainty, MES, cost, reference).
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> t = ca.SX.sym("t")
+    >>> res = es.design(pendulum, es.Design(reference=es.Reference.symbolic(t, ca.sin(t)),
+    ...                                     gains=es.PoleGains([[-2, -2]])))
+    >>> res.linearization.relative_degree, res.gains.K, res.controller.case
+    ((2,), ((4.0, 4.0),), 'case1')
+    >>> res.mes.variant, res.cost.t_f
+    ('esa_gen_discrete', 4.0)
+    >>> for line in res.defaults_used:
+    ...     print(line)
+    uncertainty: Case 1 (additive m-vector Delta(t), eq. case1)
+    mes: discrete eq. esa_gen with Table 3 amplitudes, omega = 9.9
+    cost: weight 1 on every tracking-error derivative
+    sample_period: the largest period not above 1 ms that divides t_f
     """
     if not isinstance(system, System):
         raise TypeError(f"design() needs an esiac_sym.System, got {type(system).__name__}")

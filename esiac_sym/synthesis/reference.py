@@ -27,6 +27,33 @@ class Reference:
     the stacked ``yd`` vector is supplied at run time. ``t`` and ``yd`` are
     checked when the reference is built (``yd`` may be SX, numbers or a list);
     its size against the outputs when the design runs.
+
+    Parameters
+    ----------
+    t : casadi.SX, optional
+        The time, a scalar symbol made by ``ca.SX.sym``; None (with ``yd``
+        None) for a run-time reference.
+    yd : casadi.SX, optional
+        ``y_d(t)``, m x 1, an expression of ``t`` only (SX, numbers or a list
+        of them); None for a run-time reference.
+
+    Raises
+    ------
+    DesignError
+        ``t`` without ``yd``, MX instead of SX, ``t`` not a scalar symbol, an
+        empty ``yd``, a ``yd`` that uses other symbols than ``t`` or holds a
+        non-finite constant.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> t = ca.SX.sym("t")
+    >>> ref = es.Reference.symbolic(t, ca.sin(t))
+    >>> es.build_reference(ref, [2], ["theta"]).layout
+    ('theta', "theta'", "theta''")
+    >>> es.Reference.runtime().yd is None
+    True
     """
 
     t: Optional[ca.SX] = None
@@ -86,7 +113,23 @@ def reference_layout(relative_degree: Sequence[int], output_names: Sequence[str]
 
 @dataclass(frozen=True)
 class ReferenceModel:
-    """The reference as the controller consumes it."""
+    """The reference as the controller consumes it.
+
+    Made by :func:`build_reference`.
+
+    Parameters
+    ----------
+    kind : {"symbolic", "runtime"}
+        ``"symbolic"``: ``generator`` computes ``yd`` from ``t``;
+        ``"runtime"``: the caller supplies the stacked ``yd``.
+    layout : tuple of str
+        Names of the entries of the stacked ``yd``, e.g. ``("q1", "q1'", "q1''", ...)``
+        (length ``sum(r_i + 1)``).
+    generator : casadi.Function, optional
+        ``t -> yd``, the stacked reference and its derivatives (symbolic only).
+    expression : str, optional
+        ``y_d(t)`` as text, for the design record (symbolic only).
+    """
 
     kind: str
     layout: Tuple[str, ...]
@@ -105,11 +148,36 @@ def build_reference(ref: Optional[Reference], relative_degree: Sequence[int],
                     output_names: Sequence[str]) -> ReferenceModel:
     """Differentiate a symbolic reference up to ``r_i`` (or describe the run-time input).
 
+    Parameters
+    ----------
+    ref : Reference or None
+        The design's reference; None (or :meth:`Reference.runtime`) for a
+        reference supplied at run time.
+    relative_degree : sequence of int
+        ``(r_1, ..., r_m)``: output i's reference is differentiated ``r_i`` times.
+    output_names : sequence of str
+        Names of the outputs, for the layout.
+
+    Returns
+    -------
+    ReferenceModel
+        Of kind ``"symbolic"`` (with ``generator``) or ``"runtime"``.
+
     Raises
     ------
     DesignError
         If ``yd`` has the wrong size (the rest is checked when the
-        :class:`Reference` is built: ``t`` a scalar SX symbol, ``yd`` of ``t`` only).
+        :class:`Reference` is built: ``t`` a scalar SX symbol, ``yd`` of ``t`` only),
+        or ``ref`` is not a :class:`Reference`.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> t = ca.SX.sym("t")
+    >>> rm = es.build_reference(es.Reference.symbolic(t, ca.sin(t)), [2], ["theta"])
+    >>> rm.kind, rm.generator(0.0).full().ravel().tolist()
+    ('symbolic', [0.0, 1.0, -0.0])
     """
     layout = reference_layout(relative_degree, output_names)
     if ref is not None and not isinstance(ref, Reference):

@@ -101,7 +101,17 @@ _CE_LABEL = "certainty equivalence (not the paper's law)"
 
 @dataclass(frozen=True)
 class Sign:
-    """The paper's exact ``sign`` (0 at 0): ISS as proved, but chattering."""
+    """The paper's exact ``sign`` (0 at 0): ISS as proved, but chattering.
+
+    The default ``switching`` of :class:`esiac_sym.Design` and of
+    :func:`build_controller`; it takes no parameters.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.Sign().to_dict()
+    {'kind': 'sign'}
+    """
 
     def to_dict(self) -> dict:
         return {"kind": "sign"}
@@ -120,6 +130,26 @@ class BoundaryLayer:
 
     An improvement over the paper, not the paper's law: see the module docstring
     for the bound it costs.
+
+    Parameters
+    ----------
+    eps : float
+        Width of the boundary layer, a positive number: ``dV/dt`` gains at most
+        ``2 ||D^|| ||L|| m kappa eps`` (Sec. 3, Case 2) or ``2 ||D^|| C1 m kappa eps`` (Case 3).
+    kind : {"tanh", "sat"}
+        ``tanh(s/eps)`` (default, ``kappa`` = :data:`KAPPA_TANH`) or
+        ``sat(s/eps)`` (``kappa`` = :data:`KAPPA_SAT`).
+
+    Raises
+    ------
+    DesignError
+        An unknown ``kind`` or an ``eps`` that is not a positive number.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.BoundaryLayer(0.01, kind="sat").to_dict()
+    {'kind': 'sat', 'eps': 0.01, 'kappa': 0.25}
     """
 
     eps: float
@@ -228,6 +258,37 @@ class StateDependent:
     (not the paper's law, for ``Delta b = Delta L`` with ``L`` m x 1:
     ``u_r = -A^{-1} (D^ L + w ||L||^2)``, no switching term; see the module
     docstring for its ISS bound).
+
+    Parameters
+    ----------
+    L : casadi.SX
+        The known bound ``L(xi)`` of eq. ``upb``, an SX expression of the
+        state ``x`` (any shape; m x 1 for ``law="certainty_equivalence"``);
+        its symbols are checked against ``x`` when the controller is built.
+    structure : {"diagonal", "full", "scalar"} or callable
+        How ``delta_hat`` fills ``Delta^``: m parameters on the diagonal
+        (default), m^2 row-major, one (``Delta = d I``), or a callable
+        ``theta -> m x m SX`` with ``n_params``.
+    n_params : int, optional
+        Number of parameters of a callable ``structure`` (a positive int);
+        only with a callable (the named structures fix it themselves).
+    law : {"paper", "certainty_equivalence"}
+        The robust law: eq. ``case2`` (default) or certainty equivalence.
+
+    Raises
+    ------
+    DesignError
+        ``L`` missing or empty, an unknown ``structure`` or ``law``, or an
+        ``n_params`` missing for a callable structure (or given for a named one).
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> unc = es.StateDependent(L=ca.vertcat(1 + x[0] ** 2), structure="scalar")
+    >>> unc.case, unc.equation, unc.law
+    ('state_dependent', 'Sec. 3, eq. case2', 'paper')
     """
 
     L: ca.SX
@@ -247,7 +308,17 @@ class StateDependent:
 
 @dataclass(frozen=True)
 class Case1:
-    """Sec. 4 Case 1: ``Delta b = Delta(t)``, an m-vector; ``delta_hat`` has m entries (eq. ``case1``)."""
+    """Sec. 4 Case 1: ``Delta b = Delta(t)``, an m-vector; ``delta_hat`` has m entries (eq. ``case1``).
+
+    The default ``uncertainty`` of :class:`esiac_sym.Design`; it takes no
+    parameters, and its robust term has no switching (``u_r = -A^{-1} (w + D^)``).
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.Case1().equation
+    'Sec. 4, eq. case1'
+    """
 
     case = "case1"
     equation = "Sec. 4, eq. case1"
@@ -256,7 +327,25 @@ class Case1:
 
 @dataclass(frozen=True)
 class Case2(StateDependent):
-    """Sec. 4 Case 2: as :class:`StateDependent` with a time-varying ``Delta(t)`` (eq. ``case2``)."""
+    """Sec. 4 Case 2: as :class:`StateDependent` with a time-varying ``Delta(t)`` (eq. ``case2``).
+
+    Parameters
+    ----------
+    L : casadi.SX
+        The known bound ``L(xi)``, an SX expression of the state ``x``, as for
+        :class:`StateDependent`.
+    structure : {"diagonal", "full", "scalar"} or callable
+        How ``delta_hat`` fills ``Delta^``, as for :class:`StateDependent`.
+    n_params : int, optional
+        Number of parameters of a callable ``structure``.
+    law : {"paper", "certainty_equivalence"}
+        Eq. ``case2`` (default) or certainty equivalence (not the paper's law).
+
+    Raises
+    ------
+    DesignError
+        As for :class:`StateDependent`.
+    """
 
     case = "case2"
     equation = "Sec. 4, eq. case2"
@@ -268,6 +357,32 @@ class Case3:
 
     ``Q`` is a known m x 1 SX expression of ``x``; ``C1 > 0`` the known bound
     on the unknown ``eta``; ``structure`` as for :class:`StateDependent`.
+
+    Parameters
+    ----------
+    Q : casadi.SX
+        ``Q(xi)``, m x 1, an SX expression of the state ``x`` (its size and
+        symbols are checked when the controller is built).
+    C1 : float
+        The known bound on ``||eta(t)||``, a positive number.
+    structure : {"diagonal", "full", "scalar"} or callable
+        How ``delta_hat`` fills ``Delta^``, as for :class:`StateDependent`.
+    n_params : int, optional
+        Number of parameters of a callable ``structure``.
+
+    Raises
+    ------
+    DesignError
+        ``Q`` missing or empty, a ``C1`` that is not a positive number, or a
+        bad ``structure``/``n_params``.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> es.Case3(Q=ca.vertcat(ca.cos(x[0])), C1=0.5).C1
+    0.5
     """
 
     Q: ca.SX
@@ -289,8 +404,10 @@ Uncertainty = Union[StateDependent, Case1, Case2, Case3]
 
 @dataclass(frozen=True)
 class Controller:
-    """The ISS controller as CasADi functions (all of ``x``, ``yd``, ``delta_hat``).
+    """The ISS controller as CasADi functions (of ``x``, ``yd`` and, where they use it, ``delta_hat``).
 
+    Made by :func:`build_controller`. ``yd`` is the stacked reference of
+    :class:`ReferenceModel` (``layout``).
     Functions: ``controller -> u`` (``u_n + u_r``), ``nominal -> u_n``,
     ``robust -> u_r``, ``error -> z``, ``lyapunov -> V = z' P z``,
     ``vdot(x, yd, delta_hat, delta_b) -> dV/dt`` along eq. ``general`` for a
@@ -299,6 +416,60 @@ class Controller:
     ``law`` is ``"paper"`` or ``"certainty_equivalence"``; ``switches`` says
     whether ``u_r`` contains ``phi(w)`` (``sign`` or its boundary layer):
     false for Case 1, the nominal law and certainty equivalence.
+
+    Parameters
+    ----------
+    case : str
+        ``"nominal"``, ``"case1"``, ``"state_dependent"``, ``"case2"`` or ``"case3"``.
+    equation : str
+        The paper's equation of the law, e.g. ``"Sec. 4, eq. case1"``.
+    n_params : int
+        Number of entries of ``delta_hat`` (0 for the nominal law).
+    switching : Sign or BoundaryLayer
+        The ``phi`` of the switching term (used only when ``switches``).
+    controller : casadi.Function
+        ``(x, yd, delta_hat) -> u = u_n + u_r`` (eq. ``full``).
+    nominal : casadi.Function
+        ``(x, yd) -> u_n`` (eq. ``norm``).
+    robust : casadi.Function
+        ``(x, yd, delta_hat) -> u_r`` (eq. ``case1``, ``case2`` or ``case3``).
+    error : casadi.Function
+        ``(x, yd) -> z``, the tracking errors and their derivatives.
+    lyapunov : casadi.Function
+        ``(x, yd) -> V = z' P z``.
+    vdot : casadi.Function
+        ``(x, yd, delta_hat, delta_b) -> dV/dt`` along eq. ``general``.
+    iss_bound : casadi.Function
+        ``(x, yd, delta_hat, delta_true) -> `` the bound on ``dV/dt`` the proof gives.
+    delta_matrix : casadi.Function
+        ``delta_hat -> Delta^``, the matrix (Case 1: the vector) the parameters stand for.
+    structure : str
+        ``"vector"`` (Case 1), ``"none"`` (nominal), ``"diagonal"``, ``"full"``,
+        ``"scalar"`` or ``"custom"``.
+    bound_text : str
+        The ISS bound as text, e.g. ``"-|z|^2 + |e_Delta|^2 / 2"``.
+    extra : tuple of (str, float)
+        Further numbers for the design record (Case 3: ``C1``).
+    law : {"paper", "certainty_equivalence"}
+        The robust law.
+    switches : bool
+        Whether ``u_r`` contains ``phi(w)``.
+    switched : casadi.Function, optional
+        ``(x, yd, delta_hat) -> (u_c, U, s)`` with ``u = u_c + U sign(s)``
+        exactly, when the law switches with the exact sign; None otherwise.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> ctl = es.design(pendulum, es.Design(gains=es.ExplicitGains([[1, 1]]), mes=None)).controller
+    >>> ctl.case, ctl.n_params, ctl.switches
+    ('case1', 1, False)
+    >>> round(float(ctl.controller([0.1, 0.0], [0.0, 1.0, 0.0], [0.5])), 6)  # x, yd = (yd, yd', yd''), delta_hat
+    2.328367
     """
 
     case: str
@@ -364,10 +535,31 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
                      uncertainty: Optional[Uncertainty], switching: Optional[Switching] = None) -> Controller:
     """Build ``u = u_n + u_r`` for the given uncertainty (or ``u = u_n`` when None).
 
+    Parameters
+    ----------
+    lin : Linearization
+        The input-output linearization (:func:`linearize`).
+    gains : Gains
+        The gains of eq. ``feedback`` (:func:`design_gains`).
+    cert : Certificate
+        ``P``, ``Bt`` of eq. ``lyap`` (:func:`lyapunov_certificate`).
+    ref : ReferenceModel
+        The reference layout (:func:`build_reference`); sets the size of ``yd``.
+    uncertainty : StateDependent, Case1, Case2, Case3 or None
+        The uncertainty the robust term is for; None: the nominal law ``u = u_n``.
+    switching : Sign or BoundaryLayer, optional
+        ``phi`` of the switching term; default :class:`Sign`.
+
+    Returns
+    -------
+    Controller
+        The controller and its companions as CasADi functions.
+
     Raises
     ------
     DesignError
-        Malformed ``L``/``Q``/``C1``/structure.
+        Malformed ``L``/``Q``/``C1``/structure, an unknown ``uncertainty`` or
+        ``switching`` type, or an ``L``/``Q`` of the wrong size.
 
     Notes
     -----

@@ -54,6 +54,16 @@ class LinearizationOptions:
     ------
     DesignError
         A field of the wrong type or out of range, naming the field.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> opts = es.LinearizationOptions(random_points=200, seed=1)
+    >>> spec = es.Design(linearization=opts)
+    >>> es.LinearizationOptions(zero_tol=2)
+    Traceback (most recent call last):
+    ...
+    esiac_sym.errors.DesignError: LinearizationOptions.zero_tol must be a number in [0, 1) (a relative tolerance), got 2
     """
 
     zero_tol: float = 1e-9
@@ -91,11 +101,38 @@ class LinearizationOptions:
 def sample_domain(lower, upper, options: LinearizationOptions = LinearizationOptions()) -> np.ndarray:
     """Deterministic sample points of the box ``[lower, upper]``, one per column (n x N).
 
+    The centre of the box, its corners (all of them up to n = 10, else
+    ``max_corners`` drawn at random), a regular grid (as fine as ``grid_points``
+    allows, at least 3 per axis) and ``random_points`` uniform points from
+    ``seed``; sorted, without repeats.
+
+    Parameters
+    ----------
+    lower : sequence of float
+        Lower bounds, n finite numbers.
+    upper : sequence of float
+        Upper bounds, n finite numbers, each above its lower bound.
+    options : LinearizationOptions
+        Sample counts and seed (default ``LinearizationOptions()``).
+
+    Returns
+    -------
+    numpy.ndarray
+        n x N, the sample points as columns.
+
     Raises
     ------
     LinearizationError
         A bound not finite, ``lower >= upper``, or a box narrower than the float
         resolution at its magnitude (it cannot be sampled meaningfully).
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.sample_domain([-1.0], [1.0], es.LinearizationOptions(random_points=0, grid_points=3)).tolist()
+    [[-1.0, 0.0, 1.0]]
+    >>> es.sample_domain([-1, -1], [1, 1]).shape
+    (2, 5097)
     """
     lo = np.asarray(lower, dtype=float).ravel()
     up = np.asarray(upper, dtype=float).ravel()

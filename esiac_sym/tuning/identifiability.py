@@ -356,6 +356,7 @@ def analyse_estimator(result, scenario: Scenario, cycles: Optional[Sequence[int]
     result : DesignResult
         The design the scenario runs (a scenario ``variant`` applied).
     scenario : Scenario
+        The true plant (``delta``, ``x0``) the estimator runs on.
     cycles : sequence of int, optional
         Cycles at which to analyse; default 0 for a constant ``Delta``, and
         0, the middle and the last cycle for a time-varying one.
@@ -363,11 +364,41 @@ def analyse_estimator(result, scenario: Scenario, cycles: Optional[Sequence[int]
         Run the local minimization.
     iterations : int, optional
         Length of the prediction (default the scenario's).
+    cost : CycleCost, optional
+        The cost of a cycle of this design and scenario
+        (:class:`esiac_sym.tuning.landscape.CycleCost`) to reuse, its
+        integrator and counted evaluations included; default: a new one.
+
+    Returns
+    -------
+    EstimatorAnalysis
+        Per analysed cycle the derivatives of ``J`` at the true parameters, the
+        identifiability and the local minimizer; the averaged map's prediction
+        of the estimate error (``prediction``, ``rate``, ``predicted_halving``),
+        and the ``findings`` as sentences.
 
     Raises
     ------
     SimulationError
         A cycle at the true parameters failed.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> t = ca.SX.sym("t")
+    >>> res = es.design(pendulum, es.Design(
+    ...     reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]),
+    ...     mes=es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0),
+    ...     scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)]))
+    >>> an = es.analyse_estimator(res, res.spec.scenarios[0], iterations=5)
+    >>> an.identifiable, an.minimum_at_delta, an.delta_hat0
+    (True, True, (0.0,))
+    >>> print(an.findings[1])
+    identifiable: input sensitivity Gram eigenvalues (4) (smallest / largest = 1)
     """
     cost = cost if cost is not None else CycleCost(result, scenario)
     N = scenario.iterations if iterations is None else int(iterations)

@@ -60,7 +60,7 @@ from ..errors import DesignError
 from ..synthesis.estimator import mes as mes_mod
 from ..synthesis.pipeline import design as run_design
 from ..verify.scenario import Scenario
-from ..verify.verification import scenario_design
+from ..verify.closed_loop import scenario_design
 from ..verify.simulate import simulate
 from .identifiability import EstimatorAnalysis, analyse_estimator
 from .landscape import CycleCost, cycle_mean_delta
@@ -300,6 +300,7 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
     Parameters
     ----------
     result : DesignResult
+        The design whose MES is tuned (a scenario ``variant`` applied).
     scenario : Scenario
         The true plant (``delta``, ``x0``) the estimator is tuned on.
     iterations : int
@@ -320,10 +321,21 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
         filtered ES, ``search`` more closed-loop runs at most of a seeded random
         search in the spec's own numbers (each ``a_i`` and ``gamma_i``, ``h``,
         ``l``; frequencies kept), which the averaged map ties together.
+    attempts : int
+        Number of the best predictions run in closed loop (default 8).
+    refine : int
+        Most closed-loop runs of the random search around the best measured (default 24).
+    search : int
+        Most closed-loop runs of the filtered ES's search in its own numbers (default 160).
 
     Returns
     -------
     MESTuning
+        The proposal (``spec``, a spec of the chosen ``form``, or None when
+        ``feasible`` is False, with the ``reason``), the averaged map's
+        ``prediction`` of the error and ``predicted_iteration``, and, with
+        ``simulate_check``, what the closed loop measured (``simulated_error``,
+        ``met``, ``attempts``). ``spec_text()`` writes it as model-file code.
 
     Raises
     ------
@@ -331,6 +343,25 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
         Bad arguments, a design without an MES or parameters.
     SimulationError
         A cycle of the analysis failed.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> t = ca.SX.sym("t")
+    >>> res = es.design(pendulum, es.Design(
+    ...     reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]),
+    ...     mes=es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0),
+    ...     scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)]))
+    >>> tuned = es.tune_mes(res, res.spec.scenarios[0], form="filtered_es", iterations=10,
+    ...                     simulate_check=False)
+    >>> tuned.feasible, type(tuned.spec).__name__, tuned.predicted_iteration
+    (True, 'FilteredMES', 11)
+    >>> tuned.spec_text()
+    'es.FilteredMES(a=[...], gamma=[...], omega=[9.9], t_f=4.0, h=0.5, l=0.5, delta0=[0.0])'
     """
     t_start = time.perf_counter()
     if not isinstance(iterations, int) or isinstance(iterations, bool) or iterations < 1:

@@ -14,6 +14,8 @@ decoupling matrix. Used by :mod:`esiac_sym.verify.simulate` (integration),
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from typing import Optional, Sequence, Tuple
@@ -21,13 +23,14 @@ from typing import Optional, Sequence, Tuple
 import casadi as ca
 import numpy as np
 
+from ..errors import DesignError, EsiacError, SimulationError
 from ..numbers import round_sig
-from ..errors import DesignError, SimulationError
 from ..synthesis.lie import LinearizationOptions, sample_domain
+from ..synthesis.pipeline import design as run_design
 from .plants.model_plant import true_plant
 from .scenario import Scenario
 
-__all__ = ["ClosedLoop", "SampleInputs", "build_closed_loop", "spectral_radius"]
+__all__ = ["ClosedLoop", "SampleInputs", "build_closed_loop", "spectral_radius", "scenario_design"]
 
 _log = logging.getLogger(__name__)
 
@@ -346,3 +349,33 @@ def spectral_radius(result, cl: ClosedLoop, delta_hat) -> float:
                               "RK4 step cannot be chosen; give IntegratorSpec(step=...)")
     # rounded to 6 significant digits: it sets integrator steps, which must not carry LAPACK's last bits
     return round_sig(max(float(np.max(np.abs(np.linalg.eigvals(J)))) for J in good))
+
+#: The variants designed so far: (id of the design, the variant's spec) -> (design, variant's design), the newest last.
+_VARIANTS: "collections.OrderedDict" = collections.OrderedDict()
+
+
+def scenario_design(result, scenario: Scenario):
+    """The design a scenario runs: ``result``, or its ``variant`` (another ``es.design`` of the same system).
+
+    A variant is designed once per ``result`` (its verification, analysis, tuning and probes share it) and
+    reuses the linearization of ``result``.
+    """
+    if not scenario.variant:
+        return result
+    try:
+        spec = dataclasses.replace(result.spec, scenarios=(), **scenario.variant)
+    except TypeError as exc:
+        raise DesignError(f"scenario {scenario.name}: variant names a field Design does not have ({exc})") from None
+    key = (id(result), repr(spec))
+    hit = _VARIANTS.get(key)
+    if hit is not None and hit[0] is result:
+        _VARIANTS.move_to_end(key)
+        return hit[1]
+    try:
+        out = run_design(result.system, spec, reuse=result)
+    except EsiacError as exc:
+        raise type(exc)(f"scenario {scenario.name}: variant: {exc}") from None
+    _VARIANTS[key] = (result, out)
+    while len(_VARIANTS) > 32:
+        _VARIANTS.popitem(last=False)
+    return out

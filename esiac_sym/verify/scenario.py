@@ -117,6 +117,22 @@ class IntegratorSpec:
         ``implicit_sign``, ``rk4`` and ``rk45`` when ``gcc``/``cc`` is found.
     max_wall_time : float
         Seconds a scenario may run; checked between cycles.
+
+    Raises
+    ------
+    DesignError
+        An unknown ``method``, a tolerance, ``step`` or ``max_wall_time`` that
+        is not a positive number, ``samples`` not an int >= 2,
+        ``max_num_steps`` not a positive int, or a ``jit`` that is not
+        True, False or None.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> spec = es.IntegratorSpec(method="rk4", step=1e-3, samples=201)
+    >>> spec.method, spec.step, spec.samples
+    ('rk4', 0.001, 201)
+    >>> sc = es.Scenario("coarse", delta=[2.0], iterations=3, integrator=spec)
     """
 
     method: str = "auto"
@@ -200,6 +216,29 @@ class ISSMargin(Criterion):
     ``dV/dt`` is eq. ``general`` with the plant's true ``Delta b``; ``bound`` is
     the theorem proof's (e.g. ``-|z|^2 + |e_Delta|^2 / 2``); ``scale`` is the
     largest of ``|dV/dt|``, ``|bound|`` and 1 at that sample (round-off).
+    Every :class:`Scenario` has one among its criteria (added when none is given).
+
+    Parameters
+    ----------
+    atol : float
+        Absolute slack for round-off, ``>= 0`` (default 1e-9).
+    rtol : float
+        Slack relative to ``scale``, ``>= 0`` (default 1e-9).
+
+    Raises
+    ------
+    DesignError
+        A tolerance that is not a non-negative number.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from types import SimpleNamespace
+    >>> import esiac_sym as es
+    >>> metrics = SimpleNamespace(iss_margin=np.array([[0.0, 0.5]]), iss_scale=np.ones((1, 2)),
+    ...                           tau=np.array([0.0, 4.0]))
+    >>> es.ISSMargin().evaluate(metrics).passed
+    True
     """
 
     atol: float = 1e-9
@@ -224,7 +263,27 @@ class ISSMargin(Criterion):
 
 @dataclass(frozen=True)
 class InitialCost(Criterion):
-    """``J`` of the first iteration within ``rtol`` of ``value`` ("J starts around value")."""
+    """``J`` of the first iteration within ``rtol`` of ``value`` ("J starts around value").
+
+    Parameters
+    ----------
+    value : float
+        The expected ``J_0``, a positive number (for ``J_0 == 0`` use :class:`CostBelow`).
+    rtol : float
+        Relative tolerance, positive (default 0.25: within 25 %).
+
+    Raises
+    ------
+    DesignError
+        ``value`` or ``rtol`` not a positive number.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> import esiac_sym as es
+    >>> es.InitialCost(1.0).evaluate(SimpleNamespace(J=[1.1, 0.4])).measured
+    'J_0 = 1.1'
+    """
 
     value: float
     rtol: float = 0.25
@@ -243,7 +302,29 @@ class InitialCost(Criterion):
 
 @dataclass(frozen=True)
 class CostBelow(Criterion):
-    """``J < value``: at the last iteration, or (``within=N``) at some iteration among the first N."""
+    """``J < value``: at the last iteration, or (``within=N``) at some iteration among the first N.
+
+    Parameters
+    ----------
+    value : float
+        The bound on ``J``, a positive number.
+    within : int, optional
+        ``N``: pass when some ``J_k`` with ``k < N`` is below ``value``; None
+        (the default): the last iteration's ``J``.
+
+    Raises
+    ------
+    DesignError
+        ``value`` not a positive number, or ``within`` not a positive int.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> import esiac_sym as es
+    >>> r = es.CostBelow(0.5, within=3).evaluate(SimpleNamespace(J=[1.0, 0.6, 0.4, 0.7]))
+    >>> r.passed, r.measured
+    (True, 'J_0 = 1, first at iteration 2')
+    """
 
     value: float
     within: Optional[int] = None
@@ -274,6 +355,29 @@ class CostDecrease(Criterion):
 
     ``factor=1`` (the default criterion with ``window=10``): learning did not
     make tracking worse.
+
+    Parameters
+    ----------
+    factor : float
+        The decrease asked for, a positive number (default 1: no increase).
+    window : int
+        Number of last iterations averaged, a positive int (default 1).
+    rtol : float
+        Relative slack for round-off, in ``[0, 1)`` (default 1e-9): a loop that
+        does not learn gives ``J_k = J_0 (1 + 1e-16)``, not worse.
+
+    Raises
+    ------
+    DesignError
+        A ``factor`` that is not positive, a ``window`` that is not a positive int, or ``rtol``
+        outside ``[0, 1)``.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> import esiac_sym as es
+    >>> es.CostDecrease(2.0).evaluate(SimpleNamespace(J=[1.0, 0.4])).passed
+    True
     """
 
     factor: float = 1.0
@@ -301,7 +405,25 @@ class CostDecrease(Criterion):
 
 @dataclass(frozen=True)
 class CostBounded(Criterion):
-    """``max_k J_k <= factor * J_0`` (the learning never makes tracking much worse)."""
+    """``max_k J_k <= factor * J_0`` (the learning never makes tracking much worse).
+
+    Parameters
+    ----------
+    factor : float
+        The largest growth allowed, at least 1 (default 2).
+
+    Raises
+    ------
+    DesignError
+        A ``factor`` below 1 (``J_0`` is one of the ``J_k``: it could never pass).
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> import esiac_sym as es
+    >>> es.CostBounded().evaluate(SimpleNamespace(J=[1.0, 2.5, 0.4])).passed
+    False
+    """
 
     factor: float = 2.0
 
@@ -321,6 +443,25 @@ class EstimateError(Criterion):
     """``|delta_hat_k - Delta|`` (Euclidean, parameter vector) ``<= value`` over the last ``window`` iterations.
 
     For a time-varying ``Delta(t)`` the true value of iteration k is its mean over the cycle.
+
+    Parameters
+    ----------
+    value : float
+        The bound on the estimate error, a positive number.
+    window : int
+        Number of last iterations that must all meet it, a positive int (default 1).
+
+    Raises
+    ------
+    DesignError
+        ``value`` not a positive number, or ``window`` not a positive int.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> import esiac_sym as es
+    >>> es.EstimateError(0.1, window=2).evaluate(SimpleNamespace(estimate_error=[2.0, 0.05, 0.08])).passed
+    True
     """
 
     value: float
@@ -343,7 +484,25 @@ class EstimateError(Criterion):
 
 @dataclass(frozen=True)
 class TrackingErrorBelow(Criterion):
-    """Largest output tracking error ``max_t |y - y_d|_inf`` of the last iteration ``<= value``."""
+    """Largest output tracking error ``max_t |y - y_d|_inf`` of the last iteration ``<= value``.
+
+    Parameters
+    ----------
+    value : float
+        The bound on the tracking error, a positive number.
+
+    Raises
+    ------
+    DesignError
+        ``value`` not a positive number.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> import esiac_sym as es
+    >>> es.TrackingErrorBelow(0.01).evaluate(SimpleNamespace(max_output_error=[0.1, 0.005])).passed
+    True
+    """
 
     value: float
 
@@ -365,6 +524,32 @@ class Claim:
     ``text`` quotes or paraphrases the paper; ``source`` names where (e.g.
     "Sec. 5.2, Fig. 2"); ``note`` is what the reproduction knows about a
     difference (it is printed beside the measured value).
+
+    Parameters
+    ----------
+    text : str
+        The paper's statement, non-empty.
+    check : Criterion
+        The criterion that measures it (:class:`CostBelow`, :class:`EstimateError`, ...).
+    source : str
+        Where in the paper (default ``""``).
+    note : str
+        What is known about a difference (default ``""``).
+
+    Raises
+    ------
+    DesignError
+        An empty ``text``, a ``check`` that is not a criterion, or a
+        ``source``/``note`` that is not a string.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> claim = es.Claim("J falls below 0.5 within 3 iterations", es.CostBelow(0.5, within=3),
+    ...                  source="Sec. 5.2, Fig. 2")
+    >>> sc = es.Scenario("paper", delta=[2.0], iterations=5, claims=[claim])
+    >>> sc.claims[0].source
+    'Sec. 5.2, Fig. 2'
     """
 
     text: str
@@ -403,7 +588,7 @@ class Scenario:
     x0 : "reference" or sequence of float
         Initial state of every cycle (the paper does not state it).
     iterations : int
-        Learning iterations (cycles of ``t_f``).
+        Learning iterations (cycles of ``t_f``), a positive int (default 100).
     delta_b, delta_f : callable, optional
         ``(x, t) -> SX``: the true ``Delta b`` (m) or ``Delta f`` (n), instead of the default.
     eta : callable, optional
@@ -411,6 +596,7 @@ class Scenario:
     time : {"global", "cycle"}
         The time ``Delta(t)`` sees: ``k t_f + tau`` or ``tau``.
     integrator : IntegratorSpec
+        How each cycle is integrated (default ``IntegratorSpec()``: ``"auto"``).
     criteria : sequence of Criterion
         Pass/fail. An :class:`ISSMargin` is added when none is given. With no
         criteria at all, the default is ``ISSMargin()`` and ``CostDecrease(factor=1,
@@ -459,6 +645,28 @@ class Scenario:
         integrate the design model, and a MuJoCo run of the same robot, with
         the compiled runtime computing the torques, is compared per iteration
         with the sampled run (which it needs: ``sample_period`` may not be False).
+
+    Raises
+    ------
+    DesignError
+        A field of the wrong type or value (name, iterations, time, kind,
+        integrator, ``x0``, ``delta``, the callables, ``sil``,
+        ``sample_period``, saturation, rate limit, plant, criteria, claims,
+        variant), with a message naming the scenario. Whether it fits the
+        design is checked when it is simulated.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> sc = es.Scenario("unknown_load", delta=[2.0], iterations=5, description="a constant load torque")
+    >>> sc.x0, sc.criteria
+    ('reference', (ISSMargin(atol=1e-09, rtol=1e-09), CostDecrease(factor=1.0, window=10, rtol=1e-09)))
+    >>> es.Scenario("drift", delta=lambda t: [2.0 + 0.1 * t], criteria=[es.EstimateError(0.5)]).criteria
+    (ISSMargin(atol=1e-09, rtol=1e-09), EstimateError(value=0.5, window=1))
+    >>> es.Scenario("two words")
+    Traceback (most recent call last):
+    ...
+    esiac_sym.errors.DesignError: scenario name must be letters, digits, '_' or '-', got 'two words'
     """
 
     name: str

@@ -112,6 +112,37 @@ class SimulationResult:
     (``int |u|^2``) are N, ``delta_hat`` N x n_params (the estimate each cycle
     ran with), ``mes_state`` (N + 1) x s, ``delta_hat_next`` the estimate for a
     next cycle. ``timing`` (seconds) varies run to run; nothing else does.
+
+    Returned by :func:`simulate`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario run.
+    closed_loop : ClosedLoop
+        The closed loop integrated (:class:`~esiac_sym.verify.closed_loop.ClosedLoop`:
+        its functions, ``x0``, ``t_f``).
+    integrator : IntegratorInfo
+        The integration method used and why.
+    tau : numpy.ndarray
+        The S sample times of a cycle, ``0 .. t_f``.
+    X : numpy.ndarray
+        N x n x S, the state at the samples of each completed cycle.
+    J : numpy.ndarray
+        N, the cost of each cycle (eq. ``cost``).
+    effort : numpy.ndarray
+        N, ``int |u|^2`` of each cycle.
+    delta_hat : numpy.ndarray
+        N x n_params, the estimate each cycle ran with.
+    mes_state : numpy.ndarray
+        (N + 1) x s, the estimator's state before each cycle and after the last.
+    delta_hat_next : numpy.ndarray
+        The estimate for a next cycle.
+    fault : Fault or None
+        Why the run stopped early (iteration, time, kind, message, hint); None
+        when every iteration completed.
+    timing : tuple of (str, float)
+        ``("build_s", ...)`` and ``("run_s", ...)`` in seconds.
     """
 
     scenario: Scenario = field(repr=False)
@@ -550,7 +581,9 @@ def simulate(result, scenario: Scenario, iterations: Optional[int] = None,
     Parameters
     ----------
     result : DesignResult
+        The design (:func:`esiac_sym.design`); its reference must be symbolic.
     scenario : Scenario
+        The true plant and the learning run.
     iterations : int, optional
         Default ``scenario.iterations``.
     progress : bool, optional
@@ -568,10 +601,25 @@ def simulate(result, scenario: Scenario, iterations: Optional[int] = None,
 
     Examples
     --------
-    >>> mf = es.load_model_file("examples/manipulator_time_varying.py")   # doctest: +SKIP
-    >>> res = es.design(mf.system, mf.design)                             # doctest: +SKIP
-    >>> sim = simulate(res, mf.design.scenarios[0], iterations=10)         # doctest: +SKIP
-    >>> sim.J[0]                                                           # doctest: +SKIP
+    The same for a model file's design (``es.load_model_file(...)``, then
+    ``es.design(mf.system, mf.design)`` and ``mf.design.scenarios[0]``, e.g.
+    ``examples/manipulator_time_varying.py``); here README's pendulum:
+
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> t = ca.SX.sym("t")
+    >>> res = es.design(pendulum, es.Design(
+    ...     reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]),
+    ...     mes=es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0),
+    ...     scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)]))
+    >>> sim = es.simulate(res, res.spec.scenarios[0], iterations=3)
+    >>> sim.iterations, sim.X.shape, sim.fault is None  # N x n x samples
+    (3, (3, 2, 401), True)
+    >>> round(float(sim.J[0]), 4), sim.delta_hat[:, 0].round(4).tolist()
+    (0.7311, [0.0, 0.6293, 0.2209])
     """
     if not isinstance(scenario, Scenario):
         raise TypeError(f"scenario must be an esiac_sym Scenario, got {type(scenario).__name__}")

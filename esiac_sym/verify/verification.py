@@ -32,7 +32,6 @@ sampled run.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import logging
 import time
@@ -44,15 +43,14 @@ import numpy as np
 from ..numbers import ROUNDOFF_FLOOR, round_sig
 from ..errors import DesignError, EsiacError
 from ..synthesis.lie import LinearizationOptions, sample_domain
-from ..synthesis.pipeline import design as run_design
-from .closed_loop import build_closed_loop
+from .closed_loop import build_closed_loop, scenario_design
 from .plants.mujoco import MuJoCoPlant
 from .plants.model_plant import plant_info
 from .scenario import CheckResult, Scenario
 from .simulate import SimulationResult, Simulator
 
 __all__ = ["ScenarioMetrics", "ScenarioReport", "VerificationResult", "compute_metrics", "verify_scenario",
-           "verify_scenarios", "check_scenarios", "identifiability", "scenario_design"]
+           "verify_scenarios", "check_scenarios", "identifiability"]
 
 #: A sign change of w_i counts only beyond this fraction of max |w_i| over the run (and ROUNDOFF_FLOOR): below it,
 #: w is round-off around z = 0, whose sign is another machine's rounding.
@@ -259,7 +257,42 @@ class ScenarioReport:
 
 @dataclass(frozen=True)
 class VerificationResult:
-    """The verification of a design on all its scenarios: data only (``.passed``; tables and files: the report stage)."""
+    """The verification of a design on all its scenarios: data only (``.passed``; tables and files: the report stage).
+
+    Returned by :func:`esiac_sym.verify_design`. ``.passed``: every scenario
+    passed (no fault, every criterion, the SIL, sampled and MuJoCo runs' checks).
+
+    Parameters
+    ----------
+    model : str
+        The model's name.
+    design : DesignResult
+        The design verified.
+    scenarios : tuple of ScenarioReport
+        One report per scenario, in order
+        (:class:`~esiac_sym.verify.verification.ScenarioReport`: the simulation,
+        its metrics, the criteria and claims evaluated, the SIL and sampled runs).
+    out_dir : str, optional
+        The report folder, when :func:`esiac_sym.verify_design` wrote one.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> t = ca.SX.sym("t")
+    >>> res = es.design(pendulum, es.Design(
+    ...     reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]),
+    ...     mes=es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0),
+    ...     scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)]))
+    >>> vr = es.verify_design(res, sil=None, write=False, iterations=3, probes=False, analysis=False)
+    >>> vr.model, vr.passed, vr.out_dir
+    ('pendulum', True, None)
+    >>> [(c.name, c.passed) for c in vr.scenarios[0].criteria]
+    [('ISS certificate along the trajectory', True), ('learning did not make J worse', True)]
+    """
 
     model: str
     design: Any = field(repr=False)
@@ -346,34 +379,6 @@ def _stall_probe(result, scenario: Scenario, sim: Simulator) -> Optional[dict]:
     return out
 
 
-_VARIANTS: "collections.OrderedDict" = collections.OrderedDict()
-
-
-def scenario_design(result, scenario: Scenario):
-    """The design a scenario runs: ``result``, or its ``variant`` (another ``es.design`` of the same system).
-
-    A variant is designed once per ``result`` (its verification, analysis, tuning and probes share it) and
-    reuses the linearization of ``result``.
-    """
-    if not scenario.variant:
-        return result
-    try:
-        spec = dataclasses.replace(result.spec, scenarios=(), **scenario.variant)
-    except TypeError as exc:
-        raise DesignError(f"scenario {scenario.name}: variant names a field Design does not have ({exc})") from None
-    key = (id(result), repr(spec))
-    hit = _VARIANTS.get(key)
-    if hit is not None and hit[0] is result:
-        _VARIANTS.move_to_end(key)
-        return hit[1]
-    try:
-        out = run_design(result.system, spec, reuse=result)
-    except EsiacError as exc:
-        raise type(exc)(f"scenario {scenario.name}: variant: {exc}") from None
-    _VARIANTS[key] = (result, out)
-    while len(_VARIANTS) > 32:
-        _VARIANTS.popitem(last=False)
-    return out
 
 
 def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None) -> Tuple[Scenario, ...]:

@@ -43,8 +43,10 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
     Parameters
     ----------
     result : DesignResult
+        The design (:func:`esiac_sym.design`), with its scenarios in ``result.spec``.
     out_dir : str, optional
         Report folder, default ``reports/<model name>`` (replaced atomically).
+        Not used with ``write=False``.
     sil : None, "auto", True or str
         Software in the loop with the compiled C controller and MES, on the
         scenarios that ask for it (``Scenario.sil``; default the first
@@ -97,6 +99,36 @@ def verify_design(result: DesignResult, out_dir: Optional[str] = None, sil=None,
     CodegenError
         The report folder may not be replaced (checked before verifying) or
         writing it fails.
+
+    Examples
+    --------
+    README's pendulum, 3 iterations, no C in the loop, the report written to a
+    temporary folder (``report.md``, ``report.json``, ``timing.json``, the figures):
+
+    >>> import casadi as ca
+    >>> import esiac_sym as es
+    >>> x = ca.SX.sym("x", 2)
+    >>> pendulum = es.System(name="pendulum", x=x, f=ca.vertcat(x[1], -9.8 * ca.sin(x[0])),
+    ...                      g=ca.vertcat(0, 1), h=x[0], domain=([-1.5, -5], [1.5, 5]))
+    >>> t = ca.SX.sym("t")
+    >>> res = es.design(pendulum, es.Design(
+    ...     reference=es.Reference.symbolic(t, ca.sin(t)), gains=es.PoleGains([[-2, -2]]),
+    ...     mes=es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0),
+    ...     scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)]))
+    >>> import os, shutil, tempfile
+    >>> folder = tempfile.mkdtemp()
+    >>> vr = es.verify_design(res, out_dir=os.path.join(folder, "pendulum"), sil=None, iterations=3,
+    ...                       probes=False)
+    >>> vr.passed, os.path.basename(vr.out_dir)
+    (True, 'pendulum')
+    >>> sorted(f for f in os.listdir(vr.out_dir) if not f.endswith(".png"))
+    ['report.json', 'report.md', 'timing.json']
+    >>> shutil.rmtree(folder)
+
+    With ``write=False`` nothing is written and ``out_dir`` is not needed:
+
+    >>> es.verify_design(res, sil=None, write=False, iterations=3, analysis=False).out_dir is None
+    True
     """
     out_dir = out_dir or os.path.join("reports", result.name)
     if write:

@@ -115,7 +115,35 @@ Bounds = Optional[Tuple[Sequence[float], Sequence[float]]]
 
 @dataclass(frozen=True)
 class ContinuousMES:
-    """Eq. ``mes``: dither amplitudes ``a``, frequencies ``omega`` [rad/s]; ``x0`` initial state (0)."""
+    """Eq. ``mes``: dither amplitudes ``a``, frequencies ``omega`` [rad/s]; ``x0`` initial state (0).
+
+    Parameters
+    ----------
+    a : sequence of float
+        Dither amplitudes ``a_i``, one per parameter, positive.
+    omega : sequence of float
+        Dither frequencies ``w_i`` [rad/s], positive, meeting the lemma's conditions.
+    x0 : sequence of float, optional
+        Initial state ``x_i(0)`` (zeros); the first estimate is then ``x0 - a``.
+    t_f : float, optional
+        Cycle time, when this MES fixes it (else the design's ``t_f``).
+    bounds : (sequence of float, sequence of float), optional
+        Box ``(lo, hi)`` on the estimate, one entry per parameter each with
+        ``lo_i < hi_i`` (see the module docstring); default none.
+
+    Raises
+    ------
+    DesignError
+        A vector that is not a non-empty list of finite real numbers, vectors
+        of different lengths, a non-positive amplitude, gain or frequency, a
+        bad ``t_f``, or violated frequency conditions.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.build_mes(es.ContinuousMES(a=[0.1], omega=[9.9]), 1).initial_delta_hat
+    (-0.1,)
+    """
 
     a: Sequence[float]
     omega: Sequence[float]
@@ -133,7 +161,31 @@ class ContinuousMES:
 
 @dataclass(frozen=True)
 class ContinuousMESGen:
-    """Eq. ``esa_gen``: amplitudes ``a``, gains ``k``, frequencies ``omega``; ``delta0`` initial estimate (0)."""
+    """Eq. ``esa_gen``: amplitudes ``a``, gains ``k``, frequencies ``omega``; ``delta0`` initial estimate (0).
+
+    Parameters
+    ----------
+    a : sequence of float
+        Dither amplitudes ``a_i``, one per parameter, positive.
+    k : sequence of float
+        Gains ``k_i`` on ``J``, positive.
+    omega : sequence of float
+        Dither frequencies ``w_i`` [rad/s], positive, meeting the lemma's conditions.
+    delta0 : sequence of float, optional
+        Initial estimate ``D^(0)`` (zeros).
+    t_f : float, optional
+        Cycle time, when this MES fixes it (else the design's ``t_f``).
+    bounds : (sequence of float, sequence of float), optional
+        Box ``(lo, hi)`` on the estimate, one entry per parameter each with
+        ``lo_i < hi_i`` (see the module docstring); default none.
+
+    Raises
+    ------
+    DesignError
+        A vector that is not a non-empty list of finite real numbers, vectors
+        of different lengths, a non-positive amplitude, gain or frequency, a
+        bad ``t_f``, or violated frequency conditions.
+    """
 
     a: Sequence[float]
     k: Sequence[float]
@@ -152,7 +204,41 @@ class ContinuousMESGen:
 
 @dataclass(frozen=True)
 class DiscreteMES:
-    """Eq. ``esa`` (Sec. 5.2, Table 2): amplitudes ``a``, frequencies ``omega``, cycle time ``t_f``."""
+    """Eq. ``esa`` (Sec. 5.2, Table 2): amplitudes ``a``, frequencies ``omega``, cycle time ``t_f``.
+
+    Parameters
+    ----------
+    a : sequence of float
+        Dither amplitudes ``a_i``, one per parameter, positive.
+    omega : sequence of float
+        Dither frequencies ``w_i`` [rad/s], positive, meeting the lemma's conditions.
+    t_f : float
+        Cycle time, the step of the discretization.
+    x0 : sequence of float, optional
+        Initial state ``x_i(0)`` (zeros).
+    delta0 : sequence of float, optional
+        Estimate of the first cycle, ``D^(0)`` (zeros, as Sec. 5.2 says).
+    check_aliasing : bool
+        Check the frequency conditions on the sampled frequencies
+        ``omega_i t_f mod 2 pi`` too (default True).
+    bounds : (sequence of float, sequence of float), optional
+        Box ``(lo, hi)`` on the estimate, one entry per parameter each with
+        ``lo_i < hi_i`` (see the module docstring); default none.
+
+    Raises
+    ------
+    DesignError
+        A vector that is not a non-empty list of finite real numbers, vectors
+        of different lengths, a non-positive amplitude, gain or frequency, a
+        bad ``t_f``, or violated frequency conditions, the aliasing one
+        included when checked.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.build_mes(es.DiscreteMES(a=[0.1], omega=[9.9], t_f=4.0), 1).equation
+    'eq. esa (Sec. 5.2)'
+    """
 
     a: Sequence[float]
     omega: Sequence[float]
@@ -172,7 +258,48 @@ class DiscreteMES:
 
 @dataclass(frozen=True)
 class DiscreteMESGen:
-    """Discrete eq. ``esa_gen`` (Sec. 5.4, Table 3): ``alpha``, ``kappa``, ``omega``, ``t_f``."""
+    """Discrete eq. ``esa_gen`` (Sec. 5.4, Table 3): ``alpha``, ``kappa``, ``omega``, ``t_f``.
+
+    The default MES of :class:`esiac_sym.Design` (with Table 3's ``alpha = kappa = 0.01``).
+
+    Parameters
+    ----------
+    alpha : sequence of float
+        Dither amplitudes ``a_i`` of eq. ``esa_gen``, one per parameter, positive.
+    kappa : sequence of float
+        Gains ``k_i`` on ``J``, positive.
+    omega : sequence of float
+        Dither frequencies ``w_i`` [rad/s], positive, meeting the lemma's conditions.
+    t_f : float
+        Cycle time, the step of the discretization.
+    delta0 : sequence of float, optional
+        Estimate of the first cycle, ``D^(0)`` (zeros).
+    check_aliasing : bool
+        Check the frequency conditions on the sampled frequencies
+        ``omega_i t_f mod 2 pi`` too (default True).
+    bounds : (sequence of float, sequence of float), optional
+        Box ``(lo, hi)`` on the estimate, one entry per parameter each with
+        ``lo_i < hi_i`` (see the module docstring); default none.
+
+    Raises
+    ------
+    DesignError
+        A vector that is not a non-empty list of finite real numbers, vectors
+        of different lengths, a non-positive amplitude, gain or frequency, a
+        bad ``t_f``, or violated frequency conditions, the aliasing one
+        included when checked.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> mes = es.build_mes(es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0), 1)
+    >>> mes.variant, mes.kind, mes.initial_delta_hat
+    ('esa_gen_discrete', 'discrete', (0.0,))
+    >>> es.DiscreteMESGen(alpha=[0.05, 0.05], kappa=[0.05, 0.05], omega=[9.9, 9.9], t_f=4.0)
+    Traceback (most recent call last):
+    ...
+    esiac_sym.errors.DesignError: MES frequencies omega_1 = omega_2 = 9.9; the lemma needs omega_i != omega_j
+    """
 
     alpha: Sequence[float]
     kappa: Sequence[float]
@@ -210,6 +337,20 @@ class FilteredMES:
         Box on the estimate (see the module docstring).
     check_aliasing : bool
         Check the sampled frequency conditions.
+
+    Raises
+    ------
+    DesignError
+        A vector that is not a non-empty list of finite real numbers, vectors
+        of different lengths, a non-positive amplitude, gain or frequency, a
+        bad ``t_f``, ``h`` or ``l`` out of range, bad bounds, or violated
+        frequency conditions, the aliasing one included when checked.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.build_mes(es.FilteredMES(a=[0.1], gamma=[0.5], omega=[9.9], t_f=4.0), 1).state_layout
+    '[theta (1), filtered gradient (1), filtered J (1)]'
     """
 
     a: Sequence[float]
@@ -249,8 +390,22 @@ class NewtonMES:
         Riccati filter rate, ``0 < r < 1``.
     Gamma0 : n x n array, optional
         Initial inverse-Hessian estimate, symmetric positive definite (identity).
-    delta0, bounds, check_aliasing
-        As :class:`FilteredMES`.
+    delta0 : sequence of float, optional
+        Initial centre ``th`` and estimate (zeros). As :class:`FilteredMES`.
+    bounds : (lo, hi), optional
+        Box on the estimate. As :class:`FilteredMES`.
+    check_aliasing : bool
+        Check the sampled frequency conditions. As :class:`FilteredMES`.
+
+    Raises
+    ------
+    DesignError
+        A vector that is not a non-empty list of finite real numbers, vectors
+        of different lengths, a non-positive amplitude, gain or frequency, a
+        bad ``t_f``, a non-positive ``gamma``, ``h``, ``l`` or ``r`` out of
+        range, a ``Gamma0`` that is not symmetric positive definite, bad
+        bounds, or violated frequency conditions, the aliasing one included
+        when checked.
     """
 
     a: Sequence[float]
@@ -381,6 +536,37 @@ class MESModel:
     discretizes (see the module docstring), for users who integrate on target.
     ``bounds``: the box ``(lo, hi)`` on the estimate, or None; ``state_layout``:
     the blocks of the state when it is more than one vector (new variants), or None.
+
+    Made by :func:`build_mes`.
+
+    Parameters
+    ----------
+    variant : str
+        ``"mes"``, ``"esa_gen"``, ``"esa"``, ``"esa_gen_discrete"``, ``"filtered_es"`` or ``"newton_es"``.
+    equation : str
+        The law's equation or reference, e.g. ``"discrete eq. esa_gen (Sec. 5.4)"``.
+    kind : {"discrete", "continuous"}
+        Whether the law updates once per cycle (``step``) or is integrated (``rhs``).
+    n_params : int
+        Number of estimated parameters (entries of ``delta_hat``).
+    params : tuple of (str, tuple of float)
+        The tuning, name and values, e.g. ``(("alpha", ...), ("kappa", ...), ("omega", ...))``.
+    t_f : float or None
+        Cycle time (None for a continuous law that does not fix it).
+    initial_state : tuple of float
+        The estimator's state at the start.
+    initial_delta_hat : tuple of float
+        The estimate the first cycle runs with.
+    step : casadi.Function, optional
+        Discrete variants: ``(k, J, state) -> (state_next, delta_hat)``.
+    rhs : casadi.Function, optional
+        ``(t, state, J) -> dstate``, the continuous law.
+    output : casadi.Function, optional
+        ``(t, state) -> delta_hat``.
+    bounds : (tuple of float, tuple of float), optional
+        The box ``(lo, hi)`` on the estimate.
+    state_layout : str, optional
+        The blocks of the state (filtered and Newton ES).
     """
 
     variant: str
@@ -446,11 +632,31 @@ def _t_f(value, required: bool) -> Optional[float]:
 def build_mes(spec: MESSpec, n_params: int) -> MESModel:
     """Check an MES spec against ``n_params`` estimated parameters and build its functions.
 
+    Parameters
+    ----------
+    spec : ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES or NewtonMES
+        The estimator's tuning.
+    n_params : int
+        Number of estimated parameters (``Controller.n_params``), at least 1.
+
+    Returns
+    -------
+    MESModel
+        The estimator's step (discrete variants), continuous law and initial state.
+
     Raises
     ------
     DesignError
         Wrong number of amplitudes/frequencies/bounds for ``delta_hat``, non-positive
         amplitudes, gains or ``t_f``, or violated frequency conditions.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> mes = es.build_mes(es.DiscreteMESGen(alpha=[0.05], kappa=[0.05], omega=[9.9], t_f=4.0), 1)
+    >>> state_next, delta_hat = mes.step(0, 1.0, mes.initial_state)  # k, J(k), state
+    >>> round(float(delta_hat), 6)
+    0.629285
     """
     if n_params < 1:
         raise DesignError("MES needs at least one parameter to estimate (the design has no uncertainty)")

@@ -69,7 +69,27 @@ def _sizes(*arrays) -> Tuple[np.ndarray, ...]:
 
 @dataclass(frozen=True)
 class Uniform(Distribution):
-    """Uniform on ``[lo, hi]`` (each entry when arrays)."""
+    """Uniform on ``[lo, hi]`` (each entry when arrays).
+
+    Parameters
+    ----------
+    lo : float or sequence of float
+        Lower bound (finite; an array for a vector quantity).
+    hi : float or sequence of float
+        Upper bound, ``>= lo`` entry by entry (of the same length as ``lo`` when both are arrays).
+
+    Raises
+    ------
+    DesignError
+        A bound that is not a finite number or flat list of them, arrays of
+        different lengths, or ``hi < lo``.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.Uniform([8, 4], [12, 6]).size(), es.Uniform(1.5, 2.5).describe()
+    (2, 'Uniform(1.5, 2.5)')
+    """
 
     lo: object
     hi: object
@@ -90,7 +110,27 @@ class Uniform(Distribution):
 
 @dataclass(frozen=True)
 class Normal(Distribution):
-    """Normal with ``mean`` and standard deviation ``std`` (each entry when arrays)."""
+    """Normal with ``mean`` and standard deviation ``std`` (each entry when arrays).
+
+    Parameters
+    ----------
+    mean : float or sequence of float
+        Mean (finite; an array for a vector quantity).
+    std : float or sequence of float
+        Standard deviation, ``>= 0``.
+
+    Raises
+    ------
+    DesignError
+        A parameter that is not a finite number or flat list of them, arrays
+        of different lengths, or a negative ``std``.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.Normal(0.0, 0.01).describe()
+    'Normal(0, std 0.01)'
+    """
 
     mean: object
     std: object
@@ -110,7 +150,34 @@ class Normal(Distribution):
 
 @dataclass(frozen=True)
 class TruncatedNormal(Distribution):
-    """Normal(``mean``, ``std``) conditioned on ``[lo, hi]`` (inverse-CDF sampling, exact)."""
+    """Normal(``mean``, ``std``) conditioned on ``[lo, hi]`` (inverse-CDF sampling, exact).
+
+    Parameters
+    ----------
+    mean : float or sequence of float
+        Mean of the normal before truncation.
+    std : float or sequence of float
+        Its standard deviation, ``> 0``.
+    lo : float or sequence of float
+        Lower end of the interval.
+    hi : float or sequence of float
+        Upper end, ``> lo``.
+
+    Raises
+    ------
+    DesignError
+        A parameter that is not a finite number or flat list of them, arrays
+        of different lengths, ``std <= 0``, ``hi <= lo``, or an interval that
+        holds almost none of the normal's probability (below 1e-12).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import esiac_sym as es
+    >>> d = es.TruncatedNormal(1.0, 0.5, 0.0, 2.0)
+    >>> d.describe(), bool(np.all((d.draw(np.random.default_rng(0), 100) >= 0.0)))
+    ('TruncatedNormal(1, std 0.5, on [0, 2])', True)
+    """
 
     mean: object
     std: object
@@ -166,7 +233,24 @@ class _Listed(Distribution):
 
 @dataclass(frozen=True)
 class Choice(_Listed):
-    """One of ``values`` (numbers, or equal-length lists), each with probability ``1 / len(values)``."""
+    """One of ``values`` (numbers, or equal-length lists), each with probability ``1 / len(values)``.
+
+    Parameters
+    ----------
+    values : sequence
+        The values, numbers or equal-length lists of numbers, at least one.
+
+    Raises
+    ------
+    DesignError
+        An empty list, a value that is not finite numbers, or lists of different lengths.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.Choice([1.0, 2.0]).describe()
+    'Choice(1, 2)'
+    """
 
     def draw(self, rng, n):
         vals = np.asarray(self.values, float)
@@ -177,7 +261,25 @@ class Choice(_Listed):
 
 @dataclass(frozen=True)
 class Grid(_Listed):
-    """A grid of ``values`` (numbers, or equal-length lists): not drawn, enumerated (see the module docstring)."""
+    """A grid of ``values`` (numbers, or equal-length lists): not drawn, enumerated (see the module docstring).
+
+    Parameters
+    ----------
+    values : sequence
+        The grid's points, numbers or equal-length lists of numbers, at least one.
+
+    Raises
+    ------
+    DesignError
+        An empty list, a value that is not finite numbers, or lists of different lengths.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> g = es.Grid([1.0, 2.0, 3.0])
+    >>> g.points, g.at(1, 2).tolist()
+    (3, [2.0, 2.0])
+    """
 
     @property
     def points(self) -> int:

@@ -28,7 +28,8 @@ from ...codegen.build import host_compiler
 from ...codegen import compile_cache as jit_mod
 from .spec import Campaign, campaign_quantities, defaults, sample_values
 from ..closed_loop import SampleInputs
-from ..verification import ScenarioMetrics, scenario_design
+from ..verification import ScenarioMetrics
+from ..closed_loop import scenario_design
 from ..scenario import EstimateError, Scenario
 from ..simulate import DIVERGENCE, InPlaceFunction, Simulator
 

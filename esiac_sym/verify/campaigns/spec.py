@@ -57,6 +57,8 @@ class Campaign:
         Number of samples (``--samples`` overrides it). Default: the size of the grid when ``vary`` has
         :class:`~esiac_sym.verify.campaigns.distributions.Grid` entries, else 100.
     seed : int
+        Seed of the draws, ``>= 0`` (default 0): sample ``i`` draws from
+        ``numpy.random.default_rng([seed, i])``.
     vary : dict
         Quantity -> distribution or number (see the module docstring for the keys).
     name : str, optional
@@ -73,6 +75,34 @@ class Campaign:
     chunk_size : int, optional
         Samples per chunk (default: about 32 chunks of at most 64 samples, whatever the workers).
     description : str
+        What the campaign asks, for the report (default ``""``).
+
+    Raises
+    ------
+    DesignError
+        An empty ``scenario``, a bad ``name``, ``samples``/``seed``/``chunk_size``
+        not integers in range, a ``vary`` key that cannot be varied or a value
+        that is not a distribution or a number, ``x0`` with ``dx0``, ``delta``
+        with ``delta.<arg>``, ``plant.<arg>``/``delta.<arg>`` keys without
+        their function, or a ``threshold`` that is not positive. Whether it
+        fits the design (the scenario, the sizes) is checked when it runs.
+
+    Examples
+    --------
+    A campaign is declared in the design and run by ``esiac-design model.py --campaign``:
+
+    >>> import esiac_sym as es
+    >>> camp = es.Campaign("unknown_load", samples=20,
+    ...                    vary={"delta": es.Uniform(1.5, 2.5), "dx0": es.Normal(0.0, 0.01)})
+    >>> camp.name, camp.sample_count(), camp.to_dict()["vary"]
+    ('unknown_load', 20, {'delta': 'Uniform(1.5, 2.5)', 'dx0': 'Normal(0, std 0.01)'})
+    >>> spec = es.Design(scenarios=[es.Scenario("unknown_load", delta=[2.0], iterations=5)], campaigns=[camp])
+    >>> es.Campaign("unknown_load", name="loads", vary={"delta": es.Grid([1.0, 2.0, 3.0])}).sample_count()
+    3
+    >>> es.Campaign("unknown_load", vary={"gravity": 9.8})
+    Traceback (most recent call last):
+    ...
+    esiac_sym.errors.DesignError: Campaign unknown_load: cannot vary 'gravity'; the keys are plant.<arg>, ...
     """
 
     scenario: str

@@ -129,7 +129,25 @@ class MuJoCoPlant:
 
     Examples
     --------
-    In a model file next to ``urdf/two_link_arm.urdf`` (examples/two_link_urdf.py):
+    The plant is only described here (the file must exist; nothing imports
+    ``mujoco`` until a run loads it):
+
+    >>> import os, shutil, tempfile
+    >>> import esiac_sym as es
+    >>> folder = tempfile.mkdtemp()
+    >>> with open(os.path.join(folder, "arm.xml"), "w") as f:
+    ...     _ = f.write("<mujoco/>")
+    >>> plant = es.MuJoCoPlant("arm.xml", base=folder, timestep=1e-4)
+    >>> plant.to_dict()["integrator"], os.path.basename(plant.file)
+    ('RK4', 'arm.xml')
+    >>> es.MuJoCoPlant("absent.urdf", base=folder)
+    Traceback (most recent call last):
+    ...
+    esiac_sym.errors.DesignError: MuJoCoPlant: absent.urdf is not a file (looked for .../absent.urdf)
+    >>> shutil.rmtree(folder)
+
+    In a model file next to ``urdf/two_link_arm.urdf`` (examples/two_link_urdf.py; needs the
+    mujoco package and a C compiler, so it is not run here):
 
     >>> es.Scenario("mujoco", delta=delta_t, iterations=20,                     # doctest: +SKIP
     ...             plant=es.MuJoCoPlant("urdf/two_link_arm.urdf"))

@@ -148,7 +148,7 @@ def recorded_ops(result, scenario, extra: int = 40):
     import dataclasses
 
     from ...errors import DesignError
-    from ..verification import scenario_design
+    from ..closed_loop import scenario_design
     from .sampled import run_sampled
     from ..simulate import Simulator
 
