@@ -2,7 +2,7 @@
 
 Runs the command line's ``main(ARGS)`` in this fresh process with :func:`lastbit.perturb` in force (every LAPACK,
 BLAS, Hessian and, unless ``--lapack-only``, integrator input one ulp off), and exits with its code. The README's
-main job runs through it (``tests/test_readme.py``): what it writes must be byte-identical to the committed files.
+main job runs through it (``tests/e2e/test_readme.py``): what it writes must be byte-identical to the committed files.
 """
 
 from __future__ import annotations

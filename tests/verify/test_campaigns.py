@@ -24,7 +24,7 @@ from esiac_sym.verify.campaigns.distributions import Fixed
 from esiac_sym.verify.verification import compute_metrics
 from esiac_sym.verify.simulate import Simulator
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 TV = os.path.join(ROOT, "examples", "manipulator_time_varying.py")
 SD = os.path.join(ROOT, "examples", "manipulator_state_dependent.py")
 

@@ -30,7 +30,7 @@ import pytest
 
 from esiac_sym.artifacts import compare_numbers, compare_texts
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 README = os.path.join(ROOT, "README.md")
 CLI = [sys.executable, "-c", "import sys; from esiac_cli.main import main; sys.exit(main())"]
 

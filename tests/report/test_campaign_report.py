@@ -359,7 +359,7 @@ def test_records_must_be_indexed_in_order():
         campaign_statistics(spec, recs)
 
 
-if __name__ == "__main__":  # the report of the synthetic campaign, to look at: python tests/test_campaign_report.py DIR
+if __name__ == "__main__":  # the report of the synthetic campaign, to look at: python tests/report/test_campaign_report.py DIR
     import sys
 
     write_folder(sys.argv[1], campaign_files(make_spec(), make_records()), model=make_spec()["model"],

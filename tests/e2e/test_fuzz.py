@@ -17,8 +17,8 @@
 
 Budget: the ``ci`` profile (default) runs in about a minute on 2 cores; set
 ``ESIAC_FUZZ=long`` for a longer search (``ESIAC_FUZZ=long python -m pytest
-tests/test_fuzz.py``). A failure it finds is kept as a regular test
-(``tests/test_model_boundary.py``, ``tests/test_lie_checks.py``, or the
+tests/e2e/test_fuzz.py``). A failure it finds is kept as a regular test
+(``tests/model/test_model_file.py``, ``tests/synthesis/test_assumption_checks.py``, or the
 ``@example`` list below).
 """
 

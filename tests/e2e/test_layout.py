@@ -30,7 +30,7 @@ import pytest
 
 import esiac_sym as es
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PKG = os.path.join(ROOT, "esiac_sym")
 
 STAGES = ("model", "synthesis", "codegen", "verify", "tuning", "report", "library", "interop", "workflow")

@@ -9,7 +9,7 @@ import pytest
 
 BIN = os.path.join(os.path.dirname(sys.executable), "esiac-design")
 CMD = [BIN] if os.path.exists(BIN) else [sys.executable, "-m", "esiac_cli.main"]
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def run(*args, cwd):

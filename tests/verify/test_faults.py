@@ -31,7 +31,7 @@ from esiac_sym.verify.simulate import Simulator, simulate
 from esiac_sym.workflow.stages import verify_design
 from esiac_sym.verify.verification import compute_metrics
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 BIN = os.path.join(os.path.dirname(sys.executable), "esiac-design")
 CMD = [BIN] if os.path.exists(BIN) else [sys.executable, "-m", "esiac_cli.main"]
 T_F = 4.0  # the example's cycle

@@ -9,7 +9,7 @@ analysis' eigenvectors and minimizers); then that the freshness check
 (:func:`esiac_sym.artifacts.compare_files`) tells a rounding flip from a real
 change. The whole main job of every committed example (design, verification,
 estimator analysis, MuJoCo runs, campaigns) under the same perturbation, against
-the committed files byte for byte: ``tests/test_readme.py``.
+the committed files byte for byte: ``tests/e2e/test_readme.py``.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from esiac_sym.workflow.stages import output_files
 from esiac_sym.synthesis import lie, lyapunov
 from esiac_sym.synthesis.lyapunov import error_matrices, exact_lyapunov_block
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture

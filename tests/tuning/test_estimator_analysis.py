@@ -20,7 +20,7 @@ from esiac_sym.tuning import CycleCost, analyse_estimator
 from esiac_sym.tuning.identifiability import flat_at_delta
 from esiac_sym.verify.simulate import simulate
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture(scope="module")

@@ -34,7 +34,7 @@ import esiac_sym as es
 from esiac_sym.codegen import build as cbuild, generate as codegen, c_rewrite as post, trig
 from esiac_sym.artifacts import write_folder
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 EXAMPLES = ("manipulator_time_varying", "manipulator_state_dependent")
 CASE3 = "arm_case3"  # runtime reference, Case 3, sat boundary layer, continuous MES: the other code paths
 MODELS = EXAMPLES + (CASE3,)
@@ -423,7 +423,7 @@ def test_symbols_prefixed_no_globals_no_heap(folders, tmp_path, cc, real):
                 assert sym in public, f"{name}: global symbol {sym} is not declared in {name}.h"
 
 
-# example_<name> built with make and CMake, double and float, for every shape of design: tests/test_example_build.py
+# example_<name> built with make and CMake, double and float, for every shape of design: tests/codegen/test_build.py
 
 
 def _pendulum_design(name, **units):

@@ -18,7 +18,7 @@ import pytest
 
 import esiac_sym as es
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 if ROOT not in sys.path:  # benchmarks/ is not installed: `python -m benchmarks` runs from the repository root
     sys.path.insert(0, ROOT)
 from benchmarks import charness, law  # noqa: E402

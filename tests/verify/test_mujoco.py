@@ -23,7 +23,7 @@ from esiac_sym.errors import DesignError
 from esiac_sym.verify.plants.mujoco import MuJoCoPlant, import_mujoco, load
 from esiac_sym.verify.verification import verify_scenario, verify_scenarios
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 URDF = os.path.join(ROOT, "examples", "urdf", "two_link_arm.urdf")
 _MISSING = importlib.util.find_spec("mujoco") is None or shutil.which("gcc") is None
 # In CI the test extra installs mujoco and .ci/run gcc: missing there is a failure, not a skip
@@ -223,7 +223,7 @@ def test_the_report_compares_the_runs_and_says_whether_j_agrees(arm, tmp_path):
 
 def test_the_committed_two_link_urdf_report_has_mujoco_agreeing_over_20_iterations():
     """examples/two_link_urdf.py: 20 iterations on MuJoCo within 1e-3 of the CasADi run, as committed (the README's
-    main job remakes the committed files byte for byte: tests/test_readme.py)."""
+    main job remakes the committed files byte for byte: tests/e2e/test_readme.py)."""
     assert es.MuJoCoPlant is MuJoCoPlant
     with open(os.path.join(ROOT, "reports", "two_link_urdf", "report.json"), encoding="utf-8") as fh:
         rec = json.load(fh)

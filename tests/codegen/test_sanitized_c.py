@@ -32,7 +32,7 @@ from esiac_sym.artifacts import write_folder
 
 import cdriver as cd
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 EXAMPLES = ("manipulator_state_dependent", "manipulator_time_varying")
 SINGULAR = "skew"
 COMPILERS = tuple(cc for cc in ("gcc", "clang") if cd.need(cc) and cd.sanitizers_work(cc))

@@ -17,7 +17,7 @@ import esiac_sym as es
 from esiac_sym.library.urdf import DEFAULT_VELOCITY, load_urdf
 
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 URDF = os.path.join(ROOT, "examples", "urdf")
 PANDA = os.path.join(URDF, "panda.urdf")
 TWO_LINK = os.path.join(URDF, "two_link_arm.urdf")
