@@ -352,8 +352,10 @@ def _check_existing(folder: str, shown: str, names: Optional[Sequence[str]], mod
 
 def _check_target(target: str, names: Optional[Sequence[str]] = None, model: Optional[str] = None,
                   force: bool = False, marker: str = MARKER,
-                  legacy: Optional[Callable[[dict], Iterable[str]]] = None, keep: Sequence[str] = ()) -> Tuple[str, str]:
-    """``(shown, real)``: the target as given (absolute) and the folder it resolves to; raise if it may not be written."""
+                  legacy: Optional[Callable[[dict], Iterable[str]]] = None,
+                  keep: Sequence[str] = ()) -> Tuple[str, str]:
+    """``(shown, real)``: the target as given (absolute) and the folder it resolves to; raise if it may not be
+    written."""
     shown = os.path.abspath(target)
     real = os.path.realpath(shown)  # a symbolic link is followed: the folder it points to is replaced
     if os.path.lexists(real) and not os.path.isdir(real):
@@ -456,7 +458,8 @@ def _sigint_held():
                 os.kill(os.getpid(), signal.SIGINT)
 
 
-def write_folder(target: str, files: Union[Mapping[str, Union[str, bytes, Callable[[str], None]]], Callable[[str], None]],
+def write_folder(target: str,
+                 files: Union[Mapping[str, Union[str, bytes, Callable[[str], None]]], Callable[[str], None]],
                  model: Optional[str] = None, force: bool = False, marker: str = MARKER,
                  legacy: Optional[Callable[[dict], Iterable[str]]] = None, keep: Sequence[str] = ()) -> str:
     """Replace folder ``target`` by one holding ``files`` (name -> content), atomically.

@@ -25,8 +25,8 @@ import numpy as np
 
 from ..errors import CodegenError
 
-__all__ = ["STRICT_FLAGS", "HOST_COMPILERS", "compiler_flags", "find_compiler", "host_compiler", "read_manifest", "compile_sources", "build_shared",
-           "build_example", "CFunction", "CLibrary", "load_library"]
+__all__ = ["STRICT_FLAGS", "HOST_COMPILERS", "compiler_flags", "find_compiler", "host_compiler", "read_manifest",
+           "compile_sources", "build_shared", "build_example", "CFunction", "CLibrary", "load_library"]
 
 _log = logging.getLogger(__name__)
 

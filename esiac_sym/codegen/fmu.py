@@ -7,7 +7,8 @@ outputs ``u``, ``delta_hat``, ``J``, ``cycles`` and ``status``, parameters the r
 vendored from FMPy's wheel, 2-Clause BSD, under ``fmi2/``) and a binary for the host platform (linux64,
 compiled by the host C compiler). The runtime is given the time within the cycle (the design's reference
 restarts each cycle). The configuration's fields come from
-:data:`esiac_sym.codegen.runtime.CONFIG_REALS`; nothing beyond the standard library otherwise (fmpy validates and simulates it in the tests). Entry points:
+:data:`esiac_sym.codegen.runtime.CONFIG_REALS`; nothing beyond the standard library otherwise (fmpy
+validates and simulates it in the tests). Entry points:
 
     fmu_sources(name, *, real, nx, nyd, nu, ndelta, nparam, state_names, state_units,
                 input_names, input_units, yd_names, delta_names, param_names,

@@ -131,7 +131,8 @@ def header(ctx: Context, decls: str) -> str:
     return render("header.h", n=n, rt=rt, tool_version=ctx.tool_version, casadi_version=ctx.casadi_version,
                   precision="single" if ctx.real == "float" else "double",
                   ctype="float" if ctx.real == "float" else "double", real_is_float=1 if ctx.real == "float" else 0,
-                  sizes="\n".join(f"#define {n}_{key} {value} /* {_comment(what)} */" for key, value, what in _sizes(ctx)),
+                  sizes="\n".join(f"#define {n}_{key} {value} /* {_comment(what)} */"
+                                  for key, value, what in _sizes(ctx)),
                   functions="".join(blocks), casadi_declarations="\n".join(rest))
 
 

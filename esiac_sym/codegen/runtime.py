@@ -56,8 +56,8 @@ from .c_literals import c_number
 from .folder_files import Context
 from .render import render
 
-__all__ = ["STATUS", "CODES", "CONFIG_REALS", "config_assignments", "cycle_cost", "RuntimeLayout", "PyRuntime", "default_config", "runtime_layout",
-           "runtime_files", "runtime_manifest"]
+__all__ = ["STATUS", "CODES", "CONFIG_REALS", "config_assignments", "cycle_cost", "RuntimeLayout", "PyRuntime",
+           "default_config", "runtime_layout", "runtime_files", "runtime_manifest"]
 
 #: Status codes of ``<name>_esiac_step`` / ``_init``: (name, value, meaning).
 STATUS = (

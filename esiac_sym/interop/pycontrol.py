@@ -121,7 +121,8 @@ class ErrorDynamics:
 
     def to_dict(self) -> dict:
         ol, cl = self.open_loop, self.closed_loop
-        return {"relative_degree": list(self.relative_degree), "K": [list(k) for k in self.K], "states": ol.state_labels,
+        return {"relative_degree": list(self.relative_degree), "K": [list(k) for k in self.K],
+                "states": ol.state_labels,
                 "A0": np.asarray(ol.A).tolist(), "Bt": np.asarray(ol.B).tolist(), "At": np.asarray(cl.A).tolist()}
 
 
@@ -388,7 +389,8 @@ def _estimate(mes) -> ca.Function:
 
     Eq. ``esa``: ``P(x + a sin(w t_f (k - 1) - pi/2))``; the discrete eq. ``esa_gen``: the state; the
     filtered and Newton ES: ``P(theta + a sin(w t_f k))`` (the module docstring of
-    :mod:`esiac_sym.synthesis.estimator.mes`), written as :func:`~esiac_sym.synthesis.estimator.mes.build_mes` writes them.
+    :mod:`esiac_sym.synthesis.estimator.mes`), written as
+    :func:`~esiac_sym.synthesis.estimator.mes.build_mes` writes them.
     """
     k, s, v = ca.SX.sym("k"), ca.SX.sym("state", len(mes.initial_state)), mes.variant
     if v == "esa_gen_discrete":

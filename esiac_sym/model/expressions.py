@@ -49,7 +49,8 @@ def check_c_identifier(name: Any, what: str = "name") -> str:
     if not isinstance(name, str):
         raise ModelError(f"{what} must be a string, got {type(name).__name__}")
     if not _C_IDENT.match(name):
-        raise ModelError(f"{what} {name!r} is not a valid C identifier (letters, digits and '_', not starting with a digit)")
+        raise ModelError(f"{what} {name!r} is not a valid C identifier (letters, digits and '_', not starting with a "
+                         "digit)")
     if name in C_KEYWORDS or name.lower().startswith("casadi"):
         raise ModelError(f"{what} {name!r} is a C keyword or a name reserved by the generated code")
     if name.startswith("_"):  # C reserves _X and __ names; a leading _ prefixes nothing well
@@ -145,8 +146,8 @@ def _row(items, quantity: str, where: str, error: type) -> ca.SX:
         return ca.horzcat(*parts)
     except RuntimeError:
         shapes = ", ".join(f"{r.size1()} x {r.size2()}" for r in parts)
-        raise error(f"{quantity}{where}: its entries have different heights ({shapes}) and cannot be put side by side") \
-            from None
+        raise error(f"{quantity}{where}: its entries have different heights ({shapes}) and cannot be put side by "
+                    "side") from None
 
 
 def _from_sequence(seq, quantity: str, error: type) -> ca.SX:

@@ -238,14 +238,16 @@ class System:
         idyn = form.inverse_dynamics
         for k, shape in (("f0", (n, 1)), ("gB", (n, p)), ("M", (p, p)), ("fM", (p, 1))):
             if parts[k].shape != shape:
-                raise ModelError(f"form.{k} must be {shape[0]} x {shape[1]}, got {parts[k].size1()} x {parts[k].size2()}")
+                raise ModelError(f"form.{k} must be {shape[0]} x {shape[1]}, "
+                                 f"got {parts[k].size1()} x {parts[k].size2()}")
             check_expression(parts[k], x, f"form.{k}")
         # f and g must be what the factors say: compare at a few points
         # a plant with symbolic parameters (expressions.model_parameters): the identities hold for every value,
         # checked at parameters drawn in [0.5, 1.5]
         par = parameter_symbols()
-        fn = ca.Function("form_check", [x, par], [f - parts["f0"] - ca.mtimes(parts["gB"], ca.solve(parts["M"], parts["fM"])),
-                                                  ca.mtimes(g, parts["M"]) - parts["gB"], f])
+        fn = ca.Function("form_check", [x, par],
+                         [f - parts["f0"] - ca.mtimes(parts["gB"], ca.solve(parts["M"], parts["fM"])),
+                          ca.mtimes(g, parts["M"]) - parts["gB"], f])
         rng = np.random.default_rng(0)
         pv = rng.uniform(0.5, 1.5, par.numel())
         for _ in range(5):
@@ -308,7 +310,8 @@ class System:
             lower, upper = limits
             lo, up = _reals(lower), _reals(upper)
         except (TypeError, ValueError):
-            raise ModelError("input_limits must be a pair (lower, upper) of p numbers each (-inf/inf for none)") from None
+            raise ModelError("input_limits must be a pair (lower, upper) of p numbers each (-inf/inf for none)") \
+                from None
         for what, arr in (("lower", lo), ("upper", up)):
             if arr.size != p:
                 raise ModelError(f"input_limits {what} has {arr.size} entries but there are p = {p} inputs")

@@ -197,15 +197,17 @@ def _header(spec, st, records) -> List[str]:
     diff = spec.get("plant_nominal_difference")
     if diff is not None:
         L += ["The true plant at its nominal parameters against the design model: largest relative difference of f "
-              "and g at 32 states of the domain " + (f"below {ROUNDOFF_FLOOR:g} (the same model)." if diff == 0 else
-                                                     f"{fmt(diff)} (not the design model: every sample is biased by it)."),
+              "and g at 32 states of the domain "
+              + (f"below {ROUNDOFF_FLOOR:g} (the same model)." if diff == 0 else
+                 f"{fmt(diff)} (not the design model: every sample is biased by it)."),
               ""]
     if not qs:
         return L + ["No quantity is varied: the samples differ only in what the scenario draws itself.", ""]
     rows = []
     for q in qs:
         x = [float(r["params"][q["name"]]) for r in records] or [math.nan]
-        rows.append([q["name"], q["distribution"], fmt(q.get("nominal")), q.get("unit") or "", fmt(min(x)), fmt(max(x))])
+        rows.append([q["name"], q["distribution"], fmt(q.get("nominal")), q.get("unit") or "", fmt(min(x)),
+                     fmt(max(x))])
     return L + [f"Varied quantities ({len(qs)}):", ""] + \
         md_table(["quantity", "distribution", "nominal", "unit", "sampled min", "sampled max"], rows) + [""]
 
@@ -264,8 +266,8 @@ def _final_lines(spec, st) -> List[str]:
     elif spec.get("n_params"):
         L += ["No threshold is given, so no convergence iteration is counted.", ""]
     if iss:
-        L += [f"ISS certificate: worst margin {fmt_zero(iss['min'])} over all samples; {iss['violated']} sample(s) below "
-              f"-{ROUNDOFF_FLOOR:g}.", ""]
+        L += [f"ISS certificate: worst margin {fmt_zero(iss['min'])} over all samples; "
+              f"{iss['violated']} sample(s) below -{ROUNDOFF_FLOOR:g}.", ""]
     return L + ["![histograms.png](histograms.png)", ""]
 
 
@@ -276,7 +278,8 @@ def _worst_lines(spec, st) -> List[str]:
          "before criterion failures; then by the largest final J / J_0 (a run without a final J first); then by "
          "index. Each is re-run alone by the command after it.", ""]
     rows = [[str(w["index"]), "pass" if w["passed"] else f"FAIL ({w['failure']})", f"{w['iterations']}",
-             ", ".join(f"{k} = {fmt(w['params'][k])}" for k in names) or "-", fmt_zero(w["J_0"]), fmt_zero(w["final_J"]),
+             ", ".join(f"{k} = {fmt(w['params'][k])}" for k in names) or "-", fmt_zero(w["J_0"]),
+             fmt_zero(w["final_J"]),
              "inf" if w["J_ratio"] is None else fmt(w["J_ratio"]), fmt(w["final_error"])] for w in st["worst"]]
     L += md_table(["sample", "result", "iterations", "parameters", "J_0", "final J", "final J / J_0",
                     "final |d^-d|"], rows) + [""]
@@ -380,8 +383,8 @@ def sample_files(spec: dict, run, system) -> Dict[str, Union[str, bytes]]:
           f"by `{spec['command']} --sample {idx}`.", "", "## Parameters", ""]
     md += md_table(["quantity", "value"], [[q, fmt(v)] for q, v in rec["params"].items()]) + [""]
     outcome = "passed" if rec["passed"] else f"FAILED ({rec['failure']})"
-    md += ["## Outcome", "", f"{outcome}; {rec['iterations']} iterations" + (f"; {rec['fault']}" if rec["fault"] else "")
-           + ".", ""]
+    md += ["## Outcome", "",
+           f"{outcome}; {rec['iterations']} iterations" + (f"; {rec['fault']}" if rec["fault"] else "") + ".", ""]
     if checks:
         md += md_table(["criterion", "result", "measured", "expected"], checks) + [""]
     if J.size:

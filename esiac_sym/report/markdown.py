@@ -211,13 +211,15 @@ def _sampled_text(sm, model: str) -> str:
     if r.get("cycles_compared"):
         ok = "within" if r["passed"] else "**outside**"
         head += (f" Against the design's CasADi functions on the recorded states ({r['cycles_compared']} cycles): "
-                 f"u {fmt_roundoff(r['max_u_deviation'])}, J {fmt_roundoff(r['max_J_deviation'])} (relative), delta_hat "
-                 f"{fmt_roundoff(r['max_delta_hat_deviation'])}, {ok} the SIL tolerance.")
+                 f"u {fmt_roundoff(r['max_u_deviation'])}, J {fmt_roundoff(r['max_J_deviation'])} (relative), "
+                 f"delta_hat {fmt_roundoff(r['max_delta_hat_deviation'])}, {ok} the SIL tolerance.")
     v = sm.versus_continuous
     if v:
         head += (f" The effect of sampling, against the continuous-time run: J differs by at most "
-                 f"{fmt(100 * v['J_relative_difference_max'])} % (median {fmt(100 * v['J_relative_difference_median'])} "
-                 f"%; iteration 0: {fmt_zero(v['J_continuous_first'])} continuous, {fmt_zero(v['J_sampled_first'])} sampled), "
+                 f"{fmt(100 * v['J_relative_difference_max'])} % "
+                 f"(median {fmt(100 * v['J_relative_difference_median'])} %; "
+                 f"iteration 0: {fmt_zero(v['J_continuous_first'])} continuous, "
+                 f"{fmt_zero(v['J_sampled_first'])} sampled), "
                  f"delta_hat by at most {fmt_roundoff(v['delta_hat_difference_max'])}.")
     sat, rl = sm.limits.get("saturation_fraction", []), sm.limits.get("rate_limit_fraction", [])
     if any(sat) or any(rl):
@@ -234,10 +236,10 @@ def _joined(values, unit: str = "") -> str:
 def _cause(c: dict) -> str:
     if c["kind"] == "model":
         return (f"the MuJoCo model's accelerations differ from the design model's by up to "
-                f"{fmt_roundoff(c['acceleration_difference'])} relative at {CHECK_STATES} states of the domain (a different "
-                "model, gravity or passive joint forces)")
-    return (f"{c['change']}: J differs by {fmt_roundoff(c['J_difference_max'])} instead of {fmt_roundoff(c['before'])} (iterations 0 to "
-            f"{c['iterations'] - 1})")
+                f"{fmt_roundoff(c['acceleration_difference'])} relative at {CHECK_STATES} states of the domain "
+                "(a different model, gravity or passive joint forces)")
+    return (f"{c['change']}: J differs by {fmt_roundoff(c['J_difference_max'])} "
+            f"instead of {fmt_roundoff(c['before'])} (iterations 0 to {c['iterations'] - 1})")
 
 
 def _mujoco_lines(rep, model: str) -> List[str]:
@@ -256,7 +258,8 @@ def _mujoco_lines(rep, model: str) -> List[str]:
          f"state, MuJoCo stepped by its {st.integrator} integrator at h = {fmt(st.timestep)}{' ' + tu if tu else ''} "
          f"({mj.substeps} steps per sample; {align}), u applied to the joints as generalized forces (qfrc_applied) "
          "and held between samples; every cycle restarts at x0 with MuJoCo's time at k t_f. The uncertainty "
-         f"({mj.uncertainty}) enters as the generalized force M(q) Delta f_v, M MuJoCo's mass matrix (mj_mulM), {inj}.", ""]
+         f"({mj.uncertainty}) enters as the generalized force M(q) Delta f_v, M MuJoCo's mass matrix (mj_mulM), "
+         f"{inj}.", ""]
     lim = "; ".join("unlimited" if v is None else f"[{fmt(v[0])}, {fmt(v[1])}]" for v in st.limits)
     L += [f"- joints: {', '.join(st.joints)}, mapped {st.mapping}"
           + (f"; actuators of the file made forceless: {st.actuators}" if st.actuators else ""),
@@ -282,21 +285,23 @@ def _mujoco_lines(rep, model: str) -> List[str]:
         verdict = ("**holds**" if mj.agrees else "**does not hold**")
         dd = np.linalg.norm(mj.delta_hat_mujoco - mj.delta_hat_casadi, axis=1) if mj.delta_hat_casadi.size else None
         states = ", ".join(f"{fmt_roundoff(v)} ({n})" for v, n in zip(mj.state_difference.max(axis=0), s.state_names))
-        L += [f"Agreement: over {mj.iterations} iterations J of the MuJoCo run is within {fmt_roundoff(rel.max())} relative of "
+        L += [f"Agreement: over {mj.iterations} iterations J of the MuJoCo run is within "
+              f"{fmt_roundoff(rel.max())} relative of "
               f"the CasADi sampled run's{at}: the {fmt(mj.rtol)} relative agreement on J "
-              f"{verdict}. delta_hat differs by at most {fmt_roundoff(dd.max()) if dd is not None else 'n/a'}; the states by "
-              f"at most {states} over the cycles.", ""]
+              f"{verdict}. delta_hat differs by at most {fmt_roundoff(dd.max()) if dd is not None else 'n/a'}; "
+              f"the states by at most {states} over the cycles.", ""]
     o = mj.injection_other
     if o:
         L += [f"The uncertainty injected {'once per step' if o['injection'] == 'step' else 'at every stage'} "
               f"instead (measured, {o['iterations']} iterations): J differs from the CasADi run by up to "
-              f"{fmt_roundoff(o['J_difference_max'])} and from this run by up to {fmt_roundoff(o['J_difference_from_this_run_max'])} "
-              "relative.", ""]
+              f"{fmt_roundoff(o['J_difference_max'])} and from this run by up to "
+              f"{fmt_roundoff(o['J_difference_from_this_run_max'])} relative.", ""]
     if mj.measurements:
         L += [f"Measured, one change at a time on iterations 0 to {mj.measurements[0]['iterations'] - 1} (the "
               "largest relative J difference from the CasADi run):", ""]
         L += md_table(["change", "J difference", "before", "explains it"],
-                       [[m["change"], fmt_roundoff(m["J_difference_max"]), fmt_roundoff(m["before"]), "yes" if m["explains"] else "no"]
+                       [[m["change"], fmt_roundoff(m["J_difference_max"]), fmt_roundoff(m["before"]),
+                         "yes" if m["explains"] else "no"]
                         for m in mj.measurements]) + [""]
     causes = [_cause(c) for c in mj.causes]
     if not mj.agrees:
@@ -325,7 +330,8 @@ def _sil_text(sil) -> str:
     return (f"Software in the loop: the generated C (compiled by {sil.compiler} {' '.join(sil.flags)}, loaded "
             f"through casadi.external) against the design's CasADi functions, the same plant and integrator "
             f"({sil.integrator}) for both. Over {sil.iterations} iterations the largest deviation is "
-            f"{fmt_roundoff(sil.max_state_deviation)} in the states, {fmt_roundoff(sil.max_J_relative_deviation)} relative in J and "
+            f"{fmt_roundoff(sil.max_state_deviation)} in the states, "
+            f"{fmt_roundoff(sil.max_J_relative_deviation)} relative in J and "
             f"{fmt_roundoff(sil.max_delta_hat_deviation)} in delta_hat, {ok} the tolerance (rtol {sil.rtol:g}, atol "
             f"{sil.atol:g}); the symbolic twin differs from the scenario's own run by "
             f"{_at_most(sil.max_deviation_from_run)} in the states.{extra}")

@@ -37,7 +37,8 @@ ROUNDING = (f"floats rounded to {DIAGNOSTIC_DIGITS} significant digits in report
 ROUNDOFF_KEYS = {
     **{k: (2, ROUNDOFF_FLOOR) for k in (
         "vdot_general_vs_chain_rule_max_rel_difference", "residual_max_abs", "max_deviation", "max_state_deviation",
-        "max_J_relative_deviation", "max_delta_hat_deviation", "max_u_deviation", "max_J_deviation", "max_deviation_from_run", "max_u_difference",
+        "max_J_relative_deviation", "max_delta_hat_deviation", "max_u_deviation", "max_J_deviation",
+        "max_deviation_from_run", "max_u_difference",
         "J_relative_difference", "X_max_abs_difference",
         # the MuJoCo run against the sampled run (verify.mujoco_run) and the model check (verify.mujoco_plant)
         "J_difference_per_iteration", "J_difference_max", "J_difference_from_this_run_max", "before",

@@ -172,10 +172,11 @@ def _auto_reasons(vr, rep, claim, result) -> List[str]:
     if isinstance(chk, (EstimateError, CostBelow)) and not result.passed:
         if rep.identifiable and rep.identifiable[0]:
             why.append(f"u of {rep.design.controller.equation} depends on delta_hat only through ||Delta_hat||_F "
-                       f"(two estimates of equal norm give the same u, max difference {fmt_equals(rep.identifiable[1])}): J "
-                       "cannot tell the parameters apart")
+                       f"(two estimates of equal norm give the same u, max difference "
+                       f"{fmt_equals(rep.identifiable[1])}): J cannot tell the parameters apart")
         if rep.landscape:
-            vals = ", ".join(f"{lab} {fmt_vector(d, 3)}: J = {fmt(J)}" + (f" ({fmt(Jr)} refined)" if Jr is not None else "")
+            vals = ", ".join(f"{lab} {fmt_vector(d, 3)}: J = {fmt(J)}"
+                             + (f" ({fmt(Jr)} refined)" if Jr is not None else "")
                              for lab, d, J, Jr in rep.landscape)
             why.append(f"one cycle: {vals}")
         if isinstance(chk, EstimateError) and m.delta_hat.shape[0] > 1:

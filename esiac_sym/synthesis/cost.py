@@ -189,7 +189,8 @@ def build_cost(spec, relative_degree: Sequence[int], t_f: float) -> CostModel:
             raise DesignError(f"cost F(z) raised {type(exc).__name__}: {exc}") from None
         F = as_sx(F, "cost F(z)", DesignError)
         if F.numel() != 1:
-            raise DesignError(f"cost F(z) must return a scalar casadi.SX expression of z, got {F.size1()} x {F.size2()}")
+            raise DesignError(f"cost F(z) must return a scalar casadi.SX expression of z, "
+                              f"got {F.size1()} x {F.size2()}")
         desc, weights = spec.description, ()
     else:
         raise DesignError(f"cost must be QuadraticCost or CustomCost, got {type(spec).__name__}")

@@ -31,8 +31,8 @@ from ..numbers import round_sig
 from ..errors import DesignError
 from ..model.expressions import check_numbers
 
-__all__ = ["ExplicitGains", "PoleGains", "LQRGains", "Gains", "GainSpec", "GAIN_DIGITS", "design_gains", "chain_matrices",
-           "hurwitz_roots"]
+__all__ = ["ExplicitGains", "PoleGains", "LQRGains", "Gains", "GainSpec", "GAIN_DIGITS", "design_gains",
+           "chain_matrices", "hurwitz_roots"]
 
 
 @dataclass(frozen=True)
@@ -152,7 +152,8 @@ class LQRGains:
                 raise DesignError(f"LQRGains R must be a positive number, got {self.R!r}")
             object.__setattr__(self, "R", float(self.R))
         else:
-            object.__setattr__(self, "R", check_numbers(self.R, "LQRGains R (a number, or one per output)", DesignError))
+            object.__setattr__(self, "R",
+                               check_numbers(self.R, "LQRGains R (a number, or one per output)", DesignError))
             bad = [i for i, r in enumerate(self.R) if not r > 0]
             if bad:
                 raise DesignError(f"LQRGains R[{bad[0]}] must be a positive number, got {self.R[bad[0]]!r}")

@@ -77,12 +77,13 @@ import numpy as np
 from ..numbers import round_sig
 from ..errors import DesignError, LinearizationError
 from ..model.system import System
-from .sampling import (LinearizationOptions, DM_CACHE, dense_at, eval_columns, eval_nonzeros, first_near_min, fmt_point, lie_derivative,
-    not_finite_error, refine_min, row_norms, sign_change_point, stable_order, value_and_gradient, sample_domain)
+from .sampling import (LinearizationOptions, DM_CACHE, dense_at, eval_columns, eval_nonzeros, first_near_min, fmt_point,
+    lie_derivative, not_finite_error, refine_min, row_norms, sign_change_point, stable_order, value_and_gradient,
+    sample_domain)
 from .smoothness import check_model_finite, check_smoothness
 
-__all__ = ["Linearization", "MechanicalDecoupling", "LinearizationOptions", "AssumptionChecks", "linearize", "sample_domain",
-           "SIMPLIFY_MAX_INSTRUCTIONS", "SIMPLIFY_BUDGET"]
+__all__ = ["Linearization", "MechanicalDecoupling", "LinearizationOptions", "AssumptionChecks", "linearize",
+           "sample_domain", "SIMPLIFY_MAX_INSTRUCTIONS", "SIMPLIFY_BUDGET"]
 
 _log = logging.getLogger(__name__)
 
@@ -325,7 +326,8 @@ def _output_degree(system: System, i: int, X: np.ndarray, opts: LinearizationOpt
             if not np.all(np.isfinite(norms)):
                 j = int(np.flatnonzero(~np.isfinite(norms))[0])
                 raise LinearizationError(
-                    f"output {name}: {label} is not finite at x={fmt_point(X[:, j])} (is f, g or h singular on the domain?)"
+                    f"output {name}: {label} is not finite at x={fmt_point(X[:, j])} "
+                    "(is f, g or h singular on the domain?)"
                 )
             scale = float(norms.max())
             cosine = _cs_ratio(row, grad, x, X, g_norm, stable_order(-norms)[:64], opts.zero_tol)
@@ -577,8 +579,9 @@ def _linearize(system: System, allow_internal_dynamics: bool, opts: Linearizatio
     if internal > 0 and not allow_internal_dynamics:
         each = ", ".join(f"{nm}: {r}" for nm, r in zip(system.output_names, degrees))
         raise LinearizationError(
-            f"relative degree {tuple(degrees)} ({each}) sums to {total} < n = {system.n}: internal dynamics of dimension "
-            f"{internal} (not fully linearizable; pass allow_internal_dynamics=True to accept)"
+            f"relative degree {tuple(degrees)} ({each}) sums to {total} < n = {system.n}: "
+            f"internal dynamics of dimension {internal} (not fully linearizable; "
+            "pass allow_internal_dynamics=True to accept)"
         )
     x, form = system.x, system.form
     extra_checks = {}

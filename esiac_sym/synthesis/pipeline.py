@@ -168,7 +168,8 @@ class Design:
             check_number(self.sample_period, "Design.sample_period (T_s of the runtime)", DesignError, above=0)
         _of_type(self.linearization, "linearization", (type(None), LinearizationOptions), "an es.LinearizationOptions")
         if not isinstance(self.allow_internal_dynamics, bool):
-            raise DesignError(f"Design.allow_internal_dynamics must be True or False, got {self.allow_internal_dynamics!r}")
+            raise DesignError(f"Design.allow_internal_dynamics must be True or False, "
+                              f"got {self.allow_internal_dynamics!r}")
         if isinstance(self.scenarios, (str, bytes, Mapping)) or not isinstance(self.scenarios, Iterable):
             raise DesignError(f"Design.scenarios must be a list of es.Scenario, got {type(self.scenarios).__name__}")
         object.__setattr__(self, "scenarios", tuple(self.scenarios))
@@ -179,7 +180,8 @@ class Design:
         if any(type(c).__name__ != "Campaign" for c in self.campaigns):
             raise DesignError("Design.campaigns must be a list of es.Campaign")
         if len(set(names)) != len(names):
-            raise DesignError(f"Design.campaigns: two campaigns are named {[x for x in names if names.count(x) > 1][0]!r}")
+            raise DesignError(f"Design.campaigns: two campaigns are named "
+                              f"{[x for x in names if names.count(x) > 1][0]!r}")
         if self.uncertainty is None and self.mes is not None and not _is_default(self.mes):
             raise DesignError("Design.mes given but Design.uncertainty is None: there is nothing to estimate")
         mes_t_f = None if self.mes is None or _is_default(self.mes) else self.mes.t_f
@@ -275,7 +277,8 @@ class DesignResult:
         }
 
     def mes_averaged(self):
-        """The averaged map of the MES (:func:`~esiac_sym.synthesis.estimator.averaging.averaged_map`), None without MES."""
+        """The averaged map of the MES (:func:`~esiac_sym.synthesis.estimator.averaging.averaged_map`), None without
+        MES."""
         from .estimator.averaging import averaged_map
 
         return None if self.mes is None else averaged_map(self.mes, self.cost.t_f)

@@ -76,7 +76,8 @@ class Reference:
         fn = ca.Function("yd_check", [t], [yd], {"allow_free": True})
         if fn.has_free():
             names = sorted({s.name() for s in fn.free_sx()})
-            twin = f" ({t.name()} is another symbol of that name: build yd from the t given)" if t.name() in names else ""
+            twin = (f" ({t.name()} is another symbol of that name: build yd from the t given)" if t.name() in names
+                    else "")
             raise DesignError(f"reference: yd uses symbol(s) {', '.join(names)} other than t{twin}")
         if non_finite_constants(fn):
             raise DesignError("reference: yd contains a non-finite constant")

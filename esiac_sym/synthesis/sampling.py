@@ -246,8 +246,8 @@ def dense_at(fn: ca.Function) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def not_finite_error(what: str, value, point) -> LinearizationError:
-    return LinearizationError(f"{what} is not finite ({float(value)!r}) at x={fmt_point(point)}: it must be defined on all "
-                              "of the domain (Assumption 1; restrict the domain or fix the expression)")
+    return LinearizationError(f"{what} is not finite ({float(value)!r}) at x={fmt_point(point)}: it must be "
+                              "defined on all of the domain (Assumption 1; restrict the domain or fix the expression)")
 
 
 def _spg(objective, x0: np.ndarray, lo: np.ndarray, up: np.ndarray, maxiter: int, ftol: float,

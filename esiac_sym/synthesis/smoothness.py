@@ -18,8 +18,8 @@ import numpy as np
 
 from ..errors import LinearizationError
 from ..model.system import System
-from .sampling import (LinearizationOptions, eval_nonzeros, fmt_point, not_finite_error, refine_min, row_norms, sign_change_point,
-    stable_order, value_and_gradient)
+from .sampling import (LinearizationOptions, eval_nonzeros, fmt_point, not_finite_error, refine_min, row_norms,
+    sign_change_point, stable_order, value_and_gradient)
 
 __all__ = ["check_smoothness", "check_model_finite"]
 
@@ -36,8 +36,8 @@ _NAMES = {ca.OP_FABS: "fabs", ca.OP_SIGN: "sign", ca.OP_FMIN: "fmin", ca.OP_FMAX
           ca.OP_NOT: "!", ca.OP_AND: "&&", ca.OP_OR: "||", ca.OP_IF_ELSE_ZERO: "if_else", ca.OP_FLOOR: "floor",
           ca.OP_CEIL: "ceil", ca.OP_FMOD: "fmod", ca.OP_REMAINDER: "remainder"}
 _SINGULAR = {ca.OP_DIV: "division", ca.OP_INV: "1/x", ca.OP_LOG: "log", ca.OP_SQRT: "sqrt", ca.OP_POW: "pow",
-             ca.OP_CONSTPOW: "pow", ca.OP_ASIN: "asin", ca.OP_ACOS: "acos", ca.OP_ATANH: "atanh", ca.OP_ERFINV: "erfinv",
-             ca.OP_ACOSH: "acosh", ca.OP_LOG1P: "log1p", ca.OP_TAN: "tan"}
+             ca.OP_CONSTPOW: "pow", ca.OP_ASIN: "asin", ca.OP_ACOS: "acos", ca.OP_ATANH: "atanh",
+             ca.OP_ERFINV: "erfinv", ca.OP_ACOSH: "acosh", ca.OP_LOG1P: "log1p", ca.OP_TAN: "tan"}
 _BOOLEAN = (ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT, ca.OP_AND, ca.OP_OR)
 
 
@@ -228,7 +228,8 @@ def check_smoothness(system: System, X: np.ndarray, opts: LinearizationOptions) 
         ranges.append((lo_s, hi_s, _gap(kk.rule, lo_s, hi_s) if open_ else np.inf))
     # local searches between the samples for the kinks nearest the sampled ranges (at most _MAX_SEARCHES)
     gaps = np.array([r[2] for r in ranges])
-    search = set(int(j) for j in np.argsort(gaps, kind="stable")[:_MAX_SEARCHES] if gaps[j] < 1) if opts.refine else set()
+    search = (set(int(j) for j in np.argsort(gaps, kind="stable")[:_MAX_SEARCHES] if gaps[j] < 1) if opts.refine
+              else set())
     states, out = system.state_names, []
     for j, (kk, part) in enumerate(kinks):
         vals = S[:, j]

@@ -87,8 +87,8 @@ def format_summary(res) -> str:
         out.append(f"MES: {m.equation} ({m.kind}); {params}{tf}; frequency conditions checked")
         avg = res.mes_averaged()
         signs = ", ".join(f"{name} = {v:.3g}" for name, v in avg.sign_factor)
-        out.append(f"  averaged (mean step of parameter i per iteration = -c_i dJ/dDelta_i): c = {_fmt_vec(avg.gain, 3)}"
-                   f" + {_fmt_vec(avg.gain_per_j, 3)} Jbar; {signs}")
+        out.append(f"  averaged (mean step of parameter i per iteration = -c_i dJ/dDelta_i): "
+                   f"c = {_fmt_vec(avg.gain, 3)} + {_fmt_vec(avg.gain_per_j, 3)} Jbar; {signs}")
         for w in res.warnings():
             out.append(f"  warning: {w}")
     out.append(f"cost (eq. cost): J = int_0^{res.cost.t_f:g} F(z) dt, F = {res.cost.description}")

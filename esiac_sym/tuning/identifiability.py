@@ -65,7 +65,8 @@ from ..verify.scenario import Scenario
 from .landscape import CostDerivatives, CycleCost
 
 __all__ = ["PointAnalysis", "EstimatorAnalysis", "Accuracy", "analyse_estimator", "IDENTIFIABILITY_RTOL",
-           "MINIMUM_TOLERANCE", "ANALYSIS_DIGITS", "ANALYSIS_RTOL", "FD_NOISE_RTOL", "EIGENVECTOR_GAP", "FLAT_MINIMIZER"]
+           "MINIMUM_TOLERANCE", "ANALYSIS_DIGITS", "ANALYSIS_RTOL", "FD_NOISE_RTOL", "EIGENVECTOR_GAP",
+           "FLAT_MINIMIZER"]
 
 _log = logging.getLogger(__name__)
 

@@ -167,7 +167,8 @@ class MESTuning:
             N = self.iterations
             tail = float(np.max(e[N:])) if e.size > N else float(e[-1])
             Jmax = float(np.max(self.simulated_J))
-            out.append(f"  simulated ({len(e)} iterations): |delta_hat - Delta| {_f(e[0])} -> {_f(e[min(N, e.size - 1)])} "
+            out.append(f"  simulated ({len(e)} iterations): |delta_hat - Delta| "
+                       f"{_f(e[0])} -> {_f(e[min(N, e.size - 1)])} "
                        f"at iteration {N}, at most {_f(tail)} from iteration {N} on; J {_f(self.simulated_J[0])} -> "
                        f"{_f(self.simulated_J[min(N, len(self.simulated_J) - 1)])} (J_* {_f(self.J_star)}): "
                        f"{'meets' if self.met else 'misses'} the target; largest J {_f(Jmax)} "
@@ -406,8 +407,8 @@ def tune_mes(result, scenario: Scenario, iterations: int = 20, form: Optional[st
     H = cost.derivatives(star, 0).H
     if np.min(np.linalg.eigvalsh(H)) <= 0:
         return MESTuning(spec=None, feasible=False, reason=f"the cost's Hessian at its minimizer is not positive "
-                         f"definite (eigenvalues {np.linalg.eigvalsh(H).tolist()})", wall_s=time.perf_counter() - t_start,
-                         **base)
+                         f"definite (eigenvalues {np.linalg.eigvalsh(H).tolist()})",
+                         wall_s=time.perf_counter() - t_start, **base)
     J_star = float(cost.J(star, 0))
     J0 = analysis.J0
     d0 = np.asarray(analysis.delta_hat0, float)

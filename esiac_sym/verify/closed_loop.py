@@ -151,7 +151,8 @@ def _initial_state(result, scenario: Scenario) -> Tuple[np.ndarray, str]:
     x0 = np.array(rf(0.5 * (np.array(system.domain[0]) + np.array(system.domain[1])))).ravel()
     res = float(np.max(np.abs(np.array(xi(x0)).ravel() - target)))
     if not np.isfinite(res) or res > 1e-9:
-        raise DesignError(f"scenario {scenario.name}: no x0 with xi(x0) = reference at t = 0 (residual {res:.3g}); give x0")
+        raise DesignError(f"scenario {scenario.name}: no x0 with xi(x0) = reference at t = 0 (residual {res:.3g}); "
+                          "give x0")
     return x0, "reference (xi(x0) = y_d(0), ..., z(0) = 0)"
 
 
@@ -229,8 +230,8 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
     else:
         dt_expr = _as_sx(scenario.delta, npar, f"{where}: delta")
     extra = ext.numel() > npar  # campaign inputs: the functions of the true plant and Delta take them too
-    delta_true = _fn("delta_true", [tsym] + ([ext] if extra else []), [dt_expr], ["t"] + (["delta_hat"] if extra else []),
-                     ["delta"])
+    delta_true = _fn("delta_true", [tsym] + ([ext] if extra else []), [dt_expr],
+                     ["t"] + (["delta_hat"] if extra else []), ["delta"])
     dtrue = delta_true(tu, ext) if extra else delta_true(tu)
     yd = result.reference.generator(tau)
     u = c.controller(xm, yd, dh)

@@ -716,7 +716,8 @@ class Scenario:
         if not isinstance(self.description, str):
             raise DesignError(f"{where}: description must be a string, got {type(self.description).__name__}")
         if self.sil is not None and not isinstance(self.sil, bool):
-            raise DesignError(f"{where}: sil must be True, False or None (default: the first scenario), got {self.sil!r}")
+            raise DesignError(f"{where}: sil must be True, False or None (default: the first scenario), "
+                              f"got {self.sil!r}")
         sp = self.sample_period
         if sp is True or (sp is not None and sp is not False and (isinstance(sp, bool) or not isinstance(
                 sp, (int, float)) or not math.isfinite(sp) or sp <= 0)):
@@ -743,7 +744,8 @@ class Scenario:
         if isinstance(self.plant, MuJoCoPlant) and self.sample_period is False:
             raise DesignError(f"{where}: a MuJoCo plant runs against the sampled run; sample_period cannot be False")
         if isinstance(self.criteria, Criterion):
-            raise DesignError(f"{where}: criteria must be a list of criteria, got a single {type(self.criteria).__name__}")
+            raise DesignError(f"{where}: criteria must be a list of criteria, "
+                              f"got a single {type(self.criteria).__name__}")
         crit = tuple(self.criteria)
         for c in crit:
             if not isinstance(c, Criterion):
@@ -760,7 +762,8 @@ class Scenario:
         object.__setattr__(self, "claims", claims)
         if self.variant is not None:
             if not isinstance(self.variant, Mapping):
-                raise DesignError(f"{where}: variant must be a mapping of Design fields, got {type(self.variant).__name__}")
+                raise DesignError(f"{where}: variant must be a mapping of Design fields, "
+                                  f"got {type(self.variant).__name__}")
             object.__setattr__(self, "variant", dict(self.variant))
 
     def to_dict(self) -> dict:

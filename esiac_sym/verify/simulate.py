@@ -300,7 +300,8 @@ class Simulator:
         return info, I
 
     def _dae(self):
-        """The DAE the integrator integrates (the symbolic closed loop; :mod:`esiac_sym.verify.targets.sil` swaps it)."""
+        """The DAE the integrator integrates (the symbolic closed loop; :mod:`esiac_sym.verify.targets.sil` swaps
+        it)."""
         return self.cl.dae
 
     def _options(self, method, h, dt, rho=None):

@@ -66,7 +66,8 @@ GROWTH = 1.6
 H0_FRACTION = 0.02
 
 
-def step_grid(tau: Sequence[float], H: float, h0: Optional[float], growth: float = GROWTH) -> Tuple[List[float], List[int]]:
+def step_grid(tau: Sequence[float], H: float, h0: Optional[float],
+              growth: float = GROWTH) -> Tuple[List[float], List[int]]:
     """The steps of one cycle and the index (number of steps taken) at each sample ``tau``.
 
     The first sample interval starts with steps ``h0, 1.6 h0, ...`` below ``H``; every interval then ends with
@@ -92,7 +93,8 @@ def step_grid(tau: Sequence[float], H: float, h0: Optional[float], growth: float
 
 
 def _solve_step(n: int, m: int, sweeps: int) -> ca.Function:
-    """The algebra of one step: ``(x, h, F, G, s, J, F_tau, S, s_tau) -> (x_next, lambda)`` (see the module docstring)."""
+    """The algebra of one step: ``(x, h, F, G, s, J, F_tau, S, s_tau) -> (x_next, lambda)`` (see the module
+    docstring)."""
     x, h = ca.SX.sym("x", n), ca.SX.sym("h")
     F, G, s = ca.SX.sym("F", n), ca.SX.sym("G", n, m), ca.SX.sym("s", m)
     Jx, Ft, S, st = ca.SX.sym("Jx", n, n), ca.SX.sym("Ft", n), ca.SX.sym("S", m, n), ca.SX.sym("st", m)

@@ -114,7 +114,8 @@ class ScenarioMetrics:
 
         return {
             "J": lst(self.J), "J_sampled_trapezoid": lst(self.J_sampled), "effort_int_u2": lst(self.effort),
-            "delta_hat": np.asarray(self.delta_hat).tolist(), "delta_true_cycle_mean": np.asarray(self.delta_true).tolist(),
+            "delta_hat": np.asarray(self.delta_hat).tolist(),
+            "delta_true_cycle_mean": np.asarray(self.delta_true).tolist(),
             "estimate_error": lst(self.estimate_error), "iss_worst_margin": lst(self.iss_worst_per_iteration),
             "max_output_error": lst(self.max_output_error), "rms_output_error": lst(self.rms_output_error),
             "z_l2": lst(self.z_l2), "u_max": lst(self.u_max), "u_total_variation_per_s": lst(self.u_total_variation),

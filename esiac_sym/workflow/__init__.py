@@ -10,8 +10,8 @@ campaigns
     :func:`~esiac_sym.workflow.campaigns.run_campaigns`: a model file's robustness campaigns, run on an
     engine and written with their report (``--campaign``).
 
-May import every stage and :mod:`esiac_sym.modelfile`; nothing of the package imports it but the command line (``cli/``) and the
-package root's public API.
+May import every stage and :mod:`esiac_sym.modelfile`; nothing of the package imports it but the command line
+(``cli/``) and the package root's public API.
 """
 
 __all__: list = []

@@ -232,5 +232,5 @@ def _one_campaign(path, result, camp, n, samples_override, folder, engine, worke
     write_folder(folder, files, model=result.name, marker="report.json")
     shutil.rmtree(work, ignore_errors=True)
     st = report["statistics"]  # the report's own counts (its interval rounded to 6 digits)
-    return CampaignOutcome(camp.name, folder, n, int(st["passed"]), dict(st["failures"]), tuple(st["pass_rate_interval"]),
-                           seconds, engine=desc)
+    return CampaignOutcome(camp.name, folder, n, int(st["passed"]), dict(st["failures"]),
+                           tuple(st["pass_rate_interval"]), seconds, engine=desc)

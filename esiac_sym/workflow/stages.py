@@ -275,8 +275,8 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
 
     With ``tune``, the MES is tuned on the first scenario (or ``tune_scenario``)
     by :func:`esiac_sym.tuning.tune.tune_mes` (``tune_iterations``,
-    ``tune_form``, ``tune_target``; ``tune_runs`` closed-loop runs at most); ``design.json`` records the proposal under ``mes_tuning``
-    as a labelled alternative (the design itself is unchanged) and, with
+    ``tune_form``, ``tune_target``; ``tune_runs`` closed-loop runs at most); ``design.json`` records the proposal
+    under ``mes_tuning`` as a labelled alternative (the design itself is unchanged) and, with
     ``verify``, a scenario ``<name>_tuned`` (kind ``improvement``) runs it.
 
     With ``fmu``, the runtime is also packaged as an FMI 2.0 co-simulation FMU,

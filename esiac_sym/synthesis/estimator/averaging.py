@@ -159,7 +159,8 @@ class AveragedMap:
     start_offset_per_j: Tuple[float, ...] = ()
     lowpass: float = 1.0
     theta: Tuple[float, ...] = ()
-    #: Filtered/Newton: integrator gains (``gamma_i``; Newton: one entry) and demodulation gains (``g_i`` or ``Re G_h``).
+    #: Filtered/Newton: integrator gains (``gamma_i``; Newton: one entry) and demodulation gains (``g_i`` or
+    #: ``Re G_h``).
     _integrator: Tuple[float, ...] = field(default=(), repr=False)
     _demod: Tuple[float, ...] = field(default=(), repr=False)
     #: Newton: ``F`` (row-major, n x n).
@@ -221,7 +222,8 @@ class AveragedMap:
         return G @ np.linalg.pinv(H)
 
     def _second_order(self, H: np.ndarray, j_star: float) -> np.ndarray:
-        """``M``: the second-order mean step ``+M e`` of ``e(k+1) = e(k) + q(k) J(k)``, ``J = j_star + (e+u)'H(e+u)/2``."""
+        """``M``: the second-order mean step ``+M e`` of ``e(k+1) = e(k) + q(k) J(k)``,
+        ``J = j_star + (e+u)'H(e+u)/2``."""
         k = np.arange(SECOND_ORDER_SAMPLES)[:, None]
         ph = np.exp(1j * np.asarray(self.theta)[None, :] * k)
         q = np.real(np.asarray(self._demod_phasor)[None, :] * ph)   # (N, n) demodulation per unit J
@@ -352,7 +354,8 @@ class AveragedMap:
         return out
 
     def halving_iteration(self, H, e0, j_star: float = 0.0, order: int = 2) -> Optional[float]:
-        """First ``k`` (linear interpolation between iterations) with ``|e_k| <= |e0| / 2``; None if not within 10000."""
+        """First ``k`` (linear interpolation between iterations) with ``|e_k| <= |e0| / 2``; None if not within
+        10000."""
         e0 = np.asarray(e0, dtype=float).ravel()
         errs = self.predict(H, e0, HALVING_HORIZON, j_star, order, stop_at=0.5 * float(np.linalg.norm(e0)))
         return _halving(errs)
@@ -461,8 +464,9 @@ def averaged_map(mes, t_f: Optional[float] = None) -> AveragedMap:
         text = ("the discrete eq. esa_gen sums its dither: D^ oscillates with amplitude t_f alpha_i sqrt(w_i) / "
                 "(2 sin(theta_i / 2)) and is demodulated by sin(theta_i k), half a step off: averaged, D^_i moves by "
                 "-(t_f^2 alpha_i kappa_i w_i cot(theta_i / 2) / 4) dJ/dDelta_i, plus -(t_f^2 kappa_i^2 w_i Jbar / 4) "
-                "dJ/dDelta_i from the J-proportional oscillation (amplitude t_f kappa_i sqrt(w_i) Jbar / (2 sin(theta_i "
-                "/ 2))): the step is proportional to J itself, so far from the optimum the excursion dominates and "
+                "dJ/dDelta_i from the J-proportional oscillation (amplitude t_f kappa_i sqrt(w_i) Jbar / "
+                "(2 sin(theta_i / 2))): the step is proportional to J itself, so far from the optimum the excursion "
+                "dominates and "
                 "near it a cost J_* > 0 leaves that oscillation; theta_i = w_i t_f mod 2 pi must lie in (0, pi).")
     elif v == "mes":
         a = np.asarray(mes.param("a"))

@@ -432,7 +432,8 @@ MESSpec = Union[ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, Fi
 _DISCRETE = (DiscreteMES, DiscreteMESGen, FilteredMES, NewtonMES)
 _CONTINUOUS = (ContinuousMES, ContinuousMESGen)
 #: The ranges of the filters' constants: (name, what, low, high, high included).
-_SCALARS = (("h", "washout", 0.0, 2.0, False), ("l", "low-pass", 0.0, 1.0, True), ("r", "Riccati rate", 0.0, 1.0, False))
+_SCALARS = (("h", "washout", 0.0, 2.0, False), ("l", "low-pass", 0.0, 1.0, True),
+            ("r", "Riccati rate", 0.0, 1.0, False))
 
 
 def _check_spec(spec, vectors: Tuple[str, ...], optional: Tuple[str, ...], t_f_required: bool) -> None:

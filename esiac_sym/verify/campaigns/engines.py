@@ -1,4 +1,5 @@
-"""Verification stage: a campaign's samples run in chunks, on local processes or a Dask cluster, and stored as they arrive.
+"""Verification stage: a campaign's samples run in chunks, on local processes or a Dask cluster, and stored as they
+arrive.
 
 Samples go in chunks of ``chunk_size`` (chunk ``c`` holds samples
 ``c * chunk_size`` to ``(c + 1) * chunk_size - 1``). A worker builds the

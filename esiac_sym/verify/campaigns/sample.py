@@ -137,7 +137,8 @@ class CampaignRunner:
         system = res.system
         n, npar = system.n, res.controller.n_params
         for prefix, fn in (("plant", campaign.plant), ("delta", campaign.delta)):
-            args = list(defaults(fn, f"Campaign {campaign.name}: {prefix}"))[1 if prefix == "delta" else 0:] if fn else []
+            args = (list(defaults(fn, f"Campaign {campaign.name}: {prefix}"))[1 if prefix == "delta" else 0:] if fn
+                    else [])
             for k in campaign.vary:
                 if k.startswith(prefix + ".") and k.split(".", 1)[1] not in args:
                     raise DesignError(f"Campaign {campaign.name}: {prefix}() has no argument {k.split('.', 1)[1]!r} "
@@ -252,7 +253,8 @@ class CampaignRunner:
         from ...synthesis.lie import LinearizationOptions, sample_domain
 
         d = self.result.system
-        X = sample_domain(*d.domain, LinearizationOptions(random_points=32, grid_points=1, max_corners=1, seed=3))[:, -32:]
+        X = sample_domain(*d.domain,
+                          LinearizationOptions(random_points=32, grid_points=1, max_corners=1, seed=3))[:, -32:]
         true = ca.Function("true", [ps.x, self.theta], [ca.vec(ps.f), ca.vec(ps.g)])
         model = ca.Function("model", [d.x], [ca.vec(d.f), ca.vec(d.g)])
         worst = 0.0

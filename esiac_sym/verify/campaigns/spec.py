@@ -143,7 +143,8 @@ class Campaign:
             if any(k.startswith(prefix + ".") for k in vary) and not callable(fn):
                 raise DesignError(f"Campaign {name}: {prefix}.<arg> keys need Campaign({prefix}=a function of them)")
         object.__setattr__(self, "vary", vary)
-        if self.threshold is not None and (isinstance(self.threshold, bool) or not isinstance(self.threshold, (int, float))
+        if self.threshold is not None and (isinstance(self.threshold, bool)
+                                           or not isinstance(self.threshold, (int, float))
                                            or not math.isfinite(self.threshold) or self.threshold <= 0):
             raise DesignError(f"Campaign {name}: threshold must be a positive number, got {self.threshold!r}")
 
@@ -253,5 +254,6 @@ def sample_values(campaign: Campaign, index: int, sizes: Mapping[str, int]) -> D
         v = np.asarray(v, dtype=float).ravel()
         values[key] = np.full(size, float(v[0])) if v.size == 1 and size > 1 else v
         if values[key].size != size:
-            raise DesignError(f"Campaign {campaign.name}: vary[{key!r}] gave {values[key].size} values, expected {size}")
+            raise DesignError(f"Campaign {campaign.name}: vary[{key!r}] gave {values[key].size} values, "
+                              f"expected {size}")
     return values

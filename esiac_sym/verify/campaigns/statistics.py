@@ -198,7 +198,8 @@ def campaign_statistics(spec: dict, records: Sequence[dict]) -> dict:
              "estimate_error": _summary(final_err) if est else None, "convergence": None, "iss_worst_margin": None}
     if threshold is not None:
         final["convergence"] = {"threshold": float(threshold), "converged": n - conv.count(None),
-                                "never": conv.count(None), "iteration": _summary([float(c) for c in conv if c is not None])}
+                                "never": conv.count(None),
+                                "iteration": _summary([float(c) for c in conv if c is not None])}
     margins = [_num(r.get("iss_worst_margin")) for r in records]
     if any(m is not None for m in margins):
         violated = sum(m is not None and m < -ROUNDOFF_FLOOR for m in margins)

@@ -110,7 +110,8 @@ def config_array(lay: cruntime.RuntimeLayout, cfg: dict, real: str = "double") -
     for key, _ in cruntime.CONFIG_REALS:
         reals += [float(v) for v in np.asarray(cfg[key], dtype=float).ravel()]
     if len(reals) != lay.config_reals():
-        raise CodegenError(f"internal: runtime configuration of {len(reals)} reals, the layout has {lay.config_reals()}")
+        raise CodegenError(f"internal: runtime configuration of {len(reals)} reals, "
+                           f"the layout has {lay.config_reals()}")
     return np.asarray(reals, dtype=ft).tobytes() + np.asarray([int(cfg["fault_output_zero"]), 0], np.uint32).tobytes()
 
 

@@ -150,7 +150,8 @@ def _build_in(result, closed_loop, tau: np.ndarray, h_max: float, folder: Option
         if need not in roles:
             raise CodegenError(f"{folder}: the generated code has no {need} (roles: {', '.join(roles)})")
     # the library exactly as a user builds it (strict flags): its functions define the SIL graph. Both libraries
-    # are kept in the compile cache (esiac_sym.codegen.compile_cache) under the hash of their sources, flags and compiler.
+    # are kept in the compile cache (esiac_sym.codegen.compile_cache) under the hash of their sources, flags and
+    # compiler.
     flags = tuple(cbuild.compiler_flags(man["real"], "-O2"))
     sources = [os.path.join(folder, src) for src in man["sources"]]
     texts = [_read(path) for path in sources]
@@ -394,7 +395,8 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
         dj = max(dj, abs(Jc - Js) / max(abs(Js), 1e-300))
         dd = max(dd, float(np.max(np.abs(dh["compiled"] - dh["symbolic"]), initial=0.0)))
         dmain = max(dmain, float(np.max(np.abs(Xs[:n] - symbolic.X[k]))))
-        ok = ok and bool(np.all(np.abs(Xc[:n] - Xs[:n]) <= atol + rtol * np.abs(Xs[:n])) and abs(Jc - Js) <= rtol * abs(Js)
+        ok = ok and bool(np.all(np.abs(Xc[:n] - Xs[:n]) <= atol + rtol * np.abs(Xs[:n]))
+                         and abs(Jc - Js) <= rtol * abs(Js)
                          and np.all(np.abs(dh["compiled"] - dh["symbolic"]) <= atol + rtol * np.abs(dh["symbolic"])))
         if implicit:
             d_k, c_k, s_k = _controller_check(c_maps, Xc[:n], yd_all, dh["compiled"], result.system.p)
@@ -417,7 +419,8 @@ def run_sil(result, scenario, symbolic: SimulationResult, sil=True, rtol: float 
         how = (f"implicit_sign (the set-valued step of the sign, order {o['order']}, macro-step {compiled.step:.4g} s "
                "aligned with the samples); the compiled twin on the generated switching_parts")
         check = (f"the generated controller against the generated switching_parts u_c + U sign(s) at {checked} "
-                 f"samples of the compiled twin: largest relative difference {_roundoff_text(du)} (limit {CONTROLLER_RTOL:g})"
+                 f"samples of the compiled twin: largest relative difference {_roundoff_text(du)} "
+                 f"(limit {CONTROLLER_RTOL:g})"
                  + (f"; {skipped} samples on the switching surface (|s_i| <= {SLIDING_TOL:g} max |s|, where sign(s) "
                     "rounds either way) not compared" if skipped else ""))
         note = check if not note else note + "; " + check
