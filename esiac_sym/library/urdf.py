@@ -43,14 +43,32 @@ Choices (each a parameter):
   and the bodies behind it stay on as a rigid payload (as Pinocchio's
   ``buildReducedModel``): a gripper past ``tip`` keeps its mass;
 * the domain: ``[lower, upper]`` of each joint's ``<limit>`` and ``|q'| <=
-  velocity``; a continuous joint (no position limit) gets ``[-pi, pi]`` and a
-  missing or zero velocity limit ``DEFAULT_VELOCITY``;
+  velocity``; a continuous joint (no position limit) gets ``[-pi, pi]``, so does a
+  revolute one with ``lower = upper = 0`` (URDF writers' "no limit"; said in
+  ``System.notes``, the design's warnings), and a missing or zero velocity limit
+  ``DEFAULT_VELOCITY``;
 * ``input_limits="effort"``: the joints' ``effort`` limits become the
   actuator limits (the runtime saturates there, the report draws them).
 
 Floating and planar joints, closed chains (a link that is the child of two
 joints), mimic joints among the selected ones, and branches are errors that
-name the joint.
+name the joint. The axis and ``<mimic>`` of a fixed joint mean nothing and are
+not read (xacro writes ``axis xyz="0 0 0"`` there).
+
+What is checked before any symbolic work, each defect one line naming the file,
+the link or joint, the element and the rule:
+
+* every number (origins, masses, inertias, limits) is finite, and masses,
+  lengths and inertias are at most :data:`MAX_MAGNITUDE` (SI units);
+* every link a selected joint moves is a rigid body: mass >= 0, no inertia
+  without mass, the inertia about its centre of mass positive semidefinite (a
+  point mass is allowed) with principal moments ``I1 + I2 >= I3``
+  (``inertia_rules="semidefinite"`` designs a broken triangle inequality as
+  given, with a note: ``H`` stays positive definite);
+* every selected joint moves some mass; then ``H(q)`` is checked positive
+  definite at 17 points of the domain (a revolute joint moving only point
+  masses on its axis);
+* the size: at most :data:`MAX_JOINTS` joints and :data:`MAX_BYTES` of file.
 """
 
 from __future__ import annotations
@@ -70,7 +88,8 @@ from ..errors import ModelError
 from ..model.expressions import resolve_path
 from ..model.system import System
 
-__all__ = ["URDFJoint", "URDFRobot", "from_urdf", "load_urdf", "DEFAULT_GRAVITY", "DEFAULT_VELOCITY"]
+__all__ = ["URDFJoint", "URDFRobot", "from_urdf", "load_urdf", "DEFAULT_GRAVITY", "DEFAULT_VELOCITY", "MAX_JOINTS",
+           "MAX_BYTES", "MAX_MAGNITUDE"]
 
 #: Gravity in the root link's frame: 9.81 m/s^2 along -z (REP 103, z up), Pinocchio's and MuJoCo's default.
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
@@ -144,9 +163,120 @@ def _float(el, attr: str, path: str, where: str, default=None) -> Optional[float
     return x
 
 
-def _read(path: str) -> Tuple[ET.Element, Dict[str, URDFJoint], List[str]]:
-    """Parse the URDF: its XML root, joints by name (file order kept) and link names."""
+#: Largest magnitude of a mass [kg], length [m] or inertia [kg m^2] in a URDF: beyond it, a number is a typo or a
+#: unit error (mm for m, g for kg), and products in the dynamics lose every digit or overflow (1e308).
+#: Most joints from_urdf designs: the symbolic design's time and memory grow as n^2 to n^3 (a serial chain of 64
+#: joints: design and C in 14 s and 0.5 GB; 128 joints: 17 s and 2 GB for the model alone; 500: over 10 GB).
+MAX_JOINTS = 64
+#: Largest URDF file read [bytes]: a robot's URDF without meshes is well under 1 MB (the Talos humanoid: 0.2 MB).
+MAX_BYTES = 32 * 2 ** 20
+MAX_MAGNITUDE = 1e6
+#: Tolerance of the inertia rules (positive semidefinite, triangle inequality) on the principal moments: relative to
+#: their sum, plus an absolute 1e-12 kg m^2 (a 1 g ball of 1 mm radius has 4e-10), for CAD exports' rounding.
+INERTIA_RTOL = 1e-9
+INERTIA_ATOL = 1e-12
+
+
+@dataclass(frozen=True)
+class _Inertial:
+    """A link's ``<inertial>``: mass [kg], the principal moments of its inertia about the centre of mass
+    [kg m^2], ascending, and the tensor's entries (for the message)."""
+
+    mass: float
+    moments: Tuple[float, float, float]
+    entries: Tuple[float, ...]
+
+    @property
+    def massless(self) -> bool:
+        return self.mass == 0.0 and not any(self.entries)
+
+
+def _number(text, path: str, where: str, limit: float = MAX_MAGNITUDE, unit: str = "") -> float:
     try:
+        x = float(text)
+    except (TypeError, ValueError):
+        raise _fail(path, f"{where}={text!r} is not a number") from None
+    if not math.isfinite(x):
+        raise _fail(path, f"{where}={text!r} is not finite")
+    if abs(x) > limit:
+        raise _fail(path, f"{where}={text!r}: |value| above {limit:g}{unit} is not a robot's (a unit error?); "
+                          f"from_urdf takes SI units (kg, m, kg m^2)")
+    return x
+
+
+def _triple(el, attr: str, path: str, where: str, limit: float = MAX_MAGNITUDE) -> Tuple[float, float, float]:
+    text = el.get(attr)
+    if text is None:
+        return (0.0, 0.0, 0.0)
+    parts = text.split()
+    if len(parts) != 3:
+        raise _fail(path, f"{where} {attr}={text!r} is not 3 numbers")
+    return tuple(_number(v, path, f"{where} {attr}", limit) for v in parts)
+
+
+def _origin(el, path: str, where: str) -> None:
+    """Check an ``<origin xyz= rpy=>``: 3 finite numbers each, lengths within :data:`MAX_MAGNITUDE` m."""
+    if el is not None:
+        _triple(el, "xyz", path, where)
+        _triple(el, "rpy", path, where)
+
+
+def _inertial(link: ET.Element, path: str) -> Optional[_Inertial]:
+    """The link's ``<inertial>``, its numbers checked (None without one: a massless link, URDF's rule)."""
+    el = link.find("inertial")
+    if el is None:
+        return None
+    where = f"link {link.get('name')!r}: <inertial>"
+    _origin(el.find("origin"), path, f"{where} <origin>")
+    m = el.find("mass")
+    if m is None or m.get("value") is None:
+        raise _fail(path, f"{where} has no <mass value=...>")
+    mass = _number(m.get("value"), path, f"{where} <mass> value", unit=" kg")
+    it = el.find("inertia")
+    keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+    if it is None:
+        raise _fail(path, f"{where} has no <inertia ixx= ixy= ixz= iyy= iyz= izz=>")
+    missing = [k for k in keys if it.get(k) is None]
+    if missing:
+        raise _fail(path, f"{where} <inertia> has no {', '.join(missing)}")
+    e = [_number(it.get(k), path, f"{where} <inertia> {k}", unit=" kg m^2") for k in keys]
+    J = np.array([[e[0], e[1], e[2]], [e[1], e[3], e[4]], [e[2], e[4], e[5]]])
+    return _Inertial(mass=mass, moments=tuple(float(v) for v in np.linalg.eigvalsh(J)), entries=tuple(e))
+
+
+def _physical(path: str, name: str, ine: _Inertial, rules: str = "physical") -> Tuple[str, ...]:
+    """The rigid-body rules for a link that moves: mass >= 0, no inertia without mass, the inertia about the centre
+    of mass positive semidefinite (a point mass, zero tensor, is allowed) with principal moments satisfying the
+    triangle inequality ``I1 + I2 >= I3`` (within :data:`INERTIA_RTOL`, :data:`INERTIA_ATOL`). With ``rules =
+    "semidefinite"`` a broken triangle inequality is a note (returned), not an error: ``H(q)`` stays positive definite
+    with any positive semidefinite inertia, so the dynamics is well posed, only not a rigid body's."""
+    where = f"link {name!r}: <inertial>"
+    if ine.mass < 0:
+        raise _fail(path, f"{where} <mass> value={ine.mass:g} kg is negative: a moving link needs mass >= 0")
+    i1, i2, i3 = ine.moments
+    tol = INERTIA_RTOL * (abs(i1) + abs(i2) + abs(i3)) + INERTIA_ATOL
+    tensor = "ixx={:g} ixy={:g} ixz={:g} iyy={:g} iyz={:g} izz={:g}".format(*ine.entries)
+    if ine.mass == 0 and i3 > tol:
+        raise _fail(path, f"{where} has mass 0 but an inertia ({tensor}): a body without mass has none")
+    if i1 < -tol:
+        raise _fail(path, f"{where} <inertia> ({tensor}) is not positive semidefinite: principal moment {i1:.6g} "
+                          "kg m^2 < 0")
+    if i1 + i2 < i3 - tol:
+        what = (f"{where} <inertia> ({tensor}) breaks the triangle inequality: principal moments {i1:.6g} + "
+                f"{i2:.6g} < {i3:.6g} kg m^2, which no rigid body has")
+        if rules == "physical":
+            raise _fail(path, what + " (inertia_rules='semidefinite' designs it as given)")
+        return (f"{os.path.basename(path)}: {what}; designed as given (inertia_rules='semidefinite')",)
+    return ()
+
+
+def _read(path: str) -> Tuple[ET.Element, Dict[str, URDFJoint], List[str], Dict[str, Optional[_Inertial]]]:
+    """Parse the URDF: its XML root, joints by name (file order kept), link names and the links' inertials."""
+    try:
+        size = os.path.getsize(path)
+        if size > MAX_BYTES:
+            raise _fail(path, f"the file has {size} bytes; from_urdf reads URDFs up to {MAX_BYTES} bytes (meshes are "
+                              "separate files: a robot's URDF is well under 1 MB)")
         with open(path, "rb") as fh:
             data = fh.read()
     except OSError as exc:
@@ -158,7 +288,7 @@ def _read(path: str) -> Tuple[ET.Element, Dict[str, URDFJoint], List[str]]:
     if robot.tag != "robot":
         hint = " (an MJCF model: from_urdf reads URDF; es.MuJoCoPlant runs MJCF)" if robot.tag == "mujoco" else ""
         raise _fail(path, f"not a URDF: its root element is <{robot.tag}>, not <robot>{hint}")
-    links = []
+    links, inertials = [], {}
     for el in robot.findall("link"):
         nm = el.get("name")
         if not nm:
@@ -166,6 +296,7 @@ def _read(path: str) -> Tuple[ET.Element, Dict[str, URDFJoint], List[str]]:
         if nm in links:
             raise _fail(path, f"link {nm!r} is defined twice")
         links.append(nm)
+        inertials[nm] = _inertial(el, path)
     joints: Dict[str, URDFJoint] = {}
     child_of: Dict[str, str] = {}
     for el in robot.findall("joint"):
@@ -190,8 +321,10 @@ def _read(path: str) -> Tuple[ET.Element, Dict[str, URDFJoint], List[str]]:
                               "the first): a closed kinematic chain; from_urdf models fixed-base serial chains")
         child_of[child] = nm
         lim, dyn, mim, ax = el.find("limit"), el.find("dynamics"), el.find("mimic"), el.find("axis")
+        _origin(el.find("origin"), path, f"{where}: <origin>")
         axis = (1.0, 0.0, 0.0)  # URDF's default
-        if ax is not None and ax.get("xyz") is not None:
+        if typ in _MOVABLE and ax is not None and ax.get("xyz") is not None:
+            # a fixed (or floating, planar) joint's axis means nothing: xacro often writes "0 0 0" there
             try:
                 axis = tuple(float(v) for v in ax.get("xyz").split())
             except ValueError:
@@ -206,7 +339,7 @@ def _read(path: str) -> Tuple[ET.Element, Dict[str, URDFJoint], List[str]]:
             velocity=_float(lim, "velocity", path, where), effort=_float(lim, "effort", path, where),
             damping=_float(dyn, "damping", path, where, 0.0), friction=_float(dyn, "friction", path, where, 0.0),
             mimic=None if mim is None else (mim.get("joint") or "?"), axis=axis)
-    return robot, joints, links
+    return robot, joints, links, inertials
 
 
 def _tree(path: str, joints: Dict[str, URDFJoint], links: List[str], root: Optional[str]):
@@ -263,7 +396,8 @@ def _select(path, joints, parent_joint, root, subtree, names, tip) -> List[URDFJ
         names = [parent_joint[ln].name for ln in subtree if ln != root and parent_joint[ln].movable]
     names = list(names)
     if not names:
-        raise _fail(path, f"no revolute, continuous or prismatic joint below root {root!r}")
+        between = f"between root {root!r} and tip {tip!r}" if tip is not None else f"below root {root!r}"
+        raise _fail(path, f"no revolute, continuous or prismatic joint {between}")
     for nm in names:
         if not isinstance(nm, str):
             raise _fail(path, f"joints must be joint names (strings), got {nm!r}")
@@ -287,7 +421,7 @@ def _select(path, joints, parent_joint, root, subtree, names, tip) -> List[URDFJ
                               "one serial chain; choose its end with tip= (or list its joints with joints=)")
     selected = set(names)
     for j in joints.values():
-        if j.mimic is None:
+        if j.mimic is None or not j.movable:  # a fixed joint's <mimic> moves nothing (xacro leaves them)
             continue
         if j.name in selected:
             raise _fail(path, f"joint {j.name!r} mimics joint {j.mimic!r}: mimic (coupled) joints are not modelled; "
@@ -296,6 +430,52 @@ def _select(path, joints, parent_joint, root, subtree, names, tip) -> List[URDFJ
             raise _fail(path, f"joint {j.name!r} mimics the selected joint {j.mimic!r}: it would have to move with it; "
                               "coupled joints are not modelled (remove it from the URDF)")
     return sel
+
+
+def _below(parent_joint, subtree: List[str], joint: URDFJoint) -> List[str]:
+    """The links ``joint`` moves: its child and every link after it (in ``subtree``'s order)."""
+    out, inside = [], {joint.child}
+    for ln in subtree:
+        if ln == joint.child or (ln in parent_joint and parent_joint[ln].parent in inside):
+            inside.add(ln)
+            out.append(ln)
+    return out
+
+
+def _check_bodies(path, parent_joint, subtree, sel: Sequence[URDFJoint], inertials, rules) -> Tuple[str, ...]:
+    """Before any symbolic work: every link a selected joint moves obeys :func:`_physical` (its notes are returned),
+    and every selected joint moves some mass (else ``H(q)`` has a zero row)."""
+    checked, notes = set(), []
+    for j in sel:
+        moved = _below(parent_joint, subtree, j)
+        for ln in moved:
+            if ln not in checked and inertials.get(ln) is not None:
+                notes.extend(_physical(path, ln, inertials[ln], rules))
+            checked.add(ln)
+        if all(inertials.get(ln) is None or inertials[ln].massless for ln in moved):
+            shown = ", ".join(repr(v) for v in moved[:4]) + (", ..." if len(moved) > 4 else "")
+            raise _fail(path, f"joint {j.name!r} moves no mass: the links after it ({shown}) have no <inertial> or "
+                              "mass 0, so H(q) is singular; give a link past it its mass and inertia, or lock it "
+                              "(leave it out of joints=)")
+    return tuple(notes)
+
+
+def _check_H(path, H: ca.SX, q: ca.SX, sel: Sequence[URDFJoint], lo, up) -> None:
+    """``H(q)`` positive definite at the centre of the position domain and 16 fixed points of it (a revolute joint
+    moving only point masses on its axis passes :func:`_check_bodies` and has no inertia about that axis)."""
+    n = q.numel()
+    fun = ca.Function("H", [q], [H])
+    rng = np.random.default_rng(0)
+    lo_, up_ = np.asarray(lo[:n], float), np.asarray(up[:n], float)
+    for k in range(17):
+        qk = (lo_ + up_) / 2 if k == 0 else lo_ + (up_ - lo_) * rng.random(n)
+        Hk = np.array(fun(qk), dtype=float)
+        ev, vec = np.linalg.eigh(Hk)
+        if not (np.all(np.isfinite(ev)) and ev[0] > 1e-12 * max(1.0, abs(ev[-1]))):
+            j = sel[int(np.argmax(np.abs(vec[:, 0])))]
+            raise _fail(path, f"H(q) is singular at q = [{', '.join(f'{v:.4g}' for v in qk)}] (smallest eigenvalue "
+                              f"{ev[0]:.3g}): joint {j.name!r} moves no inertia about its axis there (its links' "
+                              "masses lie on the axis with no <inertia>); give them their inertia")
 
 
 def _pruned(robot: ET.Element, subtree: List[str], root: str, selected: Dict[str, URDFJoint]) -> str:
@@ -425,10 +605,17 @@ def _rnea(model, math_, sel: Sequence[URDFJoint], q: ca.SX, dq: ca.SX, ddq: ca.S
 
 
 def _domain(path, sel: Sequence[URDFJoint]):
-    lo, up = [], []
+    """The default domain and its notes: ``[lower, upper]``, ``[-pi, pi]`` for a continuous joint, a revolute one
+    without position limits or with ``lower = upper = 0`` (URDF's writers put ``0 0`` for "no limit"), and
+    ``|q'| <= velocity`` or :data:`DEFAULT_VELOCITY`."""
+    lo, up, notes = [], [], []
     for j in sel:
         if j.type == "continuous" or (j.lower is None and j.upper is None and j.type == "revolute"):
             ql, qu = -math.pi, math.pi
+        elif j.type == "revolute" and j.lower == 0.0 and j.upper == 0.0:
+            ql, qu = -math.pi, math.pi
+            notes.append(f"{path}: joint {j.name!r}: <limit lower=0 upper=0> states no range; "
+                         "its domain is [-pi, pi] rad (give domain= for another)")
         else:
             if j.lower is None or j.upper is None:
                 raise _fail(path, f"joint {j.name!r} ({j.type}) has no <limit lower=... upper=...>; give domain=")
@@ -438,7 +625,7 @@ def _domain(path, sel: Sequence[URDFJoint]):
         lo.append(ql)
         up.append(qu)
     vel = [j.velocity if j.velocity else DEFAULT_VELOCITY for j in sel]
-    return lo + [-v for v in vel], up + vel
+    return (lo + [-v for v in vel], up + vel), tuple(notes)
 
 
 def _c_name(text: str) -> str:
@@ -449,12 +636,23 @@ def _c_name(text: str) -> str:
 def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[str] = None,
               tip: Optional[str] = None, gravity: Sequence[float] = DEFAULT_GRAVITY, domain=None,
               output: Optional[Callable[[ca.SX, ca.SX], ca.SX]] = None, output_names: Optional[Sequence[str]] = None,
-              name: Optional[str] = None, input_limits: Optional[str] = "effort") -> URDFRobot:
+              name: Optional[str] = None, input_limits: Optional[str] = "effort",
+              inertia_rules: str = "physical") -> URDFRobot:
     """Build the manipulator of a URDF and keep its parts (see :func:`from_urdf` for the parameters)."""
     path = resolve_path(path)
-    robot, urdf_joints, links = _read(path)
+    robot, urdf_joints, links, inertials = _read(path)
     root, parent_joint, subtree = _tree(path, urdf_joints, links, root)
     sel = _select(path, urdf_joints, parent_joint, root, subtree, joints, tip)
+    if len(sel) > MAX_JOINTS:
+        raise _fail(path, f"{len(sel)} joints selected; from_urdf designs at most {MAX_JOINTS} (the symbolic "
+                          f"design's time and memory grow as n^3 and more: README, Trust); choose a chain with tip= "
+                          "or joints=")
+    if inertia_rules not in ("physical", "semidefinite"):
+        raise _fail(path, f"inertia_rules must be 'physical' or 'semidefinite', got {inertia_rules!r}")
+    notes = _check_bodies(path, parent_joint, subtree, sel, inertials, inertia_rules)
+    if domain is None:
+        domain, more = _domain(os.path.basename(path), sel)
+        notes += more
     try:
         grav = tuple(float(v) for v in np.asarray(gravity, dtype=float).ravel())
     except (TypeError, ValueError):
@@ -476,6 +674,12 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
     H = ca.triu(H) + ca.triu(H, False).T  # symmetric by construction (the upper triangle)
     bias = rnea(q, dq, zero)
     G = rnea(q, zero, zero)
+    try:
+        lo_q, up_q = System._check_domain(domain, 2 * n)
+    except ModelError:
+        lo_q = up_q = None  # System names the defect below
+    if lo_q is not None:
+        _check_H(path, H, q, sel, lo_q, up_q)
     unit_q = ["m" if j.type == "prismatic" else "rad" for j in sel]
     out_units = unit_q
     if output is None:
@@ -497,7 +701,7 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
     kw = dict(state_names=names + [f"d{nm}" for nm in names], input_names=[f"tau_{nm}" for nm in names],
               output_names=out_names, state_units=unit_q + [u + "/s" for u in unit_q],
               input_units=["N" if u == "m" else "N m" for u in unit_q],
-              output_units=out_units, time_unit="s", input_limits=lim)
+              output_units=out_units, time_unit="s", input_limits=lim, notes=notes)
 
     def inverse_dynamics(acc: ca.SX) -> ca.SX:
         return rnea(q, dq, acc)
@@ -505,7 +709,7 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
     system = System.mechanical(
         name=name or _c_name(robot.get("name") or os.path.splitext(os.path.basename(path))[0]), x=x,
         f0=ca.vertcat(dq, ca.SX.zeros(n, 1)), gB=ca.vertcat(ca.SX.zeros(n, n), ca.SX.eye(n)), M=H, fM=-bias, h=h,
-        domain=domain if domain is not None else _domain(path, sel), inverse_dynamics=inverse_dynamics, **kw)
+        domain=domain, inverse_dynamics=inverse_dynamics, **kw)
     locked = tuple(parent_joint[ln].name for ln in subtree
                    if ln != root and parent_joint[ln].movable and parent_joint[ln].name not in set(names))
     return URDFRobot(system=system, path=path, joints=tuple(sel), locked=locked, root=root, gravity=grav, H=H,
@@ -515,7 +719,8 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
 def from_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[str] = None,
               tip: Optional[str] = None, gravity: Sequence[float] = DEFAULT_GRAVITY, domain=None,
               output: Optional[Callable[[ca.SX, ca.SX], ca.SX]] = None, output_names: Optional[Sequence[str]] = None,
-              name: Optional[str] = None, input_limits: Optional[str] = "effort") -> System:
+              name: Optional[str] = None, input_limits: Optional[str] = "effort",
+              inertia_rules: str = "physical") -> System:
     """The fixed-base manipulator of a URDF as a mechanical ``System`` (see the module docstring).
 
     Parameters
@@ -539,6 +744,12 @@ def from_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
         Model name (the C prefix); default the URDF's robot name.
     input_limits : {"effort", None}
         Actuator limits from the joints' ``effort`` (default) or none.
+    inertia_rules : {"physical", "semidefinite"}
+        The rules for every link a selected joint moves (module docstring):
+        ``"physical"`` (default) refuses a rotational inertia that breaks the
+        triangle inequality, ``"semidefinite"`` designs it as given with a note
+        (``H(q)`` stays positive definite). Either refuses a negative mass, a
+        negative principal moment and inertia without mass.
 
     Returns
     -------
@@ -551,7 +762,11 @@ def from_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
     ------
     ModelError
         Unreadable file, not a URDF, floating/planar joints, closed chains,
-        mimic joints, branches, unknown joints or links, a missing adam.
+        mimic joints, branches, unknown joints or links, a missing adam; a
+        number that is not finite or beyond :data:`MAX_MAGNITUDE`, a link that
+        is not a rigid body, a joint that moves no mass, a singular ``H(q)``;
+        more than :data:`MAX_JOINTS` joints or a file over :data:`MAX_BYTES`.
     """
     return load_urdf(path, joints=joints, root=root, tip=tip, gravity=gravity, domain=domain, output=output,
-                     output_names=output_names, name=name, input_limits=input_limits).system
+                     output_names=output_names, name=name, input_limits=input_limits,
+                     inertia_rules=inertia_rules).system

@@ -111,6 +111,9 @@ class System:
         ``inf`` for none). The controller does not saturate (the paper's law
         has no saturation); the report draws the limits on the ``u(t)`` plots
         and says how often the command exceeds them.
+    notes : sequence of str, optional
+        Choices the model's builder made for the user (e.g. a URDF joint's
+        default range); shown among the design's warnings and in ``design.json``.
 
     Raises
     ------
@@ -154,6 +157,7 @@ class System:
     output_units: Optional[Tuple[str, ...]] = None
     time_unit: str = "s"
     input_limits: Optional[Tuple[Tuple[float, ...], Tuple[float, ...]]] = None
+    notes: Tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         def set_(k: str, v: Any) -> None:  # a frozen dataclass sets its checked fields so
@@ -195,6 +199,10 @@ class System:
             raise ModelError(f"time_unit must be a one-line string such as 's', got {self.time_unit!r}")
         if self.input_limits is not None:
             set_("input_limits", self._check_limits(self.input_limits, p))
+        notes = (self.notes,) if isinstance(self.notes, str) else self.notes
+        if not isinstance(notes, (tuple, list)) or not all(isinstance(v, str) for v in notes):
+            raise ModelError(f"notes must be strings (what the model's builder chose for the user), got {self.notes!r}")
+        set_("notes", tuple(notes))
         if self.form is not None:
             set_("form", self._check_form(self.form, x, f, g, self.domain))
 
@@ -245,15 +253,17 @@ class System:
         # a plant with symbolic parameters (expressions.model_parameters): the identities hold for every value,
         # checked at parameters drawn in [0.5, 1.5]
         par = parameter_symbols()
+        # g M - gB is rounding of the order of |g| |M| eps cond(M): relative to |g| |M| (a robot's H of 30 kg next to
+        # a wrist's 1e-4 kg m^2 has cond(M) ~ 1e5; the symbolic QR of ca.solve loses a few more digits)
         fn = ca.Function("form_check", [x, par],
                          [f - parts["f0"] - ca.mtimes(parts["gB"], ca.solve(parts["M"], parts["fM"])),
-                          ca.mtimes(g, parts["M"]) - parts["gB"], f])
+                          ca.mtimes(g, parts["M"]) - parts["gB"], f, g, parts["M"]])
         rng = np.random.default_rng(0)
         pv = rng.uniform(0.5, 1.5, par.numel())
         for _ in range(5):
             v = rng.uniform(domain[0], domain[1])
-            df, dg, fv = (np.abs(np.array(a, dtype=float)).max() for a in fn(v, pv))
-            if not (df <= 1e-8 * (1 + fv) and dg <= 1e-8):
+            df, dg, fv, gv, Mv = (np.abs(np.array(a, dtype=float)).max() for a in fn(v, pv))
+            if not (df <= 1e-8 * (1 + fv) and dg <= 1e-8 * (1 + gv * Mv)):
                 raise ModelError("form does not match f and g: f != f0 + gB M^-1 fM or g != gB M^-1 "
                                  "(build the system with System.mechanical)")
         if idyn is not None:
@@ -379,6 +389,7 @@ class System:
             "input_limits": None if self.input_limits is None else
             {"lower": [json_float(v) for v in self.input_limits[0]],
              "upper": [json_float(v) for v in self.input_limits[1]]},
+            **({"notes": list(self.notes)} if self.notes else {}),
         }
 
 

@@ -284,10 +284,11 @@ class DesignResult:
         return None if self.mes is None else averaged_map(self.mes, self.cost.t_f)
 
     def warnings(self) -> Tuple[str, ...]:
-        """The design's warnings: each MES parameter whose averaged update climbs the cost."""
+        """The design's warnings: the model's notes (``System.notes``), then each MES parameter whose averaged update
+        climbs the cost."""
         from .estimator.averaging import gain_warnings
 
-        return () if self.mes is None else gain_warnings(self.mes_averaged())
+        return tuple(self.system.notes) + (() if self.mes is None else gain_warnings(self.mes_averaged()))
 
     def summary(self) -> str:
         """Human-readable design summary (what ``esiac-design`` prints)."""

@@ -15,81 +15,13 @@ import pinocchio as pin
 
 import esiac_sym as es
 from esiac_sym.library.urdf import DEFAULT_VELOCITY, load_urdf
+from pinocchio_reference import RTOL, _check_against_pinocchio, _ours, _states  # tests/pinocchio_reference.py
 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 URDF = os.path.join(ROOT, "examples", "urdf")
 PANDA = os.path.join(URDF, "panda.urdf")
 TWO_LINK = os.path.join(URDF, "two_link_arm.urdf")
-N_STATES = 1000
-RTOL = 1e-9
-
-
-def _rel(a, b):
-    """Largest |a - b| over the largest |b|, per state (rows), then the worst state."""
-    scale = np.maximum(np.abs(b).max(axis=1), 1e-300)
-    return float((np.abs(a - b).max(axis=1) / scale).max())
-
-
-def _states(lo, hi, n, seed):
-    rng = np.random.default_rng(seed)
-    return rng.uniform(lo, hi, size=(N_STATES, n))
-
-
-def _pin_reduced(path, joints, gravity):
-    """Pinocchio's model of the URDF with every joint not in ``joints`` locked at 0 (its buildReducedModel)."""
-    full = pin.buildModelFromUrdf(path)
-    lock = [full.getJointId(full.names[i]) for i in range(1, full.njoints) if full.names[i] not in joints]
-    model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
-    model.gravity.linear = np.asarray(gravity, dtype=float)
-    ids = [model.getJointId(j) for j in joints]
-    assert [model.names[i] for i in ids] == list(joints)
-    return model, model.createData(), ids
-
-
-def _pin_q(model, ids, q):
-    """Pinocchio's configuration for our joint angles (a continuous joint is (cos q, sin q) there)."""
-    out = pin.neutral(model)
-    for jid, v in zip(ids, q):
-        jm = model.joints[jid]
-        if jm.nq == 2:
-            out[jm.idx_q:jm.idx_q + 2] = np.cos(v), np.sin(v)
-        else:
-            out[jm.idx_q] = v
-    return out
-
-
-def _ours(robot):
-    """Batched evaluation of H, C q', G and the RNEA at many states."""
-    s = robot.system
-    n = s.n // 2
-    fn = ca.Function("parts", [s.x], [ca.vec(robot.H), robot.bias - robot.G, robot.G])
-    return n, fn, robot.rnea
-
-
-def _check_against_pinocchio(robot, path, seed, qlim=np.pi, vlim=3.0, alim=10.0):
-    n, parts, rnea = _ours(robot)
-    model, data, ids = _pin_reduced(path, robot.joint_names, robot.gravity)
-    order = np.array([model.joints[j].idx_v for j in ids])
-    Q = _states(-qlim, qlim, n, seed)
-    V = _states(-vlim, vlim, n, seed + 1)
-    A = _states(-alim, alim, n, seed + 2)
-    Hm, Cd, Gm = (np.array(v).T for v in parts.map(N_STATES)(np.hstack([Q, V]).T))
-    tau = np.array(rnea.map(N_STATES)(Q.T, V.T, A.T)).T
-    ref = {k: np.zeros((N_STATES, n * n if k == "H" else n)) for k in ("H", "C", "G", "tau")}
-    for k in range(N_STATES):
-        qp = _pin_q(model, ids, Q[k])
-        vp, ap = np.zeros(model.nv), np.zeros(model.nv)
-        vp[order], ap[order] = V[k], A[k]
-        M = pin.crba(model, data, qp)
-        M = np.triu(M) + np.triu(M, 1).T
-        g = pin.computeGeneralizedGravity(model, data, qp).copy()
-        nle = pin.nonLinearEffects(model, data, qp, vp).copy()
-        ref["H"][k] = M[np.ix_(order, order)].ravel(order="F")
-        ref["G"][k] = g[order]
-        ref["C"][k] = (nle - g)[order]
-        ref["tau"][k] = pin.rnea(model, data, qp, vp, ap)[order]
-    return {"H": _rel(Hm, ref["H"]), "C": _rel(Cd, ref["C"]), "G": _rel(Gm, ref["G"]), "tau": _rel(tau, ref["tau"])}
 
 
 @pytest.fixture(scope="module")
@@ -294,6 +226,8 @@ LIM = '<limit lower="-1" upper="1" effort="1" velocity="1"/>'
      r"joint 'j1' is not below root 'b'"),
     (_robot(("j1", "fixed", "a", "b", ""), ("j2", "fixed", "b", "c", "")), {},
      r"no revolute, continuous or prismatic joint below root 'a'"),
+    (_robot(("j1", "revolute", "a", "b", LIM), ("j2", "fixed", "a", "c", "")), {"tip": "c"},
+     r"no revolute, continuous or prismatic joint between root 'a' and tip 'c'"),
     (_robot(("j1", "revolute", "a", "b", '<limit lower="1" upper="1" effort="1" velocity="1"/>'),
             ("j2", "revolute", "b", "c", LIM)), {}, r"joint 'j1': limit lower 1.0 is not below upper 1.0"),
     (_robot(("j1", "prismatic", "a", "b", '<limit effort="1" velocity="1"/>'), links=("a", "b")), {},
@@ -312,6 +246,132 @@ def test_errors_name_the_joint(tmp_path, body, kw, match):
     path = _write(tmp_path, body)
     with pytest.raises(es.ModelError, match=r"bad\.urdf: " + match):
         es.library.from_urdf(path, **kw)
+
+
+def _arm(**swap):
+    """examples/urdf/two_link_arm.urdf with text replaced (key: what, value: (old, new))."""
+    with open(TWO_LINK, encoding="utf-8") as fh:
+        body = fh.read()
+    for old, new in swap.values():
+        assert old in body, old
+        body = body.replace(old, new)
+    return body
+
+
+I2 = 'ixx="0.005" ixy="0" ixz="0" iyy="0.4166666666666667" iyz="0" izz="0.4166666666666667"'
+ZERO_I = 'ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"'
+INERTIAL1 = (open(TWO_LINK, encoding="utf-8").read().split('<link name="link1">')[1].split("</link>")[0])  # noqa: SIM115
+
+
+@pytest.mark.parametrize("swap, match", [
+    # a link that is not a rigid body: named with the element and the rule, before any symbolic work
+    ({"i": (I2, I2.replace('ixy="0"', 'ixy="0.3"'))},
+     r"link 'link2': <inertial> <inertia> \(ixx=0.005 ixy=0.3 .*\) is not positive semidefinite: principal moment "
+     r"-0.15\d* kg m\^2 < 0"),
+    ({"i": (I2, I2.replace('ixx="0.005"', 'ixx="2"'))},
+     r"link 'link2': <inertial> <inertia> \(ixx=2 .*\) breaks the triangle inequality: principal moments 0.416667 \+ "
+     r"0.416667 < 2 kg m\^2, which no rigid body has \(inertia_rules='semidefinite' designs it as given\)"),
+    ({"m": ('<mass value="5"/>', '<mass value="-5"/>')},
+     r"link 'link2': <inertial> <mass> value=-5 kg is negative"),
+    ({"m": ('<mass value="5"/>', '<mass value="0"/>')},
+     r"link 'link2': <inertial> has mass 0 but an inertia \(ixx=0.005 .*\): a body without mass has none"),
+    ({"m": ('<mass value="5"/>', '<mass value="0"/>'), "i": (I2, ZERO_I)},
+     r"joint 'q2' moves no mass: the links after it \('link2'\) have no <inertial> or mass 0, so H\(q\) is singular"),
+    ({"l": (INERTIAL1, ""), "m": ('<mass value="5"/>', '<mass value="0"/>'), "i": (I2, ZERO_I)},
+     r"joint 'q1' moves no mass"),
+    ({"c": ('<origin xyz="0.5 0 0" rpy="0 0 0"/>\n      <mass value="5"/>',
+            '<origin xyz="0 0 0" rpy="0 0 0"/>\n      <mass value="5"/>'), "i": (I2, ZERO_I)},
+     r"H\(q\) is singular at q = \[0, 0\] \(smallest eigenvalue .*\): joint 'q2' moves no inertia about its axis"),
+    ({"o": ('<origin xyz="1 0 0"', '<origin xyz="nan 0 0"')}, r"joint 'q2': <origin> xyz='nan' is not finite"),
+    ({"o": ('<origin xyz="1 0 0"', '<origin xyz="1e308 0 0"')},
+     r"joint 'q2': <origin> xyz='1e308': \|value\| above 1e\+06 is not a robot's \(a unit error\?\)"),
+    ({"o": ('<origin xyz="1 0 0" rpy="0 0 0"/>', '<origin xyz="1 0 0" rpy="0 0"/>')},
+     r"joint 'q2': <origin> rpy='0 0' is not 3 numbers"),
+    ({"m": ('<mass value="5"/>', '<mass value="1e308"/>')},
+     r"link 'link2': <inertial> <mass> value='1e308': \|value\| above 1e\+06 kg"),
+    ({"m": ('<mass value="5"/>', '<mass value="NaN"/>')}, r"link 'link2': <inertial> <mass> value='NaN' is not finite"),
+    ({"m": ('<mass value="5"/>', '<mass/>')}, r"link 'link2': <inertial> has no <mass value=...>"),
+    ({"i": (I2, 'ixx="0.005"')}, r"link 'link2': <inertial> <inertia> has no ixy, ixz, iyy, iyz, izz"),
+    ({"c": ('<origin xyz="0.5 0 0" rpy="0 0 0"/>\n      <mass value="5"/>',
+            '<origin xyz="0.5 0 0" rpy="0 inf 0"/>\n      <mass value="5"/>')},
+     r"link 'link2': <inertial> <origin> rpy='inf' is not finite"),
+])
+def test_links_that_are_not_rigid_bodies_are_named_before_symbolic_work(tmp_path, monkeypatch, swap, match):
+    import esiac_sym.library.urdf as mod
+
+    def no_symbolic_work(*args, **kwargs):
+        raise AssertionError("adam was called: the defect was not found first")
+
+    if "singular" not in match:  # H(q) singular at a state: found on the numeric H, after the model is built
+        monkeypatch.setattr(mod, "_adam", no_symbolic_work)
+    path = _write(tmp_path, _arm(**swap))
+    with pytest.raises(es.ModelError, match=r"^" + str(tmp_path).replace("\\", "\\\\") + r"/bad\.urdf: " + match):
+        es.library.from_urdf(path, gravity=(0, -9.8, 0))
+
+
+def test_inertia_rules_semidefinite_designs_a_broken_triangle_with_a_note(tmp_path):
+    """The same dynamics as Pinocchio's (which does not check), with the rule's breach in the design's warnings."""
+    path = _write(tmp_path, _arm(i=(I2, I2.replace('ixx="0.005"', 'ixx="2"'))))
+    with pytest.raises(es.ModelError, match="breaks the triangle inequality"):
+        es.library.from_urdf(path)
+    robot = load_urdf(path, gravity=(0, -9.8, 0), inertia_rules="semidefinite")
+    assert len(robot.system.notes) == 1 and robot.system.notes[0].startswith(
+        "bad.urdf: link 'link2': <inertial> <inertia> (ixx=2 "), robot.system.notes
+    err = _check_against_pinocchio(robot, path, seed=5, n_states=100)
+    assert max(err.values()) < RTOL, err
+    res = es.design(robot.system)
+    assert res.warnings()[0] == robot.system.notes[0]
+    assert res.to_dict()["system"]["notes"] == list(robot.system.notes)
+    with pytest.raises(es.ModelError, match=r"inertia_rules must be 'physical' or 'semidefinite', got 'loose'"):
+        es.library.from_urdf(path, inertia_rules="loose")
+
+
+def test_fixed_joints_may_carry_a_zero_axis_and_a_mimic(tmp_path):
+    """xacro writes axis "0 0 0" (and Talos a <mimic>) on fixed joints: they mean nothing there."""
+    body = _robot(("j1", "revolute", "a", "b", LIM + '<axis xyz="0 0 1"/>'),
+                  ("tool", "fixed", "b", "c", '<axis xyz="0 0 0"/><mimic joint="j1"/>'))
+    s = es.library.from_urdf(_write(tmp_path, body))
+    assert s.state_names == ("j1", "dj1")
+    with pytest.raises(es.ModelError, match=r"joint 'j1': axis xyz='0 0 0' is not a nonzero 3-vector"):
+        es.library.from_urdf(_write(tmp_path, body.replace('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>')))
+
+
+def test_a_massless_link_mid_chain_is_a_rigid_body_of_its_neighbours(tmp_path):
+    """No <inertial> on link1 (URDF: massless): designed, and Pinocchio agrees."""
+    path = _write(tmp_path, _arm(l=(INERTIAL1, "")))
+    robot = load_urdf(path, gravity=(0, -9.8, 0))
+    err = _check_against_pinocchio(robot, path, seed=9, n_states=100)
+    assert max(err.values()) < RTOL, err
+
+
+def _chain(n):
+    links = ['<link name="l0"/>']
+    joints = []
+    for i in range(1, n + 1):
+        joints.append(f'<joint name="j{i}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
+                      f'<origin xyz="0 0 0.1"/><axis xyz="0 {i % 2} {1 - i % 2}"/>{LIM}</joint>')
+        links.append(LINK.format(f"l{i}"))
+    return '<robot name="chain">' + "".join(links + joints) + "</robot>"
+
+
+def test_a_chain_beyond_the_budget_is_refused_up_front(tmp_path, monkeypatch):
+    """500 joints grew to 9.8 GB: refused in one line naming the size and the limit, before any symbolic work."""
+    import esiac_sym.library.urdf as mod
+
+    monkeypatch.setattr(mod, "_adam", lambda *a, **k: pytest.fail("adam was called for a chain beyond the budget"))
+    path = _write(tmp_path, _chain(500))
+    with pytest.raises(es.ModelError, match=r"bad\.urdf: 500 joints selected; from_urdf designs at most 64 \(the "
+                                            r"symbolic design's time and memory grow as n\^3"):
+        es.library.from_urdf(path)
+    monkeypatch.setattr(mod, "MAX_BYTES", 1000)
+    with pytest.raises(es.ModelError, match=r"bad\.urdf: the file has \d+ bytes; from_urdf reads URDFs up to 1000"):
+        es.library.from_urdf(path)
+
+
+def test_the_largest_chain_of_the_budget_loads(tmp_path):
+    """64 joints (the limit) load: the budget is not a refusal of what it states."""
+    s = es.library.from_urdf(_write(tmp_path, _chain(es.library.urdf.MAX_JOINTS)))
+    assert s.n == 2 * es.library.urdf.MAX_JOINTS
 
 
 def test_missing_file_and_missing_adam(tmp_path, monkeypatch):
