@@ -28,12 +28,12 @@ from typing import List, Optional
 
 from ..artifacts import check_folder, dumps_json, write_folder
 from ..numbers import ROUNDOFF_FLOOR, round_sig
-from ..errors import DesignError
+from ..errors import CodegenError, DesignError
 from ..modelfile import load_model_file
 from ..report.campaign import campaign_files
 
 from ..synthesis.pipeline import design
-from ..verify.campaigns import engines
+from ..verify.campaigns import budget, engines
 from ..verify.campaigns.sample import CampaignRunner
 
 __all__ = ["CampaignOutcome", "run_campaigns", "campaign_folder"]
@@ -147,16 +147,30 @@ def run_campaigns(path: str, name: Optional[str] = None, samples: Optional[int] 
         SIGINT: the finished chunks are kept for ``resume``.
     """
     mf = load_model_file(path)
-    result = design(mf.system, mf.design)
     chosen = _select(mf.design.campaigns, name, path)
     base = reports or os.path.join("reports", mf.system.name)
-    outcomes = []
-    for camp in chosen:
-        folder = (out if len(chosen) == 1 else campaign_folder(out, camp.name)) if out else \
+    folders = {}
+    for camp in chosen:  # before the design and minutes of work: the counts, the index, what the machine holds
+        folders[camp.name] = (out if len(chosen) == 1 else campaign_folder(out, camp.name)) if out else \
             campaign_folder(base, camp.name)
         n = camp.sample_count(samples)
         if n < 1:
             raise DesignError(f"{path}: campaign {camp.name}: --samples must be at least 1")
+        if sample is not None:
+            if sample < 0 or sample >= n:
+                more = f" (--samples {sample + 1} --sample {sample} runs it as part of a larger campaign)" \
+                    if sample >= n else ""
+                raise DesignError(f"{path}: campaign {camp.name} has {n} samples (0 to {n - 1}): --sample {sample} "
+                                  f"is not one of them{more}")
+            continue
+        scenario = next((sc for sc in mf.design.scenarios if sc.name == camp.scenario), None)
+        if scenario is not None:
+            budget.check_budget(f"{path}: campaign {camp.name}", n, scenario.iterations, len(camp.vary),
+                                folders[camp.name])
+    result = design(mf.system, mf.design)
+    outcomes = []
+    for camp in chosen:
+        folder, n = folders[camp.name], camp.sample_count(samples)
         if sample is not None:
             outcomes.append(_one_sample(path, result, camp, sample, folder))
             continue
@@ -166,8 +180,6 @@ def run_campaigns(path: str, name: Optional[str] = None, samples: Optional[int] 
 
 
 def _one_sample(path, result, camp, index: int, folder: str) -> CampaignOutcome:
-    if index < 0:
-        raise DesignError(f"{path}: campaign {camp.name}: --sample must be >= 0")
     runner = CampaignRunner(result, camp)
     t = time.perf_counter()
     run = runner.run(index, keep=True)
@@ -229,7 +241,11 @@ def _one_campaign(path, result, camp, n, samples_override, folder, engine, worke
     files[engines.RESULTS] = store.write_sorted  # streamed from the work folder, a chunk at a time
     report.update({"model": result.name, "files": sorted(files)})
     files["report.json"] = dumps_json(report)
-    write_folder(folder, files, model=result.name, marker="report.json")
+    try:
+        write_folder(folder, files, model=result.name, marker="report.json")
+    except CodegenError as exc:  # a full disk, say: every sample is in the work folder, the old report intact
+        raise CodegenError(f"{exc}; every sample is stored in {work}: run again with --resume to write the "
+                           "report") from None
     shutil.rmtree(work, ignore_errors=True)
     st = report["statistics"]  # the report's own counts (its interval rounded to 6 digits)
     return CampaignOutcome(camp.name, folder, n, int(st["passed"]), dict(st["failures"]),

@@ -15,7 +15,15 @@ lost:
   times; then the chunk's samples are recorded as failed with the reason) and a
   chunk is stored once: a line for a chunk already stored is never written;
 * SIGINT stops the workers and leaves the folder resumable
-  (:class:`CampaignInterrupted`).
+  (:class:`CampaignInterrupted`);
+* an engine that fails (a Dask scheduler that cannot be reached or goes away,
+  a ``LocalCluster`` that does not start twice in a row) or a chunk that cannot
+  be stored (a full disk) ends the run with one line
+  (:class:`CampaignEngineError`) and leaves the folder resumable; the samples
+  of a lost scheduler are never recorded as failed: only a worker that dies
+  running a chunk, ``retries`` times, fails its samples;
+* a work folder that holds no chunk when the run ends early is removed: there
+  is nothing to resume, and the next run starts afresh.
 
 Engines: ``"local"`` (``workers`` forked processes, or the driver itself for
 one worker; the runner is built in the driver before the fork) and
@@ -39,8 +47,8 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 from ...errors import DesignError, SimulationError
 
-__all__ = ["Chunking", "CampaignStore", "CampaignInterrupted", "run_chunks", "parse_engine", "RESULTS", "SPEC",
-           "RETRIES", "run_chunk", "runner_for"]
+__all__ = ["Chunking", "CampaignStore", "CampaignInterrupted", "CampaignEngineError", "run_chunks", "parse_engine",
+           "RESULTS", "SPEC", "RETRIES", "run_chunk", "runner_for"]
 
 _log = logging.getLogger(__name__)
 
@@ -53,6 +61,11 @@ _RUNNERS: Dict[str, object] = {}  # per process: factory key -> CampaignRunner
 
 class CampaignInterrupted(SimulationError):
     """SIGINT during a campaign: the finished chunks are stored and ``--resume`` continues."""
+
+
+class CampaignEngineError(SimulationError):
+    """The campaign's engine failed (scheduler lost or unreachable, cluster not started, chunk not stored): the
+    finished chunks are stored and ``--resume`` continues."""
 
 
 @dataclass(frozen=True)
@@ -107,12 +120,17 @@ class CampaignStore:
                                   "delete the folder or run it again")
             self._read()
         else:
-            os.makedirs(folder, exist_ok=True)
-            tmp = spec_path + ".tmp"
-            with open(tmp, "w", encoding="utf-8") as fh:
-                json.dump(spec, fh, indent=1, sort_keys=True)
-            os.replace(tmp, spec_path)
-            open(self.path, "w").close()
+            try:
+                os.makedirs(folder, exist_ok=True)
+                tmp = spec_path + ".tmp"
+                with open(tmp, "w", encoding="utf-8") as fh:
+                    json.dump(spec, fh, indent=1, sort_keys=True)
+                os.replace(tmp, spec_path)
+                open(self.path, "w").close()
+            except OSError as exc:
+                self.discard()
+                raise CampaignEngineError(f"{folder}: cannot make the campaign's work folder "
+                                          f"({exc.strerror or exc})") from None
         self._fh = open(self.path, "a", encoding="utf-8")
 
     def _read(self) -> None:
@@ -139,11 +157,29 @@ class CampaignStore:
         if chunk in self.done:
             return False
         line = json.dumps({"chunk": chunk, "records": records}, separators=(",", ":"), allow_nan=True)
-        self._fh.write(line + "\n")
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
+        try:
+            self._fh.write(line + "\n")
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+        except OSError as exc:  # a full disk: the line may be cut short; resume drops it
+            raise CampaignEngineError(f"{self.path}: cannot store chunk {chunk} ({exc.strerror or exc})") from None
         self.done[chunk] = [_compact(r) for r in records]
         return True
+
+    def discard(self) -> bool:
+        """Remove the work folder when it holds no chunk (nothing to resume); True if it was removed."""
+        if self.done:
+            return False
+        fh = getattr(self, "_fh", None)
+        if fh is not None and not fh.closed:
+            try:
+                fh.close()
+            except OSError:
+                pass
+        import shutil
+
+        shutil.rmtree(self.folder, ignore_errors=True)
+        return not os.path.exists(self.folder)
 
     def write_sorted(self, path: str) -> None:
         """Write the stored records to ``path``, one JSON line per sample in index order (a chunk at a time)."""
@@ -165,7 +201,10 @@ class CampaignStore:
                         out.write(json.dumps(rec, separators=(",", ":"), allow_nan=True) + "\n")
 
     def close(self) -> None:
-        self._fh.close()
+        try:
+            self._fh.close()
+        except OSError:  # the last flush on a full disk: add() has said so
+            pass
 
     def records(self) -> List[dict]:
         """The stored records by sample index (series as ``array('d')``)."""
@@ -254,8 +293,21 @@ def run_chunks(factory: Callable, store: CampaignStore, chunking: Chunking, engi
         else:
             _dask(factory, chunking, todo, engine, address, workers, stored)
     except KeyboardInterrupt:
+        store.close()
+        if store.discard():
+            raise CampaignInterrupted("interrupted before any chunk finished: nothing is kept; run again") from None
         raise CampaignInterrupted(f"interrupted: {len(store.done)} of {chunking.chunks} chunks are stored in "
                                   f"{store.folder}; run again with --resume to finish") from None
+    except CampaignEngineError as exc:
+        store.close()
+        if store.discard():  # nothing computed: nothing left that makes the next run ask for --resume
+            raise CampaignEngineError(f"{exc}; nothing is kept: run again") from None
+        raise CampaignEngineError(f"{exc}; the {len(store.done)} of {chunking.chunks} chunks stored are kept in "
+                                  f"{store.folder}: run again with --resume to finish") from None
+    except BaseException:
+        store.close()
+        store.discard()
+        raise
     finally:
         if bar is not None:
             bar.close()
@@ -274,30 +326,33 @@ def _local(factory, chunking: Chunking, todo: Sequence[int], workers: int, store
     tries = {c: 0 for c in todo}
     pending = list(todo)
     while pending:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"))
+        try:
             futures = {pool.submit(run_chunk, factory, *chunking.bounds(c)): c for c in pending}
             broken = False
-            try:
-                while futures:
-                    finished, _ = wait(futures, return_when=FIRST_COMPLETED)
-                    for fut in finished:
-                        c = futures.pop(fut)
-                        try:
-                            stored(c, fut.result())
-                        except BrokenProcessPool:
-                            broken = True
-                            futures[fut] = c
-                    if broken:
-                        break
-            except KeyboardInterrupt:
-                _kill(pool)
-                raise
+            while futures:
+                finished, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    c = futures.pop(fut)
+                    try:
+                        stored(c, fut.result())
+                    except BrokenProcessPool:
+                        broken = True
+                        futures[fut] = c
+                if broken:
+                    break
             if broken:
                 for fut, c in list(futures.items()):  # chunks that finished before the pool broke are kept
                     if fut.done() and not fut.cancelled() and fut.exception() is None:
                         stored(c, fut.result())
                         futures.pop(fut)
-                _kill(pool)
+        finally:
+            # The workers stop now, on success too: an idle worker killed while it waits for work holds the call
+            # queue's lock, and a graceful shutdown then waits forever for the other worker, which cannot take it
+            # (CPython's ProcessPoolExecutor notices a dead worker only while work is pending). On SIGINT or a
+            # chunk that cannot be stored the workers must not finish their chunks either.
+            _kill(pool)
+            pool.shutdown(wait=True, cancel_futures=True)
         pending = [c for c in futures.values()] if broken else []
         for c in pending:
             tries[c] += 1
@@ -315,6 +370,12 @@ def _kill(pool) -> None:
         p.kill()
 
 
+#: Seconds to reach a Dask scheduler (Dask retries a refused connection until then).
+CONNECT_TIMEOUT = 30
+#: Tries to start a Dask ``LocalCluster`` (a worker killed while the cluster starts fails the start).
+CLUSTER_TRIES = 2
+
+
 def _dask(factory, chunking: Chunking, todo: Sequence[int], engine: str, address: Optional[str], workers: int,
           stored) -> None:
     try:
@@ -323,38 +384,69 @@ def _dask(factory, chunking: Chunking, todo: Sequence[int], engine: str, address
         from distributed.scheduler import KilledWorker
     except ImportError:
         raise DesignError("--dask needs dask.distributed: pip install 'esiac_sym[campaign]'") from None
-    quiet = logging.getLogger("distributed")  # its INFO lines (cluster start, workers, close) are not ours to print
-    level = quiet.level
-    quiet.setLevel(max(level, logging.WARNING))
+    # Dask's own log lines (cluster start, workers, close, and the tracebacks of a lost connection) are not ours to
+    # print: every failure of the engine is said here in one line
+    names = {"distributed", "tornado", "asyncio"} | {n for n in logging.root.manager.loggerDict
+                                                     if n.startswith(("distributed.", "tornado."))}
+    quiet = [logging.getLogger(n) for n in sorted(names)]  # Dask's configuration sets levels on its children too
+    levels = [lg.level for lg in quiet]
+    for lg in quiet:
+        lg.setLevel(logging.CRITICAL + 1)
     try:
-        _dask_run(Client, LocalCluster, as_completed, (KilledWorker, FutureCancelledError), factory, chunking, todo,
+        _dask_run(Client, LocalCluster, as_completed, KilledWorker, FutureCancelledError, factory, chunking, todo,
                   engine, address, workers, stored)
     finally:
-        quiet.setLevel(level)
+        for lg, level in zip(quiet, levels):
+            lg.setLevel(level)
 
 
-def _dask_run(Client, LocalCluster, as_completed, lost, factory, chunking, todo, engine, address, workers,
-              stored) -> None:
+def _local_cluster(LocalCluster, workers: int):
+    """A ``LocalCluster`` of ``workers`` single-threaded processes, started up to :data:`CLUSTER_TRIES` times."""
+    import dask
+
+    # The campaign's own cluster (an external one keeps its configuration):
+    # - Dask starts workers with MALLOC_TRIM_THRESHOLD_ = 64 KiB, so glibc returns memory on (almost) every free;
+    #   a 64-sample chunk then took 1.28-1.7 s against 1.17 s in a local process: glibc's default is kept;
+    # - the workers' statistical profiler (the task thread's stack every 10 ms) cost about 9 % of a 1200-sample
+    #   run on one worker: it is off.
+    env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+           if k != "MALLOC_TRIM_THRESHOLD_"}
+    why = ""
+    for attempt in range(CLUSTER_TRIES):
+        try:
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": env,
+                                  "distributed.worker.profile.enabled": False}):
+                # no dashboard; the scheduler's HTTP server (health, metrics) on a free port, not 8787: two
+                # campaigns (or a user's cluster) at once do not collide
+                return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                    scheduler_kwargs={"dashboard_address": ":0"}, silence_logs=logging.CRITICAL + 1)
+        except Exception as exc:  # noqa: BLE001 - Dask raises RuntimeError, OSError, TimeoutError, asyncio's
+            why = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}".rstrip(": ")
+            _log.warning("the Dask LocalCluster did not start (%s)%s", why,
+                         "; trying again" if attempt + 1 < CLUSTER_TRIES else "")
+    raise CampaignEngineError(f"--dask local:{workers}: the Dask LocalCluster did not start, {CLUSTER_TRIES} times "
+                              f"({why})")
+
+
+def _dask_run(Client, LocalCluster, as_completed, KilledWorker, FutureCancelledError, factory, chunking, todo, engine,
+              address, workers, stored) -> None:
     cluster = None
     if engine == "dask-local":
-        import dask
-
-        # The campaign's own cluster (an external one keeps its configuration):
-        # - Dask starts workers with MALLOC_TRIM_THRESHOLD_ = 64 KiB, so glibc returns memory on (almost) every free;
-        #   a 64-sample chunk then took 1.28-1.7 s against 1.17 s in a local process: glibc's default is kept;
-        # - the workers' statistical profiler (the task thread's stack every 10 ms) cost about 9 % of a 1200-sample
-        #   run on one worker: it is off.
-        env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
-               if k != "MALLOC_TRIM_THRESHOLD_"}
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": env, "distributed.worker.profile.enabled": False}):
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR)
-        client = Client(cluster)
-    else:
+        cluster = _local_cluster(LocalCluster, workers)
+        where = f"--dask local:{workers}"
         try:
-            client = Client(address, timeout=30)
+            client = Client(cluster)
+        except Exception as exc:  # noqa: BLE001
+            cluster.close()
+            raise CampaignEngineError(f"{where}: cannot connect to its own LocalCluster ({type(exc).__name__}: "
+                                      f"{exc})") from None
+    else:
+        where = f"--dask {address}"
+        try:
+            client = Client(address, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError) as exc:
-            raise DesignError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+            raise CampaignEngineError(f"{where}: cannot reach the scheduler ({exc})") from None
+    done = [0]
     try:
         futures = {}
         for c in todo:
@@ -365,11 +457,25 @@ def _dask_run(Client, LocalCluster, as_completed, lost, factory, chunking, todo,
         for fut in as_completed(list(futures)):
             c = futures[fut]
             try:
-                stored(c, fut.result())
-            except lost as exc:
+                records = fut.result()
+            except KilledWorker as exc:  # the chunk's worker died, every retry: its samples fail, with the reason
                 stored(c, _died(chunking, c, f"the Dask worker running this sample's chunk died ({type(exc).__name__})",
                                 factory))
+                done[0] += 1
+                continue
+            except (FutureCancelledError, OSError, TimeoutError) as exc:  # the scheduler went away (or cancelled)
+                reason = getattr(exc, "reason", None) or type(exc).__name__
+                raise CampaignEngineError(f"{where}: the scheduler went away ({reason}) after {done[0]} of "
+                                          f"{len(todo)} chunks") from None
+            stored(c, records)
+            done[0] += 1
     finally:
-        client.close()
+        try:
+            client.close(timeout=10)
+        except Exception:  # noqa: BLE001 - a client whose scheduler is gone may fail to close; nothing is lost
+            pass
         if cluster is not None:
-            cluster.close()
+            try:
+                cluster.close(timeout=10)
+            except Exception:  # noqa: BLE001
+                pass

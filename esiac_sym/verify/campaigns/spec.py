@@ -124,7 +124,7 @@ class Campaign:
             raise DesignError(f"Campaign name must be letters, digits, '_', '.', '-', got {name!r}")
         object.__setattr__(self, "name", name)
         for what, v, lo in (("samples", self.samples, 1), ("seed", self.seed, 0), ("chunk_size", self.chunk_size, 1)):
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < lo):
+            if (v is not None or what == "seed") and (isinstance(v, bool) or not isinstance(v, int) or v < lo):
                 raise DesignError(f"Campaign {name}: {what} must be an integer >= {lo}, got {v!r}")
         if not isinstance(self.vary, Mapping):
             raise DesignError(f"Campaign {name}: vary must be a dict of quantity -> distribution, got "
