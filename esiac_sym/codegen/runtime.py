@@ -64,7 +64,8 @@ STATUS = (
     ("OK", 0, "sample done"),
     ("UPDATED", 1, "sample done; it ended a cycle and the MES update ran: a new delta_hat from the next sample"),
     ("HELD", 2, "sample done; it ended a cycle with learning held (hold): J computed, the estimator unchanged"),
-    ("E_ARG", -1, "a NULL pointer (ctx, x, u; cfg in init; yd when the reference is given at run time): nothing done"),
+    ("E_ARG", -1, "a NULL pointer (ctx, x, u; cfg in init; yd when the reference is given at run time), or a ctx "
+                  "that init did not make (memory never initialized, or overwritten): nothing done"),
     ("E_CONFIG", -2, "init: a configuration entry is not finite or out of range, or T_s does not divide t_f; "
                      "the context is unusable until a successful init"),
     ("E_TIME", -3, "t is not finite: u is the fallback, the sample's cost is lost (the cycle is faulty)"),

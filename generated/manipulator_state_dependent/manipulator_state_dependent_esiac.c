@@ -96,12 +96,12 @@ int manipulator_state_dependent_esiac_init(manipulator_state_dependent_esiac_ctx
   }
   ctx->held = 0;
   manipulator_state_dependent_esiac_restart(ctx);
-  ctx->ready = 1;
+  ctx->ready = MANIPULATOR_STATE_DEPENDENT_ESIAC_READY;
   return MANIPULATOR_STATE_DEPENDENT_ESIAC_OK;
 }
 
 void manipulator_state_dependent_esiac_reset(manipulator_state_dependent_esiac_ctx* ctx) {
-  if (ctx && ctx->ready) manipulator_state_dependent_esiac_restart(ctx);
+  if (ctx && ctx->ready == MANIPULATOR_STATE_DEPENDENT_ESIAC_READY) manipulator_state_dependent_esiac_restart(ctx);
 }
 
 void manipulator_state_dependent_esiac_hold(manipulator_state_dependent_esiac_ctx* ctx, int hold) {
@@ -189,7 +189,7 @@ static int manipulator_state_dependent_esiac_end_cycle(manipulator_state_depende
 int manipulator_state_dependent_esiac_step(manipulator_state_dependent_esiac_ctx* ctx, manipulator_state_dependent_real t, const manipulator_state_dependent_real* x, const manipulator_state_dependent_real* yd, manipulator_state_dependent_real* u) {
   manipulator_state_dependent_real ydbuf[MANIPULATOR_STATE_DEPENDENT_ESIAC_NYD], tt[1], ucalc[MANIPULATOR_STATE_DEPENDENT_ESIAC_NU], F[1];
   int i, status = MANIPULATOR_STATE_DEPENDENT_ESIAC_OK, end;
-  if (!ctx || !x || !u || !ctx->ready) return MANIPULATOR_STATE_DEPENDENT_ESIAC_E_ARG;
+  if (!ctx || !x || !u || ctx->ready != MANIPULATOR_STATE_DEPENDENT_ESIAC_READY || ctx->sample >= ctx->samples) return MANIPULATOR_STATE_DEPENDENT_ESIAC_E_ARG;
   F[0] = 0.0;
   if (!isfinite(t)) {
     status = MANIPULATOR_STATE_DEPENDENT_ESIAC_E_TIME;

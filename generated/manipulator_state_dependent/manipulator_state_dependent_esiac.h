@@ -28,12 +28,15 @@ extern "C" {
 #define MANIPULATOR_STATE_DEPENDENT_ESIAC_SAMPLES_PER_CYCLE 40000 /* t_f / T_s at the default T_s */
 #define MANIPULATOR_STATE_DEPENDENT_ESIAC_T_F 4.0 /* the cycle time t_f */
 #define MANIPULATOR_STATE_DEPENDENT_ESIAC_CONTEXT_BYTES 344 /* sizeof(manipulator_state_dependent_esiac_ctx), also in manifest.json */
+/* manipulator_state_dependent_esiac_init's mark in a context it made: manipulator_state_dependent_esiac_step refuses any other (E_ARG), so memory that was never
+ * initialized (or a context overwritten) is not stepped */
+#define MANIPULATOR_STATE_DEPENDENT_ESIAC_READY 0x45534941u
 
 /* Status of manipulator_state_dependent_esiac_step and manipulator_state_dependent_esiac_init: >= 0 done, < 0 a fault (what the runtime did instead is stated). */
 #define MANIPULATOR_STATE_DEPENDENT_ESIAC_OK 0 /* sample done */
 #define MANIPULATOR_STATE_DEPENDENT_ESIAC_UPDATED 1 /* sample done; it ended a cycle and the MES update ran: a new delta_hat from the next sample */
 #define MANIPULATOR_STATE_DEPENDENT_ESIAC_HELD 2 /* sample done; it ended a cycle with learning held (hold): J computed, the estimator unchanged */
-#define MANIPULATOR_STATE_DEPENDENT_ESIAC_E_ARG -1 /* a NULL pointer (ctx, x, u; cfg in init; yd when the reference is given at run time): nothing done */
+#define MANIPULATOR_STATE_DEPENDENT_ESIAC_E_ARG -1 /* a NULL pointer (ctx, x, u; cfg in init; yd when the reference is given at run time), or a ctx that init did not make (memory never initialized, or overwritten): nothing done */
 #define MANIPULATOR_STATE_DEPENDENT_ESIAC_E_CONFIG -2 /* init: a configuration entry is not finite or out of range, or T_s does not divide t_f; the context is unusable until a successful init */
 #define MANIPULATOR_STATE_DEPENDENT_ESIAC_E_TIME -3 /* t is not finite: u is the fallback, the sample's cost is lost (the cycle is faulty) */
 #define MANIPULATOR_STATE_DEPENDENT_ESIAC_E_STATE -4 /* x has a NaN or Inf: u is the fallback, the sample's cost is lost (the cycle is faulty) */

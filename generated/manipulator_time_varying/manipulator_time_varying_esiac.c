@@ -100,12 +100,12 @@ int manipulator_time_varying_esiac_init(manipulator_time_varying_esiac_ctx* ctx,
   }
   ctx->held = 0;
   manipulator_time_varying_esiac_restart(ctx);
-  ctx->ready = 1;
+  ctx->ready = MANIPULATOR_TIME_VARYING_ESIAC_READY;
   return MANIPULATOR_TIME_VARYING_ESIAC_OK;
 }
 
 void manipulator_time_varying_esiac_reset(manipulator_time_varying_esiac_ctx* ctx) {
-  if (ctx && ctx->ready) manipulator_time_varying_esiac_restart(ctx);
+  if (ctx && ctx->ready == MANIPULATOR_TIME_VARYING_ESIAC_READY) manipulator_time_varying_esiac_restart(ctx);
 }
 
 void manipulator_time_varying_esiac_hold(manipulator_time_varying_esiac_ctx* ctx, int hold) {
@@ -193,7 +193,7 @@ static int manipulator_time_varying_esiac_end_cycle(manipulator_time_varying_esi
 int manipulator_time_varying_esiac_step(manipulator_time_varying_esiac_ctx* ctx, manipulator_time_varying_real t, const manipulator_time_varying_real* x, const manipulator_time_varying_real* yd, manipulator_time_varying_real* u) {
   manipulator_time_varying_real ydbuf[MANIPULATOR_TIME_VARYING_ESIAC_NYD], tt[1], ucalc[MANIPULATOR_TIME_VARYING_ESIAC_NU], F[1];
   int i, status = MANIPULATOR_TIME_VARYING_ESIAC_OK, end;
-  if (!ctx || !x || !u || !ctx->ready) return MANIPULATOR_TIME_VARYING_ESIAC_E_ARG;
+  if (!ctx || !x || !u || ctx->ready != MANIPULATOR_TIME_VARYING_ESIAC_READY || ctx->sample >= ctx->samples) return MANIPULATOR_TIME_VARYING_ESIAC_E_ARG;
   F[0] = 0.0;
   if (!isfinite(t)) {
     status = MANIPULATOR_TIME_VARYING_ESIAC_E_TIME;

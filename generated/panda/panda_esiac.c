@@ -165,12 +165,12 @@ int panda_esiac_init(panda_esiac_ctx* ctx, const panda_esiac_config* cfg) {
   }
   ctx->held = 0;
   panda_esiac_restart(ctx);
-  ctx->ready = 1;
+  ctx->ready = PANDA_ESIAC_READY;
   return PANDA_ESIAC_OK;
 }
 
 void panda_esiac_reset(panda_esiac_ctx* ctx) {
-  if (ctx && ctx->ready) panda_esiac_restart(ctx);
+  if (ctx && ctx->ready == PANDA_ESIAC_READY) panda_esiac_restart(ctx);
 }
 
 void panda_esiac_hold(panda_esiac_ctx* ctx, int hold) {
@@ -258,7 +258,7 @@ static int panda_esiac_end_cycle(panda_esiac_ctx* c, panda_real F_last) {
 int panda_esiac_step(panda_esiac_ctx* ctx, panda_real t, const panda_real* x, const panda_real* yd, panda_real* u) {
   panda_real ydbuf[PANDA_ESIAC_NYD], tt[1], ucalc[PANDA_ESIAC_NU], F[1];
   int i, status = PANDA_ESIAC_OK, end;
-  if (!ctx || !x || !u || !ctx->ready) return PANDA_ESIAC_E_ARG;
+  if (!ctx || !x || !u || ctx->ready != PANDA_ESIAC_READY || ctx->sample >= ctx->samples) return PANDA_ESIAC_E_ARG;
   F[0] = 0.0;
   if (!isfinite(t)) {
     status = PANDA_ESIAC_E_TIME;

@@ -100,12 +100,12 @@ int two_link_urdf_esiac_init(two_link_urdf_esiac_ctx* ctx, const two_link_urdf_e
   }
   ctx->held = 0;
   two_link_urdf_esiac_restart(ctx);
-  ctx->ready = 1;
+  ctx->ready = TWO_LINK_URDF_ESIAC_READY;
   return TWO_LINK_URDF_ESIAC_OK;
 }
 
 void two_link_urdf_esiac_reset(two_link_urdf_esiac_ctx* ctx) {
-  if (ctx && ctx->ready) two_link_urdf_esiac_restart(ctx);
+  if (ctx && ctx->ready == TWO_LINK_URDF_ESIAC_READY) two_link_urdf_esiac_restart(ctx);
 }
 
 void two_link_urdf_esiac_hold(two_link_urdf_esiac_ctx* ctx, int hold) {
@@ -193,7 +193,7 @@ static int two_link_urdf_esiac_end_cycle(two_link_urdf_esiac_ctx* c, two_link_ur
 int two_link_urdf_esiac_step(two_link_urdf_esiac_ctx* ctx, two_link_urdf_real t, const two_link_urdf_real* x, const two_link_urdf_real* yd, two_link_urdf_real* u) {
   two_link_urdf_real ydbuf[TWO_LINK_URDF_ESIAC_NYD], tt[1], ucalc[TWO_LINK_URDF_ESIAC_NU], F[1];
   int i, status = TWO_LINK_URDF_ESIAC_OK, end;
-  if (!ctx || !x || !u || !ctx->ready) return TWO_LINK_URDF_ESIAC_E_ARG;
+  if (!ctx || !x || !u || ctx->ready != TWO_LINK_URDF_ESIAC_READY || ctx->sample >= ctx->samples) return TWO_LINK_URDF_ESIAC_E_ARG;
   F[0] = 0.0;
   if (!isfinite(t)) {
     status = TWO_LINK_URDF_ESIAC_E_TIME;

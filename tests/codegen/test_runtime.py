@@ -116,6 +116,18 @@ def _c(res, ops, real, config=None, flags=()):
                            flags)
 
 
+def _driver(folder, name, src) -> str:
+    """Compile the C driver ``src`` against the generated rtpend files in ``folder`` (-Werror) and run it: stdout."""
+    import subprocess
+
+    (folder / f"{name}.c").write_text(src)
+    exe = str(folder / f"{name}_run")
+    subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(folder), "-o", exe,
+                    str(folder / f"{name}.c"), str(folder / "rtpend.c"), str(folder / "rtpend_esiac.c"), "-lm"],
+                   check=True)
+    return subprocess.run([exe], stdout=subprocess.PIPE, text=True, check=True).stdout
+
+
 def _close(a, b, real):
     """Entry by entry (double) or against the vector's scale (float: the controller's entries cancel)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
@@ -331,14 +343,7 @@ int main(void) {
   return 0;
 }
 """
-    (folder / "two.c").write_text(src)
-    import subprocess
-
-    exe = str(tmp_path / "two_contexts")
-    subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-I", str(folder), "-o", exe,
-                    str(folder / "two.c"), str(folder / "rtpend.c"), str(folder / "rtpend_esiac.c"), "-lm"],
-                   check=True)
-    out = subprocess.run([exe], stdout=subprocess.PIPE, text=True, check=True).stdout.split("\n")
+    out = _driver(folder, "two", src).split("\n")
     got_a = [float(s.split()[1]) for s in out if s.startswith("a ")]
     got_b = [float(s.split()[1]) for s in out if s.startswith("b ")]
     # each context alone: its own steps (the even / odd samples of the sequence), by PyRuntime
@@ -352,6 +357,50 @@ int main(void) {
         rows = _python(res, ops, "double", cfg)
         assert np.allclose(got, [r[1][0] for r in rows], rtol=1e-12, atol=1e-12)
     assert got_a != got_b
+
+
+def test_a_context_init_did_not_make_is_refused(pend, tmp_path):
+    """Garbage memory (every byte 0xAB, or 0xFF), a zeroed context, a context whose sample counter was overwritten:
+    E_ARG and nothing written to u; the same memory after init steps (OK), and reset does not revive garbage."""
+    res = pend["esa_gen"]
+    folder = tmp_path / "garbage"
+    folder.mkdir()
+    for k, v in generate(res, "double").items():
+        if k.endswith((".c", ".h")) and not k.startswith("example_"):
+            (folder / k).write_text(v)
+    src = """#include <stdio.h>
+#include <string.h>
+#include "rtpend_esiac.h"
+static int step(rtpend_esiac_ctx* c) {
+  double x[2] = {0.1, 0.2}, u[1] = {-7.0};
+  int s = rtpend_esiac_step(c, 0.0, x, NULL, u);
+  return s == RTPEND_ESIAC_E_ARG && u[0] != -7.0 ? 99 : s;  /* refused but u written: a failure */
+}
+int main(void) {
+  rtpend_esiac_config cfg;
+  rtpend_esiac_ctx c;
+  int fill[3] = {0xAB, 0xFF, 0x00}, k;
+  rtpend_esiac_config_default(&cfg);
+  for (k = 0; k < 3; ++k) {
+    memset(&c, fill[k], sizeof c);
+    rtpend_esiac_reset(&c);
+    printf("garbage%d %d\\n", k, step(&c));
+  }
+  if (rtpend_esiac_init(&c, &cfg) != RTPEND_ESIAC_OK) return 1;
+  printf("init %d\\n", step(&c));
+  memset(&c.sample, 0xFF, sizeof c.sample);
+  printf("counter %d\\n", step(&c));
+  if (rtpend_esiac_init(&c, &cfg) != RTPEND_ESIAC_OK) return 1;
+  cfg.T_s = -1.0;
+  k = rtpend_esiac_init(&c, &cfg);
+  printf("bad_init %d %d\\n", k, step(&c));
+  return 0;
+}
+"""
+    out = dict(line.split(" ", 1) for line in _driver(folder, "garbage", src).strip().splitlines())
+    e_arg = str(CODES["E_ARG"])
+    assert out == {"garbage0": e_arg, "garbage1": e_arg, "garbage2": e_arg, "init": str(CODES["OK"]),
+                   "counter": e_arg, "bad_init": f"{CODES['E_CONFIG']} {e_arg}"}, out
 
 
 @pytest.mark.slow

@@ -73,12 +73,12 @@ int @{p}init(@{p}ctx* ctx, const @{p}config* cfg) {
   }
   ctx->held = 0;
   @{p}restart(ctx);
-  ctx->ready = 1;
+  ctx->ready = @{E}READY;
   return @{E}OK;
 }
 
 void @{p}reset(@{p}ctx* ctx) {
-  if (ctx && ctx->ready) @{p}restart(ctx);
+  if (ctx && ctx->ready == @{E}READY) @{p}restart(ctx);
 }
 
 void @{p}hold(@{p}ctx* ctx, int hold) {
@@ -156,7 +156,7 @@ static int @{p}end_cycle(@{p}ctx* c, @{rt} F_last) {
 int @{p}step(@{p}ctx* ctx, @{rt} t, const @{rt}* x, const @{rt}* yd, @{rt}* u) {
   @{rt} @{yd_buffers}ucalc[@{E}NU], F[1];
   int i, status = @{E}OK, end;
-  if (!ctx || !x || !u || !ctx->ready) return @{E}E_ARG;
+  if (!ctx || !x || !u || ctx->ready != @{E}READY || ctx->sample >= ctx->samples) return @{E}E_ARG;
   F[0] = @{zero};
   if (!isfinite(t)) {
     status = @{E}E_TIME;

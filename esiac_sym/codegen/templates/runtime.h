@@ -28,6 +28,9 @@ extern "C" {
 #define @{N}_ESIAC_SAMPLES_PER_CYCLE @{lay_samples} /* t_f / T_s at the default T_s */
 #define @{N}_ESIAC_T_F @{T_F} /* the cycle time t_f */
 #define @{N}_ESIAC_CONTEXT_BYTES @{context_bytes} /* sizeof(@{p}ctx), also in manifest.json */
+/* @{p}init's mark in a context it made: @{p}step refuses any other (E_ARG), so memory that was never
+ * initialized (or a context overwritten) is not stepped */
+#define @{N}_ESIAC_READY 0x45534941u
 
 /* Status of @{p}step and @{p}init: >= 0 done, < 0 a fault (what the runtime did instead is stated). */
 @{status}
