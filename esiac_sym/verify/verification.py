@@ -382,7 +382,8 @@ def _stall_probe(result, scenario: Scenario, sim: Simulator) -> Optional[dict]:
 
 
 
-def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None) -> Tuple[Scenario, ...]:
+def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None,
+                    mujoco: bool = False) -> Tuple[Scenario, ...]:
     """Check every scenario against the design without simulating; returns the scenarios.
 
     The list (not empty, :class:`~esiac_sym.verify.scenario.Scenario` objects,
@@ -390,8 +391,9 @@ def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None) -> T
     (:func:`esiac_sym.verify.closed_loop.build_closed_loop`: the sizes of
     ``x0`` and ``delta``, ``delta`` a function of ``t`` only, ``delta_b``,
     ``delta_f`` and ``eta`` of the right size and arguments, a symbolic
-    reference, ``x0="reference"`` reachable). Cheap next to one simulated
-    cycle: :func:`esiac_sym.workflow.stages.run_model_file` runs it before writing
+    reference, ``x0="reference"`` reachable); with ``mujoco``, each
+    ``MuJoCoPlant`` loaded and checked against the design (the file, its joints,
+    its dynamics at rest). Cheap next to one simulated cycle: :func:`esiac_sym.workflow.stages.run_model_file` runs it before writing
     anything, :func:`verify_scenarios` before simulating the first.
 
     Raises
@@ -410,6 +412,15 @@ def check_scenarios(result, scenarios: Optional[Sequence[Scenario]] = None) -> T
         raise DesignError(f"{result.name}: scenario names must be unique, got {names}")
     for s in scen:
         build_closed_loop(scenario_design(result, s), s)
+    if mujoco:
+        from .plants.mujoco import load
+
+        for s in scen:
+            if isinstance(s.plant, MuJoCoPlant):
+                try:
+                    load(s.plant, scenario_design(result, s))
+                except EsiacError as exc:
+                    raise type(exc)(f"scenario {s.name}: {exc}") from None
     return scen
 
 
@@ -478,20 +489,11 @@ def verify_scenarios(result, sil=None, scenarios: Optional[Sequence[Scenario]] =
     With ``mujoco``, the MuJoCo models of the scenarios are loaded and checked
     against the design before the first scenario runs.
     """
-    scen = check_scenarios(result, scenarios)
+    scen = check_scenarios(result, scenarios, mujoco=mujoco)
     if sil is False:
         sil = None
     if sampled is None:  # with the compiled C in the loop (SIL on), the runtime runs sampled too
         sampled = sil is not None
-    if mujoco:
-        from .plants.mujoco import load
-
-        for s in scen:
-            if isinstance(s.plant, MuJoCoPlant):
-                try:
-                    load(s.plant, scenario_design(result, s))
-                except EsiacError as exc:
-                    raise type(exc)(f"scenario {s.name}: {exc}") from None
     reports = tuple(verify_scenario(result, s, progress=progress, sil=sil, probes=probes, iterations=iterations,
                                     first=i == 0, sampled=sampled, mujoco=mujoco) for i, s in enumerate(scen))
     return VerificationResult(model=result.name, design=result, scenarios=reports)

@@ -297,8 +297,8 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     if allow_internal_dynamics:
         spec = dataclasses.replace(spec or Design(), allow_internal_dynamics=True)
     result = design(mf.system, spec)
-    if verify or tune:
-        check_scenarios(result)
+    if verify or tune:  # scenarios and their MuJoCo plants, before anything is written
+        check_scenarios(result, mujoco=bool(verify and sil))
     tuning = _tune(result, tune_scenario, tune_iterations, tune_form, tune_target, tune_runs) if tune else None
     extra = _tuned_scenarios(result, tuning) if (tuning is not None and verify) else None
     target = None
