@@ -8,9 +8,9 @@ N_STATES = 1000
 RTOL = 1e-9
 
 
-def _rel(a, b):
-    """Largest |a - b| over the largest |b|, per state (rows), then the worst state."""
-    scale = np.maximum(np.abs(b).max(axis=1), 1e-300)
+def _rel(a, b, floor=1e-300):
+    """Largest |a - b| over the largest |b| (at least ``floor``), per state (rows), then the worst state."""
+    scale = np.maximum(np.abs(b).max(axis=1), floor)
     return float((np.abs(a - b).max(axis=1) / scale).max())
 
 
@@ -50,7 +50,10 @@ def _ours(robot):
     return n, fn, robot.rnea
 
 
-def _check_against_pinocchio(robot, path, seed, qlim=np.pi, vlim=3.0, alim=10.0, n_states=N_STATES):
+def _check_against_pinocchio(robot, path, seed, qlim=np.pi, vlim=3.0, alim=10.0, n_states=N_STATES,
+                              floor=1e-300):
+    """Relative differences of H, C q', G and tau (``floor``: the magnitude below which a value counts as zero:
+    a G that vanishes, gravity normal to every axis, is rounding on both sides)."""
     n, parts, rnea = _ours(robot)
     model, data, ids = _pin_reduced(path, robot.joint_names, robot.gravity)
     order = np.array([model.joints[j].idx_v for j in ids])
@@ -72,4 +75,33 @@ def _check_against_pinocchio(robot, path, seed, qlim=np.pi, vlim=3.0, alim=10.0,
         ref["G"][k] = g[order]
         ref["C"][k] = (nle - g)[order]
         ref["tau"][k] = pin.rnea(model, data, qp, vp, ap)[order]
-    return {"H": _rel(Hm, ref["H"]), "C": _rel(Cd, ref["C"]), "G": _rel(Gm, ref["G"]), "tau": _rel(tau, ref["tau"])}
+    return {k: _rel(ours, ref[k], floor) for k, ours in (("H", Hm), ("C", Cd), ("G", Gm), ("tau", tau))}
+
+
+#: A 3-joint chain with a prismatic joint on tilted origins and axes, a fixed mount and a tool (tests/library).
+PRISMATIC = """<?xml version="1.0"?>
+<robot name="rpr">
+  <link name="world"/>
+  <joint name="mount" type="fixed"><parent link="world"/><child link="base"/>
+    <origin xyz="0.1 -0.2 0.3" rpy="0.3 -0.2 0.5"/></joint>
+  <link name="base"><inertial><mass value="3"/>
+    <inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>
+  <joint name="yaw" type="continuous"><parent link="base"/><child link="l1"/>
+    <origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="0 0 2"/></joint>
+  <link name="l1"><inertial><origin xyz="0.05 0.02 0.1" rpy="0.1 0.2 0.3"/><mass value="2.0"/>
+    <inertia ixx="0.05" ixy="0.001" ixz="-0.002" iyy="0.04" iyz="0.003" izz="0.03"/></inertial></link>
+  <joint name="slide" type="prismatic"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0.1 0 0.3" rpy="0 1.2 0"/><axis xyz="1 1 0"/>
+    <limit lower="-0.3" upper="0.5" effort="80" velocity="0.7"/></joint>
+  <link name="l2"><inertial><origin xyz="0.2 0 0" rpy="0 0 0"/><mass value="1.5"/>
+    <inertia ixx="0.02" ixy="0" ixz="0" iyy="0.03" iyz="0" izz="0.025"/></inertial></link>
+  <joint name="roll" type="revolute"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0.4 0 0" rpy="-0.4 0 0.2"/><axis xyz="0.3 -0.5 0.8"/>
+    <limit lower="-2" upper="2" effort="10" velocity="0"/><dynamics damping="0.5"/></joint>
+  <link name="l3"><inertial><origin xyz="0.1 0.05 0" rpy="0 0 0"/><mass value="0.8"/>
+    <inertia ixx="0.01" ixy="0.002" ixz="0" iyy="0.012" iyz="0" izz="0.009"/></inertial></link>
+  <joint name="tool" type="fixed"><parent link="l3"/><child link="tool"/><origin xyz="0.1 0 0"/></joint>
+  <link name="tool"><inertial><mass value="0.4"/>
+    <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.001"/></inertial></link>
+</robot>
+"""

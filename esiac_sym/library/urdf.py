@@ -160,16 +160,20 @@ def _float(el, attr: str, path: str, where: str, default=None) -> Optional[float
         raise _fail(path, f"{where}: {attr}={v!r} is not a number") from None
     if not math.isfinite(x):
         raise _fail(path, f"{where}: {attr}={v!r} is not finite")
+    if abs(x) > MAX_MAGNITUDE:
+        raise _fail(path, f"{where}: {attr}={v!r}: |value| above {MAX_MAGNITUDE:g} is not a robot's (a unit error?); "
+                          "from_urdf takes SI units")
     return x
 
 
-#: Largest magnitude of a mass [kg], length [m] or inertia [kg m^2] in a URDF: beyond it, a number is a typo or a
-#: unit error (mm for m, g for kg), and products in the dynamics lose every digit or overflow (1e308).
 #: Most joints from_urdf designs: the symbolic design's time and memory grow as n^2 to n^3 (a serial chain of 64
-#: joints: design and C in 14 s and 0.5 GB; 128 joints: 17 s and 2 GB for the model alone; 500: over 10 GB).
+#: joints: design and C in 14 s and 0.5 GB; 128 joints: 17 s and 2 GB for the model alone; 500 joints: 9.8 GB
+#: after 90 s, unfinished, issue 27). ``python -m benchmarks --sections 11`` measures chains up to 64 joints.
 MAX_JOINTS = 64
 #: Largest URDF file read [bytes]: a robot's URDF without meshes is well under 1 MB (the Talos humanoid: 0.2 MB).
 MAX_BYTES = 32 * 2 ** 20
+#: Largest magnitude of a mass [kg], length [m] or inertia [kg m^2] in a URDF: beyond it, a number is a typo or a
+#: unit error (mm for m, g for kg), and products in the dynamics lose every digit or overflow (1e308).
 MAX_MAGNITUDE = 1e6
 #: Tolerance of the inertia rules (positive semidefinite, triangle inequality) on the principal moments: relative to
 #: their sum, plus an absolute 1e-12 kg m^2 (a 1 g ball of 1 mm radius has 4e-10), for CAD exports' rounding.
@@ -333,6 +337,11 @@ def _read(path: str) -> Tuple[ET.Element, Dict[str, URDFJoint], List[str], Dict[
             if not (math.isfinite(norm) and norm > 0):
                 raise _fail(path, f"{where}: axis xyz={ax.get('xyz')!r} is not a nonzero 3-vector")
             axis = tuple(v / norm for v in axis)
+        for attr in ("velocity", "effort"):
+            v = _float(lim, attr, path, where)
+            if v is not None and v < 0:
+                raise _fail(path, f"{where}: <limit> {attr}={lim.get(attr)!r} is negative: it is a magnitude (|q'| or "
+                                  "|tau| at most it; 0 or none: no limit)")
         joints[nm] = URDFJoint(
             name=nm, type=typ, parent=parent, child=child,
             lower=_float(lim, "lower", path, where), upper=_float(lim, "upper", path, where),
@@ -604,7 +613,7 @@ def _rnea(model, math_, sel: Sequence[URDFJoint], q: ca.SX, dq: ca.SX, ddq: ca.S
     return ca.vertcat(*tau)
 
 
-def _domain(path, sel: Sequence[URDFJoint]):
+def _domain(path, sel: Sequence[URDFJoint]):  # path: the errors'; the notes name the file alone
     """The default domain and its notes: ``[lower, upper]``, ``[-pi, pi]`` for a continuous joint, a revolute one
     without position limits or with ``lower = upper = 0`` (URDF's writers put ``0 0`` for "no limit"), and
     ``|q'| <= velocity`` or :data:`DEFAULT_VELOCITY`."""
@@ -614,7 +623,7 @@ def _domain(path, sel: Sequence[URDFJoint]):
             ql, qu = -math.pi, math.pi
         elif j.type == "revolute" and j.lower == 0.0 and j.upper == 0.0:
             ql, qu = -math.pi, math.pi
-            notes.append(f"{path}: joint {j.name!r}: <limit lower=0 upper=0> states no range; "
+            notes.append(f"{os.path.basename(path)}: joint {j.name!r}: <limit lower=0 upper=0> states no range; "
                          "its domain is [-pi, pi] rad (give domain= for another)")
         else:
             if j.lower is None or j.upper is None:
@@ -651,7 +660,7 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
         raise _fail(path, f"inertia_rules must be 'physical' or 'semidefinite', got {inertia_rules!r}")
     notes = _check_bodies(path, parent_joint, subtree, sel, inertials, inertia_rules)
     if domain is None:
-        domain, more = _domain(os.path.basename(path), sel)
+        domain, more = _domain(path, sel)
         notes += more
     try:
         grav = tuple(float(v) for v in np.asarray(gravity, dtype=float).ravel())
@@ -706,10 +715,13 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
     def inverse_dynamics(acc: ca.SX) -> ca.SX:
         return rnea(q, dq, acc)
 
-    system = System.mechanical(
-        name=name or _c_name(robot.get("name") or os.path.splitext(os.path.basename(path))[0]), x=x,
-        f0=ca.vertcat(dq, ca.SX.zeros(n, 1)), gB=ca.vertcat(ca.SX.zeros(n, n), ca.SX.eye(n)), M=H, fM=-bias, h=h,
-        domain=domain, inverse_dynamics=inverse_dynamics, **kw)
+    try:
+        system = System.mechanical(
+            name=name or _c_name(robot.get("name") or os.path.splitext(os.path.basename(path))[0]), x=x,
+            f0=ca.vertcat(dq, ca.SX.zeros(n, 1)), gB=ca.vertcat(ca.SX.zeros(n, n), ca.SX.eye(n)), M=H, fM=-bias, h=h,
+            domain=domain, inverse_dynamics=inverse_dynamics, **kw)
+    except ModelError as exc:  # what the System refuses (a given domain, output, name): said with the file
+        raise _fail(path, str(exc)) from None
     locked = tuple(parent_joint[ln].name for ln in subtree
                    if ln != root and parent_joint[ln].movable and parent_joint[ln].name not in set(names))
     return URDFRobot(system=system, path=path, joints=tuple(sel), locked=locked, root=root, gravity=grav, H=H,

@@ -138,9 +138,63 @@ CASES = [
     ("bad_option", sysdef(), ["--frobnicate"], 2, None),
 ]
 
+# URDF robots (issue 27): every defect names the file, the link or joint, the element and the reason before any
+# symbolic work. A case's source is (model source, {file name: text}) written beside model.py.
+ARM = open(os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "examples",
+                        "urdf", "two_link_arm.urdf")).read()
+URDF_MODEL = "import esiac_sym as es\nsystem = es.library.from_urdf('arm.urdf', gravity=(0, -9.8, 0), name='m')\n"
+
+
+def urdf(text):
+    return URDF_MODEL, {"arm.urdf": text}
+
+
+def chain(joints):
+    body = ('<inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>'
+            '</inertial>')
+    parts = ['<robot name="c"><link name="l0"/>']
+    for i in range(1, joints + 1):
+        parts.append(f'<joint name="j{i}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
+                     f'<origin xyz="0.1 0 0"/><axis xyz="0 0 1"/>'
+                     f'<limit lower="-1" upper="1" velocity="1" effort="1"/></joint><link name="l{i}">{body}</link>')
+    return "".join(parts) + "</robot>"
+
+
+MJ_MODEL = (URDF_MODEL + "import casadi as ca\nt = ca.SX.sym('t')\n"
+            "design = es.Design(reference=es.Reference.symbolic(t, ca.vertcat(ca.sin(t), ca.sin(t))), "
+            "scenarios=[es.Scenario('s1', iterations=1, delta=(0.5, 0.5), plant=es.MuJoCoPlant('bad.xml'))])\n")
+L2 = 'ixx="0.005" ixy="0" ixz="0" iyy="0.4166666666666667" iyz="0" izz="0.4166666666666667"'
+CASES += [
+    ("urdf_negative_mass", urdf(ARM.replace('<mass value="5"/>', '<mass value="-5"/>')), [], 1,
+     r"arm.urdf: link 'link2': <inertial> <mass> value=-5 kg is negative"),
+    ("urdf_massless_with_inertia", urdf(ARM.replace('<mass value="5"/>', '<mass value="0"/>')), [], 1,
+     r"arm.urdf: link 'link2': <inertial> has mass 0 but an inertia"),
+    ("urdf_inertia_not_psd", urdf(ARM.replace(L2, L2.replace('ixy="0"', 'ixy="0.3"'))), [], 1,
+     r"arm.urdf: link 'link2': <inertial> <inertia> .* is not positive semidefinite: principal moment -0.15"),
+    ("urdf_triangle", urdf(ARM.replace(L2, 'ixx="0.0001" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.4166666666666667"')),
+     [], 1, r"arm.urdf: link 'link2': <inertial> <inertia> .* breaks the triangle inequality"),
+    ("urdf_nan_origin", urdf(ARM.replace('<origin xyz="1 0 0"', '<origin xyz="nan 0 0"')), [], 1,
+     r"arm.urdf: joint 'q2': <origin> xyz='nan' is not finite"),
+    ("urdf_huge_mass", urdf(ARM.replace('<mass value="5"/>', '<mass value="1e308"/>')), [], 1,
+     r"arm.urdf: link 'link2': <inertial> <mass> value='1e308': \|value\| above 1e\+06 kg is not a robot's"),
+    ("urdf_negative_effort", urdf(ARM.replace('effort="1000"/>\n  </joint>\n  <link name="link2">',
+                                              'effort="-1"/>\n  </joint>\n  <link name="link2">')), [], 1,
+     r"arm.urdf: joint 'q2': <limit> effort='-1' is negative"),
+    ("urdf_500_joints", urdf(chain(500)), [], 1,
+     r"arm.urdf: 500 joints selected; from_urdf designs at most 64"),
+    # a true plant is validated with the scenarios, before generated/ is rewritten
+    ("mujoco_plant_bad_mjcf", (MJ_MODEL, {"arm.urdf": ARM, "bad.xml": "<mujoco><worldbody>"}), ["--verify"], 1,
+     r"scenario s1: MuJoCoPlant bad.xml: not a readable XML file"),
+    # campaigns that cannot fit and samples outside a campaign: tests/verify/test_campaign_faults.py
+]
+
 
 def _prepare(tmp_path, source):
     model = tmp_path / "model.py"
+    if isinstance(source, tuple):
+        source, files = source
+        for name, text in files.items():
+            (tmp_path / name).write_text(text)
     if source == "DIR":
         model.mkdir()
     elif isinstance(source, bytes):

@@ -15,7 +15,7 @@ import pinocchio as pin
 
 import esiac_sym as es
 from esiac_sym.library.urdf import DEFAULT_VELOCITY, load_urdf
-from pinocchio_reference import RTOL, _check_against_pinocchio, _ours, _states  # tests/pinocchio_reference.py
+from pinocchio_reference import PRISMATIC, RTOL, _check_against_pinocchio, _ours, _states  # tests/pinocchio_reference
 
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -62,32 +62,6 @@ def test_panda_against_mujoco(panda):
     assert worst < RTOL, worst
 
 
-PRISMATIC = """<?xml version="1.0"?>
-<robot name="rpr">
-  <link name="world"/>
-  <joint name="mount" type="fixed"><parent link="world"/><child link="base"/>
-    <origin xyz="0.1 -0.2 0.3" rpy="0.3 -0.2 0.5"/></joint>
-  <link name="base"><inertial><mass value="3"/>
-    <inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>
-  <joint name="yaw" type="continuous"><parent link="base"/><child link="l1"/>
-    <origin xyz="0 0 0.2" rpy="0 0 0"/><axis xyz="0 0 2"/></joint>
-  <link name="l1"><inertial><origin xyz="0.05 0.02 0.1" rpy="0.1 0.2 0.3"/><mass value="2.0"/>
-    <inertia ixx="0.05" ixy="0.001" ixz="-0.002" iyy="0.04" iyz="0.003" izz="0.03"/></inertial></link>
-  <joint name="slide" type="prismatic"><parent link="l1"/><child link="l2"/>
-    <origin xyz="0.1 0 0.3" rpy="0 1.2 0"/><axis xyz="1 1 0"/>
-    <limit lower="-0.3" upper="0.5" effort="80" velocity="0.7"/></joint>
-  <link name="l2"><inertial><origin xyz="0.2 0 0" rpy="0 0 0"/><mass value="1.5"/>
-    <inertia ixx="0.02" ixy="0" ixz="0" iyy="0.03" iyz="0" izz="0.025"/></inertial></link>
-  <joint name="roll" type="revolute"><parent link="l2"/><child link="l3"/>
-    <origin xyz="0.4 0 0" rpy="-0.4 0 0.2"/><axis xyz="0.3 -0.5 0.8"/>
-    <limit lower="-2" upper="2" effort="10" velocity="0"/><dynamics damping="0.5"/></joint>
-  <link name="l3"><inertial><origin xyz="0.1 0.05 0" rpy="0 0 0"/><mass value="0.8"/>
-    <inertia ixx="0.01" ixy="0.002" ixz="0" iyy="0.012" iyz="0" izz="0.009"/></inertial></link>
-  <joint name="tool" type="fixed"><parent link="l3"/><child link="tool"/><origin xyz="0.1 0 0"/></joint>
-  <link name="tool"><inertial><mass value="0.4"/>
-    <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.001"/></inertial></link>
-</robot>
-"""
 
 
 @pytest.fixture(scope="module")
@@ -372,6 +346,25 @@ def test_the_largest_chain_of_the_budget_loads(tmp_path):
     """64 joints (the limit) load: the budget is not a refusal of what it states."""
     s = es.library.from_urdf(_write(tmp_path, _chain(es.library.urdf.MAX_JOINTS)))
     assert s.n == 2 * es.library.urdf.MAX_JOINTS
+
+
+@pytest.mark.parametrize("doc, match", [
+    ('<!DOCTYPE r [<!ENTITY x SYSTEM "file:///etc/passwd">]><robot name="&x;"/>',
+     r"not valid XML: reference to external entity"),
+    ('<!DOCTYPE r [<!ENTITY a "aaaaaaaaaa">'
+     + "".join(f'<!ENTITY {chr(98 + i)} "' + ("&" + chr(97 + i) + ";") * 10 + '">' for i in range(8))
+     + ']><robot name="&i;"/>',
+     r"not valid XML: limit on input amplification factor"),
+])
+def test_external_entities_and_expansion_bombs_are_refused(tmp_path, monkeypatch, doc, match):
+    """The parser never reads a file the URDF points to, and stops a billion-laughs document (1e9 bytes from
+    0.4 kB) before it grows, in one line."""
+    import esiac_sym.library.urdf as mod
+
+    monkeypatch.setattr(mod, "_adam", lambda *a, **k: pytest.fail("adam was called"))
+    path = _write(tmp_path, '<?xml version="1.0"?>' + doc)
+    with pytest.raises(es.ModelError, match=r"bad\.urdf: " + match):
+        es.library.from_urdf(path)
 
 
 def test_missing_file_and_missing_adam(tmp_path, monkeypatch):
