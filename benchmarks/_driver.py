@@ -85,7 +85,7 @@ def pipeline(model: str, out: str) -> dict:
 
     # the stage modules whose names the pipeline calls: patched there to time each step
     codegen, design, runner = (importlib.import_module(f"esiac_sym.{m}")
-                               for m in ("codegen.generate", "synthesis.pipeline", "runner"))
+                               for m in ("codegen.generate", "synthesis.pipeline", "workflow.stages"))
     _timed(runner, "load_model_file", stages, "model file")
     _timed(design, "linearize", stages, "linearization")
     _timed(design, "design_gains", stages, "gains + Lyapunov")

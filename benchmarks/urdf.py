@@ -41,6 +41,45 @@ design = es.Design(reference=es.Reference.symbolic(t, ca.vertcat(*[0.2 / (1 + ca
 '''
 
 
+#: Serial chains of the robot-size table: from_urdf designs at most MAX_JOINTS = 64 (README, Trust).
+CHAIN_JOINTS = (8, 16, 32, 64)
+
+
+def _chain_urdf(joints: int) -> str:
+    """A spatial serial chain: joint axes alternating z, y, links of 1 kg, 0.1 m apart (a robot of that size)."""
+    body = ('<inertial><origin xyz="0.05 0 0"/><mass value="1"/>'
+            '<inertia ixx="0.001" ixy="0" ixz="0" iyy="0.002" iyz="0" izz="0.002"/></inertial>')
+    parts = ['<robot name="chain"><link name="l0"/>']
+    for i in range(1, joints + 1):
+        axis = "0 0 1" if i % 2 else "0 1 0"
+        parts.append(f'<joint name="j{i}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
+                     f'<origin xyz="0.1 0 0"/><axis xyz="{axis}"/>'
+                     f'<limit lower="-1" upper="1" velocity="2" effort="10"/></joint><link name="l{i}">{body}</link>')
+    return "".join(parts) + "</robot>\n"
+
+
+def _chains(work: str, driver: str) -> Table:
+    """The design process (wall) and its peak RSS (the driver's VmHWM) for serial chains of CHAIN_JOINTS joints."""
+    tab = Table("Robot size: serial URDF chains, design process against the number of joints",
+                ["joints", "design process (s)", "linearization (s)", "code generation (s)", "peak RSS (MiB)"])
+    for n in CHAIN_JOINTS:
+        urdf = os.path.join(work, f"chain{n}.urdf")
+        with open(urdf, "w", encoding="utf-8") as fh:
+            fh.write(_chain_urdf(n))
+        model = os.path.join(work, f"chain{n}.py")
+        with open(model, "w", encoding="utf-8") as fh:
+            fh.write(f"import esiac_sym as es\nsystem = es.library.from_urdf({urdf!r}, name='chain{n}')\n")
+        wall = design_once(model, os.path.join(work, f"chain{n}_out")).wall
+        bd = run_child([sys.executable, driver, "pipeline", model, os.path.join(work, f"chain{n}_bd")])
+        if bd.returncode != 0:
+            raise RuntimeError(f"driver failed: {bd.stderr.strip()[-500:]}")
+        child = json.loads(bd.stdout.strip().splitlines()[-1])
+        st = child["stages"]
+        tab.rows.append([str(n), f"{wall:.1f}", f"{st.get('linearization', math.nan):.1f}",
+                         f"{st.get('code generation', math.nan):.1f}", f"{child['maxrss_kib'] / 1024:.0f}"])
+    return tab
+
+
 def _ops(f) -> int:
     import casadi as ca
 
@@ -76,7 +115,11 @@ def run(quick: bool = False) -> Section:
                           f"timed in one harness: {calls:.0e} calls per run, {runs} runs, inputs cycling through "
                           f"{points} random points of each domain; medians. Operations: CasADi instructions other "
                           "than inputs, outputs and constants, of the generated controller and of each model's "
-                          "recursive Newton-Euler tau(q, q', q'')."),
+                          "recursive Newton-Euler tau(q, q', q''). Robot size: `esiac-design` (one run, wall "
+                          "clock) and the driver's stages and peak RSS for spatial serial chains of "
+                          f"{', '.join(map(str, CHAIN_JOINTS))} joints (axes alternating z and y, 1 kg links "
+                          "0.1 m apart; Case 1 and every default), the largest being from_urdf's limit "
+                          "(`MAX_JOINTS`)."),
                   reference=(f"Targets (issue 16): the URDF arm designed in at most {TARGET_DESIGN_S:g} s, its "
                              f"controller at most {TARGET_CALL_S * 1e9:.0f} ns per call (gcc -O2)."))
     work = tempfile.mkdtemp(prefix="esiac_bench_urdf_")
@@ -132,6 +175,7 @@ def run(quick: bool = False) -> Section:
                                    ["-O2"], [rec[name]["out"]], compile_only=True)
             rec[name]["compile_s"] = time.perf_counter() - t
         loop_ns = median(times["loop"])
+        chains = _chains(work, driver)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     tab = Table("Design and controller", ["model", "joints", "design process (s)", "model file (s)",
@@ -146,6 +190,7 @@ def run(quick: bool = False) -> Section:
                          f"{r['rss'] / 1024:.0f}", str(r["ops"]), str(r["rnea_ops"]),
                          f"{r['ops'] / r['rnea_ops']:.2f}", f"{r['compile_s']:.2f}", f"{r['ns']:.0f}"])
     sec.tables.append(tab)
+    sec.tables.append(chains)
     p, a = rec["panda"], rec["arm6"]
     sec.notes.append(f"The harness loop alone (copying an input) takes {loop_ns:.1f} ns per call. The controller is "
                      "u = H (v - rho) + C q' + G evaluated by one recursive Newton-Euler pass with w = v - rho "
