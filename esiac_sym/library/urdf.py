@@ -167,8 +167,8 @@ def _float(el, attr: str, path: str, where: str, default=None) -> Optional[float
 
 
 #: Most joints from_urdf designs: the symbolic design's time and memory grow as n^2 to n^3 (a serial chain of 64
-#: joints: design and C in 14 s and 0.5 GB; 128 joints: 17 s and 2 GB for the model alone; 500 joints: 9.8 GB
-#: after 90 s, unfinished, issue 27). ``python -m benchmarks --sections 11`` measures chains up to 64 joints.
+#: joints: design and C in 11.5 s and 486 MiB, ``python -m benchmarks --sections 11``; 128 joints: 17 s and 2 GB
+#: for the model alone, measured once by hand; 500 joints: 9.8 GB after 90 s, unfinished, issue 27).
 MAX_JOINTS = 64
 #: Largest URDF file read [bytes]: a robot's URDF without meshes is well under 1 MB (the Talos humanoid: 0.2 MB).
 MAX_BYTES = 32 * 2 ** 20
