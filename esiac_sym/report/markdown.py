@@ -421,6 +421,12 @@ def _scenario_lines(vr, rep, figures) -> List[str]:
         L += ["", f"dV/dt of eq. general vs the chain rule through the simulated plant: largest relative "
                   f"difference {fmt_roundoff(m.vdot_consistency)}. Samples outside the model's domain: "
                   f"{fmt(100 * m.domain_exit_fraction)} %.", ""]
+        if m.unmodelled_fraction is not None:
+            L += [f"The true plant is the uncertainty: Delta b is its difference from the design model in the normal "
+                  f"form (Lie derivatives along the plant), so dV/dt is the plant's. The declared structure models "
+                  f"all but {fmt(100 * m.unmodelled_fraction)} % of it (the largest rest |Delta b - Delta_eff L| "
+                  f"over the largest |Delta b|, Delta_eff its least-squares fit); the ISS bound takes that rest as a "
+                  f"further input (+ 2 |w| |rest|).", ""]
         L += _limits_line(rep)
     L += ["Criteria (pass/fail):", ""]
     L += md_table(["criterion", "measured", "expected", "result"],

@@ -98,7 +98,10 @@ def _scenario_record(rep) -> dict:
         "criteria": [c.to_dict() for c in rep.criteria],
         "claims": [{"claim": cl_.to_dict(), "result": r.to_dict()} for cl_, r in rep.claims],
         "iss": {"worst_margin": m.iss_worst_margin, "bound": rep.design.controller.bound_text,
-                "vdot_general_vs_chain_rule_max_rel_difference": m.vdot_consistency},
+                "vdot_general_vs_chain_rule_max_rel_difference": m.vdot_consistency,
+                **({} if m.unmodelled_fraction is None else
+                   {"delta_b": "the true plant's difference from the design model, in the normal form",
+                    "unmodelled_fraction": m.unmodelled_fraction})},
         "cost_change_percent": cost_change(m), "cost_change_window": COST_WINDOW,
         "estimate_error_change_percent": m.estimate_error_change_percent(),
         "input_limits_exceeded": None if exceed is None else

@@ -180,6 +180,53 @@ def _true_delta_b(result, scenario, x, t, dtrue) -> Tuple[ca.SX, str]:
     return ca.mtimes(D, L), "Delta b = Delta(t) L(x), L of the design (as eq. robot_case2 with L = G)"
 
 
+def _actual_delta_b(result, f: ca.SX, g: ca.SX, x: ca.SX, u: ca.SX) -> ca.SX:
+    """``Delta b`` of a true plant ``xdot = f + g u`` in the design's normal form: ``y^(r)`` of the plant minus the
+    design's ``b(x) + A(x) u`` (Lie derivatives along the plant, the design's outputs and relative degrees).
+
+    With it, eq. ``general`` (``dV/dt = -|z|^2 + 2 w' (Delta b - rho)``) is the true plant's ``dV/dt``, equal to
+    the chain rule along the integrated loop, whatever the difference: masses, inertias, Coriolis terms."""
+    h, rows = result.system.h, []
+    for i, r in enumerate(result.linearization.relative_degree):
+        phi = h[i]
+        for _ in range(r - 1):
+            phi = ca.jtimes(phi, x, f)
+        grad = ca.jacobian(phi, x)
+        rows.append(ca.mtimes(grad, f) + ca.mtimes(ca.mtimes(grad, g), u))
+    lin = result.linearization
+    return ca.vertcat(*rows) - lin.b_expr - ca.mtimes(lin.A_expr, u)
+
+
+def _structured_part(result, scenario, db: ca.SX, t) -> Tuple[ca.SX, ca.SX]:
+    """``(Delta_eff, rest)``: the parameters of the declared structure closest to ``db`` (least squares, the
+    least-norm one where the structure has more parameters than ``db`` entries) and ``db - Delta_eff L``, what
+    that structure does not model. Case 1: ``Delta_eff = db``, nothing left; nominal: all of ``db`` is left."""
+    c = result.controller
+    m, npar = result.system.m, c.n_params
+    if c.case == "nominal" or npar == 0:
+        return ca.SX.zeros(npar, 1), db
+    th = ca.SX.sym("theta_fit", npar)
+    D = c.delta_matrix(th)
+    unc = result.spec.uncertainty
+    if c.case == "case1":
+        return db, ca.SX.zeros(m, 1)
+    if c.case == "case3":
+        v = unc.Q if scenario.eta is None else unc.Q + _call(scenario.eta, (t,), m, "eta(t)", "the time t")
+    else:
+        v = unc.L
+    if v.shape != (m, 1):  # a matrix L: the structure's action is not a vector; the fit takes it as given
+        return ca.SX.zeros(npar, 1), db
+    # m x npar: D(theta) v is linear in theta for the named structures (a custom one: linearized at 0; the rest
+    # below is exact for whatever fit this gives, so the bound holds either way)
+    M = ca.substitute(ca.jacobian(ca.mtimes(D, v), th), th, ca.SX.zeros(npar, 1))
+    reg = 1e-12 * (1 + ca.sumsqr(M))
+    if npar <= m:
+        fit = ca.solve(ca.mtimes(M.T, M) + reg * ca.SX.eye(npar), ca.mtimes(M.T, db))
+    else:
+        fit = ca.mtimes(M.T, ca.solve(ca.mtimes(M, M.T) + reg * ca.SX.eye(m), db))
+    return fit, db - ca.mtimes(c.delta_matrix(fit), v)
+
+
 def _decoupling(result, f: ca.SX, g: ca.SX, x: ca.SX) -> ca.SX:
     """``A(x)`` of a plant ``(f, g)`` with the design's outputs and relative degrees (Lie derivatives)."""
     h, rows = result.system.h, []
@@ -263,14 +310,23 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
     vdot_chain = ca.jtimes(V, x, xdot) + ca.jacobian(V, tau)
     P, Bt = ca.DM(result.certificate.P), ca.DM(result.certificate.Bt)
     w = ca.mtimes(Bt.T, ca.mtimes(P, z))
+    bound_true, unmodelled = dtrue, ca.SX.zeros(1, 1)
+    if plant_sys is not None:
+        # The true plant is the uncertainty: the Delta b the outputs really see, from the two plants, and the part
+        # of it the declared structure models (the ISS bound's e_Delta) with the rest as a further input.
+        db = _actual_delta_b(result, f_true + df, g_true, x, u)
+        bound_true, rest = _structured_part(result, scenario, db, tu)
+        unmodelled = ca.norm_2(rest)
+    iss_bound = c.iss_bound(x, yd, dh, bound_true) + 2 * ca.norm_2(w) * unmodelled
     idx, off = [], 0
     for r in result.linearization.relative_degree:
         idx.append(off)
         off += r
     probe = _fn("probe", args,
-                [z, u, w, V, c.vdot(x, yd, dh, db), vdot_chain, c.iss_bound(x, yd, dh, dtrue), dtrue, db,
-                 result.cost_integrand(xm, yd), z[idx]],
-                names, ["z", "u", "w", "V", "vdot", "vdot_chain", "bound", "delta", "delta_b", "F", "e"])
+                [z, u, w, V, c.vdot(x, yd, dh, db), vdot_chain, iss_bound, dtrue, db,
+                 result.cost_integrand(xm, yd), z[idx], unmodelled],
+                names, ["z", "u", "w", "V", "vdot", "vdot_chain", "bound", "delta", "delta_b", "F", "e",
+                        "unmodelled"])
     tl, tau0 = ca.SX.sym("t"), ca.SX.sym("tau0")
     p = ca.vertcat(ext, t0, tau0)
 

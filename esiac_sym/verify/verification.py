@@ -88,6 +88,10 @@ class ScenarioMetrics:
     u: Optional[np.ndarray] = field(default=None, repr=False)
     #: N x m x S: the output tracking error ``y - y_d`` at every sample
     output_error: Optional[np.ndarray] = field(default=None, repr=False)
+    #: with a true plant (``Scenario(plant=System)``): the largest ``|Delta b - Delta_eff L|`` over the run, relative
+    #: to the largest ``|Delta b|``, the share of the true difference the declared structure does not model (the
+    #: ISS bound takes that rest as a further input); None without a true plant
+    unmodelled_fraction: Optional[float] = None
 
     def cost_change_percent(self, window: int = 10) -> Optional[float]:
         """``100 (mean of J over the last window iterations - J_0) / J_0``: negative when learning lowered J."""
@@ -186,7 +190,16 @@ def compute_metrics(result, sim: SimulationResult) -> ScenarioMetrics:
         xi=o["z"].transpose(1, 0, 2) + xi_ref, xi_ref=xi_ref,
         delta_true_samples=dtrue.transpose(1, 0, 2),
         u=u.transpose(1, 0, 2), output_error=e.transpose(1, 0, 2),
+        unmodelled_fraction=_unmodelled(o, cl),
     )
+
+
+def _unmodelled(o, cl) -> Optional[float]:
+    if cl.true_plant is None:
+        return None
+    db = float(np.max(np.linalg.norm(o["delta_b"], axis=0)))
+    # a plant equal to the design model up to rounding differs by round-off only: nothing to model
+    return round_sig(float(np.max(o["unmodelled"][0])) / db, 2) if db > 1e-9 else 0.0
 
 
 def identifiability(result, samples: int = 64) -> Tuple[bool, float]:

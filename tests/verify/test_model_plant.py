@@ -147,3 +147,70 @@ def test_the_report_names_the_plant_only_when_the_scenario_has_one(tv):
     assert second["plant"]["difference"] > 0.1
     md = report_markdown(vr)
     assert md.count("- plant: System heavier, not the design model (model mismatch)") == 1
+
+
+# -- the true plant is the uncertainty: the ISS check sees the plant's Delta b (issue 28) ------------------------------
+def _probe(sim, sim_run):
+    """The closed loop's probe at every sample of ``sim_run`` (as compute_metrics evaluates it)."""
+    cl = sim.cl
+    N, n, S = sim_run.X.shape
+    X = sim_run.X.transpose(1, 0, 2).reshape(n, N * S)
+    out = cl.probe.map(N * S)(X, np.tile(sim_run.tau, N)[None, :],
+                              np.repeat(sim_run.delta_hat, S, axis=0).T, np.repeat(np.arange(N) * cl.t_f, S)[None, :])
+    return {nm: np.array(v) for nm, v in zip(cl.probe.name_out(), out)}, X
+
+
+def test_delta_b_of_a_true_plant_is_its_difference_from_the_design_model(tv):
+    """By hand for the arm (y = q, r = 2): Delta b = q'' of the true plant minus q'' of the design model under the
+    same u, with the scenario's modelled Delta(t) on top. Before, eq. general used the modelled Delta(t) alone and
+    differed from the chain rule through the plant by 6.3 (relative) in the URDF example's mismatch scenario."""
+    res, paper = tv
+    plant = _heavier()
+    sim = Simulator(res, dataclasses.replace(paper, plant=plant, iterations=2))
+    run = sim.run(2, False)
+    o, X = _probe(sim, run)
+    sysm = res.system
+    u_s = ca.SX.sym("u", 2)
+    design_qdd = ca.Function("d", [sysm.x, u_s], [(sysm.f + ca.mtimes(sysm.g, u_s))[2:]])
+    true_qdd = ca.Function("t", [plant.x, u_s], [(plant.f + ca.mtimes(plant.g, u_s))[2:]])
+    tau = np.tile(run.tau, run.X.shape[0])
+    t0 = np.repeat(np.arange(run.X.shape[0]) * sim.cl.t_f, run.X.shape[2])
+    dtrue = np.array(sim.cl.delta_true.map(tau.size)(t0 + tau))
+    want = np.array(true_qdd.map(X.shape[1])(X, o["u"])) - np.array(design_qdd.map(X.shape[1])(X, o["u"])) + dtrue
+    np.testing.assert_allclose(o["delta_b"], want, rtol=1e-9, atol=1e-9)
+    m = verify_scenarios(res, scenarios=[dataclasses.replace(paper, plant=plant, iterations=2)],
+                         probes=False).scenarios[0].metrics
+    assert m.vdot_consistency < 1e-9, m.vdot_consistency  # eq. general is the plant's dV/dt now
+    assert m.unmodelled_fraction == 0.0  # Case 1 models any m-vector Delta b
+
+
+def test_a_structure_that_does_not_model_the_plant_says_how_much_and_keeps_its_bound(designs):
+    """The state-dependent example with a scalar structure (Delta b = D G(q), one parameter) against a heavier arm:
+    the mass changes the inertia and Coriolis terms too, and a scalar D cannot match a Delta b that is not along
+    G. The rest is measured, the bound with it holds at every sample (a theorem: the test checks its
+    implementation), and without it the bound would fail. (The example's own diagonal structure with L = G models
+    any Delta b where G has no zero entry.)"""
+    base = designs["state_dependent"]
+    spec = dataclasses.replace(base.spec, uncertainty=dataclasses.replace(base.spec.uncertainty, structure="scalar"),
+                               mes=es.DiscreteMES(a=[0.1], omega=[7.4], t_f=base.spec.mes.t_f))
+    res = es.design(base.system, spec)
+    paper = dataclasses.replace(res.spec.scenarios[0], delta=(0.5,))
+    sc = dataclasses.replace(paper, plant=_heavier(), iterations=1)
+    sim = Simulator(res, sc)
+    run = sim.run(1, False)
+    o, X = _probe(sim, run)
+    rest = o["unmodelled"].ravel()
+    # by hand: the scalar least-squares fit D = L' db / |L|^2 and the rest db - D L, L = G(q) of the design
+    L = np.array(ca.Function("L", [res.system.x], [res.spec.uncertainty.L]).map(X.shape[1])(X))
+    db = o["delta_b"]
+    D = np.sum(L * db, axis=0) / np.sum(L * L, axis=0)
+    np.testing.assert_allclose(rest, np.linalg.norm(db - D * L, axis=0), rtol=1e-8, atol=1e-10)
+    assert np.max(rest) / np.max(np.linalg.norm(db, axis=0)) > 0.01
+    margin = o["bound"].ravel() - o["vdot"].ravel()
+    assert np.min(margin / np.maximum(1.0, np.abs(o["vdot"].ravel()))) > -1e-9
+    vr = verify_scenarios(res, scenarios=[sc], probes=False)
+    m = vr.scenarios[0].metrics
+    assert 0.01 < m.unmodelled_fraction <= 1.0
+    assert m.vdot_consistency < 1e-6
+    assert "The declared structure models all but" in report_markdown(vr)
+    assert report_record(vr)["scenarios"][0]["iss"]["unmodelled_fraction"] == m.unmodelled_fraction
