@@ -719,7 +719,7 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
         system = System.mechanical(
             name=name or _c_name(robot.get("name") or os.path.splitext(os.path.basename(path))[0]), x=x,
             f0=ca.vertcat(dq, ca.SX.zeros(n, 1)), gB=ca.vertcat(ca.SX.zeros(n, n), ca.SX.eye(n)), M=H, fM=-bias, h=h,
-            domain=domain, inverse_dynamics=inverse_dynamics, **kw)
+            domain=domain, inverse_dynamics=inverse_dynamics, gravity=grav, **kw)
     except ModelError as exc:  # what the System refuses (a given domain, output, name): said with the file
         raise _fail(path, str(exc)) from None
     locked = tuple(parent_joint[ln].name for ln in subtree

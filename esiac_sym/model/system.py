@@ -61,6 +61,9 @@ class MechanicalForm:
     M: ca.SX
     fM: ca.SX
     inverse_dynamics: Optional[Any] = None
+    #: the gravity vector [m/s^2] the dynamics were built with, in the base frame, when the model states it
+    #: (:func:`esiac_sym.library.from_urdf`); a MuJoCo plant of the same robot then runs with it
+    gravity: Optional[Tuple[float, float, float]] = None
 
     def apply(self, w: ca.SX) -> ca.SX:
         """``M w - fM``: by the inverse dynamics when given (e.g. recursive Newton-Euler), else by product."""
@@ -283,10 +286,18 @@ class System:
                 v, wv = rng.uniform(domain[0], domain[1]), rng.standard_normal(p)
                 if np.abs(np.array(chk(v, wv, pv), dtype=float)).max() > 1e-8 * (1 + np.abs(wv).max()) * 1e3:
                     raise ModelError("form.inverse_dynamics(w) differs from M w - fM")
-        return MechanicalForm(**parts, inverse_dynamics=idyn)
+        grav = getattr(form, "gravity", None)
+        if grav is not None:
+            try:
+                grav = tuple(float(v) for v in grav)
+            except (TypeError, ValueError):
+                raise ModelError(f"form.gravity must be 3 numbers (m/s^2), got {grav!r}") from None
+            if len(grav) != 3 or not all(np.isfinite(grav)):
+                raise ModelError(f"form.gravity must be 3 finite numbers (m/s^2), got {grav!r}")
+        return MechanicalForm(**parts, inverse_dynamics=idyn, gravity=grav)
 
     @classmethod
-    def mechanical(cls, name: str, x: ca.SX, f0, gB, M, fM, h, domain, inverse_dynamics=None,
+    def mechanical(cls, name: str, x: ca.SX, f0, gB, M, fM, h, domain, inverse_dynamics=None, gravity=None,
                    **names) -> "System":
         """A system ``xdot = f0 + gB M^{-1} (fM + u)``, ``y = h``: f and g are built, the form kept.
 
@@ -300,6 +311,10 @@ class System:
             ``w -> M w - fM`` as an SX expression (e.g. recursive Newton-Euler,
             O(n) instead of forming ``M``); checked against ``M w - fM``. The
             controller then evaluates ``u`` through it.
+        gravity : 3 floats, optional
+            The gravity vector [m/s^2, base frame] the dynamics were built
+            with, when known: a ``MuJoCoPlant`` of the robot then uses it
+            instead of fitting one.
         name, x, h, domain, state_names, input_names, output_names
             As for :class:`System`.
         """
@@ -312,7 +327,9 @@ class System:
         f = f0_ + ca.mtimes(gB_, ca.solve(M_, fM_))
         g = ca.mtimes(gB_, ca.solve(M_, ca.SX.eye(p)))
         return cls(name=name, x=x, f=f, g=g, h=h, domain=domain,
-                   form=MechanicalForm(f0=f0_, gB=gB_, M=M_, fM=fM_, inverse_dynamics=inverse_dynamics), **names)
+                   form=MechanicalForm(f0=f0_, gB=gB_, M=M_, fM=fM_, inverse_dynamics=inverse_dynamics,
+                                       gravity=None if gravity is None else tuple(float(v) for v in gravity)),
+                   **names)
 
     @staticmethod
     def _check_limits(limits: Any, p: int) -> Tuple[Tuple[float, ...], Tuple[float, ...]]:

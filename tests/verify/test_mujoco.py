@@ -89,6 +89,25 @@ def test_free_fall_of_the_urdf_in_mujoco_is_the_design_models_rk4(arm):
     assert load(MuJoCoPlant(URDF, gravity="file"), arm).acceleration_difference > 0.1
 
 
+@needs_mujoco
+def test_a_urdf_design_models_gravity_is_used_not_fitted_so_a_heavier_plant_stays_heavier():
+    """MuJoCoPlant(gravity=None) fitted gravity to the design model's accelerations at rest, which absorbs a mass
+    the plant has and the model has not (issue 28: (-0.063, 0.163, -9.643) for a Panda with a 2 kg payload). A model
+    from from_urdf states its gravity; the plant runs with it, and the heavier arm's gravity accelerations then
+    differ from the design model's, as they should. A System that states none is still fitted, and says so."""
+    design = es.library.from_urdf(URDF, gravity=(0, -9.8, 0), name="arm_g")
+    assert design.form.gravity == (0.0, -9.8, 0.0)
+    res = es.design(design, es.Design(uncertainty=es.Case1()))
+    heavy = os.path.join(ROOT, "examples", "urdf", "two_link_arm_m2_6kg.urdf")
+    setup = load(MuJoCoPlant(heavy), res)
+    assert setup.gravity == (0.0, -9.8, 0.0) and setup.gravity_source.startswith("the design model's")
+    assert setup.acceleration_difference > 0.01  # the 6 kg link is not the design's 5 kg one
+    lib = es.library.two_link_manipulator(name="arm_lib", gravity="spong").system
+    assert lib.form.gravity is None
+    fitted = load(MuJoCoPlant(heavy), es.design(lib, es.Design(uncertainty=es.Case1())))
+    assert "absorbs any mass" in fitted.gravity_source and fitted.gravity != (0.0, -9.8, 0.0)
+
+
 @pytest.mark.slow
 @needs_mujoco
 def test_mujoco_reproduces_the_casadi_sampled_runs_cost_per_iteration(arm):

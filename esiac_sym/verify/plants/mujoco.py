@@ -91,10 +91,12 @@ class MuJoCoPlant:
         A URDF (``<robot>``) or MJCF (``<mujoco>``) file. Relative: to the model
         file's folder (to the working directory outside a model file).
     gravity : None, "file" or 3 floats
-        None (default): the design model's gravity: the file's own when it
-        gives the design model's accelerations at rest, else the least-squares
-        fit to them over states of the domain (the residual is reported; a URDF
-        carries no gravity); ``"file"``:
+        None (default): the design model's gravity: the vector its dynamics
+        were built with when it states one (``from_urdf(gravity=...)``, kept in
+        ``System.form.gravity``); else the file's own when it gives the design
+        model's accelerations at rest, else the least-squares fit to them over
+        states of the domain (the residual is reported, and the report says a
+        fit also absorbs a mass the two models do not share); ``"file"``:
         MuJoCo's value for the file (MJCF ``<option gravity>``, MuJoCo's
         ``(0, 0, -9.81)`` for a URDF); 3 numbers in m/s^2, world frame.
     timestep : float, optional
@@ -518,10 +520,16 @@ def load(plant: MuJoCoPlant, result, timestep: Optional[float] = None, passive: 
         off |= int(flags.mjDSBL_AUTORESET)
     model.opt.disableflags |= off
     model.opt.integrator = int(getattr(mujoco.mjtIntegrator, INTEGRATORS[plant.integrator]))
-    if plant.gravity is None:
+    form = result.system.form
+    stated = None if form is None else form.gravity
+    if plant.gravity is None and stated is not None:
+        grav, resid, src = stated, None, "the design model's (the gravity its dynamics were built with)"
+    elif plant.gravity is None:
         grav, resid, own = _fit_gravity(result, model, mujoco, qadr, dadr)
         src = ("the file's (MuJoCo's), which gives the design model's gravity accelerations at rest" if own else
-               "fitted to the design model's gravity accelerations (least squares at rest over states of the domain)")
+               "fitted to the design model's gravity accelerations (least squares at rest over states of the domain: "
+               "the design model states no gravity vector; a fit also absorbs any mass the two models do not share, "
+               "give MuJoCoPlant(gravity=...) to fix it)")
     elif plant.gravity == "file":
         grav, resid, src = tuple(float(v) for v in model.opt.gravity), None, "the file's (MuJoCo's)"
     else:
