@@ -44,6 +44,10 @@ class MechanicalForm:
     inverse_dynamics : callable, optional
         ``w -> M w - fM`` as an SX expression (e.g. recursive Newton-Euler);
         None: the product ``M w - fM``.
+    gravity : 3 floats, optional
+        The gravity vector [m/s^2, base frame] the dynamics were built with,
+        when the model states it (:func:`esiac_sym.library.from_urdf`); a
+        ``MuJoCoPlant`` of the same robot then runs with it. None: not stated.
 
     Examples
     --------
@@ -61,8 +65,6 @@ class MechanicalForm:
     M: ca.SX
     fM: ca.SX
     inverse_dynamics: Optional[Any] = None
-    #: the gravity vector [m/s^2] the dynamics were built with, in the base frame, when the model states it
-    #: (:func:`esiac_sym.library.from_urdf`); a MuJoCo plant of the same robot then runs with it
     gravity: Optional[Tuple[float, float, float]] = None
 
     def apply(self, w: ca.SX) -> ca.SX:
