@@ -186,15 +186,9 @@ def _actual_delta_b(result, f: ca.SX, g: ca.SX, x: ca.SX, u: ca.SX) -> ca.SX:
 
     With it, eq. ``general`` (``dV/dt = -|z|^2 + 2 w' (Delta b - rho)``) is the true plant's ``dV/dt``, equal to
     the chain rule along the integrated loop, whatever the difference: masses, inertias, Coriolis terms."""
-    h, rows = result.system.h, []
-    for i, r in enumerate(result.linearization.relative_degree):
-        phi = h[i]
-        for _ in range(r - 1):
-            phi = ca.jtimes(phi, x, f)
-        grad = ca.jacobian(phi, x)
-        rows.append(ca.mtimes(grad, f) + ca.mtimes(ca.mtimes(grad, g), u))
+    b_true, A_true = _normal_form(result, f, g, x)
     lin = result.linearization
-    return ca.vertcat(*rows) - lin.b_expr - ca.mtimes(lin.A_expr, u)
+    return b_true + ca.mtimes(A_true, u) - lin.b_expr - ca.mtimes(lin.A_expr, u)
 
 
 def _structured_part(result, scenario, db: ca.SX, t) -> Tuple[ca.SX, ca.SX]:
@@ -227,15 +221,18 @@ def _structured_part(result, scenario, db: ca.SX, t) -> Tuple[ca.SX, ca.SX]:
     return fit, db - ca.mtimes(c.delta_matrix(fit), v)
 
 
-def _decoupling(result, f: ca.SX, g: ca.SX, x: ca.SX) -> ca.SX:
-    """``A(x)`` of a plant ``(f, g)`` with the design's outputs and relative degrees (Lie derivatives)."""
-    h, rows = result.system.h, []
+def _normal_form(result, f: ca.SX, g: ca.SX, x: ca.SX) -> Tuple[ca.SX, ca.SX]:
+    """``(b(x), A(x))`` of a plant ``(f, g)`` with the design's outputs and relative degrees (Lie derivatives):
+    ``y^(r) = b + A u``."""
+    h, b_rows, a_rows = result.system.h, [], []
     for i, r in enumerate(result.linearization.relative_degree):
         phi = h[i]
         for _ in range(r - 1):
             phi = ca.jtimes(phi, x, f)
-        rows.append(ca.mtimes(ca.jacobian(phi, x), g))
-    return ca.vertcat(*rows)
+        grad = ca.jacobian(phi, x)
+        b_rows.append(ca.mtimes(grad, f))
+        a_rows.append(ca.mtimes(grad, g))
+    return ca.vertcat(*b_rows), ca.vertcat(*a_rows)
 
 
 def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs] = None) -> ClosedLoop:
@@ -292,7 +289,7 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
         df = _call(scenario.delta_f, (x, tu), n, f"{where}: delta_f(x, t)", "the state x and the time t")
         injection = "Delta f(x, t) of the scenario (state coordinates)"
     else:
-        A = result.linearization.A(x) if f_true is system.f else _decoupling(result, f_true, g_true, x)
+        A = result.linearization.A(x) if f_true is system.f else _normal_form(result, f_true, g_true, x)[1]
         sol = ca.solve(A, db) if A.size1() == A.size2() else ca.mtimes(A.T, ca.solve(ca.mtimes(A, A.T), db))
         df = ca.mtimes(g_true, sol)
         injection += "; matched: Delta f = g(x) A(x)^+ Delta b"
