@@ -30,6 +30,7 @@ SCENARIOS = [
                             "holds and J stays within 1.5 J_0, not that it falls."),
     es.Scenario("mujoco", kind="nominal", delta=DELTA, x0="reference", iterations=10, integrator=RK4,
                 criteria=[es.ISSMargin(), es.CostBounded(1.5)], plant=es.MuJoCoPlant("urdf/panda.urdf"),
+                add_delta=True,
                 description="As `table3` for 10 iterations, with MuJoCo as the plant: the Panda loaded from the same "
                             "URDF, its joint damping (0.003 N m s/rad per joint in the file, which the rigid-body "
                             "model leaves out) kept, so the comparison shows what the damping changes."),

@@ -29,7 +29,7 @@ CRITERIA = [es.ISSMargin(), es.CostBounded(1.5), es.CostDecrease(1.0, window=10)
 RK4 = es.IntegratorSpec(method="rk4", step=0.01)  # Case 1 is smooth and not stiff (as manipulator_time_varying.py)
 SCENARIOS = [
     es.Scenario("mujoco", kind="nominal", delta=delta_t, x0="reference", iterations=20, criteria=CRITERIA,
-                integrator=RK4, plant=es.MuJoCoPlant("urdf/two_link_arm.urdf"),
+                integrator=RK4, plant=es.MuJoCoPlant("urdf/two_link_arm.urdf"), add_delta=True,
                 description="The paper's set-up (Table 3, eq. time-varying, x0 on the reference) with MuJoCo as the "
                             "plant: the robot loaded from the design's URDF, stepped by its RK4 at the sampled run's "
                             "step, the compiled runtime computing the torques every T_s and learning from the J it "
@@ -38,10 +38,10 @@ SCENARIOS = [
     es.Scenario("mismatch", kind="sensitivity", delta=delta_t, x0="reference", iterations=20, criteria=CRITERIA,
                 integrator=RK4,
                 plant=es.library.from_urdf("urdf/two_link_arm_m2_6kg.urdf", gravity=(0, -9.8, 0),
-                                           name="two_link_m2_6kg"),
+                                           name="two_link_m2_6kg"), add_delta=True,
                 description="Model mismatch: the controller designed on two_link_arm.urdf runs an arm whose second "
-                            "link weighs 6 kg instead of 5 (examples/urdf/two_link_arm_m2_6kg.urdf); Delta(t) is "
-                            "matched through the heavier arm's own decoupling matrix."),
+                            "link weighs 6 kg instead of 5 (examples/urdf/two_link_arm_m2_6kg.urdf), and Delta(t) on top "
+                            "of it (add_delta=True), matched through the heavier arm's own decoupling matrix."),
 ]
 
 design = es.Design(

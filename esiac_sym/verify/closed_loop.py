@@ -279,9 +279,15 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
     dtrue = delta_true(tu, ext) if extra else delta_true(tu)
     yd = result.reference.generator(tau)
     u = c.controller(xm, yd, dh)
-    db, injection = _true_delta_b(result, scenario, x, tu, dtrue)
+    sampled_plant = sample is not None and sample.system is not None
+    if scenario.plant is not None and not scenario.add_delta and not sampled_plant \
+            and scenario.delta_b is None and scenario.delta_f is None:
+        # the true plant is the uncertainty: no modelled term on top of it (Scenario.add_delta)
+        db, injection = ca.SX.zeros(system.m, 1), "none added: the true plant is the uncertainty"
+    else:
+        db, injection = _true_delta_b(result, scenario, x, tu, dtrue)
     f_true, g_true = system.f, system.g
-    plant_sys = sample.system if sample is not None and sample.system is not None else true_plant(result, scenario)
+    plant_sys = sample.system if sampled_plant else true_plant(result, scenario)
     if plant_sys is not None:
         f_true = ca.substitute(plant_sys.f, plant_sys.x, x)
         g_true = ca.substitute(plant_sys.g, plant_sys.x, x)

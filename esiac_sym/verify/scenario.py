@@ -645,6 +645,16 @@ class Scenario:
         integrate the design model, and a MuJoCo run of the same robot, with
         the compiled runtime computing the torques, is compared per iteration
         with the sampled run (which it needs: ``sample_period`` may not be False).
+        With a true plant, the uncertainty is the plant's difference from the
+        design model and nothing else (``add_delta``).
+    add_delta : bool
+        With a ``plant``: also add the modelled uncertainty of ``delta`` (its
+        ``Delta b``, matched through the plant's own decoupling matrix) on top
+        of the plant, e.g. a heavier arm under the paper's ``Delta(t)``, or a
+        MuJoCo run of the design's own URDF that learns the paper's ``Delta``.
+        Default False: the true plant is the uncertainty, and ``delta`` is only
+        the value the estimate is measured against (e.g. a payload's true
+        mass). Explicit ``delta_b``/``delta_f`` are always added.
 
     Raises
     ------
@@ -689,6 +699,7 @@ class Scenario:
     rate_limit: Optional[Sequence[float]] = None
     #: not compared (a System's expressions have no equality) nor in the repr (they can be long)
     plant: Union[None, System, MuJoCoPlant] = field(default=None, compare=False, repr=False)
+    add_delta: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or not all(c.isalnum() or c in "_-" for c in self.name):
@@ -741,6 +752,11 @@ class Scenario:
         if self.plant is not None and not isinstance(self.plant, (System, MuJoCoPlant)):
             raise DesignError(f"{where}: plant must be None (the design model), an es.System or an es.MuJoCoPlant, "
                               f"got {type(self.plant).__name__}")
+        if not isinstance(self.add_delta, bool):
+            raise DesignError(f"{where}: add_delta must be True or False, got {self.add_delta!r}")
+        if self.add_delta and self.plant is None:
+            raise DesignError(f"{where}: add_delta adds the modelled uncertainty on top of a true plant; this "
+                              "scenario has no plant (its uncertainty is the modelled one already)")
         if isinstance(self.plant, MuJoCoPlant) and self.sample_period is False:
             raise DesignError(f"{where}: a MuJoCo plant runs against the sampled run; sample_period cannot be False")
         if isinstance(self.criteria, Criterion):
@@ -788,6 +804,8 @@ class Scenario:
             "saturation": None if self.saturation is None else [[json_float(v) for v in b] for b in self.saturation],
             "rate_limit": None if self.rate_limit is None else [json_float(v) for v in self.rate_limit],
         }
+        if self.plant is not None:
+            d["add_delta"] = self.add_delta
         if isinstance(self.plant, System):
             d["plant"] = {"kind": "System", "name": self.plant.name, "n": self.plant.n, "p": self.plant.p,
                           "m": self.plant.m}

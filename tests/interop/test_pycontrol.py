@@ -330,7 +330,7 @@ def test_scenario_with_its_own_plant(pend):
     other = es.System(name="heavier", x=x, f=ca.vertcat(x[1], -1.2 * ca.sin(x[0]) - 0.2 * x[1]), g=ca.vertcat(0, 2.5),
                       h=x[0], domain=([-1.5, -3], [1.5, 3]), state_names=["theta", "omega"], input_names=["torque"],
                       output_names=["theta"])
-    sc = dataclasses.replace(PEND_SCENARIOS[0], name="mismatch", plant=other, integrator=TIGHT)
+    sc = dataclasses.replace(PEND_SCENARIOS[0], name="mismatch", plant=other, integrator=TIGHT, add_delta=True)
     plant = to_control(pend, "plant", scenario=sc)
     xv, uv = np.array([0.3, -0.4]), np.array([0.7])
     hand = [xv[1], -1.2 * np.sin(xv[0]) - 0.2 * xv[1] + 2.5 * uv[0] + 0.3]  # g A^-1 Delta = [0, 2.5] 0.3 / 2.5

@@ -411,7 +411,7 @@ THREE_LINES_VERIFIED = "\n".join([  # the model file: three lines (the third spl
     "import esiac_sym as es",
     'system = es.library.from_urdf("arm.urdf", gravity=(0, -9.8, 0), name="urdf_arm3")',
     "design = es.Design(reference=es.Reference.symbolic(lambda t: [0.5 * t * t / (1 + t * t), 0.3]), "
-    'scenarios=[es.Scenario("mujoco", delta=[1.0, 1.0], iterations=3, plant=es.MuJoCoPlant("arm.urdf"))])',
+    'scenarios=[es.Scenario("mujoco", delta=[1.0, 1.0], iterations=3, plant=es.MuJoCoPlant("arm.urdf"), add_delta=True)])',
 ]) + "\n"
 
 

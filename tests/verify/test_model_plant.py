@@ -40,7 +40,7 @@ def _heavier(name="heavier"):
 
 def test_a_plant_with_other_parameters_runs_as_the_campaign_sample_with_those_parameters(tv):
     res, paper = tv
-    sc = dataclasses.replace(paper, plant=_heavier(), iterations=K)
+    sc = dataclasses.replace(paper, plant=_heavier(), iterations=K, add_delta=True)
     J = Simulator(res, sc).run(K, False).J
     camp = es.Campaign(name="heavier", scenario="paper", samples=1, plant=es.library.uniform_rod_arm,
                        vary={"plant.m2": es.Choice([6.0])})
@@ -57,7 +57,7 @@ def test_the_true_plant_is_integrated_with_its_own_matched_uncertainty(tv):
     """One cycle by RK4 written out here: xdot = f_p + g_p u + [0; Delta(t)] with the heavier arm's f_p, g_p."""
     res, paper = tv
     plant = _heavier()
-    sc = dataclasses.replace(paper, plant=plant, iterations=1)
+    sc = dataclasses.replace(paper, plant=plant, iterations=1, add_delta=True)
     sim = Simulator(res, sc)
     X, J, _ = sim.cycle(0, np.zeros(2))
     t = ca.SX.sym("t")
@@ -84,7 +84,7 @@ def test_a_plant_with_the_design_models_expressions_is_the_design_model(tv):
     res, paper = tv
     base = Simulator(res, dataclasses.replace(paper, iterations=K)).run(K, False)
     for plant in (res.system, es.library.two_link_manipulator(name="copy").system):
-        sc = dataclasses.replace(paper, plant=plant, iterations=K)
+        sc = dataclasses.replace(paper, plant=plant, iterations=K, add_delta=True)
         assert true_plant(res, sc) is None and same_expressions(plant, res.system)
         assert plant_info(res, sc).same_as_design
         run = Simulator(res, sc).run(K, False)
@@ -160,13 +160,15 @@ def _probe(sim, sim_run):
     return {nm: np.array(v) for nm, v in zip(cl.probe.name_out(), out)}, X
 
 
-def test_delta_b_of_a_true_plant_is_its_difference_from_the_design_model(tv):
+@pytest.mark.parametrize("add_delta", [False, True])
+def test_delta_b_of_a_true_plant_is_its_difference_from_the_design_model(tv, add_delta):
     """By hand for the arm (y = q, r = 2): Delta b = q'' of the true plant minus q'' of the design model under the
-    same u, with the scenario's modelled Delta(t) on top. Before, eq. general used the modelled Delta(t) alone and
-    differed from the chain rule through the plant by 6.3 (relative) in the URDF example's mismatch scenario."""
+    same u, and nothing else (the plant is the uncertainty), or with the scenario's modelled Delta(t) on top when
+    ``add_delta``. Before, eq. general used the modelled Delta(t) alone and differed from the chain rule through the
+    plant by 6.3 (relative) in the URDF example's mismatch scenario."""
     res, paper = tv
     plant = _heavier()
-    sim = Simulator(res, dataclasses.replace(paper, plant=plant, iterations=2))
+    sim = Simulator(res, dataclasses.replace(paper, plant=plant, iterations=2, add_delta=add_delta))
     run = sim.run(2, False)
     o, X = _probe(sim, run)
     sysm = res.system
@@ -176,9 +178,10 @@ def test_delta_b_of_a_true_plant_is_its_difference_from_the_design_model(tv):
     tau = np.tile(run.tau, run.X.shape[0])
     t0 = np.repeat(np.arange(run.X.shape[0]) * sim.cl.t_f, run.X.shape[2])
     dtrue = np.array(sim.cl.delta_true.map(tau.size)(t0 + tau))
-    want = np.array(true_qdd.map(X.shape[1])(X, o["u"])) - np.array(design_qdd.map(X.shape[1])(X, o["u"])) + dtrue
-    np.testing.assert_allclose(o["delta_b"], want, rtol=1e-9, atol=1e-9)
-    m = verify_scenarios(res, scenarios=[dataclasses.replace(paper, plant=plant, iterations=2)],
+    want = np.array(true_qdd.map(X.shape[1])(X, o["u"])) - np.array(design_qdd.map(X.shape[1])(X, o["u"]))
+    np.testing.assert_allclose(o["delta_b"], want + dtrue if add_delta else want, rtol=1e-9, atol=1e-9)
+    assert np.max(np.abs(want)) > 0.1 and np.max(np.abs(dtrue)) > 0.8  # both parts are there to tell apart
+    m = verify_scenarios(res, scenarios=[dataclasses.replace(paper, plant=plant, iterations=2, add_delta=add_delta)],
                          probes=False).scenarios[0].metrics
     assert m.vdot_consistency < 1e-9, m.vdot_consistency  # eq. general is the plant's dV/dt now
     assert m.unmodelled_fraction == 0.0  # Case 1 models any m-vector Delta b
@@ -214,3 +217,13 @@ def test_a_structure_that_does_not_model_the_plant_says_how_much_and_keeps_its_b
     assert m.vdot_consistency < 1e-6
     assert "The declared structure models all but" in report_markdown(vr)
     assert report_record(vr)["scenarios"][0]["iss"]["unmodelled_fraction"] == m.unmodelled_fraction
+
+
+def test_add_delta_needs_a_plant_and_a_bool():
+    with pytest.raises(DesignError, match=r"^scenario s: add_delta adds the modelled uncertainty on top of a true "
+                                          r"plant; this scenario has no plant"):
+        es.Scenario("s", delta=[1.0], add_delta=True)
+    with pytest.raises(DesignError, match=r"^scenario s: add_delta must be True or False, got 1$"):
+        es.Scenario("s", delta=[1.0], plant=_heavier(), add_delta=1)
+    assert es.Scenario("s", delta=[1.0], plant=_heavier()).to_dict()["add_delta"] is False
+    assert "add_delta" not in es.Scenario("s", delta=[1.0]).to_dict()

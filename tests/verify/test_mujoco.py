@@ -50,7 +50,7 @@ def arm():
 
 
 def _scenario(path=URDF, iterations=2, **kw):
-    return es.Scenario("mujoco", delta=_delta, iterations=iterations, plant=MuJoCoPlant(str(path), **kw),
+    return es.Scenario("mujoco", delta=_delta, iterations=iterations, plant=MuJoCoPlant(str(path), **kw), add_delta=True,
                        integrator=es.IntegratorSpec(method="rk4", step=0.01))
 
 
@@ -200,7 +200,7 @@ def test_without_the_mujoco_package_the_error_says_how_to_install_it(arm, monkey
     with pytest.raises(DesignError, match=r"^a MuJoCo plant needs the mujoco package: pip install "
                                           r"'esiac_sym\[mujoco\]'$"):
         import_mujoco()
-    sc = es.Scenario("mujoco", delta=_delta, iterations=1, plant=plant)
+    sc = es.Scenario("mujoco", delta=_delta, iterations=1, plant=plant, add_delta=True)
     with pytest.raises(DesignError, match=r"^scenario mujoco: a MuJoCo plant needs the mujoco package: pip install "
                                           r"'esiac_sym\[mujoco\]'$"):
         verify_scenarios(arm, scenarios=[sc], probes=False)  # before anything is simulated
