@@ -21,12 +21,14 @@ Each stage's ``__init__`` docstring says what it takes, returns and may import.
 from .version import __version__
 from .errors import CodegenError, DesignError, EsiacError, LinearizationError, ModelError, SimulationError
 from .model.system import MechanicalForm, System
+from .model.parameters import Parameters
 from .modelfile import ModelFile, load_model, load_model_file
 from .synthesis.lie import AssumptionChecks, Linearization, LinearizationOptions, linearize, sample_domain
 from .synthesis.gains import ExplicitGains, Gains, LQRGains, PoleGains, design_gains
 from .synthesis.lyapunov import Certificate, error_matrices, lyapunov_certificate
 from .synthesis.reference import Reference, ReferenceModel, build_reference
-from .synthesis.robust import BoundaryLayer, Case1, Case2, Case3, Controller, Sign, StateDependent, build_controller
+from .synthesis.robust import (BoundaryLayer, Case1, Case2, Case3, Controller, PhysicalParameters, Sign, StateDependent,
+    build_controller)
 from .synthesis.estimator.mes import (ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES,
     MESModel, NewtonMES, build_mes)
 from .synthesis.cost import CostModel, CustomCost, QuadraticCost, build_cost
@@ -47,12 +49,13 @@ from . import library
 __all__ = [
     "__version__",
     "EsiacError", "ModelError", "LinearizationError", "DesignError", "CodegenError", "SimulationError",
-    "System", "MechanicalForm", "ModelFile", "load_model", "load_model_file",
+    "System", "MechanicalForm", "Parameters", "ModelFile", "load_model", "load_model_file",
     "Linearization", "LinearizationOptions", "AssumptionChecks", "linearize", "sample_domain",
     "ExplicitGains", "PoleGains", "LQRGains", "Gains", "design_gains",
     "Certificate", "error_matrices", "lyapunov_certificate",
     "Reference", "ReferenceModel", "build_reference",
-    "Sign", "BoundaryLayer", "StateDependent", "Case1", "Case2", "Case3", "Controller", "build_controller",
+    "Sign", "BoundaryLayer", "StateDependent", "Case1", "Case2", "Case3", "PhysicalParameters", "Controller",
+    "build_controller",
     "ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "FilteredMES", "NewtonMES", "MESModel",
     "build_mes",
     "QuadraticCost", "CustomCost", "CostModel", "build_cost",

@@ -192,6 +192,10 @@ def _delta_text(result) -> str:
         return f"estimate of Delta(t), one entry per output {_layout(names, units)} (eq. case1{unit_note})"
     if c.case == "nominal":
         return "empty (nominal design, no uncertainty): pass NULL"
+    if c.case == "parameters":
+        par = sysm.parameters
+        return (f"estimate of the model's physical parameters {_layout(par.names, par.units)} (PhysicalParameters: "
+                "the inverse dynamics evaluated at them)")
     m = len(names)
     return {
         "diagonal": f"diagonal of the {m}x{m} estimate Delta^ = diag(delta_hat)",

@@ -15,8 +15,9 @@ Examples
 
 from .manipulator import TABLE_1, ManipulatorParams, TwoLinkManipulator, two_link_manipulator, uniform_rod_arm
 from .nlink import PlanarManipulator, planar_manipulator
+from ..model.payload import Payload
 from .urdf import URDFJoint, URDFRobot, from_urdf, load_urdf
 
 __all__ = ["TABLE_1", "ManipulatorParams", "TwoLinkManipulator", "two_link_manipulator",
            "PlanarManipulator", "planar_manipulator", "uniform_rod_arm", "from_urdf", "load_urdf", "URDFRobot",
-           "URDFJoint"]
+           "URDFJoint", "Payload"]

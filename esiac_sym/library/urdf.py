@@ -86,7 +86,9 @@ import numpy as np
 
 from ..errors import ModelError
 from ..model.expressions import resolve_path
+from ..model.parameters import Parameters
 from ..model.system import System
+from ..model.payload import Payload
 
 __all__ = ["URDFJoint", "URDFRobot", "from_urdf", "load_urdf", "DEFAULT_GRAVITY", "DEFAULT_VELOCITY", "MAX_JOINTS",
            "MAX_BYTES", "MAX_MAGNITUDE"]
@@ -569,10 +571,12 @@ def _transform(math_, joint, sel: Optional[URDFJoint], qk) -> ca.SX:
     return ca.mtimes(X_J, X_T)
 
 
-def _rnea(model, math_, sel: Sequence[URDFJoint], q: ca.SX, dq: ca.SX, ddq: ca.SX, gravity) -> ca.SX:
+def _rnea(model, math_, sel: Sequence[URDFJoint], q: ca.SX, dq: ca.SX, ddq: ca.SX, gravity,
+          extra: Optional[Dict[str, ca.SX]] = None) -> ca.SX:
     """Fixed-base recursive Newton-Euler with joint accelerations over adam's tree (Featherstone, Table 5.1).
 
-    Gravity enters as the base's acceleration ``-g``. The motion subspace ``S`` of joint ``i`` is
+    ``extra``: spatial inertias added to the named links' (a payload's, possibly in a symbol: tau stays affine in
+    it). Gravity enters as the base's acceleration ``-g``. The motion subspace ``S`` of joint ``i`` is
     ``[0; a_i]`` (revolute) or ``[a_i; 0]`` (prismatic) in adam's order (linear part first), built
     here: adam 0.5.0's ``motion_subspace`` of a prismatic joint has 12 rows.
     """
@@ -585,6 +589,8 @@ def _rnea(model, math_, sel: Sequence[URDFJoint], q: ca.SX, dq: ca.SX, ddq: ca.S
     for i, nd in enumerate(nodes):
         link, joint, parent = nd.get_elements()
         I[i] = ca.SX(_snap(link.spatial_inertia().array))
+        if extra and nd.name in extra:
+            I[i] = I[i] + extra[nd.name]
         if joint is None:  # the root, fixed to the world
             v[i], a[i], par[i] = ca.SX.zeros(6), a0, -1
             f[i] = ca.mtimes(I[i], a[i])
@@ -646,7 +652,7 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
               tip: Optional[str] = None, gravity: Sequence[float] = DEFAULT_GRAVITY, domain=None,
               output: Optional[Callable[[ca.SX, ca.SX], ca.SX]] = None, output_names: Optional[Sequence[str]] = None,
               name: Optional[str] = None, input_limits: Optional[str] = "effort",
-              inertia_rules: str = "physical") -> URDFRobot:
+              inertia_rules: str = "physical", payload: Optional[Payload] = None) -> URDFRobot:
     """Build the manipulator of a URDF and keep its parts (see :func:`from_urdf` for the parameters)."""
     path = resolve_path(path)
     robot, urdf_joints, links, inertials = _read(path)
@@ -670,19 +676,34 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
         raise _fail(path, f"gravity must be 3 finite numbers (m/s^2, in the root link's frame), got {gravity!r}")
     if input_limits not in ("effort", None):
         raise _fail(path, f"input_limits must be 'effort' (the URDF's effort limits) or None, got {input_limits!r}")
+    if payload is not None and not isinstance(payload, Payload):
+        raise _fail(path, f"payload must be an es.library.Payload, got {type(payload).__name__}")
     names = [j.name for j in sel]
     model, math_ = _adam(_pruned(robot, subtree, root, {j.name: j for j in sel}), names)
     n = len(sel)
     x = ca.SX.sym("x", 2 * n)
     q, dq = x[:n], x[n:]
     w = ca.SX.sym("ddq", n)
-    tau = _rnea(model, math_, sel, q, dq, w, grav)
+    theta, extra = None, {}
+    if payload is not None:
+        if payload.link not in {nd.name for nd in model.tree}:
+            raise _fail(path, f"payload link {payload.link!r} is not a link of the model (the subtree of {root!r}: "
+                              f"{', '.join(nd.name for nd in model.tree)})")
+        theta = ca.SX.sym(payload.name) if payload.uncertain else None
+        extra[payload.link] = payload.spatial_inertia(theta if theta is not None else payload.mass)
+    tau_theta = _rnea(model, math_, sel, q, dq, w, grav, extra)
+    tau = tau_theta if theta is None else ca.substitute(tau_theta, theta, ca.SX(payload.nominal_mass))
     rnea = ca.Function("rnea", [q, dq, w], [tau], ["q", "dq", "ddq"], ["tau"])
     zero = ca.SX.zeros(n)
     H = ca.jacobian(tau, w)  # tau is affine in q'': its Jacobian is H(q), exactly
     H = ca.triu(H) + ca.triu(H, False).T  # symmetric by construction (the upper triangle)
     bias = rnea(q, dq, zero)
     G = rnea(q, zero, zero)
+    H_theta, bias_theta = H, bias
+    if theta is not None:
+        H_theta = ca.jacobian(tau_theta, w)
+        H_theta = ca.triu(H_theta) + ca.triu(H_theta, False).T
+        bias_theta = ca.substitute(tau_theta, w, zero)
     try:
         lo_q, up_q = System._check_domain(domain, 2 * n)
     except ModelError:
@@ -713,13 +734,17 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
               output_units=out_units, time_unit="s", input_limits=lim, notes=notes)
 
     def inverse_dynamics(acc: ca.SX) -> ca.SX:
-        return rnea(q, dq, acc)
+        return ca.substitute(tau_theta, w, acc) if theta is not None else rnea(q, dq, acc)
 
+    par = None
+    if theta is not None:
+        par = Parameters(theta, prior=([payload.mass[0]], [payload.mass[1]]), nominal=[payload.nominal_mass],
+                         names=[payload.name], units=["kg"], source=payload)
     try:
         system = System.mechanical(
             name=name or _c_name(robot.get("name") or os.path.splitext(os.path.basename(path))[0]), x=x,
-            f0=ca.vertcat(dq, ca.SX.zeros(n, 1)), gB=ca.vertcat(ca.SX.zeros(n, n), ca.SX.eye(n)), M=H, fM=-bias, h=h,
-            domain=domain, inverse_dynamics=inverse_dynamics, gravity=grav, **kw)
+            f0=ca.vertcat(dq, ca.SX.zeros(n, 1)), gB=ca.vertcat(ca.SX.zeros(n, n), ca.SX.eye(n)), M=H_theta,
+            fM=-bias_theta, h=h, domain=domain, inverse_dynamics=inverse_dynamics, gravity=grav, parameters=par, **kw)
     except ModelError as exc:  # what the System refuses (a given domain, output, name): said with the file
         raise _fail(path, str(exc)) from None
     locked = tuple(parent_joint[ln].name for ln in subtree
@@ -732,7 +757,7 @@ def from_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
               tip: Optional[str] = None, gravity: Sequence[float] = DEFAULT_GRAVITY, domain=None,
               output: Optional[Callable[[ca.SX, ca.SX], ca.SX]] = None, output_names: Optional[Sequence[str]] = None,
               name: Optional[str] = None, input_limits: Optional[str] = "effort",
-              inertia_rules: str = "physical") -> System:
+              inertia_rules: str = "physical", payload: Optional[Payload] = None) -> System:
     """The fixed-base manipulator of a URDF as a mechanical ``System`` (see the module docstring).
 
     Parameters
@@ -762,6 +787,13 @@ def from_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
         triangle inequality, ``"semidefinite"`` designs it as given with a note
         (``H(q)`` stays positive definite). Either refuses a negative mass, a
         negative principal moment and inertia without mass.
+    payload : Payload, optional
+        A rigid body fixed to one of the model's links (:class:`Payload`):
+        with a known mass, part of the robot; with a mass range, the System
+        declares its mass an uncertain parameter (``system.parameters``,
+        :class:`esiac_sym.Parameters`: prior = the range, the design model at
+        the nominal mass), the dynamics exactly affine in it, for
+        :class:`esiac_sym.PhysicalParameters`.
 
     Returns
     -------
@@ -781,4 +813,4 @@ def from_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
     """
     return load_urdf(path, joints=joints, root=root, tip=tip, gravity=gravity, domain=domain, output=output,
                      output_names=output_names, name=name, input_limits=input_limits,
-                     inertia_rules=inertia_rules).system
+                     inertia_rules=inertia_rules, payload=payload).system

@@ -12,6 +12,11 @@ system
 expressions
     checks of expressions and names shared with the design stage (SX conversion,
     stray symbols, non-finite constants, C identifiers).
+parameters
+    ``Parameters``: physical parameters of a mechanical model declared uncertain with
+    their prior ranges, the model affine in them and its exact regressor.
+payload
+    ``Payload``: a rigid load fixed to a robot's link (known mass, or a mass range).
 
 May import: :mod:`esiac_sym.errors` only.
 """

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import ModelError
 from .expressions import as_sx, check_c_identifier, check_expression, check_names, check_units, parameter_symbols
+from .parameters import Parameters
 
 __all__ = ["System", "MechanicalForm", "json_float"]
 
@@ -119,6 +120,10 @@ class System:
     notes : sequence of str, optional
         Choices the model's builder made for the user (e.g. a URDF joint's
         default range); shown among the design's warnings and in ``design.json``.
+    parameters : Parameters, optional
+        Physical parameters declared uncertain, with their prior ranges
+        (beyond the paper): set by :meth:`System.mechanical` (``parameters=``),
+        whose ``f``, ``g`` and form are then the model at their nominal values.
 
     Raises
     ------
@@ -163,6 +168,7 @@ class System:
     time_unit: str = "s"
     input_limits: Optional[Tuple[Tuple[float, ...], Tuple[float, ...]]] = None
     notes: Tuple[str, ...] = ()
+    parameters: Optional[Parameters] = None
 
     def __post_init__(self) -> None:
         def set_(k: str, v: Any) -> None:  # a frozen dataclass sets its checked fields so
@@ -210,6 +216,13 @@ class System:
         set_("notes", tuple(notes))
         if self.form is not None:
             set_("form", self._check_form(self.form, x, f, g, self.domain))
+        if self.parameters is not None:
+            par = self.parameters
+            if not isinstance(par, Parameters) or par.M is None:
+                raise ModelError("parameters are declared through System.mechanical(..., parameters=es.Parameters(...)) "
+                                 "(they enter M, fM and the inverse dynamics)")
+            if self.form is None or not ca.is_equal(par.x, x):
+                raise ModelError("parameters belong to a mechanical form in the same state x")
 
     @staticmethod
     def _check_state(x: Any) -> ca.SX:
@@ -300,7 +313,7 @@ class System:
 
     @classmethod
     def mechanical(cls, name: str, x: ca.SX, f0, gB, M, fM, h, domain, inverse_dynamics=None, gravity=None,
-                   **names) -> "System":
+                   parameters: Optional[Parameters] = None, **names) -> "System":
         """A system ``xdot = f0 + gB M^{-1} (fM + u)``, ``y = h``: f and g are built, the form kept.
 
         Parameters
@@ -317,11 +330,27 @@ class System:
             The gravity vector [m/s^2, base frame] the dynamics were built
             with, when known: a ``MuJoCoPlant`` of the robot then uses it
             instead of fitting one.
+        parameters : Parameters, optional
+            Symbols of ``M``, ``fM`` and the inverse dynamics declared
+            uncertain with their prior ranges (beyond the paper): the System's
+            ``f``, ``g`` and form are the model at their nominal values, and
+            ``system.parameters`` keeps the model in the symbols (checked
+            affine in them; :class:`esiac_sym.PhysicalParameters` designs for it).
         name, x, h, domain, state_names, input_names, output_names
             As for :class:`System`.
         """
         parts = [as_sx(v, k) for v, k in ((f0, "f0"), (gB, "gB"), (M, "M"), (fM, "fM"))]
         f0_, gB_, M_, fM_ = parts
+        par = None
+        if parameters is not None:
+            xs = cls._check_state(x)
+            par = Parameters.attach(parameters, xs, f0_, gB_, M_, fM_, as_sx(h, "h"), inverse_dynamics)
+            M_, fM_ = par.at(M_, par.nominal), par.at(fM_, par.nominal)
+            if inverse_dynamics is not None:
+                idyn_theta = inverse_dynamics
+
+                def inverse_dynamics(w, _f=idyn_theta, _p=par):  # noqa: E306 - the model at the nominal values
+                    return _p.at(ca.SX(_f(w)), _p.nominal)
         if M_.size1() != M_.size2() or fM_.shape != (M_.size1(), 1) or gB_.size2() != M_.size1():
             raise ModelError(f"mechanical form: M must be p x p, fM p x 1 and gB n x p; got M {M_.size1()} x "
                              f"{M_.size2()}, fM {fM_.size1()} x {fM_.size2()}, gB {gB_.size1()} x {gB_.size2()}")
@@ -331,7 +360,7 @@ class System:
         return cls(name=name, x=x, f=f, g=g, h=h, domain=domain,
                    form=MechanicalForm(f0=f0_, gB=gB_, M=M_, fM=fM_, inverse_dynamics=inverse_dynamics,
                                        gravity=None if gravity is None else tuple(float(v) for v in gravity)),
-                   **names)
+                   parameters=par, **names)
 
     @staticmethod
     def _check_limits(limits: Any, p: int) -> Tuple[Tuple[float, ...], Tuple[float, ...]]:
@@ -409,6 +438,7 @@ class System:
             {"lower": [json_float(v) for v in self.input_limits[0]],
              "upper": [json_float(v) for v in self.input_limits[1]]},
             **({"notes": list(self.notes)} if self.notes else {}),
+            **({"parameters": self.parameters.to_dict()} if self.parameters is not None else {}),
         }
 
 

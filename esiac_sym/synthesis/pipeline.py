@@ -22,6 +22,7 @@ es.LinearizationOptions, got dict``.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Optional, Sequence, Tuple
@@ -41,7 +42,7 @@ from .lyapunov import Certificate, lyapunov_certificate
 from .estimator.mes import (ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES, MESModel,
     NewtonMES, build_mes, default_frequencies)
 from .reference import Reference, ReferenceModel, build_reference
-from .robust import BoundaryLayer, Case1, Case3, Controller, Sign, StateDependent, build_controller
+from .robust import BoundaryLayer, Case1, Case3, Controller, PhysicalParameters, Sign, StateDependent, build_controller
 
 __all__ = ["Design", "DesignResult", "design", "DEFAULT_T_F", "default_mes"]
 
@@ -153,8 +154,8 @@ class Design:
         _of_type(self.gains, "gains", (type(None), ExplicitGains, PoleGains, LQRGains),
                  "es.ExplicitGains, es.PoleGains, es.LQRGains or None (LQR)")
         if not _is_default(self.uncertainty):
-            _of_type(self.uncertainty, "uncertainty", (type(None), StateDependent, Case1, Case3),
-                     "es.StateDependent, es.Case1, es.Case2, es.Case3 or None (nominal)")
+            _of_type(self.uncertainty, "uncertainty", (type(None), StateDependent, Case1, Case3, PhysicalParameters),
+                     "es.StateDependent, es.Case1, es.Case2, es.Case3, es.PhysicalParameters or None (nominal)")
         _of_type(self.switching, "switching", (Sign, BoundaryLayer), "es.Sign() or es.BoundaryLayer(eps)")
         if not _is_default(self.mes):
             _of_type(self.mes, "mes", (type(None), DiscreteMES, DiscreteMESGen, ContinuousMES, ContinuousMESGen,
@@ -368,15 +369,25 @@ def design(system: System, spec: Optional[Design] = None, *, reuse: Optional["De
         defaults.append("uncertainty: Case 1 (additive m-vector Delta(t), eq. case1)")
     controller = build_controller(lin, gains, cert, ref, uncertainty, spec.switching)
     mes = None
+    prior = system.parameters if isinstance(uncertainty, PhysicalParameters) else None
     if _is_default(spec.mes):
         if controller.n_params:
-            mes = _default_mes(controller.n_params, spec.t_f or DEFAULT_T_F)
+            mes = _default_mes(controller.n_params, spec.t_f or DEFAULT_T_F, prior)
             shown = ", ".join(f"{w:g}" for w in mes.param("omega")[:3]) + (", ..." if mes.n_params > 3 else "")
             defaults.append(f"mes: discrete eq. esa_gen with Table 3 amplitudes, omega = {shown}")
     elif spec.mes is not None:
         if controller.n_params == 0:
             raise DesignError("mes given but the design has no uncertainty to estimate (uncertainty=None)")
-        mes = build_mes(spec.mes, controller.n_params)
+        mes = build_mes(_within_prior(spec.mes, prior), controller.n_params)
+    if prior is not None and mes is not None:
+        given = spec.mes if not _is_default(spec.mes) else None
+        start = given is None or all(getattr(given, k, None) is None for k in ("delta0", "x0"))
+        box = given is None or getattr(given, "bounds", None) is None
+        said = ([f"starts at the nominal values {list(prior.nominal)}"] if start else []) + \
+            ([f"stays in the prior box {[list(b) for b in prior.prior]}"] if box else [])
+        if said:
+            defaults.append(f"mes: the estimate of {', '.join(prior.names)} {' and '.join(said)} "
+                            "(PhysicalParameters; the MES's delta0 and bounds override)")
     t_f = _cycle_time(spec.t_f, mes)
     if spec.t_f is None and (mes is None or mes.t_f is None):
         defaults.append(f"t_f: {DEFAULT_T_F:g} s (Tables 2 and 3)")
@@ -429,10 +440,24 @@ def samples_per_cycle(sample_period: Optional[float], t_f: float, what: str) -> 
     return t_f / n, n
 
 
-def _default_mes(n_params: int, t_f: float) -> MESModel:
+def _within_prior(mes_spec, par):
+    """The MES spec with the prior's box as its bounds and the nominal values as its start, where it states none
+    (a design of :class:`PhysicalParameters`; ``par`` None: the spec unchanged)."""
+    if par is None:
+        return mes_spec
+    changes = {}
+    if getattr(mes_spec, "bounds", None) is None:
+        changes["bounds"] = par.prior
+    start = "delta0" if hasattr(mes_spec, "delta0") else "x0"  # ContinuousMES: its state x0
+    if getattr(mes_spec, start, None) is None and not (start == "delta0" and getattr(mes_spec, "x0", None) is not None):
+        changes[start] = par.nominal
+    return dataclasses.replace(mes_spec, **changes) if changes else mes_spec
+
+
+def _default_mes(n_params: int, t_f: float, par=None) -> MESModel:
     """The default MES built, or a DesignError saying the frequencies are defaults and what to set instead."""
     try:
-        return build_mes(default_mes(n_params, t_f), n_params)
+        return build_mes(_within_prior(default_mes(n_params, t_f), par), n_params)
     except DesignError as exc:
         raise DesignError(f"mes: the default MES (Design.mes not given) for {n_params} parameters at t_f = {t_f:g} "
                           f"fails a check: {exc}; set Design.mes (e.g. es.DiscreteMESGen(alpha=..., kappa=..., "

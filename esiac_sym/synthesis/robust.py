@@ -84,7 +84,7 @@ from .reference import ReferenceModel
 
 __all__ = [
     "Sign", "BoundaryLayer", "Switching",
-    "StateDependent", "Case1", "Case2", "Case3", "Uncertainty",
+    "StateDependent", "Case1", "Case2", "Case3", "PhysicalParameters", "Uncertainty",
     "Controller", "build_controller", "structure_matrix", "fro",
     "KAPPA_TANH", "KAPPA_SAT", "LAWS",
 ]
@@ -399,7 +399,42 @@ class Case3:
         _check_structure(self)
 
 
-Uncertainty = Union[StateDependent, Case1, Case2, Case3]
+@dataclass(frozen=True)
+class PhysicalParameters:
+    """Beyond the paper: the uncertainty is the model's own physical parameters (``System.parameters``).
+
+    For a mechanical System that declares parameters uncertain (a payload's mass from
+    :func:`esiac_sym.library.from_urdf` with a :class:`~esiac_sym.library.Payload`, or any
+    :class:`~esiac_sym.Parameters` of :meth:`esiac_sym.System.mechanical`), ``delta_hat`` is the
+    estimate ``theta^`` of the parameters themselves, in their units (kg, ...), and the controller is
+    certainty equivalence in torque form: the design's inverse dynamics at ``theta^``::
+
+        u = ID(q, q', a_s; theta^),   a_s = Abar^-1 (v_s - c)   (y = q: a_s = v_s),
+
+    which at ``theta^ = theta`` cancels the whole difference (inertia, Coriolis and gravity terms),
+    not only the slow-motion gravity term. With ``e = theta - theta^`` and the exact regressor
+    ``Y = d ID / d theta`` (the dynamics are affine in the parameters), ``y^(r) = v_s - A(x, theta)
+    Y(x, a_s) e``, so eq. ``general`` reads::
+
+        dV/dt = -|z|^2 - 2 w' A(x, theta) Y e <= -|z|^2 + 2 |w| ||A(x, theta) Y||_F |e|,
+
+    ISS from ``e`` to ``z`` on the domain (``|w| <= ||Bt' P|| |z|`` and ``2 a b <= a^2 / 2 + 2 b^2``
+    give ``dV/dt <= -|z|^2 / 2 + 2 ||Bt' P||^2 l^2 |e|^2``, ``l = max ||A Y||_F`` on the domain and
+    the prior). No switching term, no chattering. Needs ``p = m`` and a mechanical form.
+
+    Examples
+    --------
+    >>> import esiac_sym as es
+    >>> es.PhysicalParameters().case
+    'parameters'
+    """
+
+    case = "parameters"
+    equation = "certainty equivalence in torque form, u = ID(q, q', a_s; theta^) (not the paper's law)"
+    structure = "parameters"
+
+
+Uncertainty = Union[StateDependent, Case1, Case2, Case3, PhysicalParameters]
 
 
 @dataclass(frozen=True)
@@ -589,8 +624,9 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
     A, b = lin.A_expr, lin.b_expr
 
     extra: Tuple[Tuple[str, float], ...] = ()
+    u_direct = None  # the law's u when it is not u_of(rho) (PhysicalParameters)
     law = getattr(uncertainty, "law", "paper")
-    switches = uncertainty is not None and not isinstance(uncertainty, Case1) and law == "paper"
+    switches = uncertainty is not None and not isinstance(uncertainty, (Case1, PhysicalParameters)) and law == "paper"
     if uncertainty is None:
         case, equation, structure, n_params = "nominal", "eq. norm", "none", 0
         theta = ca.SX.sym("delta_hat", 0)
@@ -663,9 +699,36 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
 
             def bound(th, tt):
                 return -ca.sumsqr(z) + 0.5 * ca.sumsqr(D_of(tt) - D_of(th)) + 2 * fro(D_of(th)) * nL * m * kap
+    elif isinstance(uncertainty, PhysicalParameters):
+        par, mech = system.parameters, lin.mechanical
+        if par is None:
+            raise DesignError("PhysicalParameters: the model declares no uncertain parameters (System.mechanical("
+                              "..., parameters=es.Parameters(...)), or from_urdf(..., payload=es.library.Payload(...)))")
+        if mech is None or system.p != m:
+            raise DesignError("PhysicalParameters: certainty equivalence in torque form needs a mechanical form with "
+                              f"as many inputs as outputs (p = {system.p}, m = {m})")
+        case, equation, structure, n_params = uncertainty.case, uncertainty.equation, "parameters", par.k
+        theta = ca.SX.sym("delta_hat", n_params)
+
+        def D_of(th):
+            return th
+
+        a_s = ca.solve(mech.Abar, vs - mech.c)
+        u_direct = par.apply(a_s, theta)
+        rho = vs - b - ca.mtimes(A, u_direct)  # A u = v_s - b - rho, as every law (eq. delta: delta = Delta b - rho)
+        Y = par.regressor(a_s)
+        nw = fro(w)
+
+        def bound(th, tt):
+            A_t = ca.mtimes(mech.Abar, ca.solve(par.at(par.M, tt), ca.SX.eye(system.p)))
+            return -ca.sumsqr(z) + 2 * nw * fro(ca.mtimes(A_t, Y)) * fro(tt - th)
+
+        bound_text = ("-|z|^2 + 2 |w| ||A(x, theta) Y||_F |e_theta| (certainty equivalence in torque form, not the "
+                      "paper's law; Y = d ID / d theta, exact)")
     else:
         raise DesignError(
-            f"uncertainty must be StateDependent, Case1, Case2 or Case3, got {type(uncertainty).__name__}"
+            f"uncertainty must be StateDependent, Case1, Case2, Case3 or PhysicalParameters, "
+            f"got {type(uncertainty).__name__}"
         )
 
     mech = lin.mechanical
@@ -683,6 +746,8 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
         u_n = _right_solve(A, vs - b)
         u_r = -_right_solve(A, rho)
     u = u_of(rho)
+    if u_direct is not None:
+        u, u_r = u_direct, u_direct - u_n
     switched = None
     if switches and isinstance(switching, Sign):
         # u = u_c + U sign(w) exactly (u is affine in sign(w)): what a set-valued (implicit) step needs

@@ -166,6 +166,9 @@ def _true_delta_b(result, scenario, x, t, dtrue) -> Tuple[ca.SX, str]:
     unc = result.spec.uncertainty
     if c.case == "nominal":
         return ca.SX.zeros(m, 1), "none (nominal design, Delta b = 0)"
+    if c.case == "parameters":
+        raise DesignError(f"{where}: with PhysicalParameters the uncertainty is the model at the true parameters "
+                          "delta, or the scenario's plant; add_delta has no modelled Delta b to add (give delta_b)")
     D = c.delta_matrix(dtrue)
     if c.case == "case1":
         return D, "Delta b = Delta(t) (eq. case1)"
@@ -280,10 +283,13 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
     yd = result.reference.generator(tau)
     u = c.controller(xm, yd, dh)
     sampled_plant = sample is not None and sample.system is not None
-    if scenario.plant is not None and not scenario.add_delta and not sampled_plant \
-            and scenario.delta_b is None and scenario.delta_f is None:
+    explicit = scenario.delta_b is not None or scenario.delta_f is not None
+    physical = c.case == "parameters"  # the uncertainty is the model's own parameters (PhysicalParameters)
+    if scenario.plant is not None and not scenario.add_delta and not sampled_plant and not explicit:
         # the true plant is the uncertainty: no modelled term on top of it (Scenario.add_delta)
         db, injection = ca.SX.zeros(system.m, 1), "none added: the true plant is the uncertainty"
+    elif physical and not explicit and not sampled_plant:
+        db, injection = ca.SX.zeros(system.m, 1), "the design model at the true parameters delta (PhysicalParameters)"
     else:
         db, injection = _true_delta_b(result, scenario, x, tu, dtrue)
     f_true, g_true = system.f, system.g
@@ -291,6 +297,8 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
     if plant_sys is not None:
         f_true = ca.substitute(plant_sys.f, plant_sys.x, x)
         g_true = ca.substitute(plant_sys.g, plant_sys.x, x)
+    elif physical:
+        f_true, g_true = system.parameters.plant(dtrue)
     if scenario.delta_f is not None:
         df = _call(scenario.delta_f, (x, tu), n, f"{where}: delta_f(x, t)", "the state x and the time t")
         injection = "Delta f(x, t) of the scenario (state coordinates)"
@@ -314,11 +322,15 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
     P, Bt = ca.DM(result.certificate.P), ca.DM(result.certificate.Bt)
     w = ca.mtimes(Bt.T, ca.mtimes(P, z))
     bound_true, unmodelled = dtrue, ca.SX.zeros(1, 1)
-    if plant_sys is not None:
+    if plant_sys is not None or physical:
         # The true plant is the uncertainty: the Delta b the outputs really see, from the two plants, and the part
         # of it the declared structure models (the ISS bound's e_Delta) with the rest as a further input.
         db = _actual_delta_b(result, f_true + df, g_true, x, u)
-        bound_true, rest = _structured_part(result, scenario, db, tu)
+        if physical:  # the structure is the model at theta = delta: the rest is what that model does not explain
+            bound_true = dtrue
+            rest = db - _actual_delta_b(result, *system.parameters.plant(dtrue), x, u)
+        else:
+            bound_true, rest = _structured_part(result, scenario, db, tu)
         unmodelled = ca.norm_2(rest)
     iss_bound = c.iss_bound(x, yd, dh, bound_true) + 2 * ca.norm_2(w) * unmodelled
     idx, off = [], 0

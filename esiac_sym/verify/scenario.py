@@ -654,7 +654,8 @@ class Scenario:
         MuJoCo run of the design's own URDF that learns the paper's ``Delta``.
         Default False: the true plant is the uncertainty, and ``delta`` is only
         the value the estimate is measured against (e.g. a payload's true
-        mass). Explicit ``delta_b``/``delta_f`` are always added.
+        mass). Explicit ``delta_b``/``delta_f`` are always added. Without a
+        plant it changes nothing (the uncertainty is the modelled one).
 
     Raises
     ------
@@ -754,9 +755,6 @@ class Scenario:
                               f"got {type(self.plant).__name__}")
         if not isinstance(self.add_delta, bool):
             raise DesignError(f"{where}: add_delta must be True or False, got {self.add_delta!r}")
-        if self.add_delta and self.plant is None:
-            raise DesignError(f"{where}: add_delta adds the modelled uncertainty on top of a true plant; this "
-                              "scenario has no plant (its uncertainty is the modelled one already)")
         if isinstance(self.plant, MuJoCoPlant) and self.sample_period is False:
             raise DesignError(f"{where}: a MuJoCo plant runs against the sampled run; sample_period cannot be False")
         if isinstance(self.criteria, Criterion):

@@ -273,12 +273,13 @@ def test_pyproject_lists_every_stage():
 PUBLIC = [
     "__version__",
     "EsiacError", "ModelError", "LinearizationError", "DesignError", "CodegenError", "SimulationError",
-    "System", "MechanicalForm", "ModelFile", "load_model", "load_model_file",
+    "System", "MechanicalForm", "Parameters", "ModelFile", "load_model", "load_model_file",
     "Linearization", "LinearizationOptions", "AssumptionChecks", "linearize", "sample_domain",
     "ExplicitGains", "PoleGains", "LQRGains", "Gains", "design_gains",
     "Certificate", "error_matrices", "lyapunov_certificate",
     "Reference", "ReferenceModel", "build_reference",
-    "Sign", "BoundaryLayer", "StateDependent", "Case1", "Case2", "Case3", "Controller", "build_controller",
+    "Sign", "BoundaryLayer", "StateDependent", "Case1", "Case2", "Case3", "PhysicalParameters", "Controller",
+    "build_controller",
     "ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "FilteredMES", "NewtonMES", "MESModel", "build_mes",
     "QuadraticCost", "CustomCost", "CostModel", "build_cost",
     "Design", "DesignResult", "design",
@@ -299,7 +300,7 @@ def test_public_api_is_pinned():
     assert callable(es.design) and callable(es.simulate) and callable(es.verify_design)
     assert es.library.__all__ == ["TABLE_1", "ManipulatorParams", "TwoLinkManipulator", "two_link_manipulator",
                                   "PlanarManipulator", "planar_manipulator", "uniform_rod_arm", "from_urdf", "load_urdf",
-                                  "URDFRobot", "URDFJoint"]
+                                  "URDFRobot", "URDFJoint", "Payload"]
     # the stage modules import by their paths (the design stage is not named after the function es.design)
     import esiac_sym.synthesis.lie as lie
 

@@ -219,10 +219,7 @@ def test_a_structure_that_does_not_model_the_plant_says_how_much_and_keeps_its_b
     assert report_record(vr)["scenarios"][0]["iss"]["unmodelled_fraction"] == m.unmodelled_fraction
 
 
-def test_add_delta_needs_a_plant_and_a_bool():
-    with pytest.raises(DesignError, match=r"^scenario s: add_delta adds the modelled uncertainty on top of a true "
-                                          r"plant; this scenario has no plant"):
-        es.Scenario("s", delta=[1.0], add_delta=True)
+def test_add_delta_is_a_bool_and_reported_with_a_plant():
     with pytest.raises(DesignError, match=r"^scenario s: add_delta must be True or False, got 1$"):
         es.Scenario("s", delta=[1.0], plant=_heavier(), add_delta=1)
     assert es.Scenario("s", delta=[1.0], plant=_heavier()).to_dict()["add_delta"] is False

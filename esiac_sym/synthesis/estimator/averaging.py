@@ -521,6 +521,9 @@ def averaged_map(mes, t_f: Optional[float] = None) -> AveragedMap:
                     "eta sin(theta_i k) demodulates the dither that produced J(k): averaged, the low-pass state tracks "
                     "(a_i Re G_h(theta_i) / 2) dJ/dDelta_i and th_i moves by -gamma_i times it: c_i = gamma_i a_i "
                     "Re G_h(theta_i) / 2, positive for any 0 < h < 2.")
+            if dict(mes.params).get("normalized") is not None:
+                text += (" Normalized (Polyak) step: this is the map of the gradient step it normalizes, not its own "
+                         "(the normalized step's rate is not derived here; the report's simulations measure it).")
         else:
             gam = float(mes.param("gamma")[0])
             F = np.empty((n, n))

@@ -337,14 +337,30 @@ class FilteredMES:
         Box on the estimate (see the module docstring).
     check_aliasing : bool
         Check the sampled frequency conditions.
+    normalized : float, optional
+        Beyond the filtered ES of the literature: Polyak's normalized step, with
+        this regularization ``eps`` (> 0, in the unit of the gradient of J):
+        ``th(k+1) = th(k) - gamma J_f g / (|g|^2 + eps^2)``, ``g = 2 xi / a`` the
+        demodulated gradient estimate, ``J_f`` the filtered J. For a cost whose
+        smallest value is 0 (a cycle on the reference with the uncertainty
+        cancelled, as certainty equivalence gives at the true parameters) the
+        step does not depend on the scale of J (with ``eps -> 0`` the iterates
+        are the same for ``J`` and ``c J``), so one ``gamma`` (dimensionless)
+        serves plants whose curvature differs across a prior range. Near the
+        minimum the gradient estimate is mostly dither noise and the step can
+        grow: ``eps`` bounds it (at most ``gamma J_f / (2 eps)``) at the price of
+        that invariance. None (default): the gradient step ``th(k+1) = th(k) -
+        gamma xi``. A compile-time choice: the runtime's constants stay ``a,
+        gamma, omega, h, l``.
 
     Raises
     ------
     DesignError
         A vector that is not a non-empty list of finite real numbers, vectors
         of different lengths, a non-positive amplitude, gain or frequency, a
-        bad ``t_f``, ``h`` or ``l`` out of range, bad bounds, or violated
-        frequency conditions, the aliasing one included when checked.
+        bad ``t_f``, ``h`` or ``l`` out of range, bad bounds, a ``normalized``
+        that is not positive, or violated frequency conditions, the aliasing one
+        included when checked.
 
     Examples
     --------
@@ -362,6 +378,7 @@ class FilteredMES:
     delta0: Optional[Sequence[float]] = None
     bounds: Bounds = None
     check_aliasing: bool = True
+    normalized: Optional[float] = None
 
     variant = "filtered_es"
     equation = ("discrete ES with washout and low-pass filters (Krstic and Wang 2000; Ariyur and Krstic 2003), "
@@ -370,6 +387,9 @@ class FilteredMES:
 
     def __post_init__(self) -> None:
         _check_spec(self, ("a", "gamma", "omega"), ("delta0",), t_f_required=True)
+        if self.normalized is not None:
+            object.__setattr__(self, "normalized", _scalar(self.normalized, "normalized", "Polyak step's "
+                                                           "regularization eps", 0.0, math.inf, False))
 
 
 @dataclass(frozen=True)
@@ -749,8 +769,9 @@ def _newton_demod(sn, av, a, n: int):
     return M, N
 
 
-def _filtered_next(k, J, s, n: int, newton: bool, av, a, wv, t_f, gamma, h, lp, r, P):
-    """One step of the filtered or Newton ES: ``(state(k+1), D^(k+1))`` (numbers or symbols for the constants)."""
+def _filtered_next(k, J, s, n: int, newton: bool, av, a, wv, t_f, gamma, h, lp, r, P, eps=None):
+    """One step of the filtered or Newton ES: ``(state(k+1), D^(k+1))`` (numbers or symbols for the constants);
+    ``eps``: the filtered ES with Polyak's normalized step (:class:`FilteredMES` ``normalized``)."""
     b = _filtered_blocks(s, n, newton)
     jk = ca.if_else(k == 0, J, b[-1])
     eta = J - jk
@@ -765,7 +786,11 @@ def _filtered_next(k, J, s, n: int, newton: bool, av, a, wv, t_f, gamma, h, lp, 
         s_next = ca.vertcat(th_next, g_next, ca.vec(H_next), ca.vec(G_next), jf_next)
     else:
         xi_next = b[1] + lp * (eta * sn - b[1])
-        th_next = P(b[0] - gamma * xi_next)
+        if eps is None:
+            th_next = P(b[0] - gamma * xi_next)
+        else:  # Polyak: the step J_f g / |g|^2 (regularized), g = 2 xi / a the gradient estimate
+            g = 2 * xi_next / av
+            th_next = P(b[0] - gamma * jf_next * g / (ca.sumsqr(g) + eps ** 2))
         s_next = ca.vertcat(th_next, xi_next, jf_next)
     return s_next, P(th_next + av * ca.sin(wv * t_f * (k + 1)))
 
@@ -840,10 +865,17 @@ def parametric_step(model: "MESModel") -> ParametricStep:
         newton = model.variant == "newton_es"
         av = blocks["a"]
         s_next, d_next = _filtered_next(k, J, s, n, newton, av, [av[i] for i in range(n)], wv, t_f,
-                                        blocks["gamma"], blocks["h"], blocks["l"], blocks["r"] if newton else None, P)
+                                        blocks["gamma"], blocks["h"], blocks["l"], blocks["r"] if newton else None, P,
+                                        None if newton else _normalized(model))
     f = ca.Function("mes_step_p", [k, J, s, p], [s_next, d_next], ["k", "J", "state", "p"],
                     ["state_next", "delta_hat"])
     return ParametricStep(function=f, layout=tuple(layout), values=tuple(values))
+
+
+def _normalized(model) -> Optional[float]:
+    """The Polyak step's regularization of a filtered ES model (None: the gradient step)."""
+    v = dict(model.params).get("normalized")
+    return None if v is None else float(v[0])
 
 
 def _projector(bounds):
@@ -921,9 +953,12 @@ def _build_filtered(spec, n: int, t_f: float, w, bounds, P) -> MESModel:
     def demod(sn):
         return _newton_demod(sn, av, a, n)
 
+    eps = None if newton else getattr(spec, "normalized", None)
+    if eps is not None:
+        params = params + (("normalized", (float(eps),)),)
     # the step at cycle k
     s = ca.SX.sym("state", n_s)
-    s_next, d_next = _filtered_next(k, J, s, n, newton, av, a, wv, t_f, gamma, h, lp, r if newton else None, P)
+    s_next, d_next = _filtered_next(k, J, s, n, newton, av, a, wv, t_f, gamma, h, lp, r if newton else None, P, eps)
     step = ca.Function("mes_step", [k, J, s], [s_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
     # the continuous counterpart: rates divided by t_f, sin(w t) for sin(theta k)
     s = ca.SX.sym("state", n_s)
@@ -935,6 +970,10 @@ def _build_filtered(spec, n: int, t_f: float, w, bounds, P) -> MESModel:
         dth = -(gamma / t_f) * ca.mtimes(b[3], b[1])
         rest = ((lp / t_f) * (M * e - b[1]), ca.vec((lp / t_f) * (N * e - b[2])),
                 ca.vec((r / t_f) * (b[3] - ca.mtimes([b[3], b[2], b[3]]))))
+    elif eps is not None:
+        g = 2 * b[1] / av
+        dth = -(gamma / t_f) * b[-1] * g / (ca.sumsqr(g) + eps ** 2)
+        rest = ((lp / t_f) * (e * sn - b[1]),)
     else:
         dth = -(gamma / t_f) * b[1]
         rest = ((lp / t_f) * (e * sn - b[1]),)

@@ -13,7 +13,8 @@
   whose ``f`` and ``g`` evaluate by the same operations as the design model's
   (the same construction, another name) is the design model: the run is the
   default run, bit for bit.
-* ``plant=MuJoCoPlant``: the CasADi runs integrate the design model; the MuJoCo
+* ``plant=MuJoCoPlant``: the CasADi runs integrate the design model (with a ``payload``: the design model
+  carrying it, its declared payload parameter at the plant's mass); the MuJoCo
   run (:mod:`esiac_sym.verify.targets.mujoco`) steps the physics engine.
 
 :func:`plant_info` describes the plant for the report (:class:`PlantInfo`),
@@ -30,7 +31,9 @@ import casadi as ca
 import numpy as np
 
 from ...errors import DesignError
+from ...model.parameters import system_at
 from ...model.system import System
+from .mujoco import MuJoCoPlant
 from ...synthesis.lie import LinearizationOptions, sample_domain
 
 __all__ = ["PlantInfo", "true_plant", "plant_info", "same_expressions", "model_difference", "DIFFERENCE_STATES"]
@@ -93,10 +96,34 @@ def true_plant(result, scenario) -> Optional[System]:
         The plant's ``n``, ``m``, ``p`` or state, input or output names differ from the design model's.
     """
     plant = getattr(scenario, "plant", None)
+    if isinstance(plant, MuJoCoPlant) and plant.payload is not None:
+        plant = _payload_twin(result, scenario, plant)
     if not isinstance(plant, System):
         return None
     _check(result, scenario, plant)
     return None if same_expressions(plant, result.system) else plant
+
+
+_TWINS: dict = {}
+
+
+def _payload_twin(result, scenario, plant) -> System:
+    """The design model carrying a MuJoCo plant's payload (its declared payload parameter at the plant's mass): what
+    the scenario's CasADi runs integrate beside MuJoCo."""
+    s, pl = result.system, plant.payload
+    src = None if s.parameters is None else s.parameters.source
+    same = src is not None and (src.link, src.offset, src.inertia) == (pl.link, pl.offset, pl.inertia)
+    if not same or s.parameters.k != 1:
+        raise DesignError(f"scenario {scenario.name}: MuJoCoPlant payload on {pl.link!r} at offset {list(pl.offset)}: the "
+                          "CasADi runs beside MuJoCo need that payload declared on the design model "
+                          f"(from_urdf(..., payload=es.library.Payload({pl.link!r}, mass=(lower, upper), "
+                          "offset=...)))")
+    key = (id(s), float(pl.mass))
+    if key not in _TWINS:
+        if len(_TWINS) >= 16:
+            _TWINS.clear()  # bounded over a long session (the design is kept with its twin: its id stays its own)
+        _TWINS[key] = (s, system_at(s, [pl.mass], name=f"{s.name}_{pl.name}"))
+    return _TWINS[key][1]
 
 
 def model_difference(result, plant: System) -> float:

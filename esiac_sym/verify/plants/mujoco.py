@@ -47,8 +47,9 @@ import casadi as ca
 import numpy as np
 
 from ...numbers import round_sig
-from ...errors import DesignError
+from ...errors import DesignError, ModelError
 from ...model.expressions import resolve_path
+from ...model.payload import Payload
 from ...synthesis.lie import LinearizationOptions, sample_domain
 
 __all__ = ["MuJoCoPlant", "MuJoCoSetup", "INTEGRATORS", "INJECTIONS", "import_mujoco", "load", "CHECK_STATES"]
@@ -123,6 +124,12 @@ class MuJoCoPlant:
     base : str, optional
         The folder a relative ``path`` starts from (default: the model file's
         folder, or the working directory).
+    payload : es.library.Payload, optional
+        A load of known mass fixed to one of the URDF's links (added to the file
+        MuJoCo loads as a body on a fixed joint): the robot carrying what its
+        gripper holds. The CasADi runs of the scenario then integrate the same
+        robot with the same payload (``from_urdf(path, payload=...)``), so the
+        sampled run and the MuJoCo run stay comparable.
 
     Raises
     ------
@@ -169,9 +176,16 @@ class MuJoCoPlant:
     joints: Optional[Sequence[str]] = None
     rtol: float = 1e-3
     base: Optional[str] = field(default=None, repr=False, compare=False)
+    payload: Optional[Payload] = None
 
     def __post_init__(self) -> None:
         what = "MuJoCoPlant"
+        if self.payload is not None:
+            if not isinstance(self.payload, Payload):
+                raise DesignError(f"{what} payload must be an es.library.Payload, got {type(self.payload).__name__}")
+            if self.payload.uncertain:
+                raise DesignError(f"{what} payload: a plant carries a known mass, got the range {self.payload.mass} "
+                                  "kg (give the true mass: Payload(..., mass=2.0))")
         if not isinstance(self.path, (str, os.PathLike)) or not os.fspath(self.path):
             raise DesignError(f"{what} path must be a URDF or MJCF file name, got {self.path!r}")
         object.__setattr__(self, "path", os.fspath(self.path))
@@ -218,6 +232,10 @@ class MuJoCoPlant:
         d["kind"] = "MuJoCoPlant"
         d["gravity"] = list(self.gravity) if isinstance(self.gravity, tuple) else self.gravity
         d["joints"] = None if self.joints is None else list(self.joints)
+        if self.payload is None:
+            d.pop("payload")
+        else:
+            d["payload"] = self.payload.to_dict()
         return d
 
 
@@ -325,9 +343,17 @@ def _read(plant: MuJoCoPlant, design_q: Sequence[str]):
             names = [j.get("name") for j in root.findall("joint")
                      if j.get("type") in ("revolute", "continuous", "prismatic")]
             keep = plant.joints if plant.joints is not None else (design_q if set(design_q) <= set(names) else None)
+            if plant.payload is not None:
+                try:
+                    plant.payload.add_to_urdf(root, plant.path)
+                except ModelError as exc:
+                    raise DesignError(f"MuJoCoPlant {exc}") from None
             text, dropped, locked = _urdf_text(plant, root, keep)
             return mujoco.MjModel.from_xml_string(text), "URDF", dropped, locked
         if root.tag == "mujoco":
+            if plant.payload is not None:
+                raise DesignError(f"MuJoCoPlant {plant.path}: a payload is added to a URDF; in an MJCF file, add the "
+                                  "body to the file")
             return mujoco.MjModel.from_xml_path(plant.file), "MJCF", [], []
     except ValueError as exc:  # mujoco's compile errors
         raise DesignError(f"MuJoCoPlant {plant.path}: MuJoCo cannot load it: {' '.join(str(exc).split())}") from None
