@@ -619,6 +619,12 @@ def _rnea(model, math_, sel: Sequence[URDFJoint], q: ca.SX, dq: ca.SX, ddq: ca.S
     return ca.vertcat(*tau)
 
 
+def _inertia_matrix(tau: ca.SX, ddq: ca.SX) -> ca.SX:
+    """``H = d tau / d q''``, exact (tau is affine in ``q''``), symmetric by construction (its upper triangle)."""
+    H = ca.jacobian(tau, ddq)
+    return ca.triu(H) + ca.triu(H, False).T
+
+
 def _domain(path, sel: Sequence[URDFJoint]):  # path: the errors'; the notes name the file alone
     """The default domain and its notes: ``[lower, upper]``, ``[-pi, pi]`` for a continuous joint, a revolute one
     without position limits or with ``lower = upper = 0`` (URDF's writers put ``0 0`` for "no limit"), and
@@ -695,15 +701,12 @@ def load_urdf(path: str, joints: Optional[Sequence[str]] = None, root: Optional[
     tau = tau_theta if theta is None else ca.substitute(tau_theta, theta, ca.SX(payload.nominal_mass))
     rnea = ca.Function("rnea", [q, dq, w], [tau], ["q", "dq", "ddq"], ["tau"])
     zero = ca.SX.zeros(n)
-    H = ca.jacobian(tau, w)  # tau is affine in q'': its Jacobian is H(q), exactly
-    H = ca.triu(H) + ca.triu(H, False).T  # symmetric by construction (the upper triangle)
+    H = _inertia_matrix(tau, w)
     bias = rnea(q, dq, zero)
     G = rnea(q, zero, zero)
     H_theta, bias_theta = H, bias
     if theta is not None:
-        H_theta = ca.jacobian(tau_theta, w)
-        H_theta = ca.triu(H_theta) + ca.triu(H_theta, False).T
-        bias_theta = ca.substitute(tau_theta, w, zero)
+        H_theta, bias_theta = _inertia_matrix(tau_theta, w), ca.substitute(tau_theta, w, zero)
     try:
         lo_q, up_q = System._check_domain(domain, 2 * n)
     except ModelError:

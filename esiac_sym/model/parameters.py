@@ -142,18 +142,19 @@ class Parameters:
         vals = values if isinstance(values, ca.SX) else ca.SX(ca.DM(np.asarray(values, dtype=float)))
         return ca.substitute(ca.SX(expr), self.symbols, ca.reshape(vals, self.k, 1))
 
+    def _tau(self, w: ca.SX) -> ca.SX:
+        """``ID(w, theta)`` in the symbols: the inverse dynamics when given, else ``M w - fM``."""
+        if self.inverse_dynamics is not None:
+            return ca.SX(self.inverse_dynamics(w))
+        return ca.mtimes(self.M, w) - self.fM
+
     def apply(self, w: ca.SX, theta) -> ca.SX:
         """The inverse dynamics ``ID(w, theta) = M(x, theta) w - fM(x, theta)`` at ``theta`` (numbers or SX)."""
-        if self.inverse_dynamics is not None:
-            tau = ca.SX(self.inverse_dynamics(w))
-        else:
-            tau = ca.mtimes(self.M, w) - self.fM
-        return self.at(tau, theta)
+        return self.at(self._tau(w), theta)
 
     def regressor(self, w: ca.SX) -> ca.SX:
         """``Y(x, w) = d ID(w, theta) / d theta`` (p x k), exact and free of ``theta`` (the dynamics are affine)."""
-        tau = ca.SX(self.inverse_dynamics(w)) if self.inverse_dynamics is not None else ca.mtimes(self.M, w) - self.fM
-        return ca.jacobian(tau, self.symbols)
+        return ca.jacobian(self._tau(w), self.symbols)
 
     def plant(self, theta) -> Tuple[ca.SX, ca.SX]:
         """``(f, g)`` of the model at ``theta``: ``f0 + gB M^-1 fM`` and ``gB M^-1``, in the System's ``x``."""

@@ -15,7 +15,7 @@ from ..verify.simulate import RK4_STABILITY, STEP_FRACTION
 from ..numbers import fmt
 
 __all__ = ["law_text", "switching_text", "has_switching", "exact_sign", "integration_lines", "integrator_short",
-           "unit_label", "derivative_unit", "parameter_labels", "parameter_units"]
+           "unit_label", "derivative_unit", "parameter_labels", "parameter_units", "casadi_plant"]
 
 #: Cases whose robust term has a switching function (``sign`` or its boundary layer) of ``w = Bt' P z``.
 _SWITCHED = ("state_dependent", "case2", "case3")
@@ -214,10 +214,19 @@ def derivative_name(name: str, k: int) -> str:
     return name + "'" * k if k <= 2 else f"{name}^({k})"
 
 
-def parameter_labels(controller, output_names: Sequence[str]) -> List[str]:
-    """What each entry of ``delta_hat`` stands for: ``Delta_1 (q1)`` (vector, diagonal), ``Delta_12`` (full)."""
+def casadi_plant(scenario) -> str:
+    """What a MuJoCo scenario's CasADi runs integrate: ``design model``, or it carrying the plant's payload."""
+    carried = getattr(getattr(scenario, "plant", None), "payload", None) is not None
+    return "design model carrying the payload" if carried else "design model"
+
+
+def parameter_labels(controller, output_names: Sequence[str], parameters=None) -> List[str]:
+    """What each entry of ``delta_hat`` stands for: ``Delta_1 (q1)`` (vector, diagonal), ``Delta_12`` (full), the
+    model's parameter names (``PhysicalParameters``, ``parameters`` the System's :class:`~esiac_sym.Parameters`)."""
     n, m = controller.n_params, len(output_names)
     st = controller.structure
+    if st == "parameters" and parameters is not None:
+        return list(parameters.names)
     if st in ("vector", "diagonal") and n == m:
         return [f"Delta_{i + 1} ({output_names[i]})" for i in range(n)]
     if st == "full" and n == m * m:
@@ -233,4 +242,6 @@ def parameter_units(res) -> List[str]:
     if c.case == "case1":
         rd = res.linearization.relative_degree
         return [derivative_unit(s.output_units[i], rd[i], s.time_unit) for i in range(c.n_params)]
+    if c.case == "parameters" and s.parameters is not None:
+        return list(s.parameters.units)
     return [""] * c.n_params

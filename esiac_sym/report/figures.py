@@ -34,7 +34,7 @@ from typing import List, Tuple
 
 import numpy as np
 
-from .describe import derivative_name, derivative_unit, parameter_labels, parameter_units, unit_label
+from .describe import casadi_plant, derivative_name, derivative_unit, parameter_labels, parameter_units, unit_label
 
 __all__ = ["scenario_figures", "write_figures"]
 
@@ -246,7 +246,7 @@ def _mujoco(rep):
     fig, ax = new_figure(4, 1, 7.5, f"{rep.name}: the MuJoCo plant ({mj.setup.path}) against the CasADi sampled run, "
                       "the same compiled runtime", sharex=False)
     a = ax[0][0]
-    a.plot(k, mj.J_casadi, "-", color="0.4", lw=2.2, label="CasADi sampled run (design model)")
+    a.plot(k, mj.J_casadi, "-", color="0.4", lw=2.2, label=f"CasADi sampled run ({casadi_plant(rep.scenario)})")
     a.plot(k, mj.J_mujoco, ".", color=_FIRST, label="MuJoCo run")
     a.set_ylabel("J")
     iteration_axis(a)
@@ -304,7 +304,7 @@ def _estimates(rep):
     m, res = rep.metrics, rep.design
     N, npar = rep.simulation.iterations, m.delta_hat.shape[1]
     k = np.arange(N)
-    labels, units = parameter_labels(res.controller, res.system.output_names), parameter_units(res)
+    labels, units = parameter_labels(res.controller, res.system.output_names, res.system.parameters), parameter_units(res)
     fig, ax = new_figure(npar, 1, 7.0, f"{rep.name}: estimates delta_hat against the true parameters")
     for i in range(npar):
         a = ax[i][0]

@@ -19,8 +19,8 @@ import numpy as np
 from ..numbers import ROUNDOFF_FLOOR, fmt, fmt_equals, fmt_percent, fmt_roundoff, fmt_vector, fmt_zero
 from ..verify.plants.mujoco import CHECK_STATES
 from ..verify.plants.model_plant import DIFFERENCE_STATES
-from .describe import (exact_sign, has_switching, integration_lines, integrator_short, law_text, parameter_labels,
-    switching_text, unit_label)
+from .describe import (casadi_plant, exact_sign, has_switching, integration_lines, integrator_short, law_text,
+    parameter_labels, switching_text, unit_label)
 from .record import ROUNDING
 from .tables import (COST_WINDOW, claims_rows, cost_change, limit_exceedance, summary_table, verdict)
 
@@ -85,7 +85,7 @@ def _mes_table(res) -> List[str]:
     if mes is None:
         return ["MES: none."]
     tu = res.system.time_unit
-    labels = parameter_labels(res.controller, res.system.output_names)
+    labels = parameter_labels(res.controller, res.system.output_names, res.system.parameters)
     names = [k for k, v in mes.params if len(v) == mes.n_params and k != "Gamma0"]
     shared = [(k, v) for k, v in mes.params if k not in names]
     head = ["parameter"] + [f"{k} [rad/{tu}]" if k == "omega" and tu else k for k in names] + ["initial delta_hat"]
@@ -235,7 +235,8 @@ def _joined(values, unit: str = "") -> str:
 
 def _cause(c: dict) -> str:
     if c["kind"] == "model":
-        return (f"the MuJoCo model's accelerations differ from the design model's by up to "
+        other = "the CasADi runs' plant's" if c.get("reference") else "the design model's"
+        return (f"the MuJoCo model's accelerations differ from {other} by up to "
                 f"{fmt_roundoff(c['acceleration_difference'])} relative at {CHECK_STATES} states of the domain "
                 "(a different model, gravity or passive joint forces)")
     return (f"{c['change']}: J differs by {fmt_roundoff(c['J_difference_max'])} "
@@ -249,17 +250,17 @@ def _mujoco_lines(rep, model: str) -> List[str]:
     tu = s.time_unit or ""
     aligned = st.integrator == "RK4" and mj.substeps == rep.sampled.substeps
     inj = {"stage": "at every RK4 stage (a control callback, mjcb_control), as the CasADi plant evaluates it",
-           "step": "once per MuJoCo step (at its first stage, held over the others)",
-           "none": "not at all (the scenario has no uncertainty)"}[mj.injection]
+           "step": "once per MuJoCo step (at its first stage, held over the others)", "none": ""}[mj.injection]
     align = ("the sampled run's scheme and step: aligned" if aligned else
              f"the sampled run has RK4 with {rep.sampled.substeps} steps: **not aligned**")
     L = [f"MuJoCo run (plant `{st.path}`, {st.format}): the compiled runtime "
          f"`{model}_esiac_step` of the sampled run every T_s = {fmt(mj.T_s)}{' ' + tu if tu else ''} on MuJoCo's "
          f"state, MuJoCo stepped by its {st.integrator} integrator at h = {fmt(st.timestep)}{' ' + tu if tu else ''} "
          f"({mj.substeps} steps per sample; {align}), u applied to the joints as generalized forces (qfrc_applied) "
-         "and held between samples; every cycle restarts at x0 with MuJoCo's time at k t_f. The uncertainty "
-         f"({mj.uncertainty}) enters as the generalized force M(q) Delta f_v, M MuJoCo's mass matrix (mj_mulM), "
-         f"{inj}.", ""]
+         "and held between samples; every cycle restarts at x0 with MuJoCo's time at k t_f. "
+         + (f"The uncertainty ({mj.uncertainty}) enters as the generalized force M(q) Delta f_v, M MuJoCo's mass "
+            f"matrix (mj_mulM), {inj}." if mj.injection != "none" else
+            f"No uncertainty is injected ({mj.uncertainty}): the model in the file is the true plant."), ""]
     lim = "; ".join("unlimited" if v is None else f"[{fmt(v[0])}, {fmt(v[1])}]" for v in st.limits)
     L += [f"- joints: {', '.join(st.joints)}, mapped {st.mapping}"
           + (f"; actuators of the file made forceless: {st.actuators}" if st.actuators else ""),
@@ -273,7 +274,7 @@ def _mujoco_lines(rep, model: str) -> List[str]:
           f"- joint limits: {lim}: constraints " + ("on" if st.limits_on else "**off** (MuJoCoPlant limits=False)")
           + f"; MuJoCo had active constraints at {mj.constraint_steps} of its steps"
           + (f" (at most {mj.max_constraints})" if mj.constraint_steps else ""),
-          f"- the model against the design model at {CHECK_STATES} states of the domain with random "
+          f"- the model against the {casadi_plant(rep.scenario)} at {CHECK_STATES} states of the domain with random "
           f"torques: accelerations {fmt_roundoff(st.acceleration_difference)} relative, mass matrix "
           f"{fmt_roundoff(st.mass_matrix_difference)}", ""]
     rel = mj.J_relative_difference

@@ -370,24 +370,22 @@ def design(system: System, spec: Optional[Design] = None, *, reuse: Optional["De
     controller = build_controller(lin, gains, cert, ref, uncertainty, spec.switching)
     mes = None
     prior = system.parameters if isinstance(uncertainty, PhysicalParameters) else None
+    applied: dict = {}  # what the prior set on the MES (PhysicalParameters)
     if _is_default(spec.mes):
         if controller.n_params:
-            mes = _default_mes(controller.n_params, spec.t_f or DEFAULT_T_F, prior)
+            mes, applied = _default_mes(controller.n_params, spec.t_f or DEFAULT_T_F, prior)
             shown = ", ".join(f"{w:g}" for w in mes.param("omega")[:3]) + (", ..." if mes.n_params > 3 else "")
             defaults.append(f"mes: discrete eq. esa_gen with Table 3 amplitudes, omega = {shown}")
     elif spec.mes is not None:
         if controller.n_params == 0:
             raise DesignError("mes given but the design has no uncertainty to estimate (uncertainty=None)")
-        mes = build_mes(_within_prior(spec.mes, prior), controller.n_params)
-    if prior is not None and mes is not None:
-        given = spec.mes if not _is_default(spec.mes) else None
-        start = given is None or all(getattr(given, k, None) is None for k in ("delta0", "x0"))
-        box = given is None or getattr(given, "bounds", None) is None
-        said = ([f"starts at the nominal values {list(prior.nominal)}"] if start else []) + \
-            ([f"stays in the prior box {[list(b) for b in prior.prior]}"] if box else [])
-        if said:
-            defaults.append(f"mes: the estimate of {', '.join(prior.names)} {' and '.join(said)} "
-                            "(PhysicalParameters; the MES's delta0 and bounds override)")
+        mes_spec, applied = _within_prior(spec.mes, prior)
+        mes = build_mes(mes_spec, controller.n_params)
+    said = ([f"starts at the nominal values {list(prior.nominal)}"] if applied.keys() & {"delta0", "x0"} else []) + \
+        ([f"stays in the prior box {[list(b) for b in prior.prior]}"] if "bounds" in applied else [])
+    if said:
+        defaults.append(f"mes: the estimate of {', '.join(prior.names)} {' and '.join(said)} "
+                        "(PhysicalParameters; the MES's delta0 and bounds override)")
     t_f = _cycle_time(spec.t_f, mes)
     if spec.t_f is None and (mes is None or mes.t_f is None):
         defaults.append(f"t_f: {DEFAULT_T_F:g} s (Tables 2 and 3)")
@@ -440,24 +438,26 @@ def samples_per_cycle(sample_period: Optional[float], t_f: float, what: str) -> 
     return t_f / n, n
 
 
-def _within_prior(mes_spec, par):
-    """The MES spec with the prior's box as its bounds and the nominal values as its start, where it states none
-    (a design of :class:`PhysicalParameters`; ``par`` None: the spec unchanged)."""
+def _within_prior(mes_spec, par) -> Tuple[Any, dict]:
+    """``(spec, changes)``: the MES spec with the prior's box as its bounds and the nominal values as its start,
+    where it states none (a design of :class:`PhysicalParameters`; ``par`` None: the spec unchanged), and the
+    fields so set."""
+    changes: dict = {}
     if par is None:
-        return mes_spec
-    changes = {}
+        return mes_spec, changes
     if getattr(mes_spec, "bounds", None) is None:
         changes["bounds"] = par.prior
-    start = "delta0" if hasattr(mes_spec, "delta0") else "x0"  # ContinuousMES: its state x0
-    if getattr(mes_spec, start, None) is None and not (start == "delta0" and getattr(mes_spec, "x0", None) is not None):
-        changes[start] = par.nominal
-    return dataclasses.replace(mes_spec, **changes) if changes else mes_spec
+    if getattr(mes_spec, "delta0", None) is None and getattr(mes_spec, "x0", None) is None:
+        changes["delta0" if hasattr(mes_spec, "delta0") else "x0"] = par.nominal  # ContinuousMES: its state x0
+    return (dataclasses.replace(mes_spec, **changes) if changes else mes_spec), changes
 
 
-def _default_mes(n_params: int, t_f: float, par=None) -> MESModel:
-    """The default MES built, or a DesignError saying the frequencies are defaults and what to set instead."""
+def _default_mes(n_params: int, t_f: float, par=None) -> Tuple[MESModel, dict]:
+    """The default MES built and what the prior set on it (:func:`_within_prior`), or a DesignError saying the
+    frequencies are defaults and what to set instead."""
     try:
-        return build_mes(_within_prior(default_mes(n_params, t_f), par), n_params)
+        mes_spec, changes = _within_prior(default_mes(n_params, t_f), par)
+        return build_mes(mes_spec, n_params), changes
     except DesignError as exc:
         raise DesignError(f"mes: the default MES (Design.mes not given) for {n_params} parameters at t_f = {t_f:g} "
                           f"fails a check: {exc}; set Design.mes (e.g. es.DiscreteMESGen(alpha=..., kappa=..., "

@@ -14,7 +14,6 @@ decoupling matrix. Used by :mod:`esiac_sym.verify.simulate` (integration),
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import logging
 from dataclasses import dataclass, field
@@ -27,6 +26,7 @@ from ..errors import DesignError, EsiacError, SimulationError
 from ..numbers import round_sig
 from ..synthesis.lie import LinearizationOptions, sample_domain
 from ..synthesis.pipeline import design as run_design
+from .plants.memo import OwnedCache
 from .plants.model_plant import true_plant
 from .scenario import Scenario
 
@@ -168,7 +168,8 @@ def _true_delta_b(result, scenario, x, t, dtrue) -> Tuple[ca.SX, str]:
         return ca.SX.zeros(m, 1), "none (nominal design, Delta b = 0)"
     if c.case == "parameters":
         raise DesignError(f"{where}: with PhysicalParameters the uncertainty is the model at the true parameters "
-                          "delta, or the scenario's plant; add_delta has no modelled Delta b to add (give delta_b)")
+                          "delta, or the plant itself; there is no modelled Delta b to add on top of a plant (vary "
+                          "delta, or give delta_b)")
     D = c.delta_matrix(dtrue)
     if c.case == "case1":
         return D, "Delta b = Delta(t) (eq. case1)"
@@ -285,20 +286,26 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
     sampled_plant = sample is not None and sample.system is not None
     explicit = scenario.delta_b is not None or scenario.delta_f is not None
     physical = c.case == "parameters"  # the uncertainty is the model's own parameters (PhysicalParameters)
-    if scenario.plant is not None and not scenario.add_delta and not sampled_plant and not explicit:
-        # the true plant is the uncertainty: no modelled term on top of it (Scenario.add_delta)
-        db, injection = ca.SX.zeros(system.m, 1), "none added: the true plant is the uncertainty"
-    elif physical and not explicit and not sampled_plant:
-        db, injection = ca.SX.zeros(system.m, 1), "the design model at the true parameters delta (PhysicalParameters)"
-    else:
+    if physical and scenario.add_delta:
+        raise DesignError(f"{where}: add_delta: with PhysicalParameters there is no modelled Delta b to add on top of "
+                          "the plant (its difference from the design model is the uncertainty; give delta_b for a "
+                          "further term)")
+    # the true plant (or, PhysicalParameters, the model at the true parameters) is the uncertainty: no modelled term
+    plant_is_all = scenario.plant is not None and not scenario.add_delta
+    added_nothing = not (sampled_plant or explicit) and (plant_is_all or physical)
+    if not added_nothing:
         db, injection = _true_delta_b(result, scenario, x, tu, dtrue)
+    else:
+        db = ca.SX.zeros(system.m, 1)
+        injection = ("none added: the true plant is the uncertainty" if plant_is_all else
+                     "the design model at the true parameters delta (PhysicalParameters)")
     f_true, g_true = system.f, system.g
     plant_sys = sample.system if sampled_plant else true_plant(result, scenario)
     if plant_sys is not None:
         f_true = ca.substitute(plant_sys.f, plant_sys.x, x)
         g_true = ca.substitute(plant_sys.g, plant_sys.x, x)
     elif physical:
-        f_true, g_true = system.parameters.plant(dtrue)
+        f_true, g_true = system.parameters.plant(dtrue)  # the model at the true parameters
     if scenario.delta_f is not None:
         df = _call(scenario.delta_f, (x, tu), n, f"{where}: delta_f(x, t)", "the state x and the time t")
         injection = "Delta f(x, t) of the scenario (state coordinates)"
@@ -306,7 +313,8 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
         A = result.linearization.A(x) if f_true is system.f else _normal_form(result, f_true, g_true, x)[1]
         sol = ca.solve(A, db) if A.size1() == A.size2() else ca.mtimes(A.T, ca.solve(ca.mtimes(A, A.T), db))
         df = ca.mtimes(g_true, sol)
-        injection += "; matched: Delta f = g(x) A(x)^+ Delta b"
+        if not added_nothing:
+            injection += "; matched: Delta f = g(x) A(x)^+ Delta b"
     us = ca.SX.sym("u", system.p)
     plant = _fn("plant", [x, us, tau, t0] + ([ext] if extra else []), [f_true + ca.mtimes(g_true, us) + df],
                 ["x", "u", "tau", "t0"] + (["delta_hat"] if extra else []), ["xdot"])
@@ -328,7 +336,10 @@ def build_closed_loop(result, scenario: Scenario, sample: Optional[SampleInputs]
         db = _actual_delta_b(result, f_true + df, g_true, x, u)
         if physical:  # the structure is the model at theta = delta: the rest is what that model does not explain
             bound_true = dtrue
-            rest = db - _actual_delta_b(result, *system.parameters.plant(dtrue), x, u)
+            if plant_sys is None and df.is_zero():  # the plant is that model: nothing left, by construction
+                rest = ca.SX.zeros(system.m, 1)
+            else:
+                rest = db - _actual_delta_b(result, *system.parameters.plant(dtrue), x, u)
         else:
             bound_true, rest = _structured_part(result, scenario, db, tu)
         unmodelled = ca.norm_2(rest)
@@ -422,8 +433,8 @@ def spectral_radius(result, cl: ClosedLoop, delta_hat) -> float:
     # rounded to 6 significant digits: it sets integrator steps, which must not carry LAPACK's last bits
     return round_sig(max(float(np.max(np.abs(np.linalg.eigvals(J)))) for J in good))
 
-#: The variants designed so far: (id of the design, the variant's spec) -> (design, variant's design), the newest last.
-_VARIANTS: "collections.OrderedDict" = collections.OrderedDict()
+#: The variants designed so far, per design and the variant's spec.
+_VARIANTS = OwnedCache(32)
 
 
 def scenario_design(result, scenario: Scenario):
@@ -438,16 +449,11 @@ def scenario_design(result, scenario: Scenario):
         spec = dataclasses.replace(result.spec, scenarios=(), **scenario.variant)
     except TypeError as exc:
         raise DesignError(f"scenario {scenario.name}: variant names a field Design does not have ({exc})") from None
-    key = (id(result), repr(spec))
-    hit = _VARIANTS.get(key)
-    if hit is not None and hit[0] is result:
-        _VARIANTS.move_to_end(key)
-        return hit[1]
-    try:
-        out = run_design(result.system, spec, reuse=result)
-    except EsiacError as exc:
-        raise type(exc)(f"scenario {scenario.name}: variant: {exc}") from None
-    _VARIANTS[key] = (result, out)
-    while len(_VARIANTS) > 32:
-        _VARIANTS.popitem(last=False)
-    return out
+
+    def make():
+        try:
+            return run_design(result.system, spec, reuse=result)
+        except EsiacError as exc:
+            raise type(exc)(f"scenario {scenario.name}: variant: {exc}") from None
+
+    return _VARIANTS.get(result, repr(spec), make)

@@ -200,6 +200,14 @@ def test_a_plant_carrying_another_payload_is_the_model_at_that_mass(arm):
     np.testing.assert_allclose(J_twin, J_ref, rtol=1e-9)
 
 
+def test_add_delta_with_physical_parameters_is_refused(arm):
+    twin = system_at(arm.system, [2.0], name="twin")
+    sc = dataclasses.replace(arm.spec.scenarios[0], delta=[2.0], plant=twin, add_delta=True, iterations=1)
+    with pytest.raises(DesignError, match=r"^scenario m: add_delta: with PhysicalParameters there is no modelled "
+                                          r"Delta b to add on top of the plant"):
+        Simulator(arm, sc)
+
+
 def test_physical_parameters_needs_declared_parameters(designs):
     res = designs["time_varying"]
     with pytest.raises(DesignError, match=r"PhysicalParameters: the model declares no uncertain parameters"):

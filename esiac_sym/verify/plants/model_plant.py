@@ -33,6 +33,7 @@ import numpy as np
 from ...errors import DesignError
 from ...model.parameters import system_at
 from ...model.system import System
+from .memo import OwnedCache
 from .mujoco import MuJoCoPlant
 from ...synthesis.lie import LinearizationOptions, sample_domain
 
@@ -87,8 +88,8 @@ def _check(result, scenario, plant: System) -> None:
 def true_plant(result, scenario) -> Optional[System]:
     """The System the scenario's CasADi runs integrate instead of the design model; None for the design model.
 
-    None also for a MuJoCo plant (the CasADi runs integrate the design model) and for a System with the
-    design model's operations (:func:`same_expressions`).
+    None also for a MuJoCo plant without a payload (the CasADi runs integrate the design model; with one, the
+    design model carrying it) and for a System with the design model's operations (:func:`same_expressions`).
 
     Raises
     ------
@@ -104,7 +105,8 @@ def true_plant(result, scenario) -> Optional[System]:
     return None if same_expressions(plant, result.system) else plant
 
 
-_TWINS: dict = {}
+#: the twins built so far, per design model and payload mass
+_TWINS = OwnedCache(16)
 
 
 def _payload_twin(result, scenario, plant) -> System:
@@ -118,12 +120,7 @@ def _payload_twin(result, scenario, plant) -> System:
                           "CasADi runs beside MuJoCo need that payload declared on the design model "
                           f"(from_urdf(..., payload=es.library.Payload({pl.link!r}, mass=(lower, upper), "
                           "offset=...)))")
-    key = (id(s), float(pl.mass))
-    if key not in _TWINS:
-        if len(_TWINS) >= 16:
-            _TWINS.clear()  # bounded over a long session (the design is kept with its twin: its id stays its own)
-        _TWINS[key] = (s, system_at(s, [pl.mass], name=f"{s.name}_{pl.name}"))
-    return _TWINS[key][1]
+    return _TWINS.get(s, float(pl.mass), lambda: system_at(s, [pl.mass], name=f"{s.name}_{pl.name}"))
 
 
 def model_difference(result, plant: System) -> float:
@@ -146,8 +143,11 @@ def plant_info(result, scenario) -> Optional[PlantInfo]:
     if plant is None:
         return None
     if not isinstance(plant, System):
+        pl = plant.payload
+        carried = "" if pl is None else (f" carrying a {pl.mass:g} kg payload on {pl.link} at {list(pl.offset)} m")
+        model = "the design model" + ("" if pl is None else " carrying the same payload")
         return PlantInfo(kind="mujoco", name=plant.path,
-                         description=f"MuJoCo model {plant.path} (the CasADi runs integrate the design model; the "
+                         description=f"MuJoCo model {plant.path}{carried} (the CasADi runs integrate {model}; the "
                                      "MuJoCo run is compared with the sampled run)")
     _check(result, scenario, plant)
     if same_expressions(plant, result.system):

@@ -415,14 +415,12 @@ def _mapping(plant, model, mujoco, design_q, locked) -> Tuple[list, str]:
     return order, how + (f"; locked at zero (fixed, payload kept): {', '.join(locked)}" if locked else "")
 
 
-def _design_acc(result):
-    s = result.system
+def _design_acc(s):
     u = ca.SX.sym("u", s.p)
     return ca.Function("xdot", [s.x, u], [s.f + ca.mtimes(s.g, u)])
 
 
-def _states(result) -> np.ndarray:
-    s = result.system
+def _states(s) -> np.ndarray:
     return sample_domain(*s.domain, LinearizationOptions(random_points=CHECK_STATES, grid_points=1, max_corners=1,
                                                          seed=5))[:, -CHECK_STATES:]
 
@@ -441,11 +439,11 @@ def _fit_gravity(result, model, mujoco, qadr, dadr) -> Tuple[Tuple[float, float,
     The file's own gravity when it already does (residual at round-off: a horizontal arm, a URDF designed with
     MuJoCo's default); else the least-squares gravity, of least norm in the directions that move no joint.
     """
-    X = _states(result)
+    X = _states(result.system)
     nq = len(qadr)
     X[nq:] = 0.0
     data = mujoco.MjData(model)
-    xdot = _design_acc(result)
+    xdot = _design_acc(result.system)
     saved = model.opt.gravity.copy()
     rows, rhs = [], []
     for j in range(X.shape[1]):
@@ -474,13 +472,12 @@ def _fit_gravity(result, model, mujoco, qadr, dadr) -> Tuple[Tuple[float, float,
     return (float(g[0]), float(g[1]), float(g[2])), resid(g), False
 
 
-def _check_model(result, model, mujoco, qadr, dadr) -> Tuple[float, float]:
-    """Largest differences of MuJoCo's smooth accelerations and mass matrix from the design model's (relative)."""
-    X = _states(result)
+def _check_model(s, model, mujoco, qadr, dadr) -> Tuple[float, float]:
+    """Largest differences of MuJoCo's smooth accelerations and mass matrix from the System ``s``'s (relative)."""
+    X = _states(s)
     nq = len(qadr)
     data = mujoco.MjData(model)
-    xdot = _design_acc(result)
-    s = result.system
+    xdot = _design_acc(s)
     Mfn = ca.Function("M", [s.x], [s.form.M]) if s.form is not None else None
     rng = np.random.default_rng(7)
     acc = mass = 0.0
@@ -507,11 +504,13 @@ def _check_model(result, model, mujoco, qadr, dadr) -> Tuple[float, float]:
 
 
 def load(plant: MuJoCoPlant, result, timestep: Optional[float] = None, passive: Optional[bool] = None,
-         limits: Optional[bool] = None) -> MuJoCoSetup:
+         limits: Optional[bool] = None, reference=None) -> MuJoCoSetup:
     """Load ``plant`` for the design ``result`` with its settings applied (see the module docstring).
 
     ``timestep`` (None: the plant's, else MuJoCo's), ``passive`` and ``limits`` (None: the plant's) let the
-    run's measurements change one setting without another :class:`MuJoCoPlant`.
+    run's measurements change one setting without another :class:`MuJoCoPlant`. ``reference``: the System the
+    model's accelerations and mass matrix are compared with (the CasADi runs' plant, e.g. the design model
+    carrying the plant's payload; None: the design model).
 
     Raises
     ------
@@ -564,7 +563,7 @@ def load(plant: MuJoCoPlant, result, timestep: Optional[float] = None, passive: 
     step = timestep if timestep is not None else plant.timestep
     if step is not None:
         model.opt.timestep = float(step)
-    acc, mass = _check_model(result, model, mujoco, qadr, dadr)
+    acc, mass = _check_model(reference if reference is not None else result.system, model, mujoco, qadr, dadr)
     return MuJoCoSetup(
         model=model, path=plant.path, format=fmt, mujoco_version=str(mujoco.__version__), actuators=int(model.nu),
         joints=tuple(model.joint(i).name for i in order), mapping=how, qpos_address=qadr, dof_address=dadr,

@@ -321,7 +321,7 @@ def run_mujoco(result, scenario, sampled, iterations: Optional[int] = None,
     T_s, N = sampled.T_s, sampled.samples_per_cycle
     K = min(int(iterations if iterations is not None else sampled.iterations), sampled.iterations)
     substeps = _substeps(plant, T_s, sampled.substeps)
-    setup = load(plant, result, timestep=T_s / substeps)
+    setup = load(plant, result, timestep=T_s / substeps, reference=cl.true_plant)
     loop = _Loop(result, scenario, sampled, cl, host_compiler(cc, "the MuJoCo run"))
     t_built = time.perf_counter()
     x0 = np.asarray(cl.x0, dtype=float)
@@ -352,7 +352,8 @@ def run_mujoco(result, scenario, sampled, iterations: Optional[int] = None,
     agrees = fault is None and k > 0 and rel <= plant.rtol
     measured, causes = [], []
     if setup.acceleration_difference > MODEL_TOLERANCE:
-        causes.append({"kind": "model", "acceleration_difference": setup.acceleration_difference})
+        causes.append({"kind": "model", "acceleration_difference": setup.acceleration_difference,
+                       **({"reference": cl.true_plant.name} if cl.true_plant is not None else {})})
     if not agrees and k > 0:
         Kd = min(k, DIAGNOSTIC_ITERATIONS)
         base = _rel(r["J"][:Kd], Jc[:Kd])
