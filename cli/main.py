@@ -76,13 +76,16 @@ def _parser() -> argparse.ArgumentParser:
                         "makes, rounding of the last kept digit apart; exit 4 when stale")
     p.add_argument("--tune-mes", action="store_true",
                    help="tune the MES on the first scenario (or --tune-scenario) from the model: identifiability, "
-                        "the averaged estimator, a proposal and its closed-loop check; recorded in design.json as "
-                        "a labelled alternative, run as scenario <name>_tuned with --verify")
+                        "the averaged estimator, a proposal and its closed-loop check; for a PhysicalParameters "
+                        "design, a filtered ES over plants drawn from the parameters' prior instead (not at the "
+                        "scenario's true values); recorded in design.json as a labelled alternative, run as "
+                        "scenario <name>_tuned with --verify")
     p.add_argument("--tune-iterations", type=int, default=20, metavar="N",
                    help="--tune-mes: iterations within which the estimate error must fall below 10 %% of |Delta| "
                         "(default 20)")
-    p.add_argument("--tune-target", type=float, default=0.1, metavar="F",
-                   help="--tune-mes: the estimate error to reach, as a fraction of |Delta| (default 0.1)")
+    p.add_argument("--tune-target", type=float, metavar="F",
+                   help="--tune-mes: the estimate error to reach, as a fraction of |Delta| (default 0.1; over the "
+                        "prior of a PhysicalParameters design, the estimate's centre within 0.05 |theta|)")
     p.add_argument("--tune-form", choices=("esa", "esa_gen_discrete", "filtered_es", "newton_es"),
                    help="--tune-mes: the MES form to tune (default: the design's discrete form, else filtered_es)")
     p.add_argument("--tune-scenario", metavar="NAME", help="--tune-mes: the scenario to tune on (default: the first)")
@@ -137,11 +140,11 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--jobs must be a positive integer")
     if args.tune_iterations < 1:
         parser.error("--tune-iterations must be a positive integer")
-    if not 0 < args.tune_target < 1:
+    if args.tune_target is not None and not 0 < args.tune_target < 1:
         parser.error("--tune-target must be a fraction of |Delta| in (0, 1)")
     if args.tune_runs is not None and args.tune_runs < 1:
         parser.error("--tune-runs must be a positive integer")
-    if (args.tune_form or args.tune_scenario or args.tune_target != 0.1 or args.tune_runs is not None) \
+    if (args.tune_form or args.tune_scenario or args.tune_target is not None or args.tune_runs is not None) \
             and not args.tune_mes:
         parser.error("--tune-form, --tune-target, --tune-scenario and --tune-runs go with --tune-mes")
     if args.no_write and (args.verify or args.fmu or args.pil):
@@ -283,13 +286,14 @@ def _run_one(path: str, args) -> int:
     else:
         print(run.result.summary())
         if run.tuning is not None:
-            if run.tuning.original is not None:
+            if getattr(run.tuning, "original", None) is not None:
                 print(f"estimator analysis (scenario {run.tuning.scenario}, the design's law):")
                 for f in run.tuning.original.findings:
                     print(f"  {f}")
-            print(f"estimator analysis (scenario {run.tuning.scenario}, as tuned):")
-            for f in run.tuning.analysis.findings:
-                print(f"  {f}")
+            if getattr(run.tuning, "analysis", None) is not None:  # a tuning over the prior has no one scenario's
+                print(f"estimator analysis (scenario {run.tuning.scenario}, as tuned):")
+                for f in run.tuning.analysis.findings:
+                    print(f"  {f}")
             print("\n".join(run.tuning.lines()))
         if run.output_dir:
             what = "design record" if args.no_codegen else "design record, C code and build files"

@@ -43,6 +43,7 @@ from .verify.verification import VerificationResult
 from .workflow.stages import verify_design
 from .tuning.identifiability import analyse_estimator
 from .tuning.tune import tune_mes
+from .tuning.prior import tune_over_prior
 from .interop.pycontrol import ErrorDynamics, control_initial_state, to_control
 from . import library
 
@@ -63,7 +64,7 @@ __all__ = [
     "Scenario", "IntegratorSpec", "MuJoCoPlant", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease",
     "CostBounded",
     "EstimateError", "TrackingErrorBelow", "simulate", "SimulationResult", "verify_design", "VerificationResult",
-    "analyse_estimator", "tune_mes", "library",
+    "analyse_estimator", "tune_mes", "tune_over_prior", "library",
     "Campaign", "Uniform", "Normal", "TruncatedNormal", "Choice", "Grid",
     "to_control", "ErrorDynamics", "control_initial_state",
 ]

@@ -8,13 +8,18 @@ are affine in it, with the exact regressor Y = d ID / d m.
 Design (beyond the paper): es.PhysicalParameters, certainty equivalence in torque form, u = ID(q, q', a_s; m^)
 (the inverse dynamics at the estimated mass: at m^ = m the whole payload, inertia, Coriolis and gravity terms,
 is cancelled), with gains placing every joint's error poles at -8, -8 rad/s; the estimate m^ is learnt by a
-filtered ES with Polyak's normalized step (es.FilteredMES(normalized=...)), one estimator for the whole prior
-range, started at the prior's centre (2.5 kg) and kept in the prior's box.
+filtered ES with a Newton step on the model's curvature of J (es.FilteredMES(curvature=...): the curvature, which
+falls thirteenfold from 0.5 to 4.5 kg, read from a table at the estimate, so the rate per iteration is the same over
+the whole prior) and a decaying dither (decay=...), one estimator for the whole prior range, started at the
+prior's centre (2.5 kg) and kept in the prior's box.
 Scenarios: three true masses across the prior, 0.5, 2 and 4 kg; each runs MuJoCo with the payload added to the
 URDF and the compiled runtime computing the torques every 1 ms, beside the CasADi sampled run of the design
 model carrying the same payload. The true plant is the only uncertainty (no modelled term added).
-How the estimator's numbers were chosen: a grid over (a, gamma, l) judged by the worst of the three masses'
-estimate error from iteration 20 on (CasADi runs of the same design), not at one true mass.
+How the estimator's numbers were chosen: `esiac-design panda_payload.py --tune-mes` (es.tune_over_prior), over
+five plants drawn from the prior (0.5, 1.5, 2.5, 3.5 and 4.5 kg, the midpoints of five equal strata of 0-5 kg),
+each from three starts, judged by the worst of them (the estimate's centre within max(5 %, 0.05 kg) and J - J_* at
+most (J_0 - J_*) / 10 from iteration 20 on, CasADi runs of the design model at each mass); the curvature table is
+the one it measured on those plants; not at the scenarios' masses.
 """
 
 import casadi as ca
@@ -50,7 +55,11 @@ design = es.Design(
     reference=es.Reference.symbolic(t, q_d),
     gains=es.PoleGains([[-8.0, -8.0]] * 7),
     uncertainty=es.PhysicalParameters(),
-    mes=es.FilteredMES(a=[0.1], gamma=[1.0], omega=[9.9], t_f=4.0, l=0.5, normalized=0.01, delta0=[2.5]),
+    # from --tune-mes, over the prior: gamma is the averaged contraction per iteration; the curvature d^2 J / d m^2
+    # [1/kg^2] at 0.5, 1.5, 2.5, 3.5 and 4.5 kg
+    mes=es.FilteredMES(a=[0.4], gamma=[0.3], omega=[9.9], t_f=4.0, h=0.5, l=0.5, delta0=[2.5], decay=0.9,
+                       decay_floor=0.1,
+                       curvature=([[0.5, 1.5, 2.5, 3.5, 4.5]], [[0.06401, 0.01796, 0.00924, 0.006235, 0.004756]])),
     cost=es.QuadraticCost(weights=[0.325] * 7),
     sample_period=1e-3,
     scenarios=SCENARIOS,

@@ -81,3 +81,21 @@ def random_points(system, n, seed=0):
     rng = np.random.default_rng(seed)
     lo, up = np.array(system.domain[0]), np.array(system.domain[1])
     return lo + rng.random((n, lo.size)) * (up - lo)
+
+
+def payload_arm(mes, delta=1.5, step=0.01, iterations=2):
+    """The URDF two-link arm (examples/urdf/two_link_arm.urdf) with a payload of 0-3 kg at the second link's tip,
+    certainty equivalence in torque form (es.PhysicalParameters), poles at -4 rad/s, a sigmoid reference."""
+    import os
+
+    urdf = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples", "urdf",
+                        "two_link_arm.urdf")
+    P = es.library.Payload("link2", mass=(0.0, 3.0), offset=(1.0, 0.0, 0.0))
+    s = es.library.from_urdf(urdf, gravity=(0, -9.8, 0), payload=P, name="arm_payload")
+    t = ca.SX.sym("t")
+    q_d = 1 / (1 + ca.exp(-t))
+    spec = es.Design(reference=es.Reference.symbolic(t, ca.vertcat(q_d, q_d)), gains=es.PoleGains([[-4, -4]] * 2),
+                     uncertainty=es.PhysicalParameters(), mes=mes,
+                     scenarios=[es.Scenario("m", delta=[delta], iterations=iterations,
+                                            integrator=es.IntegratorSpec(method="rk4", step=step))])
+    return es.design(s, spec)

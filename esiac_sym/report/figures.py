@@ -35,6 +35,7 @@ from typing import List, Tuple
 import numpy as np
 
 from .describe import casadi_plant, derivative_name, derivative_unit, parameter_labels, parameter_units, unit_label
+from .record import estimate_centres
 
 __all__ = ["scenario_figures", "write_figures"]
 
@@ -47,7 +48,7 @@ RC = {
 }
 _ROW_HEIGHT = 2.0  # inches per row of axes
 _TITLE_CHARS_PER_INCH = 11  # characters of the figure title per inch of width (10.5 pt DejaVu Sans, with margin)
-_FIRST, _LAST = "C0", "C1"
+_FIRST, _LAST, _SECOND = "C0", "C1", "C2"
 
 
 def new_figure(rows: int, cols: int, width: float, title: str, sharex: bool = True):
@@ -306,9 +307,12 @@ def _estimates(rep):
     k = np.arange(N)
     labels, units = parameter_labels(res.controller, res.system.output_names, res.system.parameters), parameter_units(res)
     fig, ax = new_figure(npar, 1, 7.0, f"{rep.name}: estimates delta_hat against the true parameters")
+    centres = estimate_centres(rep)
     for i in range(npar):
         a = ax[i][0]
         a.plot(k, m.delta_hat[:, i], ".-", color=_FIRST, label="estimate delta_hat")
+        if centres is not None:
+            a.plot(k, centres[0][:N, i], "x-", color=_SECOND, lw=0.9, label="its centre (dither removed)")
         a.plot(k, m.delta_true[:, i], "k--", lw=1.2, label="true (cycle mean)")
         a.set_ylabel(unit_label(labels[i], units[i]))
     ax[0][0].legend(loc="best")
@@ -324,6 +328,11 @@ def _convergence(rep):
     fig, ax = new_figure(1, 1, 7.0, f"{rep.name}: estimate error, predicted and simulated")
     a = ax[0][0]
     a.semilogy(k, np.maximum(m.estimate_error, 1e-12), ".-", color=_FIRST, label="simulated |delta_hat - Delta|")
+    centres = estimate_centres(rep)
+    if centres is not None:
+        ce = np.linalg.norm(centres[0] - np.asarray(m.delta_true, dtype=float)[:len(centres[0])], axis=1)
+        a.semilogy(k, np.maximum(ce[:N], 1e-12), "x-", color=_SECOND, lw=0.9,
+                   label="simulated centre |th - Delta| (dither removed)")
     pred = np.asarray(an.prediction[:N], dtype=float)
     to = "the minimizer of J" if an.first.written()["minimizer"] is not None else "Delta (J flat: no minimizer fixed)"
     a.semilogy(np.arange(pred.size), np.maximum(pred, 1e-12), "k--", lw=1.2,

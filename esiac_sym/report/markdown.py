@@ -21,7 +21,7 @@ from ..verify.plants.mujoco import CHECK_STATES
 from ..verify.plants.model_plant import DIFFERENCE_STATES
 from .describe import (casadi_plant, exact_sign, has_switching, integration_lines, integrator_short, law_text,
     parameter_labels, switching_text, unit_label)
-from .record import ROUNDING
+from .record import ROUNDING, estimate_centres
 from .tables import (COST_WINDOW, claims_rows, cost_change, limit_exceedance, summary_table, verdict)
 
 __all__ = ["report_markdown"]
@@ -314,13 +314,24 @@ def _mujoco_lines(rep, model: str) -> List[str]:
         rows = []
         idx = list(range(mj.iterations)) if mj.iterations <= 20 else list(range(10)) + list(
             range(mj.iterations - 10, mj.iterations))
+        centres = estimate_centres(rep)
+        centre = None if centres is None else centres[1]
+        true = np.asarray(rep.metrics.delta_true, dtype=float)
         for i in idx:
-            rows.append([str(i), fmt(mj.J_casadi[i]), fmt(mj.J_mujoco[i]), fmt_roundoff(rel[i]),
-                         fmt_roundoff(np.linalg.norm(mj.delta_hat_mujoco[i] - mj.delta_hat_casadi[i])) if
-                         mj.delta_hat_casadi.size else "n/a",
-                         fmt_roundoff(np.max(mj.state_difference[i]))])
-        L += md_table(["iteration", "J CasADi (sampled)", "J MuJoCo", "relative difference",
-                        "|delta_hat difference|", "max |x difference|"], rows) + [""]
+            row = [str(i), fmt(mj.J_casadi[i]), fmt(mj.J_mujoco[i]), fmt_roundoff(rel[i]),
+                   fmt_roundoff(np.linalg.norm(mj.delta_hat_mujoco[i] - mj.delta_hat_casadi[i])) if
+                   mj.delta_hat_casadi.size else "n/a",
+                   fmt_roundoff(np.max(mj.state_difference[i]))]
+            if centre is not None:
+                row += [fmt_vector(centre[i]) if np.all(np.isfinite(centre[i])) else "clipped",
+                        fmt(np.linalg.norm(centre[i] - true[i])) if np.all(np.isfinite(centre[i])) and
+                        i < len(true) else "n/a"]
+            rows.append(row)
+        head = ["iteration", "J CasADi (sampled)", "J MuJoCo", "relative difference", "|delta_hat difference|",
+                "max |x difference|"]
+        if centre is not None:
+            head += ["estimate's centre (MuJoCo, dither removed)", "|centre - Delta|"]
+        L += md_table(head, rows) + [""]
     return L
 
 
@@ -390,8 +401,17 @@ def _analysis_lines(rep) -> List[str]:
     if an.prediction is not None and rep.metrics.estimate_error.size:
         e = rep.metrics.estimate_error
         k = min(len(an.prediction), e.size) - 1
-        L += [f"- predicted against simulated at iteration {k}: |e| {fmt(an.prediction[k])} (averaged map, to the "
-              f"minimizer of J) and |delta_hat - Delta| {fmt(e[k])} (simulated; it includes the dither)"]
+        centres = estimate_centres(rep)
+        if centres is None:
+            L += [f"- predicted against simulated at iteration {k}: |e| {fmt(an.prediction[k])} (averaged map, to "
+                  f"the minimizer of J) and |delta_hat - Delta| {fmt(e[k])} (simulated; it includes the dither)"]
+        else:
+            ce = np.linalg.norm(centres[0] - np.asarray(rep.metrics.delta_true, dtype=float)[:len(centres[0])], axis=1)
+            ratio = an.prediction[k] / ce[k] if ce[k] > 0 else math.inf
+            L += [f"- predicted against simulated at iteration {k}: |e| {fmt(an.prediction[k])} (averaged map, to "
+                  f"the minimizer of J), the estimate's centre |th - Delta| {fmt(ce[k])} (simulated, the dither "
+                  f"removed: what the map predicts) and |delta_hat - Delta| {fmt(e[k])} (with the dither): the map "
+                  f"predicts {fmt(ratio, 3)} times the simulated centre's error"]
     return L + [""]
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..artifacts import provenance
 from ..numbers import DIAGNOSTIC_DIGITS, PCT_FLOOR, ROUNDOFF_CEILING, ROUNDOFF_FLOOR, round_sig, roundoff
+from ..synthesis.estimator.mes import estimate_centre
 from .describe import has_switching
 from .tables import COST_WINDOW, cost_change, limit_exceedance
 
@@ -125,7 +126,30 @@ def _scenario_record(rep) -> dict:
         out["plant"] = rep.plant.to_dict()
     if rep.mujoco is not None:
         out["mujoco"] = rep.mujoco.to_dict()
+    centre = estimate_centres(rep)
+    if centre is not None:  # the filtered and Newton ES: the estimate without its dither, beside the dithered one
+        out["per_iteration"]["delta_hat_centre"] = _rows(centre[0])
+        if rep.mujoco is not None:
+            out["mujoco"]["delta_hat_centre_mujoco"] = _rows(centre[1])
     return out
+
+
+def estimate_centres(rep):
+    """``(casadi, mujoco)``: the estimate's centre per iteration (the dither removed, the estimator's ``th``) in
+    the CasADi run (from its state) and in the MuJoCo run (from its estimates; None without one); None for an
+    estimator without a separable dither (:func:`~esiac_sym.synthesis.estimator.mes.estimate_centre`)."""
+    mes = rep.design.mes
+    if mes is None or estimate_centre(mes, np.zeros((0, mes.n_params))) is None:
+        return None
+    sim = rep.simulation
+    casadi = np.asarray(sim.mes_state, dtype=float)[:sim.iterations, :mes.n_params]
+    mj = None if rep.mujoco is None else estimate_centre(mes, rep.mujoco.delta_hat_mujoco)
+    return casadi, mj
+
+
+def _rows(a) -> list:
+    """Rows of floats, None where NaN (JSON has no NaN)."""
+    return [[None if not math.isfinite(float(v)) else float(v) for v in row] for row in np.atleast_2d(a)]
 
 
 def report_record(vr) -> dict:

@@ -16,6 +16,9 @@ identifiability
     the Hessian and sensitivity Gram matrix at the true ``Delta``, the local minimizer, the averaged prediction.
 tune
     :func:`~esiac_sym.tuning.tune.tune_mes`: amplitudes, gains and frequencies from the Hessian and the averaged map.
+prior
+    :func:`~esiac_sym.tuning.prior.tune_over_prior`: a filtered ES for every plant a PhysicalParameters prior
+    allows, judged on plants drawn from it (not at a scenario's true values).
 
 May import: :mod:`esiac_sym.errors`, :mod:`esiac_sym.version`, :mod:`esiac_sym.artifacts`,
 the model, design (``synthesis``), codegen and verify stages; never report.
@@ -24,6 +27,7 @@ the model, design (``synthesis``), codegen and verify stages; never report.
 from .landscape import CostDerivatives, CycleCost
 from .identifiability import EstimatorAnalysis, PointAnalysis, analyse_estimator
 from .tune import MESTuning, tune_mes
+from .prior import PriorTuning, tune_over_prior
 
 __all__ = ["CostDerivatives", "CycleCost", "EstimatorAnalysis", "PointAnalysis", "analyse_estimator", "MESTuning",
-           "tune_mes"]
+           "tune_mes", "PriorTuning", "tune_over_prior"]

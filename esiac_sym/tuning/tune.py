@@ -121,6 +121,11 @@ class MESTuning:
     #: the analysis under the design's own law, when the tuning switched to another (certainty equivalence)
     original: Optional[EstimatorAnalysis] = field(default=None, repr=False)
 
+    @property
+    def delta_norm(self) -> float:
+        """``|Delta|`` of the scenario tuned on (the error target's scale)."""
+        return float(np.linalg.norm(self.analysis.first.delta))
+
     def criteria(self, delta_norm: float) -> tuple:
         """What the proposal promised, as criteria: the ISS certificate, the error target from iteration
         ``iterations`` on (a run of ``2 iterations``), and ``J`` ten times lower."""
@@ -138,15 +143,7 @@ class MESTuning:
 
     def spec_text(self) -> str:
         """The proposal as model-file code (``es.<Class>(...)``), numbers as the record has them."""
-        if self.spec is None:
-            return ""
-        fields = []
-        for f in dataclasses.fields(self.spec):
-            v = getattr(self.spec, f.name)
-            if v is None or f.name == "check_aliasing":
-                continue
-            fields.append(f"{f.name}={_code(v)}")
-        return f"es.{type(self.spec).__name__}({', '.join(fields)})"
+        return spec_code(self.spec)
 
     def lines(self) -> list:
         out = [f"MES tuning for scenario {self.scenario} ({self.form}, not the paper's numbers): target |delta_hat "
@@ -209,6 +206,21 @@ class MESTuning:
             "analysis": self.analysis.to_dict(),
             "analysis_under_the_design_law": None if self.original is None else self.original.to_dict(),
         }
+
+
+def spec_code(spec) -> str:
+    """An MES spec as model-file code, ``es.<Class>(...)``: the fields set (None, ``check_aliasing`` and a
+    constant dither's ``decay`` and ``decay_floor`` left out)."""
+    if spec is None:
+        return ""
+    fields = []
+    for f in dataclasses.fields(spec):
+        v = getattr(spec, f.name)
+        if v is None or f.name == "check_aliasing" or (f.name in ("decay", "decay_floor")
+                                                        and getattr(spec, "decay", 1.0) == 1.0):
+            continue
+        fields.append(f"{f.name}={_code(v)}")
+    return f"es.{type(spec).__name__}({', '.join(fields)})"
 
 
 def _f(v) -> str:  # the tuning's text: 3 digits

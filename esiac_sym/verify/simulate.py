@@ -452,6 +452,25 @@ class Simulator:
                     "reduce the step, or use method='cvodes' (BDF)")
         return growing + " (the step is within the integrator's stability limit)" if info.step else growing
 
+    def _estimator_diverged(self, k: int, dh, previous) -> str:
+        """The hint when it is the estimator that diverged, not the loop: the estimate the failing cycle ran with
+        is over ``ESTIMATE_BLOWUP`` times (1 + the largest of its start and the true ``|Delta|``); else ''."""
+        mes = self.result.mes
+        if mes is None or k == 0:
+            return ""
+        start = float(np.linalg.norm(self.initial_delta_hat()))
+        true = self.scenario.delta
+        scale = 1.0 + max(start, float(np.linalg.norm(true)) if true is not None and not callable(true) else 0.0)
+        size = float(np.linalg.norm(dh))
+        if np.isfinite(size) and size <= ESTIMATE_BLOWUP * scale:
+            return ""
+        path = ", ".join(f"{float(np.linalg.norm(d)):.3g}" for d in list(previous)[-3:])
+        return (f"the estimator diverged, not the loop: the MES {mes.variant} ({mes.equation}) moved delta_hat to "
+                f"|delta_hat| = {size:.3g} (|delta_hat| of the iterations before: {path}; start {start:.3g}), over "
+                f"{ESTIMATE_BLOWUP:g} x (1 + its start or |Delta|), and the cycle run with it failed: reduce its "
+                "step (gamma), bound it (bounds=(lo, hi)), or for the Newton ES use NewtonMES(regularization=..., "
+                "max_step=[...]) (a regularized step in a trust box)")
+
     # -- learning iterations ----------------------------------------------------------------------------------
     def initial_delta_hat(self):
         mes = self.result.mes
@@ -520,7 +539,8 @@ class Simulator:
                     msg = str(exc)
                     tf, extra, what = self._locate(k, dh)
                     kind = _fault_kind(msg, what)
-                    fault = Fault(k, tf, kind, msg + (f"; {extra}" if extra else ""), self._hint(msg, kind))
+                    fault = Fault(k, tf, kind, msg + (f"; {extra}" if extra else ""),
+                                  self._estimator_diverged(k, dh, Ds) or self._hint(msg, kind))
                     _log.warning("scenario %s: %s", self.scenario.name, fault)
                     break
                 try:
@@ -553,6 +573,10 @@ class Simulator:
             delta_hat_next=np.asarray(dh, dtype=float), fault=fault,
             timing=(("build_s", self.build_time), ("run_s", run_time)),
         )
+
+
+#: An estimate this many times (1 + its start or |Delta|) is the estimator's divergence (the fault's hint says so).
+ESTIMATE_BLOWUP = 1e3
 
 
 def _fault_kind(msg: str, what: str) -> str:

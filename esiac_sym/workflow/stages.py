@@ -16,8 +16,6 @@ from dataclasses import dataclass
 import tempfile
 from typing import Any, Dict, List, Optional, Sequence
 
-import numpy as np
-
 from ..artifacts import check_folder, compare_files, dumps_json, read_folder, write_folder
 from ..numbers import round_sig
 from ..modelfile import load_model_file
@@ -245,7 +243,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
                    reports: Optional[str] = None, sil: bool = True, iterations: Optional[int] = None,
                    progress: Optional[bool] = None, check: bool = False, tune: bool = False,
                    tune_iterations: int = 20, tune_form: Optional[str] = None,
-                   tune_scenario: Optional[str] = None, tune_target: float = 0.1,
+                   tune_scenario: Optional[str] = None, tune_target: Optional[float] = None,
                    tune_runs: Optional[int] = None, fmu: bool = False,
                    pil: bool = False) -> RunResult:
     """Load ``path``, design, generate the C code and write the folder ``out``.
@@ -357,9 +355,10 @@ def run_pil(result: DesignResult, folder: str, force: bool = False) -> str:
     return write_folder(folder, files, model=result.system.name, force=force, marker="report.json")
 
 
-def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Optional[str], target: float = 0.1,
-          runs: Optional[int] = None):
+def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Optional[str],
+          target: Optional[float] = None, runs: Optional[int] = None):
     from ..errors import DesignError
+    from ..tuning.prior import tune_over_prior
     from ..tuning.tune import tune_mes
 
     scen = list(result.spec.scenarios)
@@ -370,6 +369,13 @@ def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Opti
         sc = found[0]
     else:
         sc = scen[0]
+    if result.controller.case == "parameters" and form in (None, "filtered_es"):  # over the prior, not at Delta
+        _log.info("tuning the MES over the prior of %s", ", ".join(result.system.parameters.names))
+        extra = {} if runs is None else {"runs": runs}
+        return tune_over_prior(result, sc, iterations=iterations, **({} if target is None else {"target": target}),
+                               **extra)
+    if target is None:
+        target = 0.1
     _log.info("tuning the MES on scenario %s", sc.name)
     budget = {}
     if runs is not None:  # the predictions first, then the refinements, then the search
@@ -386,7 +392,7 @@ def _tuned_scenarios(result: DesignResult, tuning) -> Optional[list]:
         return None
     base = next(s for s in scen if s.name == tuning.scenario)
     variant = dict(base.variant or {}, **tuning.variant())
-    delta_norm = float(np.linalg.norm(tuning.analysis.first.delta))
+    delta_norm = tuning.delta_norm
     tuned = dataclasses.replace(base, name=f"{base.name}_tuned", kind="improvement", variant=variant, claims=(),
                                 sil=False, iterations=2 * tuning.iterations,
                                 criteria=tuning.criteria(delta_norm),

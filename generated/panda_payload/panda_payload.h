@@ -190,7 +190,7 @@ int panda_payload_runtime_core_eval(const panda_payload_real t[1], const panda_p
  *   inputs   arg[0]  k[1]           iteration (cycle) index k = 0, 1, 2, ... as a real number
  *            arg[1]  J[1]           learning cost J of the cycle just finished (eq. cost)
  *            arg[2]  state[3]       estimator state (discrete ES with washout and low-pass filters (Krstic and Wang 2000; Ariyur and Krstic 2003), not in the paper; [theta (1), filtered gradient (1), filtered J (1)]); initial value [2.5, 0.0, 0.0]
- *            arg[3]  p[7]           the estimator's constants, then the box on delta_hat (-inf/inf: none): a [0], gamma [1], omega [2], h [3], l [4], lo [5], hi [6]; the design's values [0.1, 1.0, 9.9, 0.5, 0.5, 0.0, 5.0]
+ *            arg[3]  p[7]           the estimator's constants, then the box on delta_hat (-inf/inf: none): a [0], gamma [1], omega [2], h [3], l [4], lo [5], hi [6]; the design's values [0.4, 0.3, 9.9, 0.5, 0.5, 0.0, 5.0]
  *   outputs  res[0]  state_next[3]  estimator state for cycle k + 1
  *            res[1]  delta_hat[1]   estimate for cycle k + 1: the controller's delta_hat during the next cycle
  *   work     sz_arg 4, sz_res 2, sz_iw 0, sz_w 0 (lengths of arg, res, iw, w)

@@ -20,8 +20,8 @@ static int panda_payload_esiac_finite(const panda_payload_real* v, int size) {
 void panda_payload_esiac_config_default(panda_payload_esiac_config* cfg) {
   if (!cfg) return;
   cfg->T_s = 0.001;
-  cfg->mes[0] = 0.1;
-  cfg->mes[1] = 1.0;
+  cfg->mes[0] = 0.4;
+  cfg->mes[1] = 0.3;
   cfg->mes[2] = 9.9;
   cfg->mes[3] = 0.5;
   cfg->mes[4] = 0.5;

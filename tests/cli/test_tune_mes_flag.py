@@ -77,3 +77,33 @@ def test_tune_mes_rejects_bad_arguments():
         es.tune_mes(res, mf.design.scenarios[0], iterations=0)
     with pytest.raises(es.DesignError, match="target must be a fraction"):
         es.tune_mes(res, mf.design.scenarios[0], target=2.0)
+
+
+PAYLOAD_MODEL = '''
+import casadi as ca
+import esiac_sym as es
+
+system = es.library.from_urdf("two_link_arm.urdf", gravity=(0, -9.8, 0), name="arm_box",
+                              payload=es.library.Payload("link2", mass=(0.0, 2.0), offset=(1.0, 0.0, 0.0)))
+t = ca.SX.sym("t")
+q_d = 1 / (1 + ca.exp(-t))
+design = es.Design(reference=es.Reference.symbolic(t, ca.vertcat(q_d, q_d)), gains=es.PoleGains([[-4, -4]] * 2),
+                   uncertainty=es.PhysicalParameters(),
+                   mes=es.FilteredMES(a=[0.05], gamma=[1.0], omega=[9.9], t_f=4.0, l=0.5),
+                   scenarios=[es.Scenario("box", delta=[1.3], iterations=3,
+                                          integrator=es.IntegratorSpec(method="rk4", step=0.02))])
+'''
+
+
+def test_tune_mes_on_a_payload_tunes_over_the_prior_not_at_the_scenarios_mass(tmp_path):
+    """A PhysicalParameters design: --tune-mes judges its proposal on plants drawn from the 0-2 kg prior (0.2, 0.6,
+    1.0, 1.4, 1.8 kg), not at the scenario's 1.3 kg, and records them in design.json."""
+    shutil.copy(os.path.join(ROOT, "examples", "urdf", "two_link_arm.urdf"), tmp_path)
+    (tmp_path / "arm_box.py").write_text(PAYLOAD_MODEL)
+    r = run("arm_box.py", "--tune-mes", "--tune-iterations", "6", "--tune-runs", "12", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "MES tuning over the prior (filtered_es" in r.stdout and "plant [0.2]:" in r.stdout
+    tun = json.loads((tmp_path / "generated" / "arm_box" / "design.json").read_text())["mes_tuning"]
+    assert tun["plants"] == [[0.2], [0.6], [1.0], [1.4], [1.8]] and tun["runs"] <= 12
+    assert tun["spec"]["bounds"] == [[0.0], [2.0]] and tun["spec"]["decay"] < 1
+    assert tun["label"] == "tuned by esiac_sym over the prior, not the paper's numbers"

@@ -200,7 +200,7 @@ def public_problems() -> list:
 
 
 def test_public_names_are_documented():
-    assert len(es.__all__) == 80  # issue 28 added Parameters and PhysicalParameters
+    assert len(es.__all__) == 81  # issue 28 added Parameters, PhysicalParameters and tune_over_prior
     problems = public_problems()
     assert problems == [], f"{len(problems)} docstring problem(s):\n" + "\n".join(problems)
 

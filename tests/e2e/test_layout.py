@@ -286,7 +286,7 @@ PUBLIC = [
     "Scenario", "IntegratorSpec", "MuJoCoPlant", "Claim", "ISSMargin", "InitialCost", "CostBelow", "CostDecrease",
     "CostBounded",
     "EstimateError", "TrackingErrorBelow", "simulate", "SimulationResult", "verify_design", "VerificationResult",
-    "analyse_estimator", "tune_mes",
+    "analyse_estimator", "tune_mes", "tune_over_prior",
     "library",
     "Campaign", "Uniform", "Normal", "TruncatedNormal", "Choice", "Grid",
     "to_control", "ErrorDynamics", "control_initial_state",

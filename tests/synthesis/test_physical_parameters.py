@@ -20,6 +20,7 @@ from esiac_sym.errors import DesignError, ModelError
 from esiac_sym.model.parameters import system_at
 from esiac_sym.verify.simulate import Simulator
 from esiac_sym.verify.verification import verify_scenarios
+from systems import payload_arm
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PANDA = os.path.join(ROOT, "examples", "urdf", "panda.urdf")
@@ -142,16 +143,7 @@ def test_a_bad_payload_is_a_one_line_error(kw, match):
 @pytest.fixture(scope="module")
 def arm():
     """The URDF two-link arm with a payload of 0-3 kg at the second link's tip, certainty equivalence in torque form."""
-    P = es.library.Payload("link2", mass=(0.0, 3.0), offset=(1.0, 0.0, 0.0))
-    s = es.library.from_urdf(TWO_LINK, gravity=(0, -9.8, 0), payload=P, name="arm_payload")
-    t = ca.SX.sym("t")
-    q_d = 1 / (1 + ca.exp(-t))
-    spec = es.Design(reference=es.Reference.symbolic(t, ca.vertcat(q_d, q_d)), gains=es.PoleGains([[-4, -4]] * 2),
-                     uncertainty=es.PhysicalParameters(),
-                     mes=es.FilteredMES(a=[0.05], gamma=[1.0], omega=[9.9], t_f=4.0, l=0.5, normalized=0.01),
-                     scenarios=[es.Scenario("m", delta=[1.5], iterations=2,
-                                            integrator=es.IntegratorSpec(method="rk4", step=0.01))])
-    return es.design(s, spec)
+    return payload_arm(es.FilteredMES(a=[0.05], gamma=[1.0], omega=[9.9], t_f=4.0, l=0.5, normalized=0.01))
 
 
 def test_the_law_cancels_the_whole_payload_at_the_true_mass(arm):

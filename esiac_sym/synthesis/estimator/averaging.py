@@ -166,6 +166,11 @@ class AveragedMap:
     #: Newton: ``F`` (row-major, n x n).
     _hessian_factor: Tuple[float, ...] = field(default=(), repr=False)
     _h: float = field(default=0.0, repr=False)
+    #: the filtered ES's Polyak step: its eps (0: the gradient step); a decaying dither's (rho, floor) or ()
+    _normalized: float = field(default=0.0, repr=False)
+    _decay: Tuple[float, ...] = field(default=(), repr=False)
+    #: the filtered ES's Newton step with the model's curvature (FilteredMES(curvature=...)): gamma is then a rate
+    _scheduled: bool = field(default=False, repr=False)
     #: Plain variants: the phasors ``P0_i`` (dither of the estimate) and ``Q_i`` (update per unit of ``J``).
     _dither_phasor: Tuple[complex, ...] = field(default=(), repr=False)
     _demod_phasor: Tuple[complex, ...] = field(default=(), repr=False)
@@ -197,6 +202,9 @@ class AveragedMap:
         if self.structure == "plain":
             return self._plain_gain(H, jbar, order), np.eye(n)
         if self.structure == "filtered":
+            if self._scheduled:  # the step divides by the model's curvature: at the minimizer, H's own diagonal
+                return np.diag(np.asarray(self._integrator) / (np.asarray(self._demod) * np.diag(H))), \
+                    np.diag(self._demod)
             return np.diag(self._integrator), np.diag(self._demod)
         FH = np.asarray(self._hessian_factor).reshape(n, n) * H
         try:
@@ -327,6 +335,8 @@ class AveragedMap:
         n = self.n_params
         if e0.size != n:
             raise DesignError(f"averaged map: e0 has {e0.size} entries but the MES has {n} parameters")
+        if self._normalized > 0:
+            return self._predict_polyak(Hm, e0, int(iterations), float(j_star), stop_at)
         pen = self.dither_penalty(Hm)
         j0 = float(j_star) + 0.5 * float(e0 @ Hm @ e0)
         e = e0 + np.asarray(self.start_offset) + np.asarray(self.start_offset_per_j) * (j0 + pen)
@@ -351,6 +361,35 @@ class AveragedMap:
             if still:  # a fixed point of the map (no gain, or converged to the last bit)
                 out[k:] = out[k]
                 break
+        return out
+
+    def _predict_polyak(self, H: np.ndarray, e0: np.ndarray, iterations: int, j_star: float,
+                        stop_at: Optional[float]) -> np.ndarray:
+        """The filtered ES with Polyak's step, averaged (nonlinear, see the module docstring): ``xi(k+1) = xi(k) +
+        l (D H e(k) - xi(k))``, ``e(k+1) = e(k) - gamma Jbar(k) g / (|g|^2 + eps^2)``, ``g = 2 xi(k+1) / a``,
+        ``Jbar(k) = j_star + c_k^2 dither_penalty + e(k)' H e(k) / 2`` (``c_k`` the decaying dither's factor)."""
+        n = self.n_params
+        D = np.asarray(self._demod, dtype=float)
+        a = np.asarray(self.dither_amplitude, dtype=float)
+        gam = np.asarray(self._integrator, dtype=float)
+        eps2 = self._normalized ** 2
+        pen = self.dither_penalty(H)
+        lp = self.lowpass
+        e, xi = e0.copy(), np.zeros(n)
+        out = np.empty(iterations + 1)
+        out[0] = float(np.linalg.norm(e0))
+        for k in range(iterations):
+            c = 1.0 if not self._decay else self._decay[1] + (1 - self._decay[1]) * self._decay[0] ** k
+            jbar = j_star + c * c * pen + 0.5 * float(e @ H @ e)
+            xi = xi + lp * (D * (H @ e) - xi)
+            g = 2 * xi / a
+            e = e - gam * jbar * g / (float(g @ g) + eps2)
+            out[k + 1] = float(np.linalg.norm(e))
+            if not math.isfinite(out[k + 1]) or out[k + 1] > 1e150:
+                out[k + 1:] = math.inf
+                break
+            if stop_at is not None and out[k + 1] <= stop_at:
+                return out[:k + 2]
         return out
 
     def halving_iteration(self, H, e0, j_star: float = 0.0, order: int = 2) -> Optional[float]:
@@ -521,9 +560,31 @@ def averaged_map(mes, t_f: Optional[float] = None) -> AveragedMap:
                     "eta sin(theta_i k) demodulates the dither that produced J(k): averaged, the low-pass state tracks "
                     "(a_i Re G_h(theta_i) / 2) dJ/dDelta_i and th_i moves by -gamma_i times it: c_i = gamma_i a_i "
                     "Re G_h(theta_i) / 2, positive for any 0 < h < 2.")
-            if dict(mes.params).get("normalized") is not None:
-                text += (" Normalized (Polyak) step: this is the map of the gradient step it normalizes, not its own "
-                         "(the normalized step's rate is not derived here; the report's simulations measure it).")
+            rec = dict(mes.params)
+            if rec.get("normalized") is not None:
+                eps = float(rec["normalized"][0])
+                extra.update(_normalized=eps)
+                text += (" Normalized (Polyak) step: g = 2 xi / a tracks Re G_h(theta) dJ/dDelta and the washout's "
+                         "J_f the mean Jbar, so th moves by -gamma Jbar g / (|g|^2 + eps^2); on J = J_* + e' H e / 2 "
+                         "this is nonlinear in e (the prediction iterates it): far from the minimum, where eps << |g| "
+                         "and J_* is small, about -gamma e / (2 Re G_h) per iteration whatever the curvature; near it "
+                         "a gradient step of gain gamma Jbar / eps^2. The gains c above are those of the gradient "
+                         "step it normalizes.")
+            if rec.get("curvature_points") is not None:
+                extra.update(_scheduled=True)
+                L = len(rec["curvature_points"]) // n
+                pts, vals = np.reshape(rec["curvature_points"], (n, L)), np.reshape(rec["curvature_values"], (n, L))
+                th0 = np.asarray(mes.initial_state[:n], dtype=float)
+                H0 = np.array([np.interp(th0[i], pts[i], vals[i]) for i in range(n)])
+                c0 = gam / H0
+                text += (" Newton step with the model's curvature: th_i moves by -gamma_i 2 xi_i / (a_i "
+                         "Re G_h(theta_i) H_i(th_i)), H_i the curvature table at the centre, so c_i = gamma_i / "
+                         "H_i(th_i) (above: at the start) and the averaged error contracts by 1 - gamma_i per iteration wherever the "
+                         "table is the cost's curvature (the prediction takes it at the minimizer, H's diagonal).")
+            if rec.get("decay") is not None:
+                extra.update(_decay=(float(rec["decay"][0]), float(rec["decay_floor"][0])))
+                text += (" Decaying dither: the demodulation divides by the amplitude's factor c_k, so the gains do "
+                         "not decay; the dither's penalty does, as c_k^2.")
         else:
             gam = float(mes.param("gamma")[0])
             F = np.empty((n, n))
@@ -542,6 +603,11 @@ def averaged_map(mes, t_f: Optional[float] = None) -> AveragedMap:
                     "Hessian terms of J oscillate at); with the Riccati filter at its equilibrium Gam = (F .* H)^-1 "
                     "the averaged step is -gamma (F .* H)^-1 diag(Re G_h(theta)) H e: about gamma e whatever the "
                     "curvature (gamma Re G_h(theta_i) / Re G_h(2 theta_i) per parameter for a diagonal H).")
+            rec = dict(mes.params)
+            if rec.get("regularization") is not None:
+                text += (" Regularized step: (sym(Hh) + eps I)^-1 in place of the Riccati filter, the same "
+                         "equilibrium to O(eps / |H|); the trust box max_step, when set, bounds what the map "
+                         "predicts far from the minimum.")
     else:
         raise DesignError(f"averaged map: unknown MES variant {v!r}")
     if v not in ("filtered_es", "newton_es"):

@@ -48,6 +48,18 @@ the cost of cycle ``k``, run with ``D^(k)``:
   independently of the curvature. ``Hh`` starts at ``inv(Gamma0)``, ``Gam`` at
   ``Gamma0`` (identity by default), ``0 < r < 1``.
 
+Beyond the literature, compile-time options of the filtered and Newton ES
+(the runtime's constants stay those above): a **decaying dither**
+(``decay``, ``decay_floor``: cycle ``k`` dithers with ``a c_k``, ``c_k = f +
+(1 - f) decay^k``, and the demodulation divides by ``c_k``); the filtered
+ES's **normalized (Polyak) step** (``normalized``); the Newton ES's
+**regularized step** ``(sym(Hh) + eps I)^-1 g`` with a gradient fallback
+where it would climb (``regularization``); the filtered ES's **Newton step
+with the model's curvature** (``curvature``: a table of ``d^2 J / d Delta^2``
+against the estimate); and for both a **trust box** on the step that
+shrinks with the dither (``max_step``). :func:`estimate_centre` gives ``th(k)``, the estimate
+without its dither, from the estimates.
+
 The paper starts ``x_i`` and ``D^_i`` at zero ("zero initial conditions"); both
 are parameters (``x0``, ``delta0``). With ``x0 = 0`` the continuous eq. ``mes``
 gives ``D^(0) = -a``, whereas Sec. 5.2 says ``D^`` starts at zero: the discrete
@@ -108,6 +120,7 @@ from .frequencies import check_frequencies, default_frequencies
 
 __all__ = ["ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "FilteredMES", "NewtonMES",
            "MESSpec", "MESModel", "ParametricStep", "PARAMETRIC_LAYOUT", "build_mes", "parametric_step",
+           "estimate_centre",
            "check_frequencies", "default_frequencies"]
 
 Bounds = Optional[Tuple[Sequence[float], Sequence[float]]]
@@ -352,6 +365,38 @@ class FilteredMES:
         that invariance. None (default): the gradient step ``th(k+1) = th(k) -
         gamma xi``. A compile-time choice: the runtime's constants stay ``a,
         gamma, omega, h, l``.
+    decay, decay_floor : float
+        Beyond the literature's filtered ES: a decaying dither. Cycle ``k``
+        runs with the amplitudes ``a c_k``, ``c_k = f + (1 - f) decay^k``
+        (``0 < decay <= 1``, 1 (default): constant; ``0 < f = decay_floor <=
+        1``, default 0.1: the dither never vanishes, so the estimate keeps
+        tracking a parameter that changes). The demodulation divides by ``c_k``
+        (``xi`` stays an estimate of ``(a / 2) Re G_h dJ/dDelta`` at the
+        initial amplitude), so the step's gain does not decay with the dither;
+        only the dither's cost and its ripple in the estimate do. A
+        compile-time choice, as ``normalized``.
+    curvature : (points, values), optional
+        Beyond the literature: a Newton step with the model's curvature. A
+        table of the cost's curvature ``d^2 J / d Delta_i^2`` against the
+        estimate ``Delta_i`` (at ``Delta^ = Delta``: what the cost's Hessian
+        is on the plant whose parameter is ``Delta_i``), ``points`` and
+        ``values`` each one list of ``L >= 1`` numbers per parameter (a flat
+        list for one parameter), ``points`` increasing, ``values`` positive.
+        The step is then ``th_i(k+1) = th_i(k) - gamma_i 2 xi_i / (a_i Re
+        G_h(theta_i) H_i(th_i))``, ``H_i`` the table interpolated linearly
+        (constant beyond its ends) at the centre: ``gamma_i`` is the averaged
+        contraction per iteration on the plant the centre is at (``0 <
+        gamma_i < 1`` typical), whatever the curvature, which on a payload's
+        prior changes tenfold. :func:`esiac_sym.tune_over_prior` measures the
+        table on its plants. Not with ``normalized``. A compile-time choice.
+    max_step : sequence of float, optional
+        Beyond the literature: a trust box on the step, one bound per
+        parameter (> 0), that shrinks with the dither: the step ``th(k+1) -
+        th(k)`` is scaled down, its direction kept, until no entry exceeds
+        ``max_step_i c_(k+1)`` (the estimator moves no further than the
+        region its dither explores; near a minimum, where the gradient
+        estimate is mostly noise, a normalized step cannot jump). A
+        compile-time choice, as ``normalized``.
 
     Raises
     ------
@@ -379,6 +424,10 @@ class FilteredMES:
     bounds: Bounds = None
     check_aliasing: bool = True
     normalized: Optional[float] = None
+    decay: float = 1.0
+    decay_floor: float = 0.1
+    max_step: Optional[Sequence[float]] = None
+    curvature: Optional[Tuple[Sequence, Sequence]] = None
 
     variant = "filtered_es"
     equation = ("discrete ES with washout and low-pass filters (Krstic and Wang 2000; Ariyur and Krstic 2003), "
@@ -390,6 +439,55 @@ class FilteredMES:
         if self.normalized is not None:
             object.__setattr__(self, "normalized", _scalar(self.normalized, "normalized", "Polyak step's "
                                                            "regularization eps", 0.0, math.inf, False))
+        _check_decay(self)
+        if self.max_step is not None:
+            object.__setattr__(self, "max_step", _vector(self.max_step, len(self.a), "max_step"))
+        if self.curvature is not None:
+            if self.normalized is not None:
+                raise DesignError("MES curvature (a Newton step with the model's curvature) and normalized (Polyak's "
+                                  "step) are two steps: give one")
+            object.__setattr__(self, "curvature", _curvature_table(self.curvature, len(self.a)))
+
+
+def _curvature_table(value, n: int) -> Tuple[Tuple[Tuple[float, ...], ...], Tuple[Tuple[float, ...], ...]]:
+    """``(points, values)``: n rows of L numbers each, points increasing, values positive; else a DesignError."""
+    try:
+        pts, vals = value
+        P = np.atleast_2d(np.asarray(pts, dtype=float))
+        V = np.atleast_2d(np.asarray(vals, dtype=float))
+    except (TypeError, ValueError):
+        raise DesignError(f"MES curvature must be (points, values), one list of numbers per parameter, got "
+                          f"{value!r}") from None
+    if P.shape != V.shape or P.shape[0] != n or P.shape[1] < 1:
+        raise DesignError(f"MES curvature: points {list(P.shape)} and values {list(V.shape)} must both be {n} rows "
+                          "(one per parameter) of the same L >= 1 entries")
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(V))) or np.any(V <= 0) or np.any(np.diff(P, axis=1) <= 0):
+        raise DesignError("MES curvature: points must be finite and increasing, values finite and positive (the "
+                          f"cost's curvature), got points {P.tolist()} and values {V.tolist()}")
+    return tuple(tuple(float(v) for v in r) for r in P), tuple(tuple(float(v) for v in r) for r in V)
+
+
+def _pwl(x, pts, vals):
+    """``vals`` interpolated linearly at ``x`` over ``pts`` (constant beyond the ends), an SX expression."""
+    out = vals[0] + 0 * x
+    for j in range(len(pts) - 1):
+        seg = vals[j] + (vals[j + 1] - vals[j]) * (x - pts[j]) / (pts[j + 1] - pts[j])
+        out = ca.if_else(x >= pts[j], seg, out)
+    return ca.if_else(x >= pts[-1], vals[-1], out)
+
+
+def _washout_re(wv, t_f, h):
+    """``Re G_h(e^{j omega t_f})``, ``G_h(z) = (z - 1) / (z - 1 + h)``, in real arithmetic (symbols or numbers)."""
+    nr, ni = ca.cos(wv * t_f) - 1, ca.sin(wv * t_f)
+    dr = nr + h
+    return (nr * dr + ni * ni) / (dr * dr + ni * ni)
+
+
+def _check_decay(spec) -> None:
+    """``decay`` in (0, 1] and ``decay_floor`` in (0, 1], as floats."""
+    object.__setattr__(spec, "decay", _scalar(spec.decay, "decay", "dither's decay per cycle", 0.0, 1.0, True))
+    object.__setattr__(spec, "decay_floor", _scalar(spec.decay_floor, "decay_floor", "decaying dither's floor "
+                                                    "(a fraction of a)", 0.0, 1.0, True))
 
 
 @dataclass(frozen=True)
@@ -416,6 +514,24 @@ class NewtonMES:
         Box on the estimate. As :class:`FilteredMES`.
     check_aliasing : bool
         Check the sampled frequency conditions. As :class:`FilteredMES`.
+    decay, decay_floor : float
+        A decaying dither, as :class:`FilteredMES`; the demodulation (``M``,
+        ``N``) uses the amplitude of the cycle it demodulates.
+    regularization : float, optional
+        Beyond Ghaffari et al.: a regularized Newton step that cannot diverge
+        on a poor Hessian estimate. With ``eps`` (> 0, in the unit of the
+        Hessian of J) the step is ``d = (sym(Hh) + eps I)^-1 g`` in place of
+        the Riccati filter's ``Gam g`` (``Gam`` then records that inverse;
+        ``r`` is unused), and ``d = g / eps``, a gradient step, wherever ``g'
+        d <= 0`` (an indefinite estimate would climb). None (default): the
+        Riccati filter of the literature, which diverges when ``Hh`` is not
+        positive definite.
+    max_step : sequence of float, optional
+        A trust box on the step, one bound per parameter (> 0): the step
+        ``gamma d`` is scaled down, its direction kept, until no entry exceeds
+        ``max_step_i c_(k+1)`` (``c`` the decaying dither's factor, 1 without
+        a decay; with ``regularization``, a Newton ES whose estimate moves at
+        most ``max_step`` per cycle).
 
     Raises
     ------
@@ -424,8 +540,9 @@ class NewtonMES:
         of different lengths, a non-positive amplitude, gain or frequency, a
         bad ``t_f``, a non-positive ``gamma``, ``h``, ``l`` or ``r`` out of
         range, a ``Gamma0`` that is not symmetric positive definite, bad
-        bounds, or violated frequency conditions, the aliasing one included
-        when checked.
+        bounds, a bad ``decay``, ``decay_floor``, ``regularization`` or
+        ``max_step``, or violated frequency conditions, the aliasing one
+        included when checked.
     """
 
     a: Sequence[float]
@@ -439,6 +556,10 @@ class NewtonMES:
     delta0: Optional[Sequence[float]] = None
     bounds: Bounds = None
     check_aliasing: bool = True
+    decay: float = 1.0
+    decay_floor: float = 0.1
+    regularization: Optional[float] = None
+    max_step: Optional[Sequence[float]] = None
 
     variant = "newton_es"
     equation = "Newton-based ES with a Riccati filter (Ghaffari, Krstic and Nesic 2012), not in the paper"
@@ -446,6 +567,12 @@ class NewtonMES:
 
     def __post_init__(self) -> None:
         _check_spec(self, ("a", "omega"), ("delta0",), t_f_required=True)
+        _check_decay(self)
+        if self.regularization is not None:
+            object.__setattr__(self, "regularization", _scalar(self.regularization, "regularization", "Newton "
+                                                               "step's regularization eps", 0.0, math.inf, False))
+        if self.max_step is not None:
+            object.__setattr__(self, "max_step", _vector(self.max_step, len(self.a), "max_step"))
 
 
 MESSpec = Union[ContinuousMES, ContinuousMESGen, DiscreteMES, DiscreteMESGen, FilteredMES, NewtonMES]
@@ -769,30 +896,68 @@ def _newton_demod(sn, av, a, n: int):
     return M, N
 
 
-def _filtered_next(k, J, s, n: int, newton: bool, av, a, wv, t_f, gamma, h, lp, r, P, eps=None):
+def _dither_scale(k, decay):
+    """The decaying dither's factor at cycle ``k``, ``f + (1 - f) rho^k`` (1 without a decay)."""
+    if decay is None:
+        return 1.0
+    rho, floor = decay
+    return floor + (1.0 - floor) * ca.power(rho, k)
+
+
+def _trust(step, max_step, scale=1.0):
+    """``step`` scaled down (direction kept) so that no entry exceeds ``max_step scale`` (None: unchanged)."""
+    if max_step is None:
+        return step
+    m = ca.DM(max_step) * scale
+    worst = ca.mmax(ca.fabs(step) / m)
+    return step * ca.if_else(worst > 1, 1 / worst, 1)
+
+
+def _regularized_newton(H, g, eps, n: int):
+    """``(G, d)``: ``G = (sym(H) + eps I)^-1`` and ``d = G g``, or the gradient ``g / eps`` where ``G g`` is not a
+    descent direction (an indefinite estimate)."""
+    G = ca.solve(0.5 * (H + H.T) + eps * ca.SX.eye(n), ca.SX.eye(n))
+    d = ca.mtimes(G, g)
+    return G, ca.if_else(ca.dot(g, d) > 0, d, g / eps)
+
+
+def _filtered_next(k, J, s, n: int, newton: bool, av, a, wv, t_f, gamma, h, lp, r, P, eps=None, decay=None,
+                   reg=None, max_step=None, curvature=None):
     """One step of the filtered or Newton ES: ``(state(k+1), D^(k+1))`` (numbers or symbols for the constants);
-    ``eps``: the filtered ES with Polyak's normalized step (:class:`FilteredMES` ``normalized``)."""
+    ``eps``: the filtered ES with Polyak's normalized step (:class:`FilteredMES` ``normalized``); ``decay``:
+    ``(rho, floor)`` of a decaying dither; ``reg``, ``max_step``: the Newton ES's regularized step and the
+    trust box (:class:`NewtonMES` ``regularization``, ``max_step``); ``curvature``: the filtered ES's table
+    (points, values) of :class:`FilteredMES` ``curvature``."""
     b = _filtered_blocks(s, n, newton)
     jk = ca.if_else(k == 0, J, b[-1])
     eta = J - jk
     jf_next = jk + h * eta
     sn = ca.sin(wv * t_f * k)
+    c_k = _dither_scale(k, decay)  # the amplitude that produced J(k) is c_k a
     if newton:
-        M, N = _newton_demod(sn, av, a, n)
+        M, N = _newton_demod(sn, av * c_k, [ai * c_k for ai in a], n)
         g_next = b[1] + lp * (M * eta - b[1])
         H_next = b[2] + lp * (N * eta - b[2])
-        G_next = b[3] + r * (b[3] - ca.mtimes([b[3], H_next, b[3]]))
-        th_next = P(b[0] - gamma * ca.mtimes(G_next, g_next))
+        if reg is None:
+            G_next = b[3] + r * (b[3] - ca.mtimes([b[3], H_next, b[3]]))
+            d = ca.mtimes(G_next, g_next)
+        else:  # regularized: Gam is the inverse the step used, (sym(Hh) + eps I)^-1
+            G_next, d = _regularized_newton(H_next, g_next, reg, n)
+        th_next = P(b[0] - _trust(gamma * d, max_step, _dither_scale(k + 1, decay)))
         s_next = ca.vertcat(th_next, g_next, ca.vec(H_next), ca.vec(G_next), jf_next)
     else:
-        xi_next = b[1] + lp * (eta * sn - b[1])
-        if eps is None:
-            th_next = P(b[0] - gamma * xi_next)
+        xi_next = b[1] + lp * (eta * sn / c_k - b[1])  # in the unit of the undecayed dither: gamma keeps its meaning
+        if curvature is not None:  # Newton with the model's curvature at the centre: gamma a rate per iteration
+            Hc = ca.vertcat(*[_pwl(b[0][i], curvature[0][i], curvature[1][i]) for i in range(n)])
+            step = gamma * 2 * xi_next / (av * _washout_re(wv, t_f, h) * Hc)
+        elif eps is None:
+            step = gamma * xi_next
         else:  # Polyak: the step J_f g / |g|^2 (regularized), g = 2 xi / a the gradient estimate
             g = 2 * xi_next / av
-            th_next = P(b[0] - gamma * jf_next * g / (ca.sumsqr(g) + eps ** 2))
+            step = gamma * jf_next * g / (ca.sumsqr(g) + eps ** 2)
+        th_next = P(b[0] - _trust(step, max_step, _dither_scale(k + 1, decay)))
         s_next = ca.vertcat(th_next, xi_next, jf_next)
-    return s_next, P(th_next + av * ca.sin(wv * t_f * (k + 1)))
+    return s_next, P(th_next + av * _dither_scale(k + 1, decay) * ca.sin(wv * t_f * (k + 1)))
 
 
 #: The run-time constants of each discrete variant's step, in order (each of length n, or 1 for a scalar),
@@ -864,12 +1029,77 @@ def parametric_step(model: "MESModel") -> ParametricStep:
     else:
         newton = model.variant == "newton_es"
         av = blocks["a"]
+        rec = dict(model.params)
+        reg = rec.get("regularization") if newton else None
         s_next, d_next = _filtered_next(k, J, s, n, newton, av, [av[i] for i in range(n)], wv, t_f,
                                         blocks["gamma"], blocks["h"], blocks["l"], blocks["r"] if newton else None, P,
-                                        None if newton else _normalized(model))
+                                        None if newton else _normalized(model), _decay_of(rec),
+                                        None if reg is None else float(reg[0]), rec.get("max_step"),
+                                        _curvature_of(rec, n))
     f = ca.Function("mes_step_p", [k, J, s, p], [s_next, d_next], ["k", "J", "state", "p"],
                     ["state_next", "delta_hat"])
     return ParametricStep(function=f, layout=tuple(layout), values=tuple(values))
+
+
+def estimate_centre(model: "MESModel", delta_hat) -> Optional[np.ndarray]:
+    """The estimates without their dither, one row per cycle ``k = 0, 1, ...`` (filtered and Newton ES).
+
+    ``th(k) = D^(k) - a c_k sin(theta k)`` (``c_k`` the decaying dither's factor, 1 without a decay): the
+    centre the estimator moves, which the dither oscillates about. A row is NaN where the box clipped
+    ``D^(k)`` (the dither is then not recoverable). None for the other variants (their dither is inside
+    the state: eq. ``esa_gen``; or a continuous law).
+    """
+    if model.variant not in ("filtered_es", "newton_es") or model.t_f is None:
+        return None
+    dh = np.atleast_2d(np.asarray(delta_hat, dtype=float))
+    if dh.size == 0:
+        return dh.reshape(0, model.n_params)
+    k = np.arange(dh.shape[0])[:, None]
+    rec = dict(model.params)
+    decay = _decay_of(rec)
+    c = 1.0 if decay is None else decay[1] + (1 - decay[1]) * decay[0] ** k
+    a, w = np.asarray(model.param("a")), np.asarray(model.param("omega"))
+    out = dh - a * c * np.sin(w * model.t_f * k)
+    if model.bounds is not None:
+        lo, hi = (np.asarray(b, dtype=float) for b in model.bounds)
+        clipped = np.any((dh <= lo) | (dh >= hi), axis=1)
+        out[clipped] = np.nan
+    return out
+
+
+def _compile_time(spec, n: int) -> dict:
+    """The compile-time choices beyond the literature's filters that a spec sets (None where it does not): the
+    decaying dither (``decay``, ``decay_floor``, recorded only with ``decay < 1``), and the Newton ES's
+    ``regularization`` and ``max_step``."""
+    decaying = float(spec.decay) < 1.0
+    out = {"decay": (float(spec.decay),) if decaying else None,
+           "decay_floor": (float(spec.decay_floor),) if decaying else None}
+    if isinstance(spec, NewtonMES):
+        out["regularization"] = None if spec.regularization is None else (float(spec.regularization),)
+    out["max_step"] = None if spec.max_step is None else _vector(spec.max_step, n, "max_step")
+    table = getattr(spec, "curvature", None)
+    if table is not None:
+        table = _curvature_table(table, n)
+        out["curvature_points"] = tuple(v for row in table[0] for v in row)
+        out["curvature_values"] = tuple(v for row in table[1] for v in row)
+    return out
+
+
+def _curvature_of(params: dict, n: int):
+    """The curvature table ``(points, values)`` (n rows each) from recorded params, or None."""
+    pts = params.get("curvature_points")
+    if pts is None:
+        return None
+    L = len(pts) // n
+    vals = params["curvature_values"]
+    return (tuple(tuple(pts[i * L:(i + 1) * L]) for i in range(n)), tuple(tuple(vals[i * L:(i + 1) * L])
+                                                                         for i in range(n)))
+
+
+def _decay_of(params: dict):
+    """``(rho, floor)`` of a decaying dither from recorded params (None: a constant dither)."""
+    rho = params.get("decay")
+    return None if rho is None else (float(rho[0]), float(params["decay_floor"][0]))
 
 
 def _normalized(model) -> Optional[float]:
@@ -950,35 +1180,49 @@ def _build_filtered(spec, n: int, t_f: float, w, bounds, P) -> MESModel:
     def blocks(s):
         return _filtered_blocks(s, n, newton)
 
-    def demod(sn):
-        return _newton_demod(sn, av, a, n)
-
     eps = None if newton else getattr(spec, "normalized", None)
     if eps is not None:
         params = params + (("normalized", (float(eps),)),)
+    extras = _compile_time(spec, n)
+    params = params + tuple((name, v) for name, v in extras.items() if v is not None)
+    decay = _decay_of(extras)
+    reg, max_step = extras.get("regularization"), extras.get("max_step")
+    reg = None if reg is None else reg[0]
+    curvature = _curvature_of(extras, n)
     # the step at cycle k
     s = ca.SX.sym("state", n_s)
-    s_next, d_next = _filtered_next(k, J, s, n, newton, av, a, wv, t_f, gamma, h, lp, r if newton else None, P, eps)
+    s_next, d_next = _filtered_next(k, J, s, n, newton, av, a, wv, t_f, gamma, h, lp, r if newton else None, P, eps,
+                                    decay, reg, max_step, curvature)
     step = ca.Function("mes_step", [k, J, s], [s_next, d_next], ["k", "J", "state"], ["state_next", "delta_hat"])
-    # the continuous counterpart: rates divided by t_f, sin(w t) for sin(theta k)
+    # the continuous counterpart: rates divided by t_f, sin(w t) for sin(theta k), the dither's factor at t / t_f
     s = ca.SX.sym("state", n_s)
     b = blocks(s)
     e = J - b[-1]
     sn = ca.sin(wv * t)
+    c_t = _dither_scale(t / t_f, decay)
     if newton:
-        M, N = demod(sn)
-        dth = -(gamma / t_f) * ca.mtimes(b[3], b[1])
-        rest = ((lp / t_f) * (M * e - b[1]), ca.vec((lp / t_f) * (N * e - b[2])),
-                ca.vec((r / t_f) * (b[3] - ca.mtimes([b[3], b[2], b[3]]))))
+        M, N = _newton_demod(sn, av * c_t, [ai * c_t for ai in a], n)
+        if reg is None:
+            d = ca.mtimes(b[3], b[1])
+            G_rate = (r / t_f) * (b[3] - ca.mtimes([b[3], b[2], b[3]]))
+        else:
+            G_reg, d = _regularized_newton(b[2], b[1], reg, n)
+            G_rate = (1 / t_f) * (G_reg - b[3])  # Gam follows the regularized inverse within a cycle
+        dth = -(1 / t_f) * _trust(gamma * d, max_step, c_t)
+        rest = ((lp / t_f) * (M * e - b[1]), ca.vec((lp / t_f) * (N * e - b[2])), ca.vec(G_rate))
     elif eps is not None:
         g = 2 * b[1] / av
-        dth = -(gamma / t_f) * b[-1] * g / (ca.sumsqr(g) + eps ** 2)
-        rest = ((lp / t_f) * (e * sn - b[1]),)
+        dth = -(1 / t_f) * _trust(gamma * b[-1] * g / (ca.sumsqr(g) + eps ** 2), max_step, c_t)
+        rest = ((lp / t_f) * (e * sn / c_t - b[1]),)
+    elif curvature is not None:
+        Hc = ca.vertcat(*[_pwl(b[0][i], curvature[0][i], curvature[1][i]) for i in range(n)])
+        dth = -(1 / t_f) * _trust(gamma * 2 * b[1] / (av * _washout_re(wv, t_f, h) * Hc), max_step, c_t)
+        rest = ((lp / t_f) * (e * sn / c_t - b[1]),)
     else:
-        dth = -(gamma / t_f) * b[1]
-        rest = ((lp / t_f) * (e * sn - b[1]),)
+        dth = -(1 / t_f) * _trust(gamma * b[1], max_step, c_t)
+        rest = ((lp / t_f) * (e * sn / c_t - b[1]),)
     ds = ca.vertcat(_freeze_at_bounds(b[0], dth, bounds), *rest, (h / t_f) * e)
     rhs = ca.Function("mes_rhs", [t, s, J], [ds], ["t", "state", "J"], ["dstate"])
-    out = ca.Function("mes_output", [t, s], [P(b[0] + av * sn)], ["t", "state"], ["delta_hat"])
+    out = ca.Function("mes_output", [t, s], [P(b[0] + av * c_t * sn)], ["t", "state"], ["delta_hat"])
     return MESModel(spec.variant, spec.equation, spec.kind, n, params, t_f, tuple(float(v) for v in initial), d0,
                     step=step, rhs=rhs, output=out, bounds=bounds, state_layout=layout)
