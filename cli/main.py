@@ -89,6 +89,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--tune-form", choices=("esa", "esa_gen_discrete", "filtered_es", "newton_es"),
                    help="--tune-mes: the MES form to tune (default: the design's discrete form, else filtered_es)")
     p.add_argument("--tune-scenario", metavar="NAME", help="--tune-mes: the scenario to tune on (default: the first)")
+    p.add_argument("--tune-mujoco", action="store_true",
+                   help="--tune-mes over a prior: also run the proposal in MuJoCo on every plant drawn from the prior "
+                        "(the scenario's MuJoCoPlant carrying each payload; about 12 s a plant for the Panda)")
     p.add_argument("--tune-runs", type=int, metavar="N",
                    help="--tune-mes: closed-loop runs the check may spend at most (default 192: the 8 best "
                         "predictions, 24 refinements, 160 searches; fewer take them in that order)")
@@ -144,9 +147,9 @@ def _usage(parser: argparse.ArgumentParser, args) -> None:
         parser.error("--tune-target must be a fraction of |Delta| in (0, 1)")
     if args.tune_runs is not None and args.tune_runs < 1:
         parser.error("--tune-runs must be a positive integer")
-    if (args.tune_form or args.tune_scenario or args.tune_target is not None or args.tune_runs is not None) \
-            and not args.tune_mes:
-        parser.error("--tune-form, --tune-target, --tune-scenario and --tune-runs go with --tune-mes")
+    if (args.tune_form or args.tune_scenario or args.tune_target is not None or args.tune_runs is not None
+            or args.tune_mujoco) and not args.tune_mes:
+        parser.error("--tune-form, --tune-target, --tune-scenario, --tune-runs and --tune-mujoco go with --tune-mes")
     if args.no_write and (args.verify or args.fmu or args.pil):
         parser.error("--verify, --fmu and --pil write files; they cannot be combined with --no-write")
     if args.check and (args.fmu or args.pil):
@@ -277,7 +280,8 @@ def _run_one(path: str, args) -> int:
         force=args.force, real=args.real, codegen=not args.no_codegen, verify=args.verify, reports=args.reports,
         sil=not args.no_sil, iterations=args.iterations, check=args.check, tune=args.tune_mes,
         tune_iterations=args.tune_iterations, tune_form=args.tune_form, tune_scenario=args.tune_scenario,
-        tune_target=args.tune_target, tune_runs=args.tune_runs, fmu=args.fmu, pil=args.pil),
+        tune_target=args.tune_target, tune_runs=args.tune_runs, tune_mujoco=args.tune_mujoco, fmu=args.fmu,
+        pil=args.pil),
         "interrupted; every output folder is whole (the previous or the new one)")
     if code is not None:
         return code

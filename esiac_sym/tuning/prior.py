@@ -113,6 +113,9 @@ class PriorTuning:
     wall_s: float = 0.0
     delta_norm: float = 0.0
     law_note: str = ""
+    #: with ``mujoco=True``: per plant, the proposal's MuJoCo run (centre score, J score, centre error, J / J_0)
+    mujoco: Tuple[Tuple[float, float, float, float], ...] = ()
+    mujoco_s: float = 0.0
 
     def criteria(self, delta_norm: float) -> tuple:
         """The proposal's promise on a scenario: ISS, ``J`` ten times lower, the error within the target."""
@@ -145,6 +148,14 @@ class PriorTuning:
                        f"largest J - J_* {fmt(m[1], 3)} of its allowance")
         out.append(f"  score {fmt(self.score, 3)}: {'meets' if self.met else 'misses'} the targets on "
                    f"{'every plant' if self.quantile >= 1 else q}")
+        if self.mujoco:
+            worst = max(max(m[:2]) for m in self.mujoco)
+            out.append(f"  checked in MuJoCo (the scenario's plant carrying each plant's payload, the compiled runtime "
+                       f"at its sample period, {self.mujoco_s:.1f} s): worst score {fmt(worst, 3)}, "
+                       f"{'meets' if worst <= 1 else 'misses'} the targets")
+            for p, m in zip(self.plants, self.mujoco):
+                out.append(f"    plant {_vec(p)} in MuJoCo: centre error {fmt(m[2], 3)} ({fmt(m[0], 3)} of its "
+                           f"tolerance), largest J - J_* {fmt(m[1], 3)} of its allowance")
         if self.reason:
             out.append(f"  note: {self.reason}")
         return out
@@ -163,6 +174,9 @@ class PriorTuning:
                          for m in self.measured],
             "score": round_sig(self.score, DIAGNOSTIC_DIGITS), "met": self.met, "runs": self.runs,
             "attempts": list(self.attempts),
+            "mujoco": [dict(zip(("centre_score", "J_score", "centre_error", "J_ratio"), round_sig(list(m),
+                                                                                                 DIAGNOSTIC_DIGITS)))
+                       for m in self.mujoco],
         }
 
 
@@ -176,7 +190,8 @@ def _plain(v):
 
 def tune_over_prior(result, scenario: Scenario, iterations: int = 20, target: float = 0.05, floor: float = 0.01,
                     quantile: float = 1.0, plants: int = 5, horizon: Optional[int] = None, runs: int = 200,
-                    seed: int = 7, robust: Tuple[float, ...] = (0.01, -0.004), stop_at: float = 0.5) -> PriorTuning:
+                    seed: int = 7, robust: Tuple[float, ...] = (0.01, -0.004), stop_at: float = 0.5,
+                    mujoco: bool = False) -> PriorTuning:
     """Tune a filtered ES over plants drawn from the design's prior (see the module docstring).
 
     Parameters
@@ -202,6 +217,11 @@ def tune_over_prior(result, scenario: Scenario, iterations: int = 20, target: fl
     stop_at : float
         The search ends at the first candidate whose score is at most this (default 0.5: the targets met with a
         factor 2 to spare on every plant); 0: the whole grid, the best taken.
+    mujoco : bool
+        Then run the proposal in MuJoCo on every plant: the scenario's ``MuJoCoPlant`` carrying the plant's
+        payload mass (one payload parameter), the compiled runtime at the scenario's sample period, one build
+        for all plants (the runtime's C is the same), scored as the CasADi runs (``PriorTuning.mujoco``). A
+        check, not part of the search (a MuJoCo run of 30 cycles of the Panda takes about 5 s).
     robust : tuple of float
         Further starts per plant, the design's start moved by these fractions of the prior's width (default
         +1 % and -0.4 %): a plant's score is its worst over the starts, so that a candidate whose result hinges on
@@ -377,13 +397,50 @@ def tune_over_prior(result, scenario: Scenario, iterations: int = 20, target: fl
     if best is not None and any(p is None for p in best[2]):
         reason = (reason + "; " if reason else "") + "the runs ran out before every plant was measured"
     measured = tuple(p if p is not None else (math.nan,) * 4 for p in best[2]) if best else ()
-    return PriorTuning(scenario=scenario.name, form="filtered_es", spec=None if best is None else best[1],
-                       feasible=best is not None, reason=reason if best is not None else "no candidate ran",
+    mj, mj_s, wall = (), 0.0, time.perf_counter() - t_start
+    if mujoco and best is not None:
+        t_mj = time.perf_counter()
+        mj = _mujoco_check(result, scenario, best[1], thetas, iterations, horizon, tol, Jst, J_allow)
+        mj_s = time.perf_counter() - t_mj
+    return PriorTuning(mujoco=mj, mujoco_s=mj_s, scenario=scenario.name, form="filtered_es",
+                       spec=None if best is None else best[1], feasible=best is not None,
+                       reason=reason if best is not None else "no candidate ran",
                        target=float(target), iterations=iterations, horizon=horizon, quantile=float(quantile),
                        floor=float(floor), plants=tuple(tuple(map(float, t)) for t in thetas), measured=measured,
                        score=math.inf if best is None else float(best[0]), met=bool(met), runs=count[0],
-                       attempts=tuple(tried), wall_s=time.perf_counter() - t_start,
+                       attempts=tuple(tried), wall_s=wall,
                        delta_norm=float(np.linalg.norm(scenario.delta)) if scenario.delta is not None else 0.0)
+
+
+def _mujoco_check(result, scenario, spec, thetas, iterations: int, horizon: int, tol, Jst, J_allow):
+    """The proposal's MuJoCo run on every plant (see :func:`tune_over_prior` ``mujoco``)."""
+    from ..verify.plants.mujoco import MuJoCoPlant
+    from ..verify.targets.mujoco import run_mujoco
+    from ..verify.targets.sampled import run_sampled
+
+    plant = getattr(scenario, "plant", None)
+    if not isinstance(plant, MuJoCoPlant) or plant.payload is None or thetas.shape[1] != 1:
+        raise DesignError(f"tune over the prior with mujoco=True: scenario {scenario.name} needs a MuJoCoPlant "
+                          "carrying a payload (MuJoCoPlant(..., payload=es.library.Payload(...))) and the design "
+                          "one payload mass as its parameter")
+    out = []
+    for i, th in enumerate(thetas):
+        pl = dataclasses.replace(plant, payload=dataclasses.replace(plant.payload, mass=float(th[0])))
+        sc = dataclasses.replace(scenario, name=f"prior_plant_{i}", delta=[float(th[0])], plant=pl,
+                                 variant={"mes": spec}, iterations=horizon, criteria=(), claims=())
+        d = scenario_design(result, sc)
+        sampled = run_sampled(d, sc, keep_samples=True)
+        mj = run_mujoco(d, sc, sampled, diagnose=False)
+        if mj is None or mj.iterations < horizon:
+            out.append((math.inf,) * 4)
+            continue
+        centre = mes_mod.estimate_centre(d.mes, mj.delta_hat_mujoco)[:horizon]
+        ce = float(np.nanmax(np.abs(centre[iterations:, 0] - th[0]))) if np.any(np.isfinite(centre[iterations:])) \
+            else math.inf
+        J = np.asarray(mj.J_mujoco, dtype=float)
+        out.append((ce / tol[i], (float(np.max(J[iterations:])) - Jst[i]) / J_allow[i], ce,
+                    float(np.max(J[iterations:]) / J[0])))
+    return tuple(out)
 
 
 def _curvature_table(J, thetas, Jst, step, lo, hi):

@@ -244,7 +244,7 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
                    progress: Optional[bool] = None, check: bool = False, tune: bool = False,
                    tune_iterations: int = 20, tune_form: Optional[str] = None,
                    tune_scenario: Optional[str] = None, tune_target: Optional[float] = None,
-                   tune_runs: Optional[int] = None, fmu: bool = False,
+                   tune_runs: Optional[int] = None, tune_mujoco: bool = False, fmu: bool = False,
                    pil: bool = False) -> RunResult:
     """Load ``path``, design, generate the C code and write the folder ``out``.
 
@@ -273,8 +273,9 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
 
     With ``tune``, the MES is tuned on the first scenario (or ``tune_scenario``)
     by :func:`esiac_sym.tuning.tune.tune_mes` (``tune_iterations``,
-    ``tune_form``, ``tune_target``; ``tune_runs`` closed-loop runs at most); ``design.json`` records the proposal
-    under ``mes_tuning`` as a labelled alternative (the design itself is unchanged) and, with
+    ``tune_form``, ``tune_target``; ``tune_runs`` closed-loop runs at most; for a PhysicalParameters design
+    :func:`esiac_sym.tuning.prior.tune_over_prior`, with ``tune_mujoco`` its MuJoCo check); ``design.json``
+    records the proposal under ``mes_tuning`` as a labelled alternative (the design itself is unchanged) and, with
     ``verify``, a scenario ``<name>_tuned`` (kind ``improvement``) runs it.
 
     With ``fmu``, the runtime is also packaged as an FMI 2.0 co-simulation FMU,
@@ -297,7 +298,8 @@ def run_model_file(path: str, out: Optional[str] = None, write: bool = True,
     result = design(mf.system, spec)
     if verify or tune:  # scenarios and their MuJoCo plants, before anything is written
         check_scenarios(result, mujoco=bool(verify and sil))
-    tuning = _tune(result, tune_scenario, tune_iterations, tune_form, tune_target, tune_runs) if tune else None
+    tuning = _tune(result, tune_scenario, tune_iterations, tune_form, tune_target, tune_runs, tune_mujoco) \
+        if tune else None
     extra = _tuned_scenarios(result, tuning) if (tuning is not None and verify) else None
     target = None
     report_dir = reports or os.path.join("reports", mf.system.name)
@@ -356,7 +358,7 @@ def run_pil(result: DesignResult, folder: str, force: bool = False) -> str:
 
 
 def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Optional[str],
-          target: Optional[float] = None, runs: Optional[int] = None):
+          target: Optional[float] = None, runs: Optional[int] = None, mujoco: bool = False):
     from ..errors import DesignError
     from ..tuning.prior import tune_over_prior
     from ..tuning.tune import tune_mes
@@ -373,7 +375,10 @@ def _tune(result: DesignResult, name: Optional[str], iterations: int, form: Opti
         _log.info("tuning the MES over the prior of %s", ", ".join(result.system.parameters.names))
         extra = {} if runs is None else {"runs": runs}
         return tune_over_prior(result, sc, iterations=iterations, **({} if target is None else {"target": target}),
-                               **extra)
+                               mujoco=mujoco, **extra)
+    if mujoco:
+        raise DesignError("--tune-mujoco checks a tuning over the prior in MuJoCo: it needs a PhysicalParameters "
+                          "design (and --tune-form filtered_es or none)")
     if target is None:
         target = 0.1
     _log.info("tuning the MES on scenario %s", sc.name)

@@ -107,3 +107,11 @@ def test_tune_mes_on_a_payload_tunes_over_the_prior_not_at_the_scenarios_mass(tm
     assert tun["plants"] == [[0.2], [0.6], [1.0], [1.4], [1.8]] and tun["runs"] <= 12
     assert tun["spec"]["bounds"] == [[0.0], [2.0]] and tun["spec"]["decay"] < 1
     assert tun["label"] == "tuned by esiac_sym over the prior, not the paper's numbers"
+
+
+def test_tune_mujoco_needs_a_tuning_over_a_prior(tmp_path):
+    shutil.copy(os.path.join(ROOT, "examples", "manipulator_time_varying.py"), tmp_path)
+    r = run("manipulator_time_varying.py", "--tune-mujoco", "--no-write", cwd=tmp_path)
+    assert r.returncode == 2 and "go with --tune-mes" in r.stderr
+    r = run("manipulator_time_varying.py", "--tune-mes", "--tune-mujoco", "--no-write", cwd=tmp_path)
+    assert r.returncode != 0 and "--tune-mujoco checks a tuning over the prior in MuJoCo" in r.stderr

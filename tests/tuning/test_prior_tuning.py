@@ -242,3 +242,25 @@ def test_the_newton_step_on_the_models_curvature_does_not_see_the_scale_of_the_c
 def test_bad_estimator_options_are_one_line_errors(kw, match):
     with pytest.raises(DesignError, match=match):
         es.FilteredMES(a=[0.1], gamma=[0.3], omega=[9.9], t_f=4.0, **kw)
+
+
+def test_the_tuners_mujoco_check_runs_the_proposal_on_every_plant_and_agrees_with_the_casadi_twin():
+    """mujoco=True: the proposal in MuJoCo on each plant drawn from the prior (the scenario's MuJoCoPlant carrying
+    that plant's payload); its centre errors are those of the CasADi runs of the design model at the same masses,
+    a second engine, to the models' difference (MuJoCo keeps the URDF's joint damping)."""
+    pytest.importorskip("mujoco")
+    import os
+
+    urdf = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "examples",
+                        "urdf", "two_link_arm.urdf")
+    res = payload_arm(es.FilteredMES(a=[0.05], gamma=[1.0], omega=[9.9], t_f=4.0, l=0.5, delta0=[1.5]), delta=2.7,
+                      step=0.002)
+    plant = es.MuJoCoPlant(urdf, payload=es.library.Payload("link2", mass=2.7, offset=(1.0, 0.0, 0.0)),
+                           gravity=(0, -9.8, 0))
+    sc = dataclasses.replace(res.spec.scenarios[0], plant=plant)
+    pt = tune_over_prior(res, sc, iterations=4, horizon=6, plants=2, runs=8, robust=(), mujoco=True)
+    assert len(pt.mujoco) == 2 and all(np.all(np.isfinite(m)) for m in pt.mujoco)
+    for cas, mj in zip(pt.measured, pt.mujoco):
+        if np.all(np.isfinite(cas)):
+            assert abs(mj[2] - cas[2]) <= 0.003  # kg (measured: 3e-4 and 7e-5)
+    assert any("in MuJoCo" in line for line in pt.lines()) and len(pt.to_dict()["mujoco"]) == 2

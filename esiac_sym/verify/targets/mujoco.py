@@ -277,7 +277,7 @@ def _measure(loop, plant, setup, result, sampled, base: float, K: int, N: int, s
 
 
 def run_mujoco(result, scenario, sampled, iterations: Optional[int] = None,
-               cc: Optional[str] = None) -> Optional[MuJoCoComparison]:
+               cc: Optional[str] = None, diagnose: bool = True) -> Optional[MuJoCoComparison]:
     """The MuJoCo run of ``scenario`` against its sampled run ``sampled`` (see the module docstring).
 
     Parameters
@@ -290,6 +290,9 @@ def run_mujoco(result, scenario, sampled, iterations: Optional[int] = None,
         The scenario's CasADi sampled run, with its states kept (``run_sampled(..., keep_samples=True)``).
     iterations : int, optional
         Default: those of the sampled run.
+    diagnose : bool
+        Run the other injection and, when J disagrees, the one-change-at-a-time measurements (default); False:
+        the run alone (a tuner's check).
 
     Returns
     -------
@@ -340,7 +343,7 @@ def run_mujoco(result, scenario, sampled, iterations: Optional[int] = None,
         fault = "the runtime returned a fault status in the MuJoCo run: " + ", ".join(
             f"{nm} {c}" for nm, c in counts.items() if c and cruntime.CODES[nm] < 0)
     other = None
-    if mode and k:
+    if mode and k and diagnose:
         alt = 3 - mode
         ro = loop(setup, k, N, substeps, T_s, t_f, alt, x0)
         other = {"injection": "step" if alt == 2 else "stage", "iterations": int(ro["done"]),
@@ -354,7 +357,7 @@ def run_mujoco(result, scenario, sampled, iterations: Optional[int] = None,
     if setup.acceleration_difference > MODEL_TOLERANCE:
         causes.append({"kind": "model", "acceleration_difference": setup.acceleration_difference,
                        **({"reference": cl.true_plant.name} if cl.true_plant is not None else {})})
-    if not agrees and k > 0:
+    if not agrees and k > 0 and diagnose:
         Kd = min(k, DIAGNOSTIC_ITERATIONS)
         base = _rel(r["J"][:Kd], Jc[:Kd])
         measured = _measure(loop, plant, setup, result, sampled, base, Kd, N, substeps, mode, x0, r["counts"][0])
