@@ -39,7 +39,7 @@ def run(quick: bool = False) -> Section:
         number=12, title="Tuning over the prior: the Panda payload (issue 28)",
         method="`esiac-design panda_payload.py --tune-mes --no-write` (in `examples/`) in a child process, wall clock "
                f"from spawn to exit, median of {reps}; the tuner's own time and closed-loop runs as it prints them "
-               "(`es.tune_over_prior`: 5 plants drawn from the 0-5 kg prior, each from 2 starts, a grid of filtered "
+               "(`es.tune_over_prior`: 5 plants drawn from the 0-5 kg prior, each from 3 starts, a grid of filtered "
                "ES stopped early on the hardest plant).",
         reference="Target (issue 28): the tuner within 60 s for the Panda payload.",
         tables=[Table("Runs", ["run", "process wall (s)", "tuner (s, as printed)", "closed-loop runs",
