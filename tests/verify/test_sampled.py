@@ -111,3 +111,51 @@ def test_off_when_asked():
 
     assert rep.sampled.last_cycle == 1 and rep.sampled.u_first.shape == (rep.sampled.samples_per_cycle, 1)
     assert f"{SC.name}_sampled.png" in [name for name, _ in scenario_figures(rep)]
+
+
+@pytest.mark.parametrize("delay", [0, 1, 3])
+def test_a_computation_delay_feeds_the_plant_the_torque_of_delay_samples_before(delay):
+    """Each recorded state follows from the one before by the plant's RK4 step with the torque the runtime computed
+    ``delay`` samples earlier (the cycle's first torque before that), evaluated here by CasADi, not by the C loop."""
+    from esiac_sym.verify.closed_loop import build_closed_loop
+    from esiac_sym.verify.targets.sampled import _plant_step
+
+    res = _design(0.01)
+    sc = dataclasses.replace(SC, iterations=2)
+    r = run_sampled(res, sc, keep_samples=True, delay=delay)
+    cl = build_closed_loop(res, sc)
+    F = _plant_step(cl, r.T_s, r.substeps)
+    worst, moved = 0.0, 0.0
+    for k in range(2):
+        for j in range(r.samples_per_cycle - 1):
+            ua = r.U[k][max(j - delay, 0)]
+            nxt = np.array(F(r.X[k][j], ua, j * r.T_s, k * 2.0)).ravel()
+            worst = max(worst, float(np.max(np.abs(nxt - r.X[k][j + 1]))))
+            if delay:  # the undelayed torque would have moved the state elsewhere
+                other = np.array(F(r.X[k][j], r.U[k][j], j * r.T_s, k * 2.0)).ravel()
+                moved = max(moved, float(np.max(np.abs(other - r.X[k][j + 1]))))
+    assert worst < 1e-12
+    assert delay == 0 or moved > 1e-6
+    with pytest.raises(DesignError, match="delay must be an int of 0 to 8 samples"):
+        run_sampled(res, sc, delay=9)
+
+
+@pytest.mark.slow
+def test_the_largest_sample_period_of_the_state_dependent_example_is_the_one_measured_independently():
+    """Issue 29 measured, with a harness of its own around the same runtime: the state-dependent example's sampled
+    loop tracks (J within 10 % of the continuous-time J) up to T_s = 155 us, and with one sample of delay up to
+    73-80 us (diverging at its own 100 us). The bisection finds the limit between its last pass and first failure."""
+    import os
+
+    from esiac_sym.verify.targets.sampled import max_sample_period
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    mf = es.load_model_file(os.path.join(root, "examples", "manipulator_state_dependent.py"))
+    res = es.design(mf.system, mf.design)
+    sim = es.simulate(res, mf.design.scenarios[0], iterations=1, progress=False)
+    lim0 = max_sample_period(res, mf.design.scenarios[0], delay=0, continuous=sim)
+    lim1 = max_sample_period(res, mf.design.scenarios[0], delay=1, continuous=sim)
+    assert 150e-6 <= lim0.T_s_max < lim0.T_s_fail <= 1.011 * lim0.T_s_max and lim0.T_s_fail < 165e-6
+    assert 72e-6 <= lim1.T_s_max < lim1.T_s_fail <= 1.011 * lim1.T_s_max and lim1.T_s_fail < 82e-6
+    assert lim0.J_difference <= 0.1 and lim1.J_difference <= 0.1
+    assert any(T == 1e-4 and not ok for T, ok, _ in lim1.checked)  # the design's own period fails with a delay

@@ -33,6 +33,7 @@ Checks:
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import logging
 import math
 import time
@@ -52,7 +53,8 @@ from ...synthesis.pipeline import samples_per_cycle
 from ...codegen import compile_cache
 from ..closed_loop import build_closed_loop
 
-__all__ = ["SampledResult", "run_sampled", "PLANT_STEP", "RECORD_ALL", "config_array", "runtime_config"]
+__all__ = ["SampledResult", "run_sampled", "PLANT_STEP", "RECORD_ALL", "MAX_DELAY", "config_array", "runtime_config",
+           "max_sample_period", "SamplePeriodLimit"]
 
 _log = logging.getLogger(__name__)
 
@@ -60,6 +62,10 @@ _log = logging.getLogger(__name__)
 PLANT_STEP = 2.5e-4
 #: Runs of at most this many samples record every cycle for the replay; longer ones the first two and the last.
 RECORD_ALL = 1_000_000
+#: The most samples of computation delay the sampled loop applies (``ESIAC_MAX_DELAY`` of its C).
+MAX_DELAY = 8
+#: :func:`max_sample_period` checks periods of at most this many plant steps (the plant's RK4 is unrolled in C).
+MAX_PLANT_STEPS = 64
 
 
 @dataclass(frozen=True)
@@ -276,7 +282,7 @@ def _versus(sim, J: np.ndarray, dh: np.ndarray) -> Optional[dict]:
 
 
 def run_sampled(result, scenario, continuous=None, iterations: Optional[int] = None, cc: Optional[str] = None,
-                substeps: Optional[int] = None, keep_samples: bool = False) -> Optional[SampledResult]:
+                substeps: Optional[int] = None, keep_samples: bool = False, delay: int = 0) -> Optional[SampledResult]:
     """The sampled run of ``scenario`` (see the module docstring); None without a runtime (no discrete MES).
 
     Parameters
@@ -287,17 +293,23 @@ def run_sampled(result, scenario, continuous=None, iterations: Optional[int] = N
         The continuous-time run to compare with.
     keep_samples : bool
         Keep the recorded states and inputs (``X``, ``U``; the processor-in-the-loop run replays them).
+    delay : int
+        Samples of computation delay, 0 to :data:`MAX_DELAY`: the plant gets the torque the runtime computed
+        ``delay`` samples before (in a cycle's first ``delay`` samples, the cycle's first torque). ``U`` records
+        the torque computed at each sample, as the replay needs.
 
     Raises
     ------
     DesignError
-        The period does not divide ``t_f``, or the saturation/rate limit has the wrong size.
+        The period does not divide ``t_f``, the saturation/rate limit has the wrong size, or a bad ``delay``.
     CodegenError
         No C compiler, or the compilation failed.
     """
     lay = cruntime.runtime_layout(result)
     if lay is None or result.reference.generator is None:
         return None
+    if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY:
+        raise DesignError(f"scenario {scenario.name}: delay must be an int of 0 to {MAX_DELAY} samples, got {delay!r}")
     t_start = time.perf_counter()
     T_s, N = samples_per_cycle(None if scenario.sample_period is None else float(scenario.sample_period),
                                float(result.cost.t_f), f"scenario {scenario.name}: sample_period")
@@ -313,7 +325,7 @@ def run_sampled(result, scenario, continuous=None, iterations: Optional[int] = N
     lib = ctypes.CDLL(path)
     run = lib.esiac_sampled_run
     run.restype = ctypes.c_int
-    run.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 7
+    run.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 7 + [ctypes.c_int]
     x0 = np.asarray(cl.x0, dtype=float)
     J = np.full(K, np.nan)
     dh = np.zeros((K + 1, lay.ndelta))
@@ -326,7 +338,7 @@ def run_sampled(result, scenario, continuous=None, iterations: Optional[int] = N
     status = np.zeros((K, N), dtype=np.int8)
     cbytes = ctypes.create_string_buffer(config_array(lay, cfg), lay.config_bytes("double"))
     done = run(cbytes, K, N, x0.ctypes.data, J.ctypes.data, dh.ctypes.data,
-               X.ctypes.data, U.ctypes.data, status.ctypes.data, slot.ctypes.data)
+               X.ctypes.data, U.ctypes.data, status.ctypes.data, slot.ctypes.data, delay)
     t_run = time.perf_counter()
     if done < 0:
         raise CodegenError(f"scenario {scenario.name}: the runtime refused its configuration (E_CONFIG)")
@@ -358,3 +370,95 @@ def run_sampled(result, scenario, continuous=None, iterations: Optional[int] = N
     _log.info("sampled run of %s: %d iterations, replay %s", scenario.name, k_ok,
               "passed" if rep["passed"] else "FAILED")
     return res
+
+
+@dataclass(frozen=True)
+class SamplePeriodLimit:
+    """The largest sample period at which the sampled loop stays within ``tolerance`` of the continuous-time loop.
+
+    ``T_s_max``: the largest ``t_f / N`` (``N`` whole samples per cycle) found that passes, ``T_s_fail`` the
+    smallest found that fails (the limit lies between them); ``J_difference`` the largest relative difference in J
+    at ``T_s_max``; ``checked``: every ``(T_s, passed, J difference)`` tried, in order.
+    """
+
+    delay: int
+    tolerance: float
+    cycles: int
+    T_s_max: Optional[float]
+    T_s_fail: Optional[float]
+    J_difference: Optional[float]
+    checked: Tuple[Tuple[float, bool, float], ...]
+
+    def to_dict(self) -> dict:
+        return {"delay_samples": self.delay, "tolerance": self.tolerance, "cycles": self.cycles,
+                "max_sample_period": json_float(self.T_s_max), "smallest_failing": json_float(self.T_s_fail),
+                "J_relative_difference": json_float(self.J_difference),
+                "method": "bisection on whole samples per cycle of short sampled runs of the compiled runtime, "
+                          "against the continuous-time run's J"}
+
+
+def max_sample_period(result, scenario, delay: int = 0, tolerance: float = 0.1, cycles: int = 1,
+                      continuous=None, hi_samples: int = 1 << 20) -> SamplePeriodLimit:
+    """The largest sample period ``t_f / N`` whose sampled run of ``scenario`` stays within ``tolerance``.
+
+    Method: the continuous-time run's J of the first ``cycles`` cycles (``continuous``, or a run of
+    :func:`esiac_sym.verify.simulate.simulate`) against the sampled run's (the compiled runtime, ``delay``
+    samples of computation delay), ``|J_s - J_c| <= tolerance |J_c|`` in every cycle and no divergence. From the
+    design's ``N`` samples per cycle (doubled up to ``hi_samples`` until one passes), ``N`` is halved until one
+    fails, down to the period of :data:`MAX_PLANT_STEPS` plant steps; then a bisection (geometric, to 1 % in
+    ``N``) between the two. It assumes that a shorter period does not fail where a longer one passes.
+
+    Raises
+    ------
+    DesignError
+        Bad arguments, or a design without a runtime.
+    """
+    from ..simulate import simulate
+
+    if not (isinstance(tolerance, (int, float)) and tolerance > 0) or isinstance(tolerance, bool):
+        raise DesignError(f"max_sample_period: tolerance must be a positive number, got {tolerance!r}")
+    if cruntime.runtime_layout(result) is None:
+        raise DesignError(f"{result.system.name}: no runtime (a discrete MES and a symbolic reference): no sampled run")
+    t_f = float(result.cost.t_f)
+    sim = continuous if continuous is not None else simulate(result, scenario, iterations=cycles, progress=False)
+    if sim.iterations < cycles:
+        raise DesignError(f"scenario {scenario.name}: the continuous-time run failed in cycle {sim.iterations}")
+    Jc = np.asarray(sim.J[:cycles], dtype=float)
+    checked, cache = [], {}
+
+    def passes(N: int):
+        if N not in cache:
+            sc = dataclasses.replace(scenario, sample_period=t_f / N, iterations=cycles)
+            r = run_sampled(result, sc, iterations=cycles, delay=delay)
+            if r is None or r.fault is not None or r.iterations < cycles:
+                diff = math.inf
+            else:
+                diff = float(np.max(np.abs(r.J - Jc) / np.maximum(np.abs(Jc), 1e-300)))
+            cache[N] = (diff <= tolerance, diff)
+            checked.append((t_f / N, cache[N][0], diff))
+        return cache[N]
+
+    good = int(result.samples_per_cycle)
+    while not passes(good)[0]:
+        if good >= hi_samples:
+            return SamplePeriodLimit(delay, float(tolerance), cycles, None, t_f / good, None, tuple(checked))
+        good = min(2 * good, int(hi_samples))
+    n_min = max(1, math.ceil(t_f / (MAX_PLANT_STEPS * PLANT_STEP)))
+    bad = None
+    while bad is None:
+        n = good // 2
+        if n < n_min:  # every period checked passes, up to the longest the plant step allows
+            return SamplePeriodLimit(delay, float(tolerance), cycles, t_f / good, None, passes(good)[1],
+                                     tuple(checked))
+        if passes(n)[0]:
+            good = n
+        else:
+            bad = n
+    while good - bad > 1 and good > 1.01 * bad:  # N to 1 %
+        mid = int(round(math.sqrt(good * bad)))
+        mid = min(max(mid, bad + 1), good - 1)
+        if passes(mid)[0]:
+            good = mid
+        else:
+            bad = mid
+    return SamplePeriodLimit(delay, float(tolerance), cycles, t_f / good, t_f / bad, passes(good)[1], tuple(checked))
