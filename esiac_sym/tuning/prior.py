@@ -116,13 +116,23 @@ class PriorTuning:
     #: with ``mujoco=True``: per plant, the proposal's MuJoCo run (centre score, J score, centre error, J / J_0)
     mujoco: Tuple[Tuple[float, float, float, float], ...] = ()
     mujoco_s: float = 0.0
+    #: the tolerance's floor in the parameters' unit, ``floor |hi - lo|``
+    floor_abs: float = 0.0
 
     def criteria(self, delta_norm: float) -> tuple:
-        """The proposal's promise on a scenario: ISS, ``J`` ten times lower, the error within the target."""
+        """The proposal's promise on a scenario: ISS, ``J`` ten times lower, and the dithered estimate within the
+        tolerance the tuning judged its centre by, ``max(target |Delta|, floor |hi - lo|)``, plus the dither's
+        amplitude from iteration ``iterations`` on (``|a| c_N``; ``EstimateError`` measures the dithered
+        estimate)."""
         from ..verify.scenario import CostDecrease, EstimateError, ISSMargin
 
+        dither = 0.0
+        if self.spec is not None:
+            a = float(np.linalg.norm(self.spec.a))
+            f, rho = float(self.spec.decay_floor), float(self.spec.decay)
+            dither = a * (1.0 if rho == 1.0 else f + (1 - f) * rho ** self.iterations)
         return (ISSMargin(), CostDecrease(10.0, window=10),
-                EstimateError(self.target * delta_norm, window=self.iterations))
+                EstimateError(max(self.target * delta_norm, self.floor_abs) + dither, window=self.iterations))
 
     def variant(self) -> dict:
         return {"mes": self.spec}
@@ -402,7 +412,8 @@ def tune_over_prior(result, scenario: Scenario, iterations: int = 20, target: fl
         t_mj = time.perf_counter()
         mj = _mujoco_check(result, scenario, best[1], thetas, iterations, horizon, tol, Jst, J_allow)
         mj_s = time.perf_counter() - t_mj
-    return PriorTuning(mujoco=mj, mujoco_s=mj_s, scenario=scenario.name, form="filtered_es",
+    return PriorTuning(mujoco=mj, mujoco_s=mj_s, floor_abs=float(floor * np.linalg.norm(width)),
+                       scenario=scenario.name, form="filtered_es",
                        spec=None if best is None else best[1], feasible=best is not None,
                        reason=reason if best is not None else "no candidate ran",
                        target=float(target), iterations=iterations, horizon=horizon, quantile=float(quantile),

@@ -264,3 +264,15 @@ def test_the_tuners_mujoco_check_runs_the_proposal_on_every_plant_and_agrees_wit
         if np.all(np.isfinite(cas)):
             assert abs(mj[2] - cas[2]) <= 0.003  # kg (measured: 3e-4 and 7e-5)
     assert any("in MuJoCo" in line for line in pt.lines()) and len(pt.to_dict()["mujoco"]) == 2
+
+
+def test_the_tuned_scenarios_criteria_are_the_tolerance_the_tuner_judged_by(arm):
+    """A light payload's tolerance is the floor (1 % of the 3 kg width = 0.03 kg), not 5 % of its mass; the
+    criterion, on the dithered estimate, adds the dither's amplitude at iteration N."""
+    pt = tune_over_prior(arm, arm.spec.scenarios[0], iterations=4, horizon=6, plants=2, runs=4, robust=())
+    sp = pt.spec
+    dither = sp.a[0] * (sp.decay_floor + (1 - sp.decay_floor) * sp.decay ** 4)
+    est = [c for c in pt.criteria(0.2) if type(c).__name__ == "EstimateError"][0]
+    assert abs(est.value - (0.03 + dither)) < 1e-12 and pt.floor_abs == pytest.approx(0.03)
+    est = [c for c in pt.criteria(2.0) if type(c).__name__ == "EstimateError"][0]
+    assert abs(est.value - (0.1 + dither)) < 1e-12
