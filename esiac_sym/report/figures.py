@@ -35,7 +35,7 @@ from typing import List, Tuple
 import numpy as np
 
 from .describe import casadi_plant, derivative_name, derivative_unit, parameter_labels, parameter_units, unit_label
-from .record import estimate_centres
+from .record import centre_errors, estimate_centres
 
 __all__ = ["scenario_figures", "write_figures"]
 
@@ -328,9 +328,8 @@ def _convergence(rep):
     fig, ax = new_figure(1, 1, 7.0, f"{rep.name}: estimate error, predicted and simulated")
     a = ax[0][0]
     a.semilogy(k, np.maximum(m.estimate_error, 1e-12), ".-", color=_FIRST, label="simulated |delta_hat - Delta|")
-    centres = estimate_centres(rep)
-    if centres is not None:
-        ce = np.linalg.norm(centres[0] - np.asarray(m.delta_true, dtype=float)[:len(centres[0])], axis=1)
+    ce = centre_errors(rep)
+    if ce is not None:
         a.semilogy(k, np.maximum(ce[:N], 1e-12), "x-", color=_SECOND, lw=0.9,
                    label="simulated centre |th - Delta| (dither removed)")
     pred = np.asarray(an.prediction[:N], dtype=float)

@@ -21,7 +21,7 @@ from ..verify.plants.mujoco import CHECK_STATES
 from ..verify.plants.model_plant import DIFFERENCE_STATES
 from .describe import (casadi_plant, exact_sign, has_switching, integration_lines, integrator_short, law_text,
     parameter_labels, switching_text, unit_label)
-from .record import ROUNDING, estimate_centres
+from .record import ROUNDING, centre_errors, estimate_centres
 from .tables import (COST_WINDOW, claims_rows, cost_change, limit_exceedance, summary_table, verdict)
 
 __all__ = ["report_markdown"]
@@ -401,12 +401,11 @@ def _analysis_lines(rep) -> List[str]:
     if an.prediction is not None and rep.metrics.estimate_error.size:
         e = rep.metrics.estimate_error
         k = min(len(an.prediction), e.size) - 1
-        centres = estimate_centres(rep)
-        if centres is None:
+        ce = centre_errors(rep)
+        if ce is None:
             L += [f"- predicted against simulated at iteration {k}: |e| {fmt(an.prediction[k])} (averaged map, to "
                   f"the minimizer of J) and |delta_hat - Delta| {fmt(e[k])} (simulated; it includes the dither)"]
         else:
-            ce = np.linalg.norm(centres[0] - np.asarray(rep.metrics.delta_true, dtype=float)[:len(centres[0])], axis=1)
             ratio = an.prediction[k] / ce[k] if ce[k] > 0 else math.inf
             L += [f"- predicted against simulated at iteration {k}: |e| {fmt(an.prediction[k])} (averaged map, to "
                   f"the minimizer of J), the estimate's centre |th - Delta| {fmt(ce[k])} (simulated, the dither "

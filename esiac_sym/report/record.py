@@ -147,6 +147,15 @@ def estimate_centres(rep):
     return casadi, mj
 
 
+def centre_errors(rep):
+    """``|centre_k - Delta_k|`` per iteration of the CasADi run (the analysis' error, dither removed), or None
+    (:func:`estimate_centres`)."""
+    centres = estimate_centres(rep)
+    if centres is None:
+        return None
+    return np.linalg.norm(centres[0] - np.asarray(rep.metrics.delta_true, dtype=float)[:len(centres[0])], axis=1)
+
+
 def _rows(a) -> list:
     """Rows of floats, None where NaN (JSON has no NaN)."""
     return [[None if not math.isfinite(float(v)) else float(v) for v in row] for row in np.atleast_2d(a)]

@@ -703,7 +703,8 @@ def build_controller(lin: Linearization, gains: Gains, cert: Certificate, ref: R
         par, mech = system.parameters, lin.mechanical
         if par is None:
             raise DesignError("PhysicalParameters: the model declares no uncertain parameters (System.mechanical("
-                              "..., parameters=es.Parameters(...)), or from_urdf(..., payload=es.library.Payload(...)))")
+                              "..., parameters=es.Parameters(...)), or from_urdf(..., "
+                              "payload=es.library.Payload(...)))")
         if mech is None or system.p != m:
             raise DesignError("PhysicalParameters: certainty equivalence in torque form needs a mechanical form with "
                               f"as many inputs as outputs (p = {system.p}, m = {m})")

@@ -50,10 +50,12 @@ import numpy as np
 from ..errors import DesignError
 from ..numbers import DIAGNOSTIC_DIGITS, fmt, round_sig
 from ..synthesis.estimator import mes as mes_mod
+from ..synthesis.estimator.averaging import washout_gain
 from ..synthesis.pipeline import design as run_design
 from ..verify.closed_loop import scenario_design
 from ..verify.scenario import Scenario
 from ..verify.simulate import simulate
+from .tune import spec_code, spec_record
 
 __all__ = ["PriorTuning", "tune_over_prior", "prior_plants"]
 
@@ -128,9 +130,8 @@ class PriorTuning:
 
         dither = 0.0
         if self.spec is not None:
-            a = float(np.linalg.norm(self.spec.a))
-            f, rho = float(self.spec.decay_floor), float(self.spec.decay)
-            dither = a * (1.0 if rho == 1.0 else f + (1 - f) * rho ** self.iterations)
+            decay = None if self.spec.decay == 1.0 else (float(self.spec.decay), float(self.spec.decay_floor))
+            dither = float(np.linalg.norm(self.spec.a)) * mes_mod.dither_factor(self.iterations, decay)
         return (ISSMargin(), CostDecrease(10.0, window=10),
                 EstimateError(max(self.target * delta_norm, self.floor_abs) + dither, window=self.iterations))
 
@@ -138,8 +139,6 @@ class PriorTuning:
         return {"mes": self.spec}
 
     def spec_text(self) -> str:
-        from .tune import spec_code
-
         return spec_code(self.spec)
 
     def lines(self) -> list:
@@ -171,8 +170,7 @@ class PriorTuning:
         return out
 
     def to_dict(self) -> dict:
-        spec = None if self.spec is None else {"class": type(self.spec).__name__, **{
-            f.name: _plain(getattr(self.spec, f.name)) for f in dataclasses.fields(self.spec)}}
+        spec = spec_record(self.spec)
         return {
             "scenario": self.scenario, "form": self.form, "label": "tuned by esiac_sym over the prior, not the "
             "paper's numbers", "spec": spec, "code": self.spec_text(), "feasible": self.feasible,
@@ -194,8 +192,15 @@ def _vec(v) -> str:
     return "[" + ", ".join(fmt(x, 4) for x in v) + "]"
 
 
-def _plain(v):
-    return [_plain(x) for x in v] if isinstance(v, tuple) else v
+def _plant_score(centre, J, theta, iterations: int, tol: float, J_star: float, allow: float):
+    """One run's (centre score, J score, centre error, J / J_0) from iteration ``iterations`` on: the worst
+    ``|centre - theta|`` (rows the box clipped, NaN, left out; none left: inf) against ``tol``, and the worst
+    ``J - J_*`` against ``allow``."""
+    err = np.linalg.norm(np.asarray(centre, dtype=float)[iterations:] - theta, axis=1)
+    ce = float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.inf
+    J = np.asarray(J, dtype=float)
+    worst = float(np.max(J[iterations:]))
+    return ce / tol, (worst - J_star) / allow, ce, worst / J[0] if J[0] > 0 else math.inf
 
 
 def tune_over_prior(result, scenario: Scenario, iterations: int = 20, target: float = 0.05, floor: float = 0.01,
@@ -318,9 +323,8 @@ def tune_over_prior(result, scenario: Scenario, iterations: int = 20, target: fl
     tol = np.array([max(target * float(np.linalg.norm(th)), floor * float(np.linalg.norm(width))) for th in thetas])
     # J's allowance: a tenth of J_0 - J_*, or (a start already within the tolerance) what the tolerance costs
     J_allow = np.array([max(0.1 * (J0s[i] - Jst[i]), c_max * tol[i] ** 2) for i in range(len(thetas))])
-    z = np.exp(1j * np.mod(np.asarray(omega) * t_f, 2 * math.pi))
     h = 0.5
-    R = float(np.min(np.real((z - 1) / (z - 1 + h))))
+    R = float(np.min(washout_gain(np.asarray(omega) * t_f, h)))
     H = 2 * c_max
 
     def make(kind, s, rho, lp, g):
@@ -355,10 +359,8 @@ def tune_over_prior(result, scenario: Scenario, iterations: int = 20, target: fl
             r = sim(sp, thetas[i], horizon)
             if r.iterations < horizon or r.fault is not None:
                 return (math.inf, math.inf, math.inf, math.inf)
-            centre = _centre(r.mes_state, n)[:horizon]
-            ce = float(np.max(np.linalg.norm(centre[iterations:] - thetas[i], axis=1)))
-            jr = float(np.max(r.J[iterations:]) / r.J[0]) if r.J[0] > 0 else math.inf
-            m = (ce / tol[i], (float(np.max(r.J[iterations:])) - Jst[i]) / J_allow[i], ce, jr)
+            m = _plant_score(_centre(r.mes_state, n)[:horizon], r.J, thetas[i], iterations, tol[i], Jst[i],
+                             J_allow[i])
             worst = m if worst is None or max(m[:2]) > max(worst[:2]) else worst
         return worst
 
@@ -445,12 +447,8 @@ def _mujoco_check(result, scenario, spec, thetas, iterations: int, horizon: int,
         if mj is None or mj.iterations < horizon:
             out.append((math.inf,) * 4)
             continue
-        centre = mes_mod.estimate_centre(d.mes, mj.delta_hat_mujoco)[:horizon]
-        ce = float(np.nanmax(np.abs(centre[iterations:, 0] - th[0]))) if np.any(np.isfinite(centre[iterations:])) \
-            else math.inf
-        J = np.asarray(mj.J_mujoco, dtype=float)
-        out.append((ce / tol[i], (float(np.max(J[iterations:])) - Jst[i]) / J_allow[i], ce,
-                    float(np.max(J[iterations:]) / J[0])))
+        out.append(_plant_score(mes_mod.estimate_centre(d.mes, mj.delta_hat_mujoco)[:horizon], mj.J_mujoco, th,
+                                iterations, tol[i], Jst[i], J_allow[i]))
     return tuple(out)
 
 

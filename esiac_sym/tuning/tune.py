@@ -192,8 +192,7 @@ class MESTuning:
             return None
 
     def to_dict(self) -> dict:
-        spec = None if self.spec is None else {"class": type(self.spec).__name__, **{
-            f.name: _plain(getattr(self.spec, f.name)) for f in dataclasses.fields(self.spec)}}
+        spec = spec_record(self.spec)
         return {
             "scenario": self.scenario, "form": self.form, "label": "tuned by esiac_sym, not the paper's numbers",
             "spec": spec, "code": self.spec_text(), "law": self.law_note or None, "feasible": self.feasible,
@@ -221,6 +220,13 @@ def spec_code(spec) -> str:
             continue
         fields.append(f"{f.name}={_code(v)}")
     return f"es.{type(spec).__name__}({', '.join(fields)})"
+
+
+def spec_record(spec) -> Optional[dict]:
+    """An MES spec as a JSON-ready record: its class and every field (tuples as lists); None for None."""
+    if spec is None:
+        return None
+    return {"class": type(spec).__name__, **{f.name: _plain(getattr(spec, f.name)) for f in dataclasses.fields(spec)}}
 
 
 def _f(v) -> str:  # the tuning's text: 3 digits

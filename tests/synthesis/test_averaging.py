@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import esiac_sym as es
-from esiac_sym.synthesis.estimator.averaging import _halving, _washout, averaged_map, gain_warnings
+from esiac_sym.synthesis.estimator.averaging import _halving, washout_gain, averaged_map, gain_warnings
 
 H1 = np.diag([1.5, 0.4])
 H2 = np.array([[1.2, 0.5], [0.5, 0.7]])
@@ -75,7 +75,7 @@ def _fh(H, th, h):
     F = np.empty((n, n))
     for i in range(n):
         for j in range(n):
-            F[i, j] = _washout(2 * th[i], h) if i == j else 0.5 * (_washout(th[i] - th[j], h) + _washout(th[i] + th[j], h))
+            F[i, j] = washout_gain(2 * th[i], h) if i == j else 0.5 * (washout_gain(th[i] - th[j], h) + washout_gain(th[i] + th[j], h))
     return F * H
 
 

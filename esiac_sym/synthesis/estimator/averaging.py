@@ -99,8 +99,9 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 
 from ...errors import DesignError
+from .mes import curvature_of, decay_of, dither_factor
 
-__all__ = ["AveragedMap", "averaged_map", "gain_warnings"]
+__all__ = ["AveragedMap", "averaged_map", "gain_warnings", "washout_gain"]
 
 _TWO_PI = 2.0 * math.pi
 #: Iterations :meth:`AveragedMap.halving_iteration` looks ahead.
@@ -379,7 +380,7 @@ class AveragedMap:
         out = np.empty(iterations + 1)
         out[0] = float(np.linalg.norm(e0))
         for k in range(iterations):
-            c = 1.0 if not self._decay else self._decay[1] + (1 - self._decay[1]) * self._decay[0] ** k
+            c = dither_factor(k, self._decay or None)
             jbar = j_star + c * c * pen + 0.5 * float(e @ H @ e)
             xi = xi + lp * (D * (H @ e) - xi)
             g = 2 * xi / a
@@ -439,7 +440,7 @@ def _antiderivative(F: np.ndarray) -> np.ndarray:
     return W - W.mean(axis=0)
 
 
-def _washout(theta, h: float) -> np.ndarray:
+def washout_gain(theta, h: float) -> np.ndarray:
     """``Re G_h(e^{j theta})``, ``G_h(z) = (z - 1) / (z - 1 + h)``."""
     z = np.exp(1j * np.asarray(theta, dtype=float))
     return np.real((z - 1.0) / (z - 1.0 + h))
@@ -543,7 +544,7 @@ def averaged_map(mes, t_f: Optional[float] = None) -> AveragedMap:
     elif v in ("filtered_es", "newton_es"):
         a = np.asarray(mes.param("a"))
         h, lp = float(mes.param("h")[0]), float(mes.param("l")[0])
-        R = _washout(th, h)
+        R = washout_gain(th, h)
         P0 = -1j * a
         exc, off, off_j, c1 = zeros, np.zeros(n), np.zeros(n), np.zeros(n)
         why = "the washout's Re G_h(omega t_f) vanishes"
@@ -570,19 +571,20 @@ def averaged_map(mes, t_f: Optional[float] = None) -> AveragedMap:
                          "and J_* is small, about -gamma e / (2 Re G_h) per iteration whatever the curvature; near it "
                          "a gradient step of gain gamma Jbar / eps^2. The gains c above are those of the gradient "
                          "step it normalizes.")
-            if rec.get("curvature_points") is not None:
+            table = curvature_of(rec, n)
+            if table is not None:
                 extra.update(_scheduled=True)
-                L = len(rec["curvature_points"]) // n
-                pts, vals = np.reshape(rec["curvature_points"], (n, L)), np.reshape(rec["curvature_values"], (n, L))
+                pts, vals = table
                 th0 = np.asarray(mes.initial_state[:n], dtype=float)
                 H0 = np.array([np.interp(th0[i], pts[i], vals[i]) for i in range(n)])
                 c0 = gam / H0
                 text += (" Newton step with the model's curvature: th_i moves by -gamma_i 2 xi_i / (a_i "
                          "Re G_h(theta_i) H_i(th_i)), H_i the curvature table at the centre, so c_i = gamma_i / "
-                         "H_i(th_i) (above: at the start) and the averaged error contracts by 1 - gamma_i per iteration wherever the "
-                         "table is the cost's curvature (the prediction takes it at the minimizer, H's diagonal).")
-            if rec.get("decay") is not None:
-                extra.update(_decay=(float(rec["decay"][0]), float(rec["decay_floor"][0])))
+                         "H_i(th_i) (above: at the start) and the averaged error contracts by 1 - gamma_i per "
+                         "iteration wherever the table is the cost's curvature (the prediction takes it at the "
+                         "minimizer, H's diagonal).")
+            if decay_of(rec) is not None:
+                extra.update(_decay=decay_of(rec))
                 text += (" Decaying dither: the demodulation divides by the amplitude's factor c_k, so the gains do "
                          "not decay; the dither's penalty does, as c_k^2.")
         else:
@@ -590,8 +592,8 @@ def averaged_map(mes, t_f: Optional[float] = None) -> AveragedMap:
             F = np.empty((n, n))
             for i in range(n):
                 for j in range(n):
-                    F[i, j] = _washout(2 * th[i], h) if i == j else \
-                        0.5 * (_washout(th[i] - th[j], h) + _washout(th[i] + th[j], h))
+                    F[i, j] = washout_gain(2 * th[i], h) if i == j else \
+                        0.5 * (washout_gain(th[i] - th[j], h) + washout_gain(th[i] + th[j], h))
             F2 = np.diag(F)
             c0 = gam * R / F2
             factor = R / F2

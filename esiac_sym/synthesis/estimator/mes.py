@@ -120,7 +120,7 @@ from .frequencies import check_frequencies, default_frequencies
 
 __all__ = ["ContinuousMES", "ContinuousMESGen", "DiscreteMES", "DiscreteMESGen", "FilteredMES", "NewtonMES",
            "MESSpec", "MESModel", "ParametricStep", "PARAMETRIC_LAYOUT", "build_mes", "parametric_step",
-           "estimate_centre",
+           "estimate_centre", "dither_factor", "decay_of", "curvature_of",
            "check_frequencies", "default_frequencies"]
 
 Bounds = Optional[Tuple[Sequence[float], Sequence[float]]]
@@ -474,6 +474,11 @@ def _pwl(x, pts, vals):
         seg = vals[j] + (vals[j + 1] - vals[j]) * (x - pts[j]) / (pts[j + 1] - pts[j])
         out = ca.if_else(x >= pts[j], seg, out)
     return ca.if_else(x >= pts[-1], vals[-1], out)
+
+
+def _curvature_at(th, table, n: int):
+    """The curvature table ``(points, values)`` interpolated at each entry of the centre ``th`` (an SX column)."""
+    return ca.vertcat(*[_pwl(th[i], table[0][i], table[1][i]) for i in range(n)])
 
 
 def _washout_re(wv, t_f, h):
@@ -896,12 +901,13 @@ def _newton_demod(sn, av, a, n: int):
     return M, N
 
 
-def _dither_scale(k, decay):
-    """The decaying dither's factor at cycle ``k``, ``f + (1 - f) rho^k`` (1 without a decay)."""
+def dither_factor(k, decay):
+    """The decaying dither's factor at cycle ``k``, ``f + (1 - f) rho^k`` (1 without a decay, ``decay`` None);
+    ``k`` a number, a NumPy array or a CasADi symbol, ``decay`` the ``(rho, f)`` of :func:`decay_of`."""
     if decay is None:
         return 1.0
     rho, floor = decay
-    return floor + (1.0 - floor) * ca.power(rho, k)
+    return floor + (1.0 - floor) * rho ** k
 
 
 def _trust(step, max_step, scale=1.0):
@@ -933,7 +939,7 @@ def _filtered_next(k, J, s, n: int, newton: bool, av, a, wv, t_f, gamma, h, lp, 
     eta = J - jk
     jf_next = jk + h * eta
     sn = ca.sin(wv * t_f * k)
-    c_k = _dither_scale(k, decay)  # the amplitude that produced J(k) is c_k a
+    c_k = dither_factor(k, decay)  # the amplitude that produced J(k) is c_k a
     if newton:
         M, N = _newton_demod(sn, av * c_k, [ai * c_k for ai in a], n)
         g_next = b[1] + lp * (M * eta - b[1])
@@ -943,21 +949,20 @@ def _filtered_next(k, J, s, n: int, newton: bool, av, a, wv, t_f, gamma, h, lp, 
             d = ca.mtimes(G_next, g_next)
         else:  # regularized: Gam is the inverse the step used, (sym(Hh) + eps I)^-1
             G_next, d = _regularized_newton(H_next, g_next, reg, n)
-        th_next = P(b[0] - _trust(gamma * d, max_step, _dither_scale(k + 1, decay)))
+        th_next = P(b[0] - _trust(gamma * d, max_step, dither_factor(k + 1, decay)))
         s_next = ca.vertcat(th_next, g_next, ca.vec(H_next), ca.vec(G_next), jf_next)
     else:
         xi_next = b[1] + lp * (eta * sn / c_k - b[1])  # in the unit of the undecayed dither: gamma keeps its meaning
         if curvature is not None:  # Newton with the model's curvature at the centre: gamma a rate per iteration
-            Hc = ca.vertcat(*[_pwl(b[0][i], curvature[0][i], curvature[1][i]) for i in range(n)])
-            step = gamma * 2 * xi_next / (av * _washout_re(wv, t_f, h) * Hc)
+            step = gamma * 2 * xi_next / (av * _washout_re(wv, t_f, h) * _curvature_at(b[0], curvature, n))
         elif eps is None:
             step = gamma * xi_next
         else:  # Polyak: the step J_f g / |g|^2 (regularized), g = 2 xi / a the gradient estimate
             g = 2 * xi_next / av
             step = gamma * jf_next * g / (ca.sumsqr(g) + eps ** 2)
-        th_next = P(b[0] - _trust(step, max_step, _dither_scale(k + 1, decay)))
+        th_next = P(b[0] - _trust(step, max_step, dither_factor(k + 1, decay)))
         s_next = ca.vertcat(th_next, xi_next, jf_next)
-    return s_next, P(th_next + av * _dither_scale(k + 1, decay) * ca.sin(wv * t_f * (k + 1)))
+    return s_next, P(th_next + av * dither_factor(k + 1, decay) * ca.sin(wv * t_f * (k + 1)))
 
 
 #: The run-time constants of each discrete variant's step, in order (each of length n, or 1 for a scalar),
@@ -1033,9 +1038,9 @@ def parametric_step(model: "MESModel") -> ParametricStep:
         reg = rec.get("regularization") if newton else None
         s_next, d_next = _filtered_next(k, J, s, n, newton, av, [av[i] for i in range(n)], wv, t_f,
                                         blocks["gamma"], blocks["h"], blocks["l"], blocks["r"] if newton else None, P,
-                                        None if newton else _normalized(model), _decay_of(rec),
+                                        None if newton else _normalized(model), decay_of(rec),
                                         None if reg is None else float(reg[0]), rec.get("max_step"),
-                                        _curvature_of(rec, n))
+                                        curvature_of(rec, n))
     f = ca.Function("mes_step_p", [k, J, s, p], [s_next, d_next], ["k", "J", "state", "p"],
                     ["state_next", "delta_hat"])
     return ParametricStep(function=f, layout=tuple(layout), values=tuple(values))
@@ -1055,9 +1060,7 @@ def estimate_centre(model: "MESModel", delta_hat) -> Optional[np.ndarray]:
     if dh.size == 0:
         return dh.reshape(0, model.n_params)
     k = np.arange(dh.shape[0])[:, None]
-    rec = dict(model.params)
-    decay = _decay_of(rec)
-    c = 1.0 if decay is None else decay[1] + (1 - decay[1]) * decay[0] ** k
+    c = dither_factor(k, decay_of(dict(model.params)))
     a, w = np.asarray(model.param("a")), np.asarray(model.param("omega"))
     out = dh - a * c * np.sin(w * model.t_f * k)
     if model.bounds is not None:
@@ -1085,7 +1088,7 @@ def _compile_time(spec, n: int) -> dict:
     return out
 
 
-def _curvature_of(params: dict, n: int):
+def curvature_of(params: dict, n: int):
     """The curvature table ``(points, values)`` (n rows each) from recorded params, or None."""
     pts = params.get("curvature_points")
     if pts is None:
@@ -1096,7 +1099,7 @@ def _curvature_of(params: dict, n: int):
                                                                          for i in range(n)))
 
 
-def _decay_of(params: dict):
+def decay_of(params: dict):
     """``(rho, floor)`` of a decaying dither from recorded params (None: a constant dither)."""
     rho = params.get("decay")
     return None if rho is None else (float(rho[0]), float(params["decay_floor"][0]))
@@ -1185,10 +1188,10 @@ def _build_filtered(spec, n: int, t_f: float, w, bounds, P) -> MESModel:
         params = params + (("normalized", (float(eps),)),)
     extras = _compile_time(spec, n)
     params = params + tuple((name, v) for name, v in extras.items() if v is not None)
-    decay = _decay_of(extras)
+    decay = decay_of(extras)
     reg, max_step = extras.get("regularization"), extras.get("max_step")
     reg = None if reg is None else reg[0]
-    curvature = _curvature_of(extras, n)
+    curvature = curvature_of(extras, n)
     # the step at cycle k
     s = ca.SX.sym("state", n_s)
     s_next, d_next = _filtered_next(k, J, s, n, newton, av, a, wv, t_f, gamma, h, lp, r if newton else None, P, eps,
@@ -1199,7 +1202,7 @@ def _build_filtered(spec, n: int, t_f: float, w, bounds, P) -> MESModel:
     b = blocks(s)
     e = J - b[-1]
     sn = ca.sin(wv * t)
-    c_t = _dither_scale(t / t_f, decay)
+    c_t = dither_factor(t / t_f, decay)
     if newton:
         M, N = _newton_demod(sn, av * c_t, [ai * c_t for ai in a], n)
         if reg is None:
@@ -1215,7 +1218,7 @@ def _build_filtered(spec, n: int, t_f: float, w, bounds, P) -> MESModel:
         dth = -(1 / t_f) * _trust(gamma * b[-1] * g / (ca.sumsqr(g) + eps ** 2), max_step, c_t)
         rest = ((lp / t_f) * (e * sn / c_t - b[1]),)
     elif curvature is not None:
-        Hc = ca.vertcat(*[_pwl(b[0][i], curvature[0][i], curvature[1][i]) for i in range(n)])
+        Hc = _curvature_at(b[0], curvature, n)
         dth = -(1 / t_f) * _trust(gamma * 2 * b[1] / (av * _washout_re(wv, t_f, h) * Hc), max_step, c_t)
         rest = ((lp / t_f) * (e * sn / c_t - b[1]),)
     else:
